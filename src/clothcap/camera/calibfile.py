@@ -1,0 +1,117 @@
+"""The capture's calibration file, ``calibration.toml``, in the camera-group layout of
+aniposelib, Pose2Sim and Caliscope (documented in docs/formats.md).
+
+    [cam_0]
+    name = "cam0"
+    size = [640, 480]                  # width, height in pixels
+    matrix = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]
+    distortions = [k1, k2, p1, p2, k3]
+    rotation = [rx, ry, rz]            # Rodrigues vector, world -> camera
+    translation = [tx, ty, tz]         # metres, world -> camera
+    [metadata]
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from clothcap.camera.model import Camera, CameraGroup
+from clothcap.errors import ClothcapError
+from clothcap.io.atomic import write_text_atomic
+
+
+def save_calibration(group: CameraGroup, path: str | os.PathLike) -> Path:
+    """Write a camera group as camera-group TOML, atomically."""
+    # Written by hand rather than with tomli_w, which puts every array element on its own
+    # line; this fixed layout keeps each camera to seven readable lines.
+    lines = []
+    for i, cam in enumerate(group.cameras):
+        lines += [
+            f"[cam_{i}]",
+            f"name = {_toml_value(cam.name)}",
+            f"size = [{int(cam.size[0])}, {int(cam.size[1])}]",
+            f"matrix = {_toml_value(cam.matrix.tolist())}",
+            f"distortions = {_toml_value(cam.distortions.tolist())}",
+            f"rotation = {_toml_value(cam.rotation.tolist())}",
+            f"translation = {_toml_value(cam.translation.tolist())}",
+            "",
+        ]
+    lines.append("[metadata]")
+    for key, value in (group.metadata or {}).items():
+        lines.append(f"{key} = {_toml_value(value)}")
+    text = "\n".join(lines) + "\n"
+    tomllib.loads(text)  # the writer's own check: what it wrote must read back
+    return write_text_atomic(path, text)
+
+
+def _toml_value(value) -> str:
+    """A TOML literal for a string, bool, number or (nested) list of numbers."""
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        if not np.isfinite(v):
+            return "nan" if np.isnan(v) else ("inf" if v > 0 else "-inf")
+        return repr(v)
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {type(value).__name__} to calibration TOML")
+
+
+def load_calibration(path: str | os.PathLike) -> CameraGroup:
+    """Read and validate camera-group TOML; raises ClothcapError naming file and problem."""
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ClothcapError(f"{path}: calibration file not found") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ClothcapError(f"{path}: not a readable TOML calibration ({exc})") from None
+    keys = sorted(
+        (k for k in doc if k.startswith("cam_")),
+        key=lambda k: int(k[4:]) if k[4:].isdigit() else 10**9,
+    )
+    if not keys:
+        raise ClothcapError(f"{path}: no [cam_N] tables: not a camera-group calibration")
+    cams = []
+    for key in keys:
+        t = doc[key]
+        try:
+            cam = Camera(
+                name=str(t.get("name", key)),
+                size=tuple(int(v) for v in t["size"]),
+                matrix=np.asarray(t["matrix"], dtype=np.float64),
+                distortions=np.asarray(t.get("distortions", [0.0] * 5), dtype=np.float64),
+                rotation=np.asarray(t["rotation"], dtype=np.float64).ravel(),
+                translation=np.asarray(t["translation"], dtype=np.float64).ravel(),
+            )
+        except KeyError as exc:
+            raise ClothcapError(f"{path}: [{key}] is missing {exc.args[0]!r}") from None
+        except (TypeError, ValueError) as exc:
+            raise ClothcapError(f"{path}: [{key}] is malformed ({exc})") from None
+        _validate_camera(path, key, cam)
+        cams.append(cam)
+    try:
+        return CameraGroup(tuple(cams), doc.get("metadata", {}))
+    except ValueError as exc:
+        raise ClothcapError(f"{path}: {exc}") from None
+
+
+def _validate_camera(path: Path, key: str, cam: Camera) -> None:
+    arrays = (cam.matrix, cam.distortions, cam.rotation, cam.translation)
+    if not all(np.all(np.isfinite(a)) for a in arrays):
+        raise ClothcapError(f"{path}: [{key}] holds NaN or infinite values")
+    if cam.size[0] <= 0 or cam.size[1] <= 0:
+        raise ClothcapError(f"{path}: [{key}] size {list(cam.size)} is not a positive image size")
+    K = cam.matrix
+    if abs(np.linalg.det(K)) < 1e-9 or K[0, 0] <= 0 or K[1, 1] <= 0 or abs(K[2, 2] - 1) > 1e-9:
+        raise ClothcapError(f"{path}: [{key}] matrix is not a valid intrinsic matrix (singular?)")

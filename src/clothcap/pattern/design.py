@@ -1,0 +1,168 @@
+"""A garment pattern: the garment's markers with their random printed colours.
+
+Each marker gets a random colour from the full hue-saturation gamut, subject to every edge
+neighbour being dissimilar by at least ``min_neighbour_distance`` in the colour plane
+(paper section 3.2). The reference colour is what the cameras measure for the marker; it
+starts as the printed colour and is replaced by ``clothcap pattern measure``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from clothcap.errors import ClothcapError
+from clothcap.pattern.colour import plane_distance, plane_to_rgb, rgb_to_plane
+from clothcap.pattern.garment import TEMPLATES, Garment, face_neighbours
+
+#: Default lower bound on colour-plane saturation: near-white markers would vanish into the
+#: white gaps printed between triangles.
+MIN_SATURATION = 0.3
+
+
+@dataclass(frozen=True)
+class Pattern:
+    """A printed garment: geometry, neighbours and colours of its M markers.
+
+    garment : Garment, the triangle mesh (faces, panels, flat layout, rest layout)
+    params : dict, the template's size parameters (metres)
+    seed : int, the seed of the colour draw
+    min_neighbour_distance : float, colour-plane distance every edge neighbour pair exceeds
+    neighbours : (M, 3) int, marker across each edge of a marker (across seams too), -1 none
+    printed_rgb : (M, 3) float in [0, 1], sRGB colour sent to the printer
+    reference_plane : (M, 2) float, colour-plane point the cameras see (initially printed)
+    colour_sigma : float or None, the colour model's noise sigma (colour-plane units),
+        estimated by ``pattern measure``
+    """
+
+    garment: Garment
+    params: dict
+    seed: int
+    min_neighbour_distance: float
+    neighbours: np.ndarray
+    printed_rgb: np.ndarray
+    reference_plane: np.ndarray
+    colour_sigma: float | None = None
+
+    @property
+    def n_markers(self) -> int:
+        return self.garment.n_markers
+
+    @property
+    def parametric_position(self) -> np.ndarray:
+        """(M, 2) float, metres: each marker's centre in its panel's flat layout.
+
+        For a panel sewn to itself (``garment.panel_period_m > 0``) the first coordinate is
+        periodic and is returned in [0, period).
+        """
+        centre = self.garment.face_uv.mean(axis=1)
+        period = self.garment.panel_period_m[self.garment.face_panel]
+        wrapped = np.where(period > 0, np.mod(centre[:, 0], np.where(period > 0, period, 1)), centre[:, 0])
+        return np.stack([wrapped, centre[:, 1]], axis=1)
+
+    def rest_marker_centres(self) -> np.ndarray:
+        """(M, 3) float, metres: marker centres in the garment's 3D rest layout."""
+        return self.garment.rest_vertices[self.garment.faces].mean(axis=1)
+
+    def with_reference(self, reference_plane: np.ndarray, colour_sigma: float) -> Pattern:
+        """A copy with measured reference colours and colour-model sigma."""
+        reference_plane = np.asarray(reference_plane, dtype=np.float64)
+        if reference_plane.shape != (self.n_markers, 2):
+            raise ValueError(f"reference_plane must be ({self.n_markers}, 2)")
+        return dataclasses.replace(
+            self, reference_plane=reference_plane, colour_sigma=float(colour_sigma)
+        )
+
+
+def quantise_rgb(rgb: np.ndarray) -> np.ndarray:
+    """Round colours in [0, 1] to the 8-bit values a print file holds."""
+    return np.round(np.asarray(rgb) * 255.0) / 255.0
+
+
+def random_marker_colours(
+    neighbours: np.ndarray,
+    min_neighbour_distance: float,
+    seed: int,
+    min_saturation: float = MIN_SATURATION,
+    max_rounds: int = 10_000,
+) -> np.ndarray:
+    """Random colour-plane points, uniform over the saturation annulus, with neighbours apart.
+
+    neighbours : (M, 3) int, edge neighbours (-1 for none)
+    min_neighbour_distance : float, required colour-plane distance between edge neighbours
+    returns : (M, 2) float colour-plane points
+
+    Draws every colour at once, then redraws one end of every too-similar edge until none is
+    left (a randomised colouring; converges in a few rounds for distances up to ~0.5).
+    """
+    if not 0 <= min_neighbour_distance < 1.2:
+        raise ClothcapError(
+            f"min neighbour colour distance {min_neighbour_distance} is outside [0, 1.2): "
+            "the colour plane is a unit disk and each marker has three neighbours"
+        )
+    rng = np.random.default_rng(seed)
+    m = len(neighbours)
+
+    def draw(k: int) -> np.ndarray:
+        # Uniform in area over the annulus min_saturation <= s <= 1.
+        s = np.sqrt(rng.uniform(min_saturation**2, 1.0, k))
+        h = rng.uniform(0, 2 * np.pi, k)
+        # Through 8-bit sRGB and back, so the guarantee holds for the printed colours.
+        return rgb_to_plane(quantise_rgb(plane_to_rgb(np.stack([s * np.cos(h), s * np.sin(h)], 1))))
+
+    colours = draw(m)
+    a = np.repeat(np.arange(m), 3)
+    b = neighbours.reshape(-1)
+    keep = b > a
+    a, b = a[keep], b[keep]
+    for _ in range(max_rounds):
+        bad = plane_distance(colours[a], colours[b]) < min_neighbour_distance
+        if not bad.any():
+            return colours
+        redo = np.unique(np.where(rng.random(bad.sum()) < 0.5, a[bad], b[bad]))
+        colours[redo] = draw(len(redo))
+    raise ClothcapError(
+        f"could not colour the pattern with neighbour distance {min_neighbour_distance}: "
+        "choose a smaller distance"
+    )
+
+
+def new_pattern(
+    template: str,
+    seed: int = 0,
+    min_neighbour_distance: float = 0.4,
+    marker_edge_m: float | None = None,
+    **size_m: float,
+) -> Pattern:
+    """Make a garment pattern from a template with random marker colours.
+
+    template : ``sheet`` (width_m, height_m), ``tube`` (circumference_m, length_m) or
+        ``pants`` (leg_circumference_m, leg_length_m, waist_height_m)
+    seed : int, seed of the colour draw; the same seed gives the identical pattern
+    min_neighbour_distance : float, colour-plane distance between edge neighbours
+    marker_edge_m : float, triangle edge in metres (template default if None)
+    """
+    if template not in TEMPLATES:
+        raise ClothcapError(f"unknown garment template {template!r}; choose from {sorted(TEMPLATES)}")
+    kwargs = dict(size_m)
+    if marker_edge_m is not None:
+        kwargs["marker_edge_m"] = marker_edge_m
+    try:
+        garment = TEMPLATES[template](**kwargs)
+    except TypeError as exc:
+        raise ClothcapError(f"bad size parameter for template {template!r}: {exc}") from None
+    neighbours = face_neighbours(garment.faces)
+    plane = random_marker_colours(neighbours, min_neighbour_distance, seed)
+    rgb = quantise_rgb(plane_to_rgb(plane))
+    params = {k: float(v) for k, v in kwargs.items() if k != "marker_edge_m"}
+    return Pattern(
+        garment=garment,
+        params=params,
+        seed=int(seed),
+        min_neighbour_distance=float(min_neighbour_distance),
+        neighbours=neighbours,
+        printed_rgb=rgb,
+        reference_plane=rgb_to_plane(rgb),
+    )

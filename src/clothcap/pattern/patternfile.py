@@ -1,0 +1,117 @@
+"""The pattern file, ``pattern.json`` (documented in docs/formats.md).
+
+JSON so that any tool can read it; arrays are nested lists, one row per marker or vertex.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from clothcap.errors import ClothcapError
+from clothcap.io.atomic import write_text_atomic
+from clothcap.pattern.design import Pattern
+from clothcap.pattern.garment import Garment, face_neighbours
+
+FORMAT = "clothcap.pattern"
+VERSION = 1
+
+
+def pattern_to_dict(pattern: Pattern) -> dict:
+    """The JSON-ready dictionary of a pattern (see docs/formats.md)."""
+    g = pattern.garment
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "template": g.template,
+        "params_m": pattern.params,
+        "marker_edge_m": g.marker_edge_m,
+        "seed": pattern.seed,
+        "min_neighbour_distance": pattern.min_neighbour_distance,
+        "colour_sigma": pattern.colour_sigma,
+        "panels": [
+            {"name": n, "period_m": float(p)}
+            for n, p in zip(g.panel_names, g.panel_period_m, strict=True)
+        ],
+        "vertices": {
+            "rest_m": g.rest_vertices.tolist(),
+            "on_seam": g.seam_vertices.astype(int).tolist(),
+        },
+        "markers": {
+            "id": list(range(pattern.n_markers)),
+            "panel": g.face_panel.tolist(),
+            "vertices": g.faces.tolist(),
+            "corners_uv_m": g.face_uv.tolist(),
+            "parametric_position_m": pattern.parametric_position.tolist(),
+            "neighbours": pattern.neighbours.tolist(),
+            "printed_srgb8": np.round(pattern.printed_rgb * 255).astype(int).tolist(),
+            "reference_plane": pattern.reference_plane.tolist(),
+        },
+    }
+
+
+def save_pattern(pattern: Pattern, path: str | os.PathLike) -> Path:
+    """Write ``pattern`` to ``path`` (JSON) atomically."""
+    text = json.dumps(pattern_to_dict(pattern), separators=(",", ":"))
+    return write_text_atomic(path, text)
+
+
+def load_pattern(path: str | os.PathLike) -> Pattern:
+    """Read and validate a pattern file; raises ClothcapError naming the file and problem."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ClothcapError(f"{path}: pattern file not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ClothcapError(f"{path}: not a readable pattern file ({exc})") from None
+    try:
+        return _pattern_from_dict(data)
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise ClothcapError(f"{path}: malformed pattern file ({type(exc).__name__}: {exc})") from None
+
+
+def _pattern_from_dict(data: dict) -> Pattern:
+    if data.get("format") != FORMAT:
+        raise ValueError(f"format is {data.get('format')!r}, expected {FORMAT!r}")
+    if data.get("version") != VERSION:
+        raise ValueError(f"unsupported version {data.get('version')!r}")
+    mk, vx = data["markers"], data["vertices"]
+    faces = np.asarray(mk["vertices"], dtype=np.int64).reshape(-1, 3)
+    m = len(faces)
+    rest = np.asarray(vx["rest_m"], dtype=np.float64).reshape(-1, 3)
+    if m == 0 or faces.min() < 0 or faces.max() >= len(rest):
+        raise ValueError("marker vertex indices out of range")
+    garment = Garment(
+        template=str(data["template"]),
+        marker_edge_m=float(data["marker_edge_m"]),
+        panel_names=tuple(p["name"] for p in data["panels"]),
+        panel_period_m=np.asarray([p["period_m"] for p in data["panels"]], dtype=np.float64),
+        faces=faces,
+        face_panel=np.asarray(mk["panel"], dtype=np.int64).reshape(m),
+        face_uv=np.asarray(mk["corners_uv_m"], dtype=np.float64).reshape(m, 3, 2),
+        rest_vertices=rest,
+        seam_vertices=np.asarray(vx["on_seam"], dtype=bool).reshape(len(rest)),
+    )
+    neighbours = np.asarray(mk["neighbours"], dtype=np.int64).reshape(m, 3)
+    if not np.array_equal(neighbours, face_neighbours(faces)):
+        raise ValueError("marker neighbours do not match the marker triangles")
+    rgb = np.asarray(mk["printed_srgb8"], dtype=np.float64).reshape(m, 3) / 255.0
+    ref = np.asarray(mk["reference_plane"], dtype=np.float64).reshape(m, 2)
+    for name, arr in (("rest_m", rest), ("printed_rgb", rgb), ("reference_plane", ref)):
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} holds non-finite values")
+    sigma = data.get("colour_sigma")
+    return Pattern(
+        garment=garment,
+        params={k: float(v) for k, v in data["params_m"].items()},
+        seed=int(data["seed"]),
+        min_neighbour_distance=float(data["min_neighbour_distance"]),
+        neighbours=neighbours,
+        printed_rgb=rgb,
+        reference_plane=ref,
+        colour_sigma=None if sigma is None else float(sigma),
+    )
