@@ -19,6 +19,8 @@ demo: $(STAMP)
 	$(BIN)/clothcap demo --out demo-output
 
 test: $(STAMP)
+	$(BIN)/ruff check src tests
+	$(BIN)/ruff format --check src tests
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)

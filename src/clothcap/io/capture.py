@@ -264,9 +264,7 @@ def _check_footage(capture: Capture) -> None:
                 raise ClothcapError(f"{root / 'footage'}: camera {cam.name!r} has no video")
             w, h, n = _video_shape(path)
             if n < info.n_frames:
-                raise ClothcapError(
-                    f"{path}: has {n} frames, the capture declares {info.n_frames}"
-                )
+                raise ClothcapError(f"{path}: has {n} frames, the capture declares {info.n_frames}")
             if (w, h) != cam.size:
                 raise ClothcapError(
                     f"{path}: frames are {w}x{h}, the calibration of {cam.name!r} says "

@@ -9,6 +9,7 @@ starts as the printed colour and is replaced by ``clothcap pattern measure``.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,7 +60,9 @@ class Pattern:
         """
         centre = self.garment.face_uv.mean(axis=1)
         period = self.garment.panel_period_m[self.garment.face_panel]
-        wrapped = np.where(period > 0, np.mod(centre[:, 0], np.where(period > 0, period, 1)), centre[:, 0])
+        wrapped = np.where(
+            period > 0, np.mod(centre[:, 0], np.where(period > 0, period, 1)), centre[:, 0]
+        )
         return np.stack([wrapped, centre[:, 1]], axis=1)
 
     def rest_marker_centres(self) -> np.ndarray:
@@ -145,7 +148,9 @@ def new_pattern(
     marker_edge_m : float, triangle edge in metres (template default if None)
     """
     if template not in TEMPLATES:
-        raise ClothcapError(f"unknown garment template {template!r}; choose from {sorted(TEMPLATES)}")
+        raise ClothcapError(
+            f"unknown garment template {template!r}; choose from {sorted(TEMPLATES)}"
+        )
     kwargs = dict(size_m)
     if marker_edge_m is not None:
         kwargs["marker_edge_m"] = marker_edge_m
@@ -156,7 +161,13 @@ def new_pattern(
     neighbours = face_neighbours(garment.faces)
     plane = random_marker_colours(neighbours, min_neighbour_distance, seed)
     rgb = quantise_rgb(plane_to_rgb(plane))
-    params = {k: float(v) for k, v in kwargs.items() if k != "marker_edge_m"}
+    # Record every size, defaults included, so the file says what was made.
+    defaults = {
+        name: par.default
+        for name, par in inspect.signature(TEMPLATES[template]).parameters.items()
+        if name != "marker_edge_m"
+    }
+    params = {k: float(kwargs.get(k, v)) for k, v in defaults.items()}
     return Pattern(
         garment=garment,
         params=params,

@@ -140,20 +140,27 @@ def _sew(panels: list[_Panel], seams: list[tuple[int, np.ndarray, int, np.ndarra
                 parent[max(rx, ry)] = min(rx, ry)
     roots = np.array([find(int(x)) for x in range(offsets[-1])])
     _, merged = np.unique(roots, return_inverse=True)
+    local_faces = [p.faces() for p in panels]
+    # Lattice vertices no triangle uses (the end of shifted rows in a flat panel) are dropped.
+    used = np.unique(
+        np.concatenate([merged[f + offsets[k]].ravel() for k, (f, _) in enumerate(local_faces)])
+    )
+    compact = np.full(int(merged.max()) + 1, -1)
+    compact[used] = np.arange(len(used))
+    merged = compact[merged]
     faces, face_panel, face_uv = [], [], []
-    for k, p in enumerate(panels):
-        f, uv = p.faces()
+    for k, (f, uv) in enumerate(local_faces):
         faces.append(merged[f + offsets[k]])
         face_panel.append(np.full(len(f), k))
         face_uv.append(uv)
-    n_merged = int(merged.max()) + 1
+    n_merged = len(used)
     seam_v = np.zeros(n_merged, dtype=bool)
-    seam_v[merged[on_seam]] = True
+    seam_v[merged[on_seam & (merged >= 0)]] = True
     # Panels sewn to themselves (tubes) are seams too: their wrap column.
     for k, p in enumerate(panels):
         if p.periodic:
             j = np.arange(p.rows + 1)
-            seam_v[merged[offsets[k] + p.vid(j, np.zeros_like(j))]] = True
+            seam_v[merged[offsets[k] + p.vid(j, np.zeros_like(j))]] = True  # all used
     return (
         np.concatenate(faces),
         np.concatenate(face_panel),
@@ -181,7 +188,7 @@ def sheet(width_m: float = 0.6, height_m: float = 0.57, marker_edge_m: float = 0
     rows = _check_size("height", height_m, edge * SQRT3_2, 1)
     panel = _Panel("sheet", rows, cols, False, edge)
     faces, fp, fuv, merged, _, seam_v = _sew([panel], [])
-    uv = panel.vertex_uv()
+    uv = panel.vertex_uv()[merged >= 0]
     rest = np.zeros((len(uv), 3))
     rest[:, :2] = uv - uv.mean(axis=0)
     return Garment("sheet", edge, ("sheet",), np.zeros(1), faces, fp, fuv, rest, seam_v)
@@ -252,7 +259,12 @@ def pants(
         sel = leg_of_w == leg
         panel = (left, right)[leg]
         seams.append(
-            (leg, panel.vid(np.full(sel.sum(), leg_rows), leg_i[sel]), 2, waist.vid(0 * w[sel], w[sel]))
+            (
+                leg,
+                panel.vid(np.full(sel.sum(), leg_rows), leg_i[sel]),
+                2,
+                waist.vid(0 * w[sel], w[sel]),
+            )
         )
     panels = [left, right, waist]
     faces, fp, fuv, merged, offsets, seam_v = _sew(panels, seams)
@@ -265,12 +277,15 @@ def pants(
         _tube_rest(right, (r_leg, 0.0), -leg_len, np.pi * k / n - np.pi),
         _tube_rest(waist, (0.0, 0.0), 0.0, -np.pi / 2),
     ]
-    allv = np.concatenate(rest_parts)
+    allv = np.concatenate(rest_parts)[merged >= 0]
+    merged = merged[merged >= 0]
     rest = np.zeros((int(merged.max()) + 1, 3))
     np.add.at(rest, merged, allv)
     rest /= np.bincount(merged, minlength=len(rest))[:, None]
     period = np.array([n * edge, n * edge, 2 * (n - k) * edge])
-    return Garment("pants", edge, ("leg_left", "leg_right", "waist"), period, faces, fp, fuv, rest, seam_v)
+    return Garment(
+        "pants", edge, ("leg_left", "leg_right", "waist"), period, faces, fp, fuv, rest, seam_v
+    )
 
 
 def _check_edge(marker_edge_m: float) -> float:

@@ -71,7 +71,9 @@ def load_pattern(path: str | os.PathLike) -> Pattern:
     try:
         return _pattern_from_dict(data)
     except (KeyError, TypeError, ValueError, IndexError) as exc:
-        raise ClothcapError(f"{path}: malformed pattern file ({type(exc).__name__}: {exc})") from None
+        raise ClothcapError(
+            f"{path}: malformed pattern file ({type(exc).__name__}: {exc})"
+        ) from None
 
 
 def _pattern_from_dict(data: dict) -> Pattern:

@@ -1,0 +1,87 @@
+"""Camera model and the camera-group TOML calibration file."""
+
+import numpy as np
+import pytest
+
+from clothcap import ClothcapError
+from clothcap.camera import CameraGroup, load_calibration, look_at, save_calibration
+
+
+@pytest.fixture
+def camera():
+    return look_at(
+        "cam0", [1.2, -0.8, 0.9], [0, 0, 0.1], distortions=[0.08, -0.03, 0.001, -0.0005, 0.0]
+    )
+
+
+def test_eye_rays_pass_through_the_points_they_were_projected_from(camera):
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-0.2, 0.2, (50, 3))
+    origins, dirs = camera.rays(camera.project(points))
+    v = points - origins
+    dist = np.linalg.norm(v - (v * dirs).sum(1, keepdims=True) * dirs, axis=1)
+    assert dist.max() < 1e-9
+    np.testing.assert_allclose(origins[0], [1.2, -0.8, 0.9])
+
+
+def test_look_at_centres_the_target_and_keeps_world_up_on_screen_up(camera):
+    cam = look_at("c", [2, 0, 1], [0, 0, 1])
+    px = cam.project(np.array([[0, 0, 1.0], [0, 0, 1.5]]))
+    np.testing.assert_allclose(px[0], [(640 - 1) / 2, (480 - 1) / 2], atol=1e-9)
+    assert px[1, 1] < px[0, 1]  # higher in the world is higher in the image
+    assert cam.depth(np.array([[0, 0, 1.0]]))[0] == pytest.approx(2.0)
+
+
+def test_projection_matrix_agrees_with_projection_without_distortion():
+    cam = look_at("c", [1, 1, 1], [0, 0, 0])
+    X = np.array([[0.1, -0.05, 0.02]])
+    h = cam.projection @ np.append(X[0], 1)
+    np.testing.assert_allclose(h[:2] / h[2], cam.project(X)[0])
+
+
+def test_calibration_round_trips_exactly(tmp_path, camera):
+    group = CameraGroup((camera, look_at("cam1", [-1, 1, 1], [0, 0, 0])), {"note": "test"})
+    back = load_calibration(save_calibration(group, tmp_path / "calibration.toml"))
+    assert back.names == ["cam0", "cam1"]
+    for a, b in zip(group, back, strict=True):
+        assert a.size == b.size
+        for field in ("matrix", "distortions", "rotation", "translation"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    assert back.metadata == {"note": "test"}
+
+
+def test_calibration_is_readable_as_aniposelib_layout(tmp_path, camera):
+    import tomllib
+
+    path = save_calibration(CameraGroup((camera,)), tmp_path / "c.toml")
+    doc = tomllib.loads(path.read_text())
+    assert set(doc["cam_0"]) == {"name", "size", "matrix", "distortions", "rotation", "translation"}
+    assert "metadata" in doc
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda t: t.replace("translation = [", "translation = [nan, 0.0, 0.0] #"), "NaN"),
+        (lambda t: t.replace("[[", "[[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [", 1), "malformed"),
+        (lambda t: t.replace("size = [640, 480]", "size = [0, 480]"), "image size"),
+        (lambda t: t.replace("rotation", "rotatio"), "missing 'rotation'"),
+        (lambda t: t + "\n[[[", "not a readable TOML"),
+        (lambda t: t.replace("[cam_0]", "[camera]"), "no \\[cam_N\\] tables"),
+    ],
+)
+def test_bad_calibration_is_refused_naming_the_file(tmp_path, camera, edit, message):
+    path = save_calibration(CameraGroup((camera,)), tmp_path / "rig.toml")
+    path.write_text(edit(path.read_text()))
+    with pytest.raises(ClothcapError, match=message) as info:
+        load_calibration(path)
+    assert "rig.toml" in str(info.value)
+
+
+def test_singular_intrinsics_are_refused(tmp_path, camera):
+    path = save_calibration(CameraGroup((camera,)), tmp_path / "rig.toml")
+    text = path.read_text()
+    row0 = text.split("matrix = [[")[1].split("]")[0]
+    path.write_text(text.replace(row0, "0.0, 0.0, 0.0", 1))
+    with pytest.raises(ClothcapError, match="intrinsic"):
+        load_calibration(path)
