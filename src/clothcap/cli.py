@@ -44,17 +44,36 @@ def pattern() -> None:
 
 @pattern.command("new")
 @click.argument("template", type=click.Choice(["sheet", "tube", "pants"]))
-@click.option("--out", "-o", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="Pattern file to write (JSON).")
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="Pattern file to write (JSON).",
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the colour draw.")
-@click.option("--marker-edge", type=float, default=None,
-              help="Triangle edge length in metres (template default if omitted).")
-@click.option("--min-distance", type=float, default=0.4, show_default=True,
-              help="Minimum colour-plane distance between edge neighbours.")
-@click.option("--size", "sizes", multiple=True, metavar="NAME=METRES",
-              help="Template size, e.g. width_m=0.8 (sheet: width_m, height_m; tube: "
-                   "circumference_m, length_m; pants: leg_circumference_m, leg_length_m, "
-                   "waist_height_m). Repeatable.")
+@click.option(
+    "--marker-edge",
+    type=float,
+    default=None,
+    help="Triangle edge length in metres (template default if omitted).",
+)
+@click.option(
+    "--min-distance",
+    type=float,
+    default=0.4,
+    show_default=True,
+    help="Minimum colour-plane distance between edge neighbours.",
+)
+@click.option(
+    "--size",
+    "sizes",
+    multiple=True,
+    metavar="NAME=METRES",
+    help="Template size, e.g. width_m=0.8 (sheet: width_m, height_m; tube: "
+    "circumference_m, length_m; pants: leg_circumference_m, leg_length_m, "
+    "waist_height_m). Repeatable.",
+)
 def pattern_new(template, out, seed, marker_edge, min_distance, sizes) -> None:
     """Make a garment pattern from TEMPLATE with random marker colours."""
     from clothcap.pattern import new_pattern, save_pattern
@@ -65,13 +84,22 @@ def pattern_new(template, out, seed, marker_edge, min_distance, sizes) -> None:
         try:
             kwargs[name.strip()] = float(value)
         except ValueError:
-            raise ClothcapError(f"--size {item!r}: expected NAME=METRES, e.g. width_m=0.8") from None
-    pat = new_pattern(template, seed=seed, min_neighbour_distance=min_distance,
-                      marker_edge_m=marker_edge, **kwargs)
+            raise ClothcapError(
+                f"--size {item!r}: expected NAME=METRES, e.g. width_m=0.8"
+            ) from None
+    pat = new_pattern(
+        template,
+        seed=seed,
+        min_neighbour_distance=min_distance,
+        marker_edge_m=marker_edge,
+        **kwargs,
+    )
     save_pattern(pat, out)
     g = pat.garment
-    click.echo(f"{out}: {template}, {pat.n_markers} markers, {g.n_vertices} vertices, "
-               f"{len(g.panel_names)} panel(s), marker edge {g.marker_edge_m * 1000:.1f} mm")
+    click.echo(
+        f"{out}: {template}, {pat.n_markers} markers, {g.n_vertices} vertices, "
+        f"{len(g.panel_names)} panel(s), marker edge {g.marker_edge_m * 1000:.1f} mm"
+    )
 
 
 def run() -> None:
