@@ -65,6 +65,11 @@ class Pattern:
         )
         return np.stack([wrapped, centre[:, 1]], axis=1)
 
+    @property
+    def printed_plane(self) -> np.ndarray:
+        """(M, 2) float: colour-plane points of the printed colours."""
+        return rgb_to_plane(self.printed_rgb)
+
     def rest_marker_centres(self) -> np.ndarray:
         """(M, 3) float, metres: marker centres in the garment's 3D rest layout."""
         return self.garment.rest_vertices[self.garment.faces].mean(axis=1)
