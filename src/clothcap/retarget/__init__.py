@@ -1,0 +1,1 @@
+"""Retargeting captured cloth to skeletal motion capture (paper section 6.2)."""
