@@ -1,0 +1,504 @@
+"""The capture report: one self-contained HTML file (no server, no network at view time).
+
+Sections (each omitted when its data is absent): the summary table of paper section 6.1 and
+figure 3 with ground-truth errors, the cameras, per-frame plots, detections per camera, the
+reprojection-error histogram, the information budget per iteration (figure 6), time per
+stage, camera images with detections drawn on, and a three.js viewer of the mesh sequence.
+three.js (vendored in ``viewer/``, see ``viewer/VERSION``) and every image are inlined.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+import re
+from collections.abc import Mapping, Sequence
+from datetime import UTC, datetime
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from clothcap.analysis import plots
+from clothcap.analysis.budget import bits_needed as _bits_needed
+from clothcap.analysis.budget import markers_per_megapixel, recovered_percentage
+from clothcap.camera.model import CameraGroup
+from clothcap.io.atomic import write_text_atomic
+
+MESH_BYTES_LIMIT = 12_000_000
+"""Most bytes of mesh data (vertices, flags, faces) embedded; longer sequences lose frames."""
+FLOAT32_BYTES_LIMIT = 4_000_000
+"""Vertex data up to this size embeds as float32; larger is quantised to int16 per axis."""
+FLAG_LEGEND = (
+    (0, "not reconstructed", (0.62, 0.62, 0.62)),
+    (1, "observed", (0.16, 0.45, 0.85)),
+    (2, "linear fill", (0.96, 0.62, 0.10)),
+    (3, "MeshIK fill", (0.82, 0.18, 0.20)),
+)
+"""Vertex flag, its meaning, and its colour (sRGB in [0, 1]) in the viewer."""
+
+# (summary key, row label, format) in the order of the paper's section 6.1 table.
+_SUMMARY_ROWS = (
+    ("cameras", "# cameras", "{:.0f}"),
+    ("resolution", "resolution", None),
+    ("total_markers", "total markers", "{:.0f}"),
+    ("recovered", "recovered", "{:.1f}"),
+    ("percentage", "percentage", "{:.0f}%"),
+    ("bits_needed", "bits needed", "{:.1f}"),
+    ("colour_bits", "colour bits", "{:.1f}"),
+    ("strain_bits", "strain bits", "{:.1f}"),
+    ("markers_per_megapixel", "markers per megapixel", "{:.0f}"),
+)
+
+
+def build_report(
+    out_html: str | Path,
+    *,
+    title: str,
+    summary: Mapping | None = None,
+    per_frame: Mapping[str, np.ndarray] | None = None,
+    per_camera: Mapping | None = None,
+    reprojection_px: np.ndarray | None = None,
+    budget_iterations: Sequence[Mapping] | None = None,
+    stage_seconds: Mapping[str, float] | None = None,
+    overlays: Sequence[tuple[str, bytes]] | None = None,
+    mesh: Mapping | None = None,
+    cameras: CameraGroup | None = None,
+) -> Path:
+    """Write the capture report as one self-contained HTML file, atomically.
+
+    out_html : path of the .html to write
+    title : report title
+    summary : section 6.1 quantities: ``cameras``, ``resolution`` ((w, h) or str),
+        ``total_markers``, ``recovered`` (mean per frame), ``percentage``, ``bits_needed``,
+        ``colour_bits``, ``strain_bits``, ``markers_per_megapixel`` (percentage, bits needed,
+        cameras, resolution and markers per megapixel are derived when missing and the data
+        allows), ``ground_truth`` (name with unit -> error), ``fps`` (for the per-frame
+        time axis when there is no mesh), any other key -> extra row
+    per_frame : series name -> (T,) values per frame (e.g. recovered percentage, hole fraction)
+    per_camera : camera name -> detections, a count or (T,) counts per frame
+    reprojection_px : (n,) float, reprojection errors, pixels
+    budget_iterations : per iteration, dicts with ``n_neighbours``, ``colour_bits`` and
+        optionally ``strain_bits``, ``ambiguity_bits``, ``information_bits``, ``label``
+        (see analysis.plots.budget_rows)
+    stage_seconds : stage name -> seconds
+    overlays : (caption, PNG bytes) camera images with detections (see analysis.overlay)
+    mesh : ``vertices`` (T, V, 3) float metres (z up), ``faces`` (F, 3) int, ``flags`` (T, V)
+        uint8 (see FLAG_LEGEND), ``fps`` float; embedded as float32 up to FLOAT32_BYTES_LIMIT,
+        else int16, and every k-th frame only beyond MESH_BYTES_LIMIT (noted in the report)
+    cameras : the rig; drawn as frusta in the viewer and listed in a table
+    returns : the written path
+    """
+    if not isinstance(title, str) or not title.strip():
+        raise ValueError("title must be a non-empty string")
+    summary = dict(summary or {})
+    viewer = _viewer_data(mesh, cameras) if mesh is not None else None
+    gallery = _overlays_html(overlays) if overlays else None
+    sections: list[tuple[str, str, str]] = []  # (id, heading, body html)
+
+    if summary or cameras is not None:
+        sections.append(("summary", "Summary", _summary_html(summary, cameras)))
+    if cameras is not None and len(cameras):
+        sections.append(("cameras", "Cameras", _cameras_html(cameras)))
+    fps = float(mesh["fps"]) if mesh is not None and "fps" in mesh else summary.get("fps")
+    if per_frame:
+        lengths = {k: np.asarray(v).size for k, v in per_frame.items()}
+        body = _figure(
+            plots.plot_per_frame(per_frame, fps=fps),
+            "Per frame: "
+            + ", ".join(
+                f"{k.replace('_', ' ')} (mean {np.nanmean(np.asarray(per_frame[k], float)):.3g})"
+                for k in per_frame
+            )
+            + f"; {max(lengths.values())} frames.",
+        )
+        sections.append(("per-frame", "Per frame", body))
+    if per_camera:
+        body = _figure(
+            plots.plot_detections_per_camera(per_camera),
+            "Detected markers per camera: bar the mean per frame, whiskers the fewest and most.",
+        )
+        sections.append(("per-camera", "Detections per camera", body))
+    if reprojection_px is not None and np.size(reprojection_px):
+        err = np.asarray(reprojection_px, np.float64).ravel()
+        err = err[np.isfinite(err)]
+        caption = (
+            f"{len(err)} observations; median {np.median(err):.3f} px, "
+            f"RMS {np.sqrt(np.mean(err**2)):.3f} px, max {err.max():.3f} px."
+        )
+        body = _figure(plots.plot_reprojection_histogram(err), caption)
+        sections.append(("reprojection", "Reprojection error", body))
+    if budget_iterations:
+        needed = summary.get("bits_needed")
+        if needed is None and summary.get("total_markers"):
+            needed = _bits_needed(int(summary["total_markers"]))
+        body = _budget_table(budget_iterations, needed) + _figure(
+            plots.plot_information_budget(budget_iterations, needed),
+            "Information budget I = (N + 1) C + S - A per iteration (paper figure 6); the "
+            "dashed line is log2 M, the bits that identify one of M markers.",
+        )
+        sections.append(("budget", "Information budget", body))
+    if stage_seconds:
+        body = _figure(plots.plot_stage_seconds(stage_seconds), "Wall-clock time per stage.")
+        sections.append(("stages", "Time per stage", body))
+    if gallery is not None:
+        sections.append(("overlays", "Camera images", gallery))
+    scripts = ""
+    if viewer is not None:
+        sections.append(("viewer", "3D viewer", _viewer_html(viewer)))
+        scripts = _viewer_scripts(viewer)
+
+    page = _page(title, sections, scripts)
+    return write_text_atomic(out_html, page)
+
+
+# --------------------------------------------------------------------------- sections
+
+
+def _fmt(value, fmt: str | None) -> str:
+    if isinstance(value, str):
+        return html.escape(value)
+    if isinstance(value, tuple | list | np.ndarray) and len(value) == 2:
+        return f"{int(value[0])}x{int(value[1])}"
+    if isinstance(value, bool | np.bool_):
+        return str(bool(value))
+    if fmt is None:
+        fmt = "{:.0f}" if float(value).is_integer() else "{:.4g}"
+    return fmt.format(float(value))
+
+
+def _summary_html(summary: dict, cameras: CameraGroup | None) -> str:
+    s = dict(summary)
+    if cameras is not None and len(cameras):
+        s.setdefault("cameras", len(cameras))
+        sizes = sorted({c.size for c in cameras})
+        s.setdefault(
+            "resolution", sizes[0] if len(sizes) == 1 else ", ".join(f"{w}x{h}" for w, h in sizes)
+        )
+    total, rec = s.get("total_markers"), s.get("recovered")
+    if total and rec is not None:
+        s.setdefault("percentage", recovered_percentage(float(rec), int(total)))
+    if total:
+        s.setdefault("bits_needed", _bits_needed(int(total)))
+    if rec is not None and cameras is not None and len(cameras):
+        s.setdefault(
+            "markers_per_megapixel", markers_per_megapixel(float(rec), [c.size for c in cameras])
+        )
+    gt = s.pop("ground_truth", None) or {}
+    s.pop("fps", None)
+
+    rows = []
+    for key, label, fmt in _SUMMARY_ROWS:
+        if key in s and s[key] is not None:
+            rows.append((label, _fmt(s.pop(key), fmt)))
+    rows += [(k.replace("_", " "), _fmt(v, None)) for k, v in s.items() if v is not None]
+    out = _table(("quantity", "value"), rows, id_="summary-table")
+    if gt:
+        out += "<h3>Ground-truth errors</h3>" + _table(
+            ("quantity", "value"),
+            [(k, _fmt(v, "{:.4g}")) for k, v in gt.items()],
+            id_="ground-truth-table",
+        )
+    return out
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]], id_: str = "") -> str:
+    """Rows of already-escaped cells; the first column is a label, the rest numbers."""
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    body = "".join(
+        "<tr><th>"
+        + html.escape(str(r[0]))
+        + "</th>"
+        + "".join(f'<td class="num">{c}</td>' for c in r[1:])
+        + "</tr>"
+        for r in rows
+    )
+    ident = f' id="{id_}"' if id_ else ""
+    return f"<table{ident}><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _cameras_html(cameras: CameraGroup) -> str:
+    rows = []
+    for c in cameras:
+        centre = ", ".join(f"{v:.3f}" for v in np.round(c.centre, 3) + 0.0)
+        rows.append(
+            (
+                c.name,
+                f"{c.size[0]}x{c.size[1]}",
+                f"{c.matrix[0, 0]:.1f}",
+                f"{c.matrix[1, 1]:.1f}",
+                f"({centre})",
+            )
+        )
+    return _table(("camera", "size (px)", "fx (px)", "fy (px)", "centre (m)"), rows)
+
+
+def _budget_table(budget_iterations: Sequence[Mapping], needed: float | None) -> str:
+    rows = plots.budget_rows(budget_iterations)
+    lines = [
+        ("Colour (C)", "colour_bits", "{:.1f}"),
+        ("Neighbours (N)", "n_neighbours", "{:d}"),
+        ("Strain (S)", "strain_bits", "{:.1f}"),
+        ("Ambiguities (A)", "ambiguity_bits", "{:.1f}"),
+        ("Total bits (I)", "information_bits", "{:.1f}"),
+    ]
+    table = _table(
+        [""] + [r["label"] for r in rows],
+        [[name] + [fmt.format(r[key]) for r in rows] for name, key, fmt in lines],
+        id_="budget-table",
+    )
+    if needed is not None:
+        table += f'<p class="note">Bits needed (log2 M): {needed:.1f}</p>'
+    return table
+
+
+def _data_uri(mime: str, data: bytes) -> str:
+    return f"data:{mime};base64," + base64.b64encode(data).decode("ascii")
+
+
+def _figure(svg: str, caption: str) -> str:
+    uri = _data_uri("image/svg+xml", svg.encode("utf-8"))
+    return (
+        f'<figure><img class="zoom" src="{uri}" alt="{html.escape(caption)}">'
+        f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+    )
+
+
+def _overlays_html(overlays: Sequence[tuple[str, bytes]]) -> str:
+    figs = []
+    for i, item in enumerate(overlays):
+        if len(item) != 2 or not isinstance(item[1], bytes | bytearray):
+            raise ValueError(f"overlays[{i}] must be (caption, PNG bytes)")
+        caption, png = item
+        if not bytes(png[:8]) == b"\x89PNG\r\n\x1a\n":
+            raise ValueError(f"overlays[{i}] ({caption!r}) is not PNG data")
+        figs.append(
+            f'<figure><img class="zoom" src="{_data_uri("image/png", bytes(png))}" '
+            f'alt="{html.escape(caption)}"><figcaption>{html.escape(caption)}</figcaption></figure>'
+        )
+    legend = (
+        '<p class="note">Identified markers green with their identity, unidentified magenta, '
+        "links yellow. Click an image to enlarge it.</p>"
+    )
+    return legend + '<div class="gallery">' + "".join(figs) + "</div>"
+
+
+# --------------------------------------------------------------------------- viewer
+
+
+def _b64(array: np.ndarray) -> str:
+    return base64.b64encode(np.ascontiguousarray(array).tobytes()).decode("ascii")
+
+
+def _frusta(cameras: CameraGroup, centre: np.ndarray) -> np.ndarray:
+    """(n_cameras * 22, 3) float32 line-segment end points, metres: apex-to-corner edges,
+    the image rectangle and an 'up' triangle over its top edge, a quarter of the way to
+    ``centre``."""
+    segs = []
+    for cam in cameras:
+        w, h = cam.size
+        corners_px = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+        c, dirs = cam.rays(corners_px)
+        axis = cam.R[2]
+        depth = 0.25 * max(float(np.linalg.norm(centre - cam.centre)), 1e-3)
+        corners = cam.centre + dirs * (depth / (dirs @ axis))[:, None]
+        p0, p1 = corners[0], corners[1]
+        a, b = p0 + 0.25 * (p1 - p0), p0 + 0.75 * (p1 - p0)
+        apex = 0.5 * (p0 + p1) - cam.R[1] * 0.3 * np.linalg.norm(p1 - p0)
+        ring = np.roll(corners, -1, axis=0)
+        lines = [
+            np.stack([np.broadcast_to(c[0], (4, 3)), corners], 1),
+            np.stack([corners, ring], 1),
+        ]
+        lines.append(np.array([[a, apex], [apex, b], [b, a]]))
+        segs.append(np.concatenate(lines).reshape(-1, 3))
+    return np.concatenate(segs).astype(np.float32)
+
+
+def _viewer_data(mesh: Mapping, cameras: CameraGroup | None) -> dict:
+    for key in ("vertices", "faces", "flags"):
+        if key not in mesh:
+            raise ValueError(f"mesh needs '{key}'")
+    verts = np.asarray(mesh["vertices"], dtype=np.float32)
+    faces = np.asarray(mesh["faces"])
+    flags = np.asarray(mesh["flags"])
+    fps = float(mesh.get("fps", 30.0))
+    if verts.ndim != 3 or verts.shape[2] != 3 or verts.shape[0] < 1:
+        raise ValueError(f"mesh vertices must be (T, V, 3), got {verts.shape}")
+    t, v = verts.shape[:2]
+    if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= v:
+        raise ValueError(f"mesh faces must be (F, 3) indices into {v} vertices")
+    if flags.shape != (t, v):
+        raise ValueError(f"mesh flags must be ({t}, {v}), got {flags.shape}")
+    if not np.all(np.isfinite(verts)):
+        raise ValueError("mesh vertices must be finite (fill holes before reporting)")
+    if not fps > 0:
+        raise ValueError("mesh fps must be positive")
+
+    float32 = t * v * 12 <= FLOAT32_BYTES_LIMIT
+    per_frame_bytes = v * (12 if float32 else 6) + v
+    room = MESH_BYTES_LIMIT - faces.size * 4
+    if room < per_frame_bytes:
+        raise ValueError(f"one frame of this mesh exceeds the report's {MESH_BYTES_LIMIT} B limit")
+    stride = max(1, math.ceil(t * per_frame_bytes / room))
+    keep = np.arange(0, t, stride)
+    sub = verts[keep]
+
+    lo, hi = verts.reshape(-1, 3).min(0), verts.reshape(-1, 3).max(0)
+    if float32:
+        vertices = {"dtype": "float32", "b64": _b64(sub.astype("<f4"))}
+    else:
+        # int16 per axis over the sequence's bounding box: error under extent / 131070.
+        scale = np.maximum(hi - lo, 1e-9).astype(np.float64) / 65535.0
+        q = np.round((sub - lo) / scale) - 32768.0
+        vertices = {
+            "dtype": "int16",
+            "b64": _b64(np.clip(q, -32768, 32767).astype("<i2")),
+            "offset": (lo + 32768.0 * scale).tolist(),
+            "scale": scale.tolist(),
+        }
+    centre = 0.5 * (lo + hi).astype(np.float64)
+    mesh_radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
+    scene_radius = mesh_radius
+    data = {
+        "n_frames": len(keep),
+        "n_frames_total": t,
+        "n_vertices": v,
+        "stride": stride,
+        "fps": fps,
+        "frame_indices": keep.tolist(),
+        "vertices": vertices,
+        "faces_b64": _b64(faces.astype("<u4")),
+        "flags_b64": _b64(np.clip(flags[keep], 0, 255).astype(np.uint8)),
+        "palette": [list(rgb) for _, _, rgb in FLAG_LEGEND],
+        "cameras": [],
+    }
+    if cameras is not None and len(cameras):
+        data["frusta_b64"] = _b64(_frusta(cameras, centre).astype("<f4"))
+        data["cameras"] = cameras.names
+        far = max(float(np.linalg.norm(c.centre - centre)) for c in cameras)
+        scene_radius = max(scene_radius, far * 1.1)
+    cell = 10 ** math.floor(math.log10(scene_radius))
+    half = math.ceil(scene_radius / cell)
+    data["bounds"] = {
+        "centre": centre.tolist(),
+        # The first view fits the cloth with room around it, not the whole rig.
+        "radius": min(scene_radius, 2.2 * mesh_radius),
+        "scene_radius": scene_radius,
+        "floor_z": float(lo[2]),
+        "grid_size": 2 * half * cell,
+        "grid_divisions": 2 * half,
+        "view_dir": [1.0, -1.6, 0.9],
+    }
+    return data
+
+
+def _viewer_html(data: dict) -> str:
+    legend = "".join(
+        f'<span><i style="background: rgb({r * 255:.0f},{g * 255:.0f},{b * 255:.0f})"></i>'
+        f"{html.escape(name)}</span>"
+        for _, name, (r, g, b) in FLAG_LEGEND
+    )
+    note = ""
+    if data["stride"] > 1:
+        note = (
+            f'<p class="note" id="viewer-subsampled">The sequence has {data["n_frames_total"]} '
+            f"frames; the report embeds one frame in {data['stride']} ({data['n_frames']} "
+            "frames) to "
+            f"keep the mesh data under {MESH_BYTES_LIMIT / 1e6:.0f} MB.</p>"
+        )
+    cams = f", {len(data['cameras'])} camera frusta" if data["cameras"] else ""
+    return (
+        f'<p class="note">{data["n_vertices"]} vertices, {data["n_frames_total"]} frames at '
+        f"{data['fps']:g} fps{cams}. Drag to orbit, wheel to zoom, right-drag to pan.</p>{note}"
+        '<div id="viewer"><canvas id="viewer-canvas" tabindex="0"></canvas>'
+        '<div class="controls"><button id="viewer-play" type="button">Play</button>'
+        f'<input id="viewer-timeline" type="range" min="0" max="{data["n_frames"] - 1}" '
+        'value="0" step="1"><span id="viewer-frame">frame 0</span></div>'
+        f'<div class="legend">{legend}</div></div>'
+    )
+
+
+def _asset(name: str) -> str:
+    return resources.files("clothcap.analysis").joinpath("viewer", name).read_text("utf-8")
+
+
+def _module_as_script(source: str, global_name: str, imports_three: bool) -> str:
+    """An ES module as a classic script that sets ``window[global_name]`` to its exports.
+
+    Browsers block ``import`` of file:// modules, so the report inlines three.js instead: the
+    module body runs in a function, ``import {a, b} from 'three'`` becomes a destructuring
+    of ``window.THREE`` and the final ``export {x as y}`` becomes the returned object.
+    """
+    if imports_three:
+        m = re.search(r"import\s*\{([^}]*)\}\s*from\s*['\"]three['\"]\s*;?", source)
+        if m is None:
+            raise RuntimeError(f"{global_name}: no import from 'three' found")
+        names = [n.strip().replace(" as ", ": ") for n in m.group(1).split(",") if n.strip()]
+        source = (
+            source[: m.start()]
+            + "const {"
+            + ", ".join(names)
+            + "} = window.THREE;"
+            + source[m.end() :]
+        )
+    exports = list(re.finditer(r"export\s*\{([^}]*)\}\s*;?\s*$", source))
+    if len(exports) != 1 or re.search(r"^\s*(import|export)\b", source[: exports[0].start()], re.M):
+        raise RuntimeError(f"{global_name}: expected one trailing export statement")
+    pairs = []
+    for item in exports[0].group(1).split(","):
+        local, _, public = item.strip().partition(" as ")
+        pairs.append(f"{json.dumps(public.strip() or local.strip())}: {local.strip()}")
+    body = source[: exports[0].start()] + "return {" + ", ".join(pairs) + "};"
+    if "</script" in body.lower():
+        raise RuntimeError(f"{global_name}: source contains '</script'")
+    return f'window.{global_name} = (function () {{ "use strict";\n{body}\n}})();'
+
+
+def _viewer_scripts(data: dict) -> str:
+    three = _module_as_script(_asset("three.module.min.js"), "THREE", imports_three=False)
+    orbit = _module_as_script(_asset("OrbitControls.js"), "_ClothcapOrbit", imports_three=True)
+    orbit += "\nwindow.ClothcapOrbitControls = window._ClothcapOrbit.OrbitControls;"
+    payload = json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
+    return (
+        f'<script id="viewer-data" type="application/json">{payload}</script>\n'
+        f"<script>\n{three}\n</script>\n<script>\n{orbit}\n</script>\n"
+        f"<script>\n{_asset('viewer.js')}\n</script>\n"
+    )
+
+
+# --------------------------------------------------------------------------- page
+
+_LIGHTBOX_JS = """
+(function () {
+  const box = document.getElementById("lightbox");
+  const big = box.querySelector("img");
+  document.querySelectorAll("img.zoom").forEach((img) => img.addEventListener("click", () => {
+    big.src = img.src; big.alt = img.alt; box.classList.add("open");
+  }));
+  box.addEventListener("click", () => box.classList.remove("open"));
+  document.addEventListener("keydown", (e) => {
+    if (e.key === "Escape") box.classList.remove("open");
+  });
+})();
+"""
+
+
+def _page(title: str, sections: list[tuple[str, str, str]], scripts: str) -> str:
+    nav = " ".join(f'<a href="#section-{sid}">{html.escape(head)}</a>' for sid, head, _ in sections)
+    body = "\n".join(
+        f'<section id="section-{sid}"><h2>{html.escape(head)}</h2>\n{content}\n</section>'
+        for sid, head, content in sections
+    )
+    stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    return (
+        '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+        '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
+        f"<title>{html.escape(title)}</title>\n<style>\n{_asset('report.css')}</style>\n</head>\n"
+        f"<body>\n<h1>{html.escape(title)}</h1>\n"
+        f'<p class="meta">clothcap capture report, written {stamp}.</p>\n<nav>{nav}</nav>\n'
+        f'{body}\n<div id="lightbox"><img alt=""></div>\n'
+        f"<script>{_LIGHTBOX_JS}</script>\n{scripts}</body>\n</html>\n"
+    )
