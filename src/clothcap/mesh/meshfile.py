@@ -1,0 +1,82 @@
+"""The mesh stage's file, ``mesh/meshes.npz`` (documented in docs/formats.md)."""
+
+from __future__ import annotations
+
+import os
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from clothcap.errors import ClothcapError
+from clothcap.io.atomic import atomic_path
+from clothcap.mesh.holes import FILL_MESHIK
+from clothcap.mesh.sequence import MeshSequence
+
+FORMAT = "clothcap.meshes"
+VERSION = 1
+
+__all__ = ["load_mesh_sequence", "save_mesh_sequence"]
+
+
+def save_mesh_sequence(sequence: MeshSequence, path: str | os.PathLike) -> Path:
+    """Write ``sequence`` to ``path`` (compressed .npz) atomically."""
+    path = Path(path)
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez_compressed(
+            tmp,
+            format=np.array(FORMAT),
+            version=np.array(VERSION),
+            faces=sequence.faces.astype(np.int32),
+            vertices_m=sequence.vertices.astype(np.float64),
+            observed=sequence.observed.astype(bool),
+            filled_by=sequence.filled_by.astype(np.uint8),
+            skipped_frames=sequence.skipped_frames.astype(np.int64),
+        )
+    return path
+
+
+def load_mesh_sequence(path: str | os.PathLike) -> MeshSequence:
+    """Read and validate a mesh file; raises ClothcapError naming the file and problem."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        raise ClothcapError(f"{path}: mesh file not found") from None
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise ClothcapError(f"{path}: not a readable mesh file ({exc})") from None
+    try:
+        if str(arrays["format"]) != FORMAT:
+            raise ValueError(f"format is {str(arrays['format'])!r}, expected {FORMAT!r}")
+        if int(arrays["version"]) != VERSION:
+            raise ValueError(f"version {int(arrays['version'])} is not supported")
+        faces = arrays["faces"].astype(np.int64)
+        vertices = arrays["vertices_m"].astype(np.float64)
+        observed = arrays["observed"].astype(bool)
+        filled_by = arrays["filled_by"].astype(np.uint8)
+        skipped = arrays["skipped_frames"].astype(np.int64)
+    except KeyError as exc:
+        raise ClothcapError(f"{path}: malformed mesh file (missing {exc})") from None
+    except (TypeError, ValueError) as exc:
+        raise ClothcapError(f"{path}: malformed mesh file ({exc})") from None
+    t_count = vertices.shape[0] if vertices.ndim == 3 else -1
+    n = vertices.shape[1] if vertices.ndim == 3 else -1
+    problems = []
+    if vertices.ndim != 3 or vertices.shape[2] != 3:
+        problems.append(f"vertices_m has shape {vertices.shape}, expected (T, V, 3)")
+    if (
+        faces.ndim != 2
+        or faces.shape[1] != 3
+        or (faces.size and (faces.min() < 0 or faces.max() >= n))
+    ):
+        problems.append(f"faces must be (M, 3) vertex ids in [0, {n})")
+    if observed.shape != (t_count, n) or filled_by.shape != (t_count, n):
+        problems.append(f"observed and filled_by must be ({t_count}, {n})")
+    elif filled_by.max(initial=0) > FILL_MESHIK:
+        problems.append(f"filled_by codes must be 0..{FILL_MESHIK}")
+    if skipped.ndim != 1 or (skipped.size and (skipped.min() < 0 or skipped.max() >= t_count)):
+        problems.append(f"skipped_frames must be frame indices in [0, {t_count})")
+    if problems:
+        raise ClothcapError(f"{path}: malformed mesh file ({'; '.join(problems)})")
+    return MeshSequence(faces, vertices, observed, filled_by, skipped)

@@ -1,0 +1,151 @@
+"""Mesh processing of a whole capture (paper section 5): meshing, hole filling, smoothing.
+
+``process_sequence`` turns each frame's identified 3D markers into one mesh sequence with the
+garment's static connectivity; ``clothcap mesh`` calls it on the acquisition's output.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from clothcap.errors import ClothcapError
+from clothcap.mesh.holes import FILL_NONE, fill_sequence
+from clothcap.mesh.meshing import meshing_regulariser, vertices_from_centres
+from clothcap.mesh.smooth import flexibility_preserving_smooth, neighbourhoods
+from clothcap.pattern.design import Pattern
+
+__all__ = ["MeshParams", "MeshSequence", "process_sequence"]
+
+
+@dataclass(frozen=True)
+class MeshParams:
+    """Mesh-processing settings.
+
+    smoothness : float, meshing regulariser weight (``vertices_from_centres``)
+    min_markers : int, recovered adjacent markers a vertex needs to count as observed
+    ring : int, rings of known vertices around a hole used as MeshIK constraints (paper: 2)
+    n_examples : int, example frames per hole picked from the sequence
+    meshik_passes : int, MeshIK passes over the sequence (the first replaces the linear fill,
+        the next ones refine with the previous pass's fills as examples)
+    smooth : bool, apply flexibility-preserving smoothing
+    neighbourhood_size : int, points in each vertex's rigid region (paper: about 25)
+    sigma_frames : float, temporal Gaussian width on rigid regions, frames
+    rigidity_scale_m : float, metres per frame; non-rigid motion that halves the width
+    noise_floor_m : float or None, metres per frame; None estimates it from the sequence
+    """
+
+    smoothness: float = 1.0
+    min_markers: int = 3
+    ring: int = 2
+    n_examples: int = 8
+    meshik_passes: int = 2
+    smooth: bool = True
+    neighbourhood_size: int = 25
+    sigma_frames: float = 3.0
+    rigidity_scale_m: float = 0.002
+    noise_floor_m: float | None = None
+
+
+@dataclass(frozen=True)
+class MeshSequence:
+    """A mesh sequence with the garment's static connectivity.
+
+    faces : (M, 3) int, the garment's triangles (one per marker)
+    vertices : (T, V, 3) float, metres; NaN in skipped frames
+    observed : (T, V) bool, vertex placed from recovered markers
+    filled_by : (T, V) uint8, ``FILL_NONE`` (observed, or skipped), ``FILL_LINEAR``,
+        ``FILL_MESHIK``
+    skipped_frames : (S,) int, frames with no recovered marker and nothing to fill them from
+    """
+
+    faces: np.ndarray
+    vertices: np.ndarray
+    observed: np.ndarray
+    filled_by: np.ndarray
+    skipped_frames: np.ndarray
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.vertices.shape[0])
+
+
+def process_sequence(
+    pattern: Pattern,
+    marker_ids_per_frame: Sequence[np.ndarray],
+    points_per_frame: Sequence[np.ndarray],
+    *,
+    params: MeshParams = MeshParams(),
+    basis: np.ndarray | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> MeshSequence:
+    """Mesh, fill and smooth a capture's identified markers.
+
+    pattern : Pattern, the garment (connectivity ``garment.faces``, ``rest_vertices``)
+    marker_ids_per_frame : T arrays (r_t,) int, identified marker ids of each frame
+    points_per_frame : T arrays (r_t, 3) float, metres, their 3D centres
+    params : MeshParams
+    basis : (k, V, 3) float, metres, optional complete example poses for hole filling (the
+        paper's extreme poses); by default examples come from the sequence itself
+    progress : called as ``progress(stage, done, total)``
+    returns : MeshSequence
+    """
+    garment = pattern.garment
+    if len(marker_ids_per_frame) != len(points_per_frame):
+        raise ClothcapError(
+            f"{len(marker_ids_per_frame)} frames of marker ids but {len(points_per_frame)} "
+            "frames of points"
+        )
+    t_count, n = len(points_per_frame), garment.n_vertices
+    if t_count == 0:
+        raise ClothcapError("no frames to mesh")
+    regulariser = meshing_regulariser(garment.faces, garment.rest_vertices)
+    vertices = np.full((t_count, n, 3), np.nan)
+    observed = np.zeros((t_count, n), dtype=bool)
+    for t, (ids, pts) in enumerate(zip(marker_ids_per_frame, points_per_frame, strict=True)):
+        ids = np.asarray(ids)
+        pts = np.asarray(pts, dtype=np.float64)
+        if ids.size == 0:
+            ids = ids.astype(np.int64)
+            pts = pts.reshape(0, 3)
+        try:
+            vertices[t], observed[t] = vertices_from_centres(
+                garment.faces,
+                garment.rest_vertices,
+                ids,
+                pts,
+                smoothness=params.smoothness,
+                min_markers=params.min_markers,
+                regulariser=regulariser,
+            )
+        except ValueError as exc:
+            raise ClothcapError(f"frame {t}: {exc}") from None
+        if progress:
+            progress("meshing", t + 1, t_count)
+    filled, filled_by, skipped = fill_sequence(
+        garment,
+        vertices,
+        observed,
+        basis=basis,
+        ring=params.ring,
+        n_examples=params.n_examples,
+        meshik_passes=params.meshik_passes,
+        progress=progress,
+    )
+    if params.smooth:
+        valid = np.isfinite(filled).all(axis=(1, 2))
+        nbr = neighbourhoods(garment.faces, garment.rest_vertices, params.neighbourhood_size)
+        filled = flexibility_preserving_smooth(
+            filled,
+            nbr,
+            sigma_frames=params.sigma_frames,
+            rigidity_scale_m=params.rigidity_scale_m,
+            noise_floor_m=params.noise_floor_m,
+            valid=valid,
+        )
+        if progress:
+            progress("smoothing", t_count, t_count)
+    filled_by[observed] = FILL_NONE
+    return MeshSequence(garment.faces.copy(), filled, observed, filled_by, skipped)

@@ -1,0 +1,182 @@
+"""Flexibility-preserving smoothing (paper section 5.3).
+
+Around each vertex a local region (typically 25 points) is rigidly aligned (Kabsch) to the
+previous and next frames; what motion remains after the alignment measures how non-rigidly
+the region moves. A Gaussian temporal filter whose width shrinks as that non-rigid motion
+grows is then applied to the vertex's aligned positions, so near-rigid cloth is smoothed
+heavily and fast folding barely at all (akin to anisotropic diffusion).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from clothcap.mesh.meshing import vertex_adjacency
+
+__all__ = ["flexibility_preserving_smooth", "neighbourhoods", "non_rigidity"]
+
+
+def neighbourhoods(faces: np.ndarray, rest_vertices: np.ndarray, size: int = 25) -> np.ndarray:
+    """The ``size`` vertices nearest each vertex over the mesh, itself first.
+
+    Nearest by edge hops, ties broken by rest-layout distance.
+
+    faces : (m, 3) int
+    rest_vertices : (n, 3) float, metres
+    returns : (n, size) int (size is capped at n)
+    """
+    rest = np.asarray(rest_vertices, dtype=np.float64)
+    n = len(rest)
+    size = min(int(size), n)
+    if size < 1:
+        raise ValueError("size must be >= 1")
+    step = (vertex_adjacency(faces, n) + sp.eye(n)).tocsr()
+    reach = sp.eye(n, format="csr")
+    hops = sp.csr_matrix((n, n))
+    h = 0
+    while True:
+        grown = (reach @ step).tocsr()
+        grown.data[:] = 1.0
+        # Newly reached entries get hop count h + 1 (stored +1 so that hop 0 is kept).
+        hops = hops + (grown - reach) * (h + 2)
+        reach, h = grown, h + 1
+        if np.diff(reach.indptr).min() >= size or h > n:
+            break
+    hops = (hops + sp.eye(n)).tocsr()  # the vertex itself: stored hop 1
+    hops.sort_indices()
+    row = np.repeat(np.arange(n), np.diff(hops.indptr))
+    col = hops.indices
+    dist = np.linalg.norm(rest[row] - rest[col], axis=1)
+    order = np.lexsort((dist, hops.data, row))
+    rank = np.arange(len(order)) - hops.indptr[row[order]]
+    pick = order[rank < size]
+    return col[pick].reshape(n, size)
+
+
+def _consecutive(x: np.ndarray, nbr: np.ndarray):
+    """Align each vertex's neighbourhood in frame t + 1 onto frame t (batched Kabsch).
+
+    x : (T, n, 3); nbr : (n, k)
+    returns : rotations (T-1, n, 3, 3) and translations (T-1, n, 3) mapping frame t + 1 to
+        frame t (p -> R p + b), and the mean squared residual (T-1, n)
+    """
+    pts = x[:, nbr]  # (T, n, k, 3)
+    mean = pts.mean(axis=2)
+    centred = pts - mean[:, :, None]
+    src, dst = centred[1:], centred[:-1]
+    u, sv, vt = np.linalg.svd(np.swapaxes(src, -1, -2) @ dst)
+    d = np.sign(np.linalg.det(u @ vt))
+    vt[..., 2, :] *= d[..., None]
+    rot = np.swapaxes(u @ vt, -1, -2)  # dst ~ rot @ src
+    trans = mean[:-1] - np.einsum("tnij,tnj->tni", rot, mean[1:])
+    # Kabsch's residual from its singular values, without moving the k points.
+    traced = sv[..., 0] + sv[..., 1] + d * sv[..., 2]
+    ss = np.sum(src**2, axis=(2, 3)) + np.sum(dst**2, axis=(2, 3))
+    residual = np.maximum(ss - 2 * traced, 0.0) / nbr.shape[1]
+    return rot, trans, residual
+
+
+def non_rigidity(vertices: np.ndarray, nbr: np.ndarray) -> np.ndarray:
+    """RMS motion of each vertex's region left after rigid alignment to the previous and next
+    frames (metres per frame).
+
+    vertices : (T, n, 3) float, metres
+    nbr : (n, k) int, from ``neighbourhoods``
+    returns : (T, n) float, metres; 0 for a single frame
+    """
+    x = np.asarray(vertices, dtype=np.float64)
+    if len(x) < 2:
+        return np.zeros(x.shape[:2])
+    residual = _consecutive(x, nbr)[2]
+    total = np.zeros(x.shape[:2])
+    count = np.zeros((len(x), 1))
+    total[:-1] += residual
+    total[1:] += residual
+    count[:-1] += 1
+    count[1:] += 1
+    return np.sqrt(total / count)
+
+
+def flexibility_preserving_smooth(
+    vertices: np.ndarray,
+    nbr: np.ndarray,
+    *,
+    sigma_frames: float = 3.0,
+    rigidity_scale_m: float = 0.002,
+    noise_floor_m: float | None = None,
+    valid: np.ndarray | None = None,
+) -> np.ndarray:
+    """Temporally smooth a mesh sequence, rigid motion heavily and non-rigid motion little.
+
+    vertices : (T, n, 3) float, metres
+    nbr : (n, k) int, each vertex's region (``neighbourhoods``; the paper uses 25 points)
+    sigma_frames : float, width (frames) of the Gaussian on perfectly rigid regions
+    rigidity_scale_m : float, metres per frame; a region whose non-rigid motion (above the
+        noise floor) is this large gets half the width: sigma / (1 + excess^2 / scale^2)
+        with excess^2 = motion^2 - floor^2
+    noise_floor_m : float, metres per frame, the non-rigid motion that measurement noise alone
+        causes; by default the 10th percentile of the sequence's motion (most cloth moves
+        near-rigidly from one frame to the next)
+    valid : (T,) bool, frames to smooth and to use; runs of valid frames are smoothed apart
+        and invalid (skipped) frames are left as they are
+    returns : (T, n, 3) float, metres
+
+    Each vertex's region is aligned to the previous and next frames; the aligned frames of a
+    window are reached by chaining these transforms, so each vertex's positions are carried
+    into one moving reference frame, filtered there with its own width per frame, and carried
+    back. A sequence shorter than the Gaussian's window is smoothed with the frames it has.
+    """
+    x = np.asarray(vertices, dtype=np.float64)
+    nbr = np.asarray(nbr)
+    if x.ndim != 3 or x.shape[2] != 3:
+        raise ValueError(f"vertices must be (T, n, 3), got {x.shape}")
+    t_count, n = x.shape[:2]
+    if nbr.ndim != 2 or len(nbr) != n or nbr.min() < 0 or nbr.max() >= n:
+        raise ValueError(f"nbr must be ({n}, k) vertex indices")
+    if sigma_frames <= 0 or rigidity_scale_m <= 0:
+        raise ValueError("sigma_frames and rigidity_scale_m must be > 0")
+    valid = np.ones(t_count, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+    if valid.shape != (t_count,):
+        raise ValueError(f"valid must be ({t_count},)")
+    edges = np.flatnonzero(np.diff(np.r_[0, valid.astype(np.int8), 0]))
+    runs = [(a, b) for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a > 1]
+    motion = {a: non_rigidity(x[a:b], nbr) for a, b in runs}
+    if noise_floor_m is None:
+        pooled = np.concatenate([m.ravel() for m in motion.values()] or [np.zeros(1)])
+        noise_floor_m = float(np.percentile(pooled, 10))
+    out = x.copy()
+    for a, b in runs:
+        out[a:b] = _smooth_run(
+            x[a:b], nbr, motion[a], sigma_frames, rigidity_scale_m, noise_floor_m
+        )
+    return out
+
+
+def _smooth_run(x, nbr, motion, sigma_frames, scale, floor):
+    """Smooth one run of valid frames (T >= 2) in each vertex's chained reference frame."""
+    t_count, n = x.shape[:2]
+    excess_sq = np.maximum(motion**2 - floor**2, 0.0)
+    sigma = sigma_frames / (1.0 + excess_sq / scale**2)  # (T, n)
+    rot, trans, _ = _consecutive(x, nbr)
+    # Per vertex, frame t's coordinates carried into frame 0's: p -> A_t p + c_t.
+    acc_r = np.empty((t_count, n, 3, 3))
+    acc_t = np.empty((t_count, n, 3))
+    acc_r[0] = np.eye(3)
+    acc_t[0] = 0.0
+    for t in range(1, t_count):
+        acc_r[t] = acc_r[t - 1] @ rot[t - 1]
+        acc_t[t] = np.einsum("nij,nj->ni", acc_r[t - 1], trans[t - 1]) + acc_t[t - 1]
+    z = np.einsum("tnij,tnj->tni", acc_r, x) + acc_t
+    half = min(int(np.ceil(3 * sigma_frames)), t_count - 1)
+    total = z.copy()
+    weight = np.ones((t_count, n))
+    for off in range(1, half + 1):
+        g = np.exp(-0.5 * off**2 / sigma**2)  # (T, n)
+        # Frame t gathers t + off and t - off, each with frame t's width.
+        total[:-off] += g[:-off, :, None] * z[off:]
+        weight[:-off] += g[:-off]
+        total[off:] += g[off:, :, None] * z[:-off]
+        weight[off:] += g[off:]
+    smoothed = total / weight[..., None]
+    return np.einsum("tnji,tnj->tni", acc_r, smoothed - acc_t)

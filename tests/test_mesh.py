@@ -1,0 +1,319 @@
+"""Mesh processing (paper section 5): meshing, hole filling, flexibility-preserving smoothing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.ndimage import gaussian_filter1d
+from scipy.spatial.transform import Rotation
+
+from _mesh_shapes import bend_tube, drape_sheet
+from clothcap.errors import ClothcapError
+from clothcap.mesh import (
+    FILL_LINEAR,
+    FILL_MESHIK,
+    FILL_NONE,
+    MeshParams,
+    fill_sequence,
+    flexibility_preserving_smooth,
+    load_mesh_sequence,
+    neighbourhoods,
+    process_sequence,
+    save_mesh_sequence,
+    vertices_from_centres,
+)
+from clothcap.mesh.meshing import centroid_operator
+from clothcap.pattern import new_pattern
+
+
+@pytest.fixture(scope="module")
+def tube():
+    return new_pattern("tube", circumference_m=0.3, length_m=0.5, marker_edge_m=0.02)
+
+
+@pytest.fixture(scope="module")
+def sheet():
+    return new_pattern("sheet", width_m=0.6, height_m=0.57, marker_edge_m=0.03)
+
+
+def _rmse_mm(a: np.ndarray, b: np.ndarray) -> float:
+    return 1000 * float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=-1))))
+
+
+def _occlude(
+    rest: np.ndarray, seed: int, count: int, radius_m: float, z_band: tuple | None = None
+) -> np.ndarray:
+    """(count, n) observed masks: a disc of the rest layout hidden per frame, its centre
+    within ``z_band`` (metres) if given."""
+    rng = np.random.default_rng(seed)
+    centres = rest[rng.integers(len(rest), size=count)].copy()
+    if z_band is not None:
+        centres[:, 2] = rng.uniform(*z_band, size=count)
+    return np.linalg.norm(rest[None] - centres[:, None], axis=2) > radius_m
+
+
+def _fill_errors(garment, truth, observed, **options):
+    """Hole RMSE (mm) of the linear fill alone and after the MeshIK passes."""
+    x = np.where(observed[..., None], truth, np.nan)
+    holes = ~observed
+    linear, by_lin, _ = fill_sequence(garment, x, observed, meshik_passes=0, **options)
+    filled, by, skipped = fill_sequence(garment, x, observed, **options)
+    assert np.all(by_lin[holes] == FILL_LINEAR) and np.all(by[holes] == FILL_MESHIK)
+    assert len(skipped) == 0 and np.isfinite(filled).all()
+    assert np.array_equal(filled[observed], truth[observed])
+    return _rmse_mm(linear[holes], truth[holes]), _rmse_mm(filled[holes], truth[holes]), filled
+
+
+# ----------------------------------------------------------------------------- meshing
+
+
+def test_vertices_from_recovered_centres_match_ground_truth_where_averaging_does_not(tube, sheet):
+    for pattern, truth in (
+        (tube, bend_tube(tube.garment.rest_vertices, np.radians(90))),
+        (sheet, drape_sheet(sheet.garment.rest_vertices, np.radians(100))),
+    ):
+        g = pattern.garment
+        centres = truth[g.faces].mean(axis=1)
+        vertices, observed = vertices_from_centres(
+            g.faces, g.rest_vertices, np.arange(g.n_markers), centres
+        )
+        assert observed.all()
+        c = centroid_operator(g.faces, g.n_vertices)
+        average = (c.T @ centres) / np.asarray(c.sum(axis=0)).T
+        assert _rmse_mm(vertices, truth) < 0.5
+        assert _rmse_mm(vertices, truth) < 0.2 * _rmse_mm(average, truth)
+        # Seam vertices (the tube's sewn edge) are placed from the markers on both sides.
+        seam = g.seam_vertices
+        if seam.any():
+            assert _rmse_mm(vertices[seam], truth[seam]) < 0.5
+
+
+def test_meshing_does_not_amplify_marker_noise(tube):
+    g = tube.garment
+    truth = bend_tube(g.rest_vertices, np.radians(60))
+    rng = np.random.default_rng(0)
+    centres = truth[g.faces].mean(axis=1)
+    noise = rng.normal(0.0, 0.001, centres.shape)
+    vertices, observed = vertices_from_centres(
+        g.faces, g.rest_vertices, np.arange(g.n_markers), centres + noise
+    )
+    interior = np.bincount(g.faces.ravel(), minlength=g.n_vertices) == 6
+    # Centroid equations alone would leave the three-colouring mode to the noise (3.5 mm here).
+    assert _rmse_mm(vertices[interior], truth[interior]) < _rmse_mm(noise, 0)
+
+
+def test_vertex_with_too_few_recovered_markers_is_a_hole_vertex(tube):
+    g = tube.garment
+    truth = bend_tube(g.rest_vertices, np.radians(45))
+    centres = truth[g.faces].mean(axis=1)
+    v = int(np.flatnonzero(np.bincount(g.faces.ravel()) == 6)[100])
+    around = np.flatnonzero((g.faces == v).any(axis=1))
+    for kept, expect in ((2, False), (3, True)):
+        ids = np.setdiff1d(np.arange(g.n_markers), around[kept:])
+        vertices, observed = vertices_from_centres(g.faces, g.rest_vertices, ids, centres[ids])
+        assert observed[v] == expect
+        assert np.isnan(vertices[v]).all() != expect
+    vertices, observed = vertices_from_centres(
+        g.faces, g.rest_vertices, np.array([], dtype=int), np.zeros((0, 3))
+    )
+    assert not observed.any() and np.isnan(vertices).all()
+
+
+# ----------------------------------------------------------------------------- hole filling
+
+
+def test_meshik_fill_halves_the_linear_fill_error_on_a_bending_sleeve(tube):
+    g = tube.garment
+    angles = np.radians(np.linspace(0, 100, 16))
+    truth = np.stack([bend_tube(g.rest_vertices, a) for a in angles])
+    # Holes on the elbow, where the shape changes with the angle (elsewhere it is rigid).
+    observed = _occlude(g.rest_vertices, 1, len(angles), 0.07, z_band=(0.18, 0.32))
+    linear, meshik, _ = _fill_errors(g, truth, observed, n_examples=6)
+    assert meshik <= 0.5 * linear
+    assert meshik < 2.0
+
+
+def test_second_meshik_pass_refines_fills_whose_examples_were_filled_linearly(tube):
+    g = tube.garment
+    truth = np.stack([bend_tube(g.rest_vertices, a) for a in np.radians(np.linspace(0, 100, 16))])
+    observed = _occlude(g.rest_vertices, 1, len(truth), 0.07, z_band=(0.18, 0.32))
+    x = np.where(observed[..., None], truth, np.nan)
+    holes = ~observed
+    errors = []
+    for passes in (1, 2):
+        filled, _, _ = fill_sequence(g, x, observed, meshik_passes=passes, n_examples=6)
+        errors.append(_rmse_mm(filled[holes], truth[holes]))
+    assert errors[1] < 0.5 * errors[0]
+
+
+def test_frame_with_70_percent_unobserved_is_still_filled(sheet):
+    g = sheet.garment
+    rest = g.rest_vertices
+    angles = np.radians(np.linspace(20, 140, 12))
+    truth = np.stack([drape_sheet(rest, a) for a in angles])
+    observed = _occlude(rest, seed=3, count=len(angles), radius_m=0.1)
+    big = len(angles) // 2
+    d = np.linalg.norm(rest[:, :2] - [0.05, 0.0], axis=1)
+    observed[big] = d > np.quantile(d, 0.70)
+    assert 0.69 < 1 - observed[big].mean() < 0.72
+    _, _, filled = _fill_errors(g, truth, observed, n_examples=6)
+    hidden = ~observed[big]
+    linear, _, _ = fill_sequence(
+        g, np.where(observed[..., None], truth, np.nan), observed, meshik_passes=0
+    )
+    meshik_mm = _rmse_mm(filled[big, hidden], truth[big, hidden])
+    assert meshik_mm < 2.0
+    assert meshik_mm <= 0.5 * _rmse_mm(linear[big, hidden], truth[big, hidden])
+
+
+def test_explicit_basis_of_extreme_poses_fills_holes(tube):
+    g = tube.garment
+    rest = g.rest_vertices
+    basis = np.stack(
+        [rest]
+        + [
+            bend_tube(rest, np.radians(a), direction_rad=d)
+            for a in (45, 110)
+            for d in (0, 2.1, 4.2)
+        ]
+    )
+    truth = np.stack([bend_tube(rest, np.radians(a), direction_rad=0.4) for a in (30, 70, 95)])
+    observed = _occlude(rest, seed=5, count=3, radius_m=0.08)
+    linear, meshik, _ = _fill_errors(g, truth, observed, basis=basis)
+    assert meshik <= 0.5 * linear
+
+
+def test_frame_with_no_recovered_markers_is_filled_entirely_from_examples(tube):
+    g = tube.garment
+    angles = np.radians([40, 50, 60])
+    truth = np.stack([bend_tube(g.rest_vertices, a) for a in angles])
+    observed = np.ones(truth.shape[:2], dtype=bool)
+    observed[1] = False
+    x = np.where(observed[..., None], truth, np.nan)
+    filled, by, skipped = fill_sequence(g, x, observed)
+    assert len(skipped) == 0 and np.all(by[1] == FILL_MESHIK)
+    # Halfway between its neighbours' shapes, blended non-linearly: the true 50-degree shape
+    # (its position, unobservable, is put at the neighbours' mean).
+    assert _rmse_mm(filled[1], truth[1]) < 1.0
+
+    def shape(x):
+        return x - x.mean(axis=0)
+
+    linear = 0.5 * (truth[0] + truth[2])
+    assert _rmse_mm(shape(filled[1]), shape(truth[1])) < 0.1 * _rmse_mm(
+        shape(linear), shape(truth[1])
+    )
+
+
+def test_frame_with_no_markers_and_no_examples_is_reported_and_skipped(tube):
+    seq = process_sequence(tube, [np.array([], dtype=int)], [np.zeros((0, 3))])
+    assert seq.skipped_frames.tolist() == [0]
+    assert np.isnan(seq.vertices).all() and not seq.observed.any()
+    assert np.all(seq.filled_by == FILL_NONE)
+
+
+# ----------------------------------------------------------------------------- smoothing
+
+
+def _rigid_and_waving_sheet(sheet, frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A sheet turning and drifting rigidly, its right part waving fast (period 6 frames)."""
+    rest = sheet.garment.rest_vertices
+    truth = []
+    for k in range(frames):
+        rot = Rotation.from_rotvec([0.0, 0.01 * k, 0.02 * k]).as_matrix()
+        reach = np.maximum(rest[:, 0] - 0.05, 0.0)
+        wave = 0.03 * np.sin(2 * np.pi * (k / 6.0 - reach / 0.2)) * np.clip(reach / 0.25, 0, 1)
+        truth.append(rest @ rot.T + [0.005 * k, 0.0, 0.002 * k] + wave[:, None] * rot[:, 2])
+    return np.stack(truth), rest[:, 0] < -0.05, rest[:, 0] > 0.12
+
+
+def test_smoothing_lowers_rigid_jitter_twice_without_growing_flexible_error(sheet):
+    truth, rigid, flexible = _rigid_and_waving_sheet(sheet, 30)
+    noisy = truth + np.random.default_rng(0).normal(0.0, 0.001, truth.shape)
+    nbr = neighbourhoods(sheet.garment.faces, sheet.garment.rest_vertices)
+    smoothed = flexibility_preserving_smooth(noisy, nbr)
+    assert _rmse_mm(smoothed[:, rigid], truth[:, rigid]) <= 0.5 * _rmse_mm(
+        noisy[:, rigid], truth[:, rigid]
+    )
+    assert _rmse_mm(smoothed[:, flexible], truth[:, flexible]) <= _rmse_mm(
+        noisy[:, flexible], truth[:, flexible]
+    )
+    # The same Gaussian applied everywhere blurs the waving part (the test can tell them apart).
+    plain = gaussian_filter1d(noisy, 3.0, axis=0, mode="nearest")
+    assert _rmse_mm(plain[:, flexible], truth[:, flexible]) > 3 * _rmse_mm(
+        noisy[:, flexible], truth[:, flexible]
+    )
+
+
+def test_sequence_shorter_than_the_window_is_smoothed_with_the_window_it_has(sheet):
+    truth, _, _ = _rigid_and_waving_sheet(sheet, 3)
+    truth = truth[:, ::1]  # three frames of near-rigid motion
+    rest = sheet.garment.rest_vertices
+    left = rest[:, 0] < 0.0
+    noisy = truth + np.random.default_rng(1).normal(0.0, 0.001, truth.shape)
+    nbr = neighbourhoods(sheet.garment.faces, rest)
+    smoothed = flexibility_preserving_smooth(noisy, nbr, sigma_frames=3.0)
+    assert np.isfinite(smoothed).all()
+    assert _rmse_mm(smoothed[:, left], truth[:, left]) < 0.8 * _rmse_mm(
+        noisy[:, left], truth[:, left]
+    )
+    one = flexibility_preserving_smooth(noisy[:1], nbr)
+    np.testing.assert_array_equal(one, noisy[:1])
+
+
+def test_neighbourhoods_are_the_25_nearest_points_over_the_mesh(sheet):
+    g = sheet.garment
+    nbr = neighbourhoods(g.faces, g.rest_vertices)
+    assert nbr.shape == (g.n_vertices, 25)
+    assert np.array_equal(nbr[:, 0], np.arange(g.n_vertices))
+    assert all(len(np.unique(row)) == 25 for row in nbr)
+    # Deep inside the flat sheet, hops and rest distance agree: the 25 nearest points.
+    centre = int(np.argmin(np.linalg.norm(g.rest_vertices, axis=1)))
+    dist = np.linalg.norm(g.rest_vertices - g.rest_vertices[centre], axis=1)
+    np.testing.assert_allclose(np.sort(dist[nbr[centre]]), np.sort(dist)[:25])
+
+
+# ----------------------------------------------------------------------------- the sequence
+
+
+def test_process_sequence_meshes_fills_and_smooths_a_sleeve(tube, tmp_path):
+    g = tube.garment
+    angles = np.radians(np.linspace(0, 90, 12))
+    truth = np.stack([bend_tube(g.rest_vertices, a) for a in angles])
+    centres = truth[:, g.faces].mean(axis=2)
+    rng = np.random.default_rng(2)
+    hidden = _occlude(
+        g.rest_vertices[g.faces].mean(axis=1), seed=7, count=len(angles), radius_m=0.06
+    )
+    ids = [np.flatnonzero(h) for h in hidden]
+    pts = [c[i] + rng.normal(0, 0.0005, (len(i), 3)) for c, i in zip(centres, ids, strict=True)]
+    calls = []
+    seq = process_sequence(
+        tube, ids, pts, params=MeshParams(), progress=lambda *a: calls.append(a[0])
+    )
+    assert seq.vertices.shape == truth.shape and np.isfinite(seq.vertices).all()
+    assert {"meshing", "linear fill", "smoothing"} <= set(calls)
+    holes = ~seq.observed
+    assert holes.any() and np.all(seq.filled_by[holes] == FILL_MESHIK)
+    assert np.all(seq.filled_by[seq.observed] == FILL_NONE)
+    assert _rmse_mm(seq.vertices[seq.observed], truth[seq.observed]) < 1.0
+    assert _rmse_mm(seq.vertices[holes], truth[holes]) < 2.0
+
+    path = save_mesh_sequence(seq, tmp_path / "mesh" / "meshes.npz")
+    back = load_mesh_sequence(path)
+    for name in ("faces", "vertices", "observed", "filled_by", "skipped_frames"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(seq, name))
+
+
+def test_bad_mesh_file_is_reported_with_its_name(tmp_path):
+    bad = tmp_path / "meshes.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(ClothcapError, match="meshes.npz"):
+        load_mesh_sequence(bad)
+    np.savez(bad, format=np.array("clothcap.meshes"), version=np.array(1))
+    with pytest.raises(ClothcapError, match="meshes.npz.*missing"):
+        load_mesh_sequence(bad)
+    with pytest.raises(ClothcapError, match="not found"):
+        load_mesh_sequence(tmp_path / "absent.npz")
+    with pytest.raises(ClothcapError, match="frames"):
+        process_sequence(new_pattern("sheet"), [np.arange(3)], [])
