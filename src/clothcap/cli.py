@@ -188,6 +188,27 @@ def pattern_print(pattern_file, out, dpi, gap_mm, page, overlap_mm, landscape, s
             )
 
 
+@pattern.command("measure")
+@click.argument("capture", type=click.Path(file_okay=False, path_type=Path))
+def pattern_measure(capture: Path) -> None:
+    """Measure CAPTURE's reference colours and colour sigma from its flat-cloth images.
+
+    Reads flat/CAM.png (the printed cloth laid flat, seen by each camera), identifies the
+    markers, and writes their mean observed colours and the colour model's sigma into the
+    capture's pattern.json.
+    """
+    from clothcap.io.capture import open_capture
+    from clothcap.pipeline import measure_capture
+
+    cap = open_capture(capture, check_footage=False)
+    res = measure_capture(cap)
+    seen = int((res.observations > 0).sum())
+    click.echo(
+        f"{cap.root / 'pattern.json'}: reference colours of {seen}/{cap.pattern.n_markers} "
+        f"markers from {len(res.identified)} flat image(s); colour sigma {res.sigma:.4f}"
+    )
+
+
 # --------------------------------------------------------------------------- info
 @main.command("info")
 @click.argument("capture", type=click.Path(file_okay=False, path_type=Path))
@@ -220,36 +241,112 @@ def info(capture: Path) -> None:
 # --------------------------------------------------------------------------- synth
 @main.command("synth")
 @click.argument("scene", type=click.Choice(["drop", "sleeve"]))
-@click.option("--out", "-o", type=click.Path(file_okay=False, path_type=Path), required=True,
-              help="Capture folder to write.")
-@click.option("--frames", type=click.IntRange(min=1), default=None,
-              help="Frames to simulate and render [scene default: 48].")
-@click.option("--cameras", type=click.IntRange(min=1), default=None,
-              help="Cameras in the rig [drop: 6, sleeve: 10].")
-@click.option("--width", type=click.IntRange(min=8), default=None,
-              help="Image width in pixels [640]; give --height too.")
-@click.option("--height", type=click.IntRange(min=8), default=None,
-              help="Image height in pixels [480]; give --width too.")
-@click.option("--marker-edge", type=float, default=None,
-              help="Marker triangle edge in metres [drop: 0.03, sleeve: 0.012].")
-@click.option("--noise", type=click.FloatRange(min=0), default=0.003, show_default=True,
-              help="Gaussian read-noise sigma, fraction of full scale (shot noise is added).")
-@click.option("--jpeg", type=click.IntRange(1, 100), default=None, metavar="Q",
-              help="Write the footage as JPEG of quality Q instead of PNG.")
-@click.option("--seed", type=int, default=0, show_default=True,
-              help="Seed of the pattern, the simulation, the rig and the noise.")
-@click.option("--supersample", type=click.IntRange(1, 8), default=2, show_default=True,
-              help="Anti-aliasing: SxS samples per pixel at edges (1 = off).")
-@click.option("--defocus", type=click.FloatRange(min=0), default=0.0, show_default=True,
-              help="Gaussian defocus blur sigma, pixels.")
-@click.option("--motion-blur", type=click.FloatRange(0, 1), default=0.0, show_default=True,
-              help="Shutter open time as a fraction of the frame interval.")
-@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Processes rendering frames in parallel.")
-@click.option("--force", is_flag=True,
-              help="Write into a non-empty folder that is not a synthetic capture.")
-def synth(scene, out, frames, cameras, width, height, marker_edge, noise, jpeg, seed,
-          supersample, defocus, motion_blur, workers, force) -> None:
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Capture folder to write.",
+)
+@click.option(
+    "--frames",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Frames to simulate and render [scene default: 48].",
+)
+@click.option(
+    "--cameras",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Cameras in the rig [drop: 6, sleeve: 10].",
+)
+@click.option(
+    "--width",
+    type=click.IntRange(min=8),
+    default=None,
+    help="Image width in pixels [640]; give --height too.",
+)
+@click.option(
+    "--height",
+    type=click.IntRange(min=8),
+    default=None,
+    help="Image height in pixels [480]; give --width too.",
+)
+@click.option(
+    "--marker-edge",
+    type=float,
+    default=None,
+    help="Marker triangle edge in metres [drop: 0.03, sleeve: 0.012].",
+)
+@click.option(
+    "--noise",
+    type=click.FloatRange(min=0),
+    default=0.003,
+    show_default=True,
+    help="Gaussian read-noise sigma, fraction of full scale (shot noise is added).",
+)
+@click.option(
+    "--jpeg",
+    type=click.IntRange(1, 100),
+    default=None,
+    metavar="Q",
+    help="Write the footage as JPEG of quality Q instead of PNG.",
+)
+@click.option(
+    "--seed",
+    type=int,
+    default=0,
+    show_default=True,
+    help="Seed of the pattern, the simulation, the rig and the noise.",
+)
+@click.option(
+    "--supersample",
+    type=click.IntRange(1, 8),
+    default=2,
+    show_default=True,
+    help="Anti-aliasing: SxS samples per pixel at edges (1 = off).",
+)
+@click.option(
+    "--defocus",
+    type=click.FloatRange(min=0),
+    default=0.0,
+    show_default=True,
+    help="Gaussian defocus blur sigma, pixels.",
+)
+@click.option(
+    "--motion-blur",
+    type=click.FloatRange(0, 1),
+    default=0.0,
+    show_default=True,
+    help="Shutter open time as a fraction of the frame interval.",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Processes rendering frames in parallel.",
+)
+@click.option(
+    "--force", is_flag=True, help="Write into a non-empty folder that is not a synthetic capture."
+)
+def synth(
+    scene,
+    out,
+    frames,
+    cameras,
+    width,
+    height,
+    marker_edge,
+    noise,
+    jpeg,
+    seed,
+    supersample,
+    defocus,
+    motion_blur,
+    workers,
+    force,
+) -> None:
     """Simulate SCENE, film it with a camera rig and write a capture with its ground truth.
 
     Scenes: drop (a sheet dropped on a cup) and sleeve (a sleeve on a bending arm). Besides
@@ -264,15 +361,346 @@ def synth(scene, out, frames, cameras, width, height, marker_edge, noise, jpeg, 
         raise ClothcapError("--width and --height go together: give both or neither")
     size = None if width is None else (width, height)
     start = time.perf_counter()
-    path = make_scene(scene, out, n_frames=frames, n_cameras=cameras, size=size,
-                      marker_edge_m=marker_edge, noise=noise, jpeg_quality=jpeg, seed=seed,
-                      progress=True, force=force, supersample=supersample,
-                      defocus_sigma_px=defocus, motion_blur=motion_blur, workers=workers)
+    path = make_scene(
+        scene,
+        out,
+        n_frames=frames,
+        n_cameras=cameras,
+        size=size,
+        marker_edge_m=marker_edge,
+        noise=noise,
+        jpeg_quality=jpeg,
+        seed=seed,
+        progress=True,
+        force=force,
+        supersample=supersample,
+        defocus_sigma_px=defocus,
+        motion_blur=motion_blur,
+        workers=workers,
+    )
     from clothcap.io.capture import open_capture
 
     cap = open_capture(path)
-    click.echo(f"{path}: {scene}, {cap.info.n_frames} frames x {len(cap.cameras)} cameras, "
-               f"{cap.pattern.n_markers} markers, {time.perf_counter() - start:.1f} s")
+    click.echo(
+        f"{path}: {scene}, {cap.info.n_frames} frames x {len(cap.cameras)} cameras, "
+        f"{cap.pattern.n_markers} markers, {time.perf_counter() - start:.1f} s"
+    )
+
+
+# --------------------------------------------------------------------------- acquire
+@main.command("acquire")
+@click.argument("capture", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--frames", default=None, metavar="A:B", help="Frames to process (B exclusive).")
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Frames processed in parallel (processes).",
+)
+@click.option(
+    "--sigma",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Colour-model sigma [default: the measured one in pattern.json].",
+)
+@click.option("--force", is_flag=True, help="Recompute frames that are already complete.")
+def acquire(capture: Path, frames, workers: int, sigma, force: bool) -> None:
+    """Detect, identify and reconstruct the markers of CAPTURE's frames.
+
+    Writes detect/CAM/NNNNNN.npz and correspond/NNNNNN.npz per frame; frames already
+    complete are skipped, so an interrupted run resumes where it stopped.
+    """
+    from clothcap.io.capture import open_capture
+    from clothcap.pipeline import acquire_capture, parse_frames
+
+    cap = open_capture(capture)
+    chosen = parse_frames(frames, cap)
+    summary = acquire_capture(cap, chosen, workers=workers, sigma=sigma, force=force)
+    skipped = len(summary.frames) - len(summary.computed)
+    click.echo(
+        f"{cap.root / 'correspond'}: {len(summary.computed)} frame(s) acquired"
+        + (f", {skipped} already complete" if skipped else "")
+        + (f", {len(summary.problems)} with missing views" if summary.problems else "")
+    )
+
+
+# --------------------------------------------------------------------------- mesh
+@main.command("mesh")
+@click.argument("capture", type=click.Path(file_okay=False, path_type=Path))
+def mesh(capture: Path) -> None:
+    """Turn CAPTURE's identified markers into one mesh sequence (mesh/meshes.npz).
+
+    Vertices are placed from the recovered marker centres (paper 5.1), holes are filled
+    linearly and then with MeshIK from other frames (5.2), and the sequence is smoothed
+    without blurring folds (5.3).
+    """
+    from clothcap.io.capture import open_capture
+    from clothcap.pipeline import mesh_capture, mesh_path
+
+    cap = open_capture(capture, check_footage=False)
+    seq = mesh_capture(cap)
+    filled = float((seq.filled_by > 0).mean())
+    click.echo(
+        f"{mesh_path(cap.root)}: {seq.n_frames} frames, {seq.vertices.shape[1]} vertices, "
+        f"{100 * filled:.1f}% of vertex positions filled, {len(seq.skipped_frames)} skipped"
+    )
+
+
+# --------------------------------------------------------------------------- export
+@main.command("export")
+@click.argument("capture", type=click.Path(file_okay=False, path_type=Path))
+@click.option(
+    "--format",
+    "fmt",
+    default="usd",
+    show_default=True,
+    type=click.Choice(
+        ["usd", "abc", "alembic", "pc2", "mdd", "obj", "ply", "glb", "gltf"], case_sensitive=False
+    ),
+    help="usd/abc/glb carry per-vertex observed/filled flags; obj/ply write a folder.",
+)
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="File (folder for obj/ply) to write [default: CAPTURE/export/NAME.FORMAT].",
+)
+def export(capture: Path, fmt: str, out) -> None:
+    """Write CAPTURE's mesh sequence for Blender, Maya, Houdini, USD and glTF viewers."""
+    from clothcap.io.capture import open_capture
+    from clothcap.pipeline import export_capture
+
+    cap = open_capture(capture, check_footage=False)
+    click.echo(f"{export_capture(cap, fmt, out)}: {fmt} mesh sequence")
+
+
+# --------------------------------------------------------------------------- run
+@main.command("run")
+@click.argument("capture", type=click.Path(file_okay=False, path_type=Path))
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Frames acquired in parallel (processes).",
+)
+@click.option("--format", "fmt", default="usd", show_default=True, help="Export format.")
+@click.option("--force", is_flag=True, help="Recompute every stage.")
+def run_cmd(capture: Path, workers: int, fmt: str, force: bool) -> None:
+    """The main job: measure, acquire, mesh, export and report CAPTURE.
+
+    Each stage is skipped when its results are already up to date.
+    """
+    from clothcap.io.capture import open_capture
+    from clothcap.pipeline import run_capture
+
+    cap = open_capture(capture)
+    for line in run_capture(cap, workers=workers, export_format=fmt, force=force):
+        click.echo(line)
+
+
+# --------------------------------------------------------------------------- report
+@main.command("report")
+@click.argument("capture", type=click.Path(file_okay=False, path_type=Path))
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="HTML file to write [default: CAPTURE/report.html].",
+)
+def report(capture: Path, out) -> None:
+    """Write a self-contained HTML report of CAPTURE: tables, plots, overlays, 3D viewer."""
+    from clothcap.io.capture import open_capture
+    from clothcap.pipeline import report_capture
+
+    click.echo(f"{report_capture(open_capture(capture, check_footage=False), out)}: report")
+
+
+# --------------------------------------------------------------------------- evaluate
+@main.command("evaluate")
+@click.argument("capture", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def evaluate(capture: Path, as_json: bool) -> None:
+    """Score CAPTURE's results against its ground truth (synthetic captures)."""
+    import json
+
+    from clothcap.analysis.evaluate import evaluate_acquisition
+    from clothcap.io.capture import open_capture
+    from clothcap.pipeline import load_results
+
+    cap = open_capture(capture, check_footage=False)
+    scores = evaluate_acquisition(cap, load_results(cap))
+    if as_json:
+        click.echo(json.dumps(scores, indent=1))
+    else:
+        for k, v in scores.items():
+            click.echo(f"{k:32s} {v:.4g}" if isinstance(v, float) else f"{k:32s} {v}")
+
+
+# --------------------------------------------------------------------------- demo
+@main.command("demo")
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("demo-output"),
+    show_default=True,
+    help="Folder for the demo.",
+)
+@click.option(
+    "--frames",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Frames of the drop scene [scene default: 48].",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=2,
+    show_default=True,
+    help="Processes for rendering and acquisition.",
+)
+def demo(out: Path, frames, workers: int) -> None:
+    """Run the pipeline end to end on the built-in synthetic drop scene.
+
+    Generates the studio's drop capture in OUT/drop (kept if already complete), measures
+    the reference colours, acquires every frame and scores it against the ground truth
+    (OUT/drop/evaluation.json).
+    """
+    from clothcap.pipeline import run_demo
+
+    for line in run_demo(out, n_frames=frames, workers=workers):
+        click.echo(line)
+
+
+# --------------------------------------------------------------------------- bench
+@main.group(cls=_Group)
+def bench() -> None:
+    """Benchmarks: print JSON with medians of time per frame and peak memory."""
+
+
+@bench.command("acquire")
+@click.option(
+    "--frames",
+    type=click.IntRange(min=1),
+    default=6,
+    show_default=True,
+    help="Frames per benchmark scene.",
+)
+@click.option(
+    "--cache",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path(".cache/bench"),
+    show_default=True,
+    help="Folder for the benchmark captures (made once).",
+)
+def bench_acquire_cmd(frames: int, cache: Path) -> None:
+    """Acquisition seconds per frame on drop and on a pants-scale sheet (one core)."""
+    import json
+
+    from clothcap.analysis.bench import bench_acquire
+
+    click.echo(json.dumps(bench_acquire(cache, n_frames=frames), indent=1))
+
+
+# --------------------------------------------------------------------------- calibrate
+@main.command("calibrate")
+@click.argument("source", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option(
+    "--board",
+    required=True,
+    help="The board: chessboard:NXxNY:SQUARE_M (inner corners, metres) or "
+    "charuco:SXxSY:SQUARE_M:MARKER_M:DICTIONARY, e.g. chessboard:9x6:0.025.",
+)
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Calibration to write: .toml (camera-group), .yaml/.yml/.xml (OpenCV) or a folder "
+    "(COLMAP text) [SOURCE/calibration.toml].",
+)
+@click.option(
+    "--world",
+    default="floor",
+    show_default=True,
+    help="World frame: floor (the board in the first view lies on the floor: origin at its "
+    "corner 0, z up), floor:VIEW (that view), or camera:NAME.",
+)
+@click.option(
+    "--report",
+    "report_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Folder to write report.json, report.txt and rig.png into.",
+)
+@click.option(
+    "--step",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Use every STEP-th video frame.",
+)
+@click.option(
+    "--min-views",
+    type=click.IntRange(min=3),
+    default=4,
+    show_default=True,
+    help="Views each camera must find the board in.",
+)
+def calibrate(source, board, out, world, report_dir, step, min_views) -> None:
+    """Calibrate the cameras of SOURCE from synchronized images of a board.
+
+    SOURCE is a capture folder (its footage/), or a folder with one sub-folder of images per
+    camera (matched by file name) or one video per camera. Images without the board are
+    skipped and listed; views that fit far worse than the rest are flagged and left out.
+    """
+    from tqdm import tqdm
+
+    from clothcap.camera.board import parse_board
+    from clothcap.camera.calibrate import (
+        calibrate_rig,
+        observe_board,
+        read_board_footage,
+        write_report,
+    )
+    from clothcap.camera.formats import write_calibration
+
+    brd = parse_board(board)
+    footage = read_board_footage(source, step=step)
+    with tqdm(total=footage.n_images, desc="finding the board", unit="image") as bar:
+        obs = observe_board(brd, footage.cameras, footage.views, footage.images(), bar.update)
+    cal = calibrate_rig(brd, obs, world=world, min_views=min_views)
+    out = out if out is not None else source / "calibration.toml"
+    write_calibration(cal.group, out)
+    if report_dir is not None:
+        write_report(cal, brd, report_dir)
+    click.echo(cal.report.summary())
+    if obs.skipped:
+        shown = ", ".join(obs.skipped[:8]) + (" ..." if len(obs.skipped) > 8 else "")
+        click.echo(f"no board in: {shown}")
+    click.echo(f"{out}: {len(cal.group)} cameras")
+
+
+@main.group("calibration", cls=_Group)
+def calibration() -> None:
+    """Calibration files: convert between camera-group TOML, OpenCV YAML and COLMAP text."""
+
+
+@calibration.command("convert")
+@click.argument("src", type=click.Path(exists=True, path_type=Path))
+@click.argument("dst", type=click.Path(path_type=Path))
+def calibration_convert(src, dst) -> None:
+    """Convert the calibration SRC into DST; formats by extension (.toml, .yaml/.yml/.xml)
+    or folder (COLMAP text model)."""
+    from clothcap.camera.formats import read_calibration, write_calibration
+
+    group = read_calibration(src)
+    write_calibration(group, dst)
+    click.echo(f"{dst}: {len(group)} cameras ({', '.join(group.names)})")
 
 
 def run() -> None:

@@ -266,16 +266,21 @@ def _figure(svg: str, caption: str) -> str:
     )
 
 
+def _image_mime(data: bytes) -> str:
+    """PNG or JPEG, by the file's signature."""
+    return "image/jpeg" if data[:3] == b"\xff\xd8\xff" else "image/png"
+
+
 def _overlays_html(overlays: Sequence[tuple[str, bytes]]) -> str:
     figs = []
     for i, item in enumerate(overlays):
         if len(item) != 2 or not isinstance(item[1], bytes | bytearray):
-            raise ValueError(f"overlays[{i}] must be (caption, PNG bytes)")
+            raise ValueError(f"overlays[{i}] must be (caption, PNG or JPEG bytes)")
         caption, png = item
-        if not bytes(png[:8]) == b"\x89PNG\r\n\x1a\n":
-            raise ValueError(f"overlays[{i}] ({caption!r}) is not PNG data")
+        if bytes(png[:8]) != b"\x89PNG\r\n\x1a\n" and bytes(png[:3]) != b"\xff\xd8\xff":
+            raise ValueError(f"overlays[{i}] ({caption!r}) is not PNG or JPEG data")
         figs.append(
-            f'<figure><img class="zoom" src="{_data_uri("image/png", bytes(png))}" '
+            f'<figure><img class="zoom" src="{_data_uri(_image_mime(bytes(png)), bytes(png))}" '
             f'alt="{html.escape(caption)}"><figcaption>{html.escape(caption)}</figcaption></figure>'
         )
     legend = (

@@ -1,0 +1,67 @@
+"""Correspondence: identify image markers with pattern markers (paper sections 3.1, 4, 4.1).
+
+Colour model and affinities, strain constraints, and the N = 3..0 loop that alternates
+matching, 3D reconstruction and pruning for one frame.
+"""
+
+from clothcap.correspond.affinity import (
+    affinities,
+    match_threshold,
+    neighbour_factors,
+    unique_matches,
+)
+from clothcap.correspond.colour_model import (
+    ColourCandidates,
+    colour_affinity,
+    colour_bits,
+    colour_candidates,
+    estimate_sigma,
+)
+from clothcap.correspond.iterate import (
+    CorrespondParams,
+    FrameBudget,
+    FrameResult,
+    IterationStats,
+    correspond_frame,
+    load_frame_result,
+    save_frame_result,
+)
+from clothcap.correspond.strain import (
+    RestDistances,
+    back_facing,
+    exclude_candidates,
+    marker_normals,
+    occluded,
+    ray_distance,
+    rest_distances,
+    strain_prune,
+    surviving_fraction,
+)
+
+__all__ = [
+    "ColourCandidates",
+    "CorrespondParams",
+    "FrameBudget",
+    "FrameResult",
+    "IterationStats",
+    "RestDistances",
+    "affinities",
+    "back_facing",
+    "colour_affinity",
+    "colour_bits",
+    "colour_candidates",
+    "correspond_frame",
+    "estimate_sigma",
+    "exclude_candidates",
+    "load_frame_result",
+    "marker_normals",
+    "match_threshold",
+    "neighbour_factors",
+    "occluded",
+    "ray_distance",
+    "rest_distances",
+    "save_frame_result",
+    "strain_prune",
+    "surviving_fraction",
+    "unique_matches",
+]

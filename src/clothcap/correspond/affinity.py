@@ -1,0 +1,161 @@
+"""Affinities between image markers and pattern markers, and the threshold rule (section 4.1).
+
+    a_ij = c_ij * s_ij * prod_{l in N_j} max_{k in n_i} c_kl
+
+with c the colour affinity, s in {0, 1} the strain constraint, n_i the image neighbours of
+image marker i and N_j the parametric neighbours of pattern marker j. At iteration N the
+product runs over the N best-supported parametric neighbours (the N observed neighbours of
+section 3.1; N = 0 is colour and strain alone). A correspondence is declared when exactly one
+affinity of image marker i is above ``10^(-5 (N + 1))``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from clothcap.correspond.colour_model import ColourCandidates
+
+#: The paper's threshold base: the threshold is ``THRESHOLD_BASE ** (N + 1)``.
+THRESHOLD_BASE = 1e-5
+
+
+def match_threshold(n_neighbours: int, base: float = THRESHOLD_BASE) -> float:
+    """The affinity threshold ``base^(N + 1)`` for N neighbours (paper: 10^(-5(N+1)))."""
+    if n_neighbours < 0:
+        raise ValueError(f"the number of neighbours must be >= 0, got {n_neighbours}")
+    # Through log10 so that base 1e-5 gives exactly 1e-20, 1e-15, ... (not 1.0000000000000004e-20).
+    return float(10.0 ** (np.log10(base) * (int(n_neighbours) + 1)))
+
+
+def _directed_links(links: np.ndarray, n_image: int) -> tuple[np.ndarray, np.ndarray]:
+    links = np.asarray(links, dtype=np.int64).reshape(-1, 2)
+    if links.size and (links.min() < 0 or links.max() >= n_image):
+        raise ValueError(f"links must index image markers in [0, {n_image})")
+    src = np.concatenate([links[:, 0], links[:, 1]])
+    dst = np.concatenate([links[:, 1], links[:, 0]])
+    keep = src != dst
+    key = np.unique(src[keep] * n_image + dst[keep])
+    return key // n_image, key % n_image
+
+
+def _expand(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Concatenated ranges ``starts[q] .. starts[q] + counts[q]``."""
+    return np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
+
+
+def _sort3_desc(f: np.ndarray) -> np.ndarray:
+    """Sort the rows of an (p, 3) array in decreasing order (a min/max network)."""
+    a, b, c = f[:, 0], f[:, 1], f[:, 2]
+    hi = np.maximum(np.maximum(a, b), c)
+    lo = np.minimum(np.minimum(a, b), c)
+    return np.stack([hi, a + b + c - hi - lo, lo], axis=1)
+
+
+#: Dense colour-affinity lookups per block, at most (float32): 64 MB.
+_DENSE_ENTRIES = 2**24
+
+
+def neighbour_factors(
+    candidates: ColourCandidates, links: np.ndarray, neighbours: np.ndarray
+) -> np.ndarray:
+    """Neighbourhood factors ``max_{k in n_i} c_kl`` of every candidate pair (i, j).
+
+    candidates : ColourCandidates, the gated colour affinities c (absent pairs count as 0)
+    links : (k, 2) int, image-neighbour links between image markers (either direction)
+    neighbours : (M, 3) int, parametric neighbours of each pattern marker, -1 for none
+    returns : (p, 3) float, one factor per parametric neighbour l of j, sorted in decreasing
+        order; 0 where j lacks the neighbour or no image neighbour of i has l's colour
+        (looked up in single precision: the factors only meet thresholds)
+    """
+    neighbours = np.asarray(neighbours, dtype=np.int64)
+    n, m = candidates.n_image, candidates.n_markers
+    if neighbours.shape != (m, 3):
+        raise ValueError(f"neighbours must be ({m}, 3), got {neighbours.shape}")
+    src, dst = _directed_links(links, n)  # sorted by src
+    deg = np.bincount(src, minlength=n)
+    width = int(deg.max()) if len(deg) else 0
+    # Image neighbours of each image marker, padded with -1: (n, width).
+    slot = np.arange(len(src)) - np.repeat(np.cumsum(deg) - deg, deg)
+    table = np.full((n, max(width, 1)), -1, dtype=np.int64)
+    table[src, slot] = dst
+    nb_all = np.where(neighbours >= 0, neighbours, m)  # column m of the dense block is 0
+    gated = sp.csr_matrix(
+        (candidates.affinity.astype(np.float32), candidates.cols, candidates.indptr),
+        shape=(n, m + 1),
+    )
+    out = np.zeros((len(candidates.rows), 3))
+    if width == 0:
+        return out
+    cptr = candidates.indptr
+    # The gated colour affinities of the image neighbours are held dense (rows x (M + 1)) for
+    # a block of image markers at a time, so every c_kl is one lookup (memory stays bounded).
+    block = max(1, _DENSE_ENTRIES // ((m + 1) * width))
+    for i0 in range(0, n, block):
+        i1 = min(n, i0 + block)
+        p0, p1 = cptr[i0], cptr[i1]
+        if p1 == p0:
+            continue
+        ks = table[i0:i1]
+        uk, kslot = np.unique(ks[ks >= 0], return_inverse=True)
+        dense = np.zeros((len(uk) + 1, m + 1), dtype=np.float32)  # last row: no neighbour
+        dense[:-1] = gated[uk].toarray()
+        kmap = np.full(ks.shape, len(uk))
+        kmap[ks >= 0] = kslot
+        rows = candidates.rows[p0:p1] - i0
+        nb = nb_all[candidates.cols[p0:p1]]
+        # Lookups of c_kl and the max over image neighbours k: the first three link slots
+        # (most markers have three image neighbours) at once, further slots only where used.
+        kr = kmap[rows]
+        f = dense[kr[:, : min(width, 3), None], nb[:, None, :]].max(axis=1)
+        for slot in range(3, width):
+            sel = np.flatnonzero(kr[:, slot] < len(uk))
+            f[sel] = np.maximum(f[sel], dense[kr[sel, slot][:, None], nb[sel]])
+        out[p0:p1] = _sort3_desc(f.astype(np.float64))
+    return out
+
+
+def affinities(
+    colour: np.ndarray,
+    factors: np.ndarray,
+    n_neighbours: int,
+    allowed: np.ndarray | None = None,
+) -> np.ndarray:
+    """Affinities a_ij of candidate pairs for N neighbours.
+
+    colour : (p,) float, c_ij
+    factors : (p, 3) float, sorted neighbourhood factors (``neighbour_factors``)
+    n_neighbours : int, N in 0..3; the product takes the N largest factors
+    allowed : (p,) bool or None, the strain constraint s_ij (None: all allowed)
+    returns : (p,) float
+    """
+    colour = np.asarray(colour, dtype=np.float64)
+    factors = np.asarray(factors, dtype=np.float64)
+    if factors.shape != (len(colour), 3):
+        raise ValueError("factors must be (p, 3) with one row per colour affinity")
+    if not 0 <= n_neighbours <= 3:
+        raise ValueError(f"n_neighbours must be in 0..3 for triangle markers, got {n_neighbours}")
+    a = colour * np.prod(factors[:, :n_neighbours], axis=1)
+    if allowed is not None:
+        a = np.where(np.asarray(allowed, dtype=bool), a, 0.0)
+    return a
+
+
+def unique_matches(
+    rows: np.ndarray, cols: np.ndarray, affinity: np.ndarray, threshold: float, n_image: int
+) -> np.ndarray:
+    """The threshold rule: image marker i matches j when a_ij is its only affinity above.
+
+    rows, cols : (p,) int, image marker i and pattern marker j of each pair
+    affinity : (p,) float, a_ij
+    threshold : float
+    n_image : int
+    returns : (n_image,) int, the matched pattern marker or -1
+    """
+    rows = np.asarray(rows, dtype=np.int64)
+    above = np.asarray(affinity) > threshold
+    count = np.bincount(rows[above], minlength=n_image)
+    labels = np.full(n_image, -1, dtype=np.int64)
+    hit = above & (count[rows] == 1)
+    labels[rows[hit]] = np.asarray(cols, dtype=np.int64)[hit]
+    return labels

@@ -1,0 +1,666 @@
+"""The iterative correspondence of one frame (paper section 4, figures 6 and 7).
+
+For N = 3, 2, 1, 0: match image markers to pattern markers with the affinity of section 4.1
+(colour, N neighbours, strain against the points known so far) and the threshold
+``10^(-5 (N + 1))``; triangulate every identity seen in two or more views; drop views that
+reproject further than 2 pixels; discard points whose distances to their cloth neighbours
+imply more than 20% strain. Later iterations need fewer neighbours because strain, computed
+from the points reconstructed so far, supplies the missing bits.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from clothcap.analysis.budget import (
+    bits_needed,
+    information_budget,
+    structural_ambiguity_bits,
+)
+from clothcap.camera.model import CameraGroup
+from clothcap.correspond.affinity import (
+    affinities,
+    match_threshold,
+    neighbour_factors,
+    unique_matches,
+)
+from clothcap.correspond.colour_model import colour_bits, colour_candidates, estimate_sigma
+from clothcap.correspond.strain import (
+    RestDistances,
+    back_facing,
+    exclude_candidates,
+    marker_normals,
+    occluded,
+    rest_distances,
+    strain_prune,
+    surviving_fraction,
+)
+from clothcap.errors import ClothcapError
+from clothcap.io.atomic import atomic_path
+from clothcap.pattern.design import Pattern
+from clothcap.reconstruct.triangulate import Reconstruction, reconstruct
+
+FORMAT = "clothcap.correspond"
+VERSION = 1
+
+#: Rotations of a triangle marker's neighbourhood: the structural ambiguity A = log2 3 bits
+#: whenever neighbours are used (appendix B).
+TRIANGLE_ROTATIONS = 3
+
+
+@dataclass(frozen=True)
+class CorrespondParams:
+    """Parameters of the correspondence loop (defaults are the paper's where it gives one).
+
+    schedule : neighbours N per iteration (paper: 3, 2, 1, 0)
+    threshold_base : the threshold is ``threshold_base ** (N + 1)`` (paper: 1e-5)
+    colour_gate : colour affinities below this are eliminated up front (paper section 4,
+        "Color Processing"); equal to the N = 0 threshold
+    max_strain : largest strain of cloth (paper: 0.2, after Provot 1995)
+    strain_tolerance_edges : slack added to strain distance tests for measurement noise, in
+        marker edges (lets a marker already known in 3D be found again in another view)
+    strain_radius_edges : rest distances are tabulated up to this many marker edges
+    strain_neighbours : the ray-distance test of a candidate uses its this many nearest known
+        markers on the cloth (within ``strain_radius_edges``)
+    prune_radius_edges : cloth neighbours within this many marker edges take part in 3D
+        strain pruning
+    max_reprojection_px : views reprojecting further are dropped (paper: 2 pixels)
+    min_views : views needed to reconstruct a marker (paper: 2)
+    backface_min_cos : the cloth is printed on one side: a candidate or a view whose eye ray
+        meets the marker's back (normal from its known neighbours) at a cosine above this is
+        excluded; None for cloth printed on both sides (not in the paper)
+    occlusion_margin_edges : a view of a reconstructed marker is dropped when a known marker
+        that is not its cloth neighbour covers its image centre and lies this many marker
+        edges nearer the camera; None disables (not in the paper)
+    strain_bits_samples : unidentified image markers sampled per iteration to measure the
+        strain bits S against all M identities
+    colour_bits_samples : Monte Carlo samples for the colour bits C
+    seed : seed of those two samples
+    """
+
+    schedule: tuple[int, ...] = (3, 2, 1, 0)
+    threshold_base: float = 1e-5
+    colour_gate: float = 1e-5
+    max_strain: float = 0.2
+    strain_tolerance_edges: float = 0.2
+    strain_radius_edges: float = 4.0
+    strain_neighbours: int = 8
+    prune_radius_edges: float = 2.5
+    max_reprojection_px: float = 2.0
+    min_views: int = 2
+    backface_min_cos: float | None = 0.2
+    occlusion_margin_edges: float | None = 1.0
+    strain_bits_samples: int = 32
+    colour_bits_samples: int = 2048
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "schedule", tuple(int(n) for n in self.schedule))
+        if not self.schedule or any(not 0 <= n <= 3 for n in self.schedule):
+            raise ValueError(f"schedule must be neighbour counts in 0..3, got {self.schedule}")
+        if not 0 < self.threshold_base < 1 or not 0 < self.colour_gate < 1:
+            raise ValueError("threshold_base and colour_gate must be in (0, 1)")
+        if self.prune_radius_edges > self.strain_radius_edges:
+            raise ValueError("prune_radius_edges must not exceed strain_radius_edges")
+        if self.strain_neighbours < 1 or self.min_views < 2 or self.max_reprojection_px <= 0:
+            raise ValueError("need strain_neighbours >= 1, min_views >= 2, max_reprojection_px > 0")
+        if self.max_strain < 0 or self.strain_tolerance_edges < 0:
+            raise ValueError("max_strain and strain_tolerance_edges must be non-negative")
+
+
+@dataclass(frozen=True)
+class IterationStats:
+    """What one iteration of the loop did.
+
+    n_neighbours : N
+    threshold : ``threshold_base ** (N + 1)``
+    candidates : candidate pairs above the threshold before the strain test
+    strain_excluded : of those, pairs the ray-distance test excluded
+    facing_excluded : of the rest, pairs whose eye ray would see the marker's unprinted back
+    matched : image markers newly labelled
+    pruned_reprojection : labels dropped because their view reprojected too far
+    pruned_strain : 3D points discarded by strain pruning
+    pruned_visibility : labels dropped because their view would see the marker's back or a
+        known marker in front hides it
+    reconstructed : 3D points after the iteration
+    labelled : labelled image markers after the iteration (all cameras)
+    strain_bits : S, ``-log2`` of the fraction of identities strain leaves (0 before any point
+        is known)
+    information_bits : I = (N + 1) C + S - A
+    """
+
+    n_neighbours: int
+    threshold: float
+    candidates: int
+    strain_excluded: int
+    facing_excluded: int
+    matched: int
+    pruned_reprojection: int
+    pruned_strain: int
+    pruned_visibility: int
+    reconstructed: int
+    labelled: int
+    strain_bits: float
+    information_bits: float
+
+
+@dataclass(frozen=True)
+class FrameBudget:
+    """The information budget of a frame, as the paper measures it (section 6.1 table).
+
+    n_markers : M
+    bits_needed : log2 M
+    sigma : the colour model's sigma the frame was matched with
+    sigma_measured : sigma estimated from this frame's final matches (NaN if too few)
+    colour_bits : C under the Gaussian model with ``sigma_measured`` (``sigma`` if NaN)
+    strain_bits : S of the last iteration
+    recovered : reconstructed markers
+    recovered_fraction : recovered / M
+    """
+
+    n_markers: int
+    bits_needed: float
+    sigma: float
+    sigma_measured: float
+    colour_bits: float
+    strain_bits: float
+    recovered: int
+    recovered_fraction: float
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """Correspondence and reconstruction of one frame.
+
+    frame : int, absolute frame number (-1 if not given)
+    camera_names : tuple of C str
+    marker_ids : (r,) int, identities of the recovered markers, increasing
+    points : (r, 3) float, metres
+    reprojection_px : (r,) float, pixels, mean over the point's views
+    observations : (r, C) int, the image marker of each view used, -1 where unused
+    labels : tuple of C arrays (n_c,) int, identity of every image marker (-1 none); only
+        labels of reconstructed markers are kept
+    iterations : tuple of IterationStats
+    budget : FrameBudget
+    """
+
+    frame: int
+    camera_names: tuple[str, ...]
+    marker_ids: np.ndarray
+    points: np.ndarray
+    reprojection_px: np.ndarray
+    observations: np.ndarray
+    labels: tuple[np.ndarray, ...]
+    iterations: tuple[IterationStats, ...] = field(default_factory=tuple)
+    budget: FrameBudget | None = None
+
+
+@dataclass(frozen=True)
+class _View:
+    """Per-camera data that stays fixed through the iterations."""
+
+    centres: np.ndarray
+    colours: np.ndarray
+    origins: np.ndarray
+    directions: np.ndarray
+    rows: np.ndarray
+    cols: np.ndarray
+    affinity: np.ndarray  # (p, 4): a_ij without strain for N = 0, 1, 2, 3
+
+
+def _check_markers(markers, c: int, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    try:
+        centres = np.asarray(markers.centres, dtype=np.float64)
+        colours = np.asarray(markers.colours, dtype=np.float64)
+        links = np.asarray(markers.links, dtype=np.int64).reshape(-1, 2)
+    except AttributeError as exc:
+        raise ValueError(f"markers[{c}] ({name}) is not ImageMarkers: {exc}") from None
+    n = len(centres)
+    if centres.shape != (n, 2) or colours.shape != (n, 2):
+        raise ValueError(f"markers[{c}] ({name}): centres and colours must both be (n, 2)")
+    if not (np.all(np.isfinite(centres)) and np.all(np.isfinite(colours))):
+        raise ValueError(f"markers[{c}] ({name}): centres and colours must be finite")
+    if links.size and (links.min() < 0 or links.max() >= n):
+        raise ValueError(f"markers[{c}] ({name}): links must index its {n} markers")
+    return centres, colours, links
+
+
+def correspond_frame(
+    pattern: Pattern,
+    cameras: CameraGroup,
+    markers: list,
+    *,
+    sigma: float,
+    params: CorrespondParams = CorrespondParams(),
+    rest: RestDistances | None = None,
+    frame: int = -1,
+) -> FrameResult:
+    """Identify and reconstruct the markers of one frame.
+
+    pattern : Pattern, M markers with reference colours and parametric neighbours
+    cameras : CameraGroup, C calibrated cameras
+    markers : list of C ImageMarkers (centres (n, 2) distorted pixels, colours (n, 2)
+        colour-plane points, links (k, 2) image-neighbour links), None for a missing view
+    sigma : float, the colour model's noise sigma, colour-plane units
+    params : CorrespondParams
+    rest : RestDistances of ``pattern`` (computed if None; pass it to reuse across frames)
+    frame : int, frame number recorded in the result
+    returns : FrameResult
+    """
+    if len(markers) != len(cameras):
+        raise ValueError(f"markers has {len(markers)} entries for {len(cameras)} cameras")
+    sigma = float(sigma)
+    if not np.isfinite(sigma) or sigma <= 0:
+        raise ValueError(f"sigma must be positive, got {sigma}")
+    m = pattern.n_markers
+    n_cam = len(cameras)
+    edge = pattern.garment.marker_edge_m
+    tol = params.strain_tolerance_edges * edge
+    if rest is None:
+        rest = rest_distances(pattern, params.strain_radius_edges * edge)
+    elif rest.n_markers != m or rest.limit_m < params.prune_radius_edges * edge:
+        raise ValueError("rest does not belong to this pattern or its limit is too small")
+    tree = cKDTree(pattern.reference_plane)
+
+    views: list[_View | None] = []
+    for c, (cam, mk) in enumerate(zip(cameras, markers, strict=True)):
+        if mk is None:
+            views.append(None)
+            continue
+        centres, colours, links = _check_markers(mk, c, cam.name)
+        if len(centres) == 0:
+            views.append(None)
+            continue
+        origins, directions = cam.rays(centres)
+        cand = colour_candidates(colours, tree, sigma, params.colour_gate)
+        factors = neighbour_factors(cand, links, pattern.neighbours)
+        a_n = np.stack([affinities(cand.affinity, factors, n) for n in range(4)], axis=1)
+        views.append(_View(centres, colours, origins, directions, cand.rows, cand.cols, a_n))
+    labels = [np.full(0 if v is None else len(v.centres), -1, dtype=np.int64) for v in views]
+    points = np.full((m, 3), np.nan)
+    known = np.zeros(m, dtype=bool)
+    rng = np.random.default_rng(params.seed)
+    stats: list[dict] = []
+    previous = None
+
+    for n_nb in params.schedule:
+        threshold = match_threshold(n_nb, params.threshold_base)
+        table = rest.restrict(known).nearest(params.strain_neighbours) if known.any() else None
+        s_bits = _strain_bits(table, points, views, labels, params, tol, rng)
+        normals = None
+        if table is not None and params.backface_min_cos is not None:
+            normals = marker_normals(pattern, table, points)
+        n_cand = n_excl = n_face = n_new = 0
+        for c, v in enumerate(views):
+            if v is None:
+                continue
+            lab = labels[c]
+            taken = np.zeros(m, dtype=bool)
+            taken[lab[lab >= 0]] = True
+            a = v.affinity[:, n_nb]
+            idx = np.flatnonzero((lab[v.rows] < 0) & ~taken[v.cols] & (a > threshold))
+            rows, cols, a = v.rows[idx], v.cols[idx], a[idx]
+            n_cand += len(idx)
+            if table is not None and len(idx):
+                excluded = exclude_candidates(
+                    table,
+                    points,
+                    v.origins[rows],
+                    v.directions[rows],
+                    cols,
+                    params.max_strain,
+                    tol,
+                )
+                n_excl += int(excluded.sum())
+                a = np.where(excluded, 0.0, a)
+                if normals is not None:
+                    live = np.flatnonzero(a > 0)
+                    back = back_facing(
+                        normals[cols[live]], v.directions[rows[live]], params.backface_min_cos
+                    )
+                    n_face += int(back.sum())
+                    a[live[back]] = 0.0
+            new = unique_matches(rows, cols, a, threshold, len(lab))
+            # Two image markers of one view cannot be the same marker: drop both.
+            hit = new >= 0
+            dup = np.bincount(new[hit], minlength=m) > 1
+            new[hit & dup[np.maximum(new, 0)]] = -1
+            lab[new >= 0] = new[new >= 0]
+            n_new += int((new >= 0).sum())
+
+        ids, obs = _observation_table(labels, m)
+        multi = (obs >= 0).sum(axis=1) >= params.min_views
+        ids, obs = ids[multi], obs[multi]
+        rec = _reconstruct_changed(cameras, views, ids, obs, previous, params)
+        dropped = (obs >= 0) & ~rec.used
+        _unlabel(labels, obs, dropped)
+        valid = rec.valid
+        keep = np.zeros(len(ids), dtype=bool)
+        if valid.any():
+            keep[valid] = strain_prune(
+                rest,
+                ids[valid],
+                rec.points[valid],
+                params.prune_radius_edges * edge,
+                params.max_strain,
+                tol,
+            )
+        pruned = valid & ~keep
+        _unlabel(labels, obs, rec.used & pruned[:, None])
+        n_back = 0
+        if keep.any():
+            back = _invisible_views(pattern, cameras, views, rest, ids, obs, rec, keep, params)
+            n_back = int(back.sum())
+            if n_back:
+                _unlabel(labels, obs, back)
+                redo = back.any(axis=1)
+                obs_r = np.where(rec.used[redo] & ~back[redo], obs[redo], -1)
+                sub = reconstruct(
+                    cameras, _pixels(views, obs_r), params.max_reprojection_px, params.min_views
+                )
+                _unlabel(labels, obs_r, (obs_r >= 0) & ~sub.used)
+                rec = _replace_rows(rec, redo, sub)
+                keep[redo] &= sub.valid
+                obs = np.where(back, -1, obs)
+        previous = (
+            ids[keep],
+            np.where(rec.used[keep], obs[keep], -1),
+            rec.points[keep],
+            rec.reprojection_px[keep],
+        )
+        known[:] = False
+        points[:] = np.nan
+        known[ids[keep]] = True
+        points[ids[keep]] = rec.points[keep]
+        stats.append(
+            dict(
+                n_neighbours=n_nb,
+                threshold=threshold,
+                candidates=n_cand,
+                strain_excluded=n_excl,
+                facing_excluded=n_face,
+                matched=n_new,
+                pruned_reprojection=int(dropped.sum()),
+                pruned_strain=int(pruned.sum()),
+                pruned_visibility=n_back,
+                reconstructed=int(keep.sum()),
+                labelled=int(sum((lab >= 0).sum() for lab in labels)),
+                strain_bits=s_bits,
+            )
+        )
+
+    # Final result: the last iteration's surviving points with the views they were made from.
+    final_ids, final_obs, final_points, final_err = previous
+    final_labels = tuple(np.full(len(lab), -1, dtype=np.int64) for lab in labels)
+    for c in range(n_cam):
+        sel = final_obs[:, c] >= 0
+        final_labels[c][final_obs[sel, c]] = final_ids[sel]
+
+    observed = np.concatenate(
+        [views[c].colours[lab >= 0] for c, lab in enumerate(final_labels) if views[c] is not None]
+        or [np.zeros((0, 2))]
+    )
+    reference = np.concatenate(
+        [
+            pattern.reference_plane[lab[lab >= 0]]
+            for c, lab in enumerate(final_labels)
+            if views[c] is not None
+        ]
+        or [np.zeros((0, 2))]
+    )
+    sigma_measured = estimate_sigma(observed, reference) if len(observed) >= 30 else float("nan")
+    c_bits = colour_bits(
+        pattern.reference_plane,
+        sigma_measured if np.isfinite(sigma_measured) and sigma_measured > 0 else sigma,
+        params.colour_bits_samples,
+        params.seed,
+    )
+    iterations = tuple(
+        IterationStats(
+            **s,
+            information_bits=information_budget(
+                s["n_neighbours"],
+                c_bits,
+                s["strain_bits"],
+                structural_ambiguity_bits(TRIANGLE_ROTATIONS) if s["n_neighbours"] > 0 else 0.0,
+            ),
+        )
+        for s in stats
+    )
+    budget = FrameBudget(
+        n_markers=m,
+        bits_needed=bits_needed(m),
+        sigma=sigma,
+        sigma_measured=sigma_measured,
+        colour_bits=c_bits,
+        strain_bits=iterations[-1].strain_bits,
+        recovered=len(final_ids),
+        recovered_fraction=len(final_ids) / m,
+    )
+    return FrameResult(
+        frame=int(frame),
+        camera_names=tuple(cameras.names),
+        marker_ids=final_ids,
+        points=final_points,
+        reprojection_px=Reconstruction(
+            final_points, final_err, final_obs >= 0
+        ).mean_reprojection_px,
+        observations=final_obs,
+        labels=final_labels,
+        iterations=iterations,
+        budget=budget,
+    )
+
+
+def _invisible_views(pattern, cameras, views, rest, ids, obs, rec, keep, params) -> np.ndarray:
+    """(r, C) bool: used views that would see a kept point's unprinted back, or that a known
+    marker in front of it hides."""
+    m = pattern.n_markers
+    edge = pattern.garment.marker_edge_m
+    kept = np.zeros(m, dtype=bool)
+    kept[ids[keep]] = True
+    pts = np.full((m, 3), np.nan)
+    pts[ids[keep]] = rec.points[keep]
+    normals = None
+    if params.backface_min_cos is not None:
+        normals = marker_normals(
+            pattern, rest.restrict(kept).nearest(params.strain_neighbours), pts
+        )
+    out = np.zeros(rec.used.shape, dtype=bool)
+    for c, cam in enumerate(cameras):
+        sel = np.flatnonzero(keep & rec.used[:, c])
+        if len(sel) == 0:
+            continue
+        if normals is not None:
+            d = rec.points[sel] - cam.centre
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            out[sel, c] = back_facing(normals[ids[sel]], d, params.backface_min_cos)
+        if params.occlusion_margin_edges is not None:
+            out[sel, c] |= occluded(
+                cam,
+                rest,
+                ids[sel],
+                rec.points[sel],
+                views[c].centres[obs[sel, c]],
+                ids[keep],
+                rec.points[keep],
+                edge,
+                params.occlusion_margin_edges * edge,
+            )
+    return out
+
+
+def _replace_rows(rec: Reconstruction, rows: np.ndarray, sub: Reconstruction) -> Reconstruction:
+    points, err, used = rec.points.copy(), rec.reprojection_px.copy(), rec.used.copy()
+    points[rows], err[rows], used[rows] = sub.points, sub.reprojection_px, sub.used
+    return Reconstruction(points, err, used)
+
+
+def _reconstruct_changed(cameras, views, ids, obs, previous, params) -> Reconstruction:
+    """Reconstruct identities whose views changed since the last iteration; reuse the rest."""
+    r = len(ids)
+    rec = Reconstruction(
+        np.full((r, 3), np.nan), np.full(obs.shape, np.nan), np.zeros(obs.shape, dtype=bool)
+    )
+    same = np.zeros(r, dtype=bool)
+    if previous is not None and r:
+        p_ids, p_obs, p_pts, p_err = previous
+        pos = np.minimum(np.searchsorted(p_ids, ids), max(len(p_ids) - 1, 0))
+        if len(p_ids):
+            same = (p_ids[pos] == ids) & np.all(p_obs[pos] == obs, axis=1)
+        rec.points[same], rec.reprojection_px[same] = p_pts[pos[same]], p_err[pos[same]]
+        rec.used[same] = obs[same] >= 0
+    todo = ~same
+    if todo.any():
+        sub = reconstruct(
+            cameras, _pixels(views, obs[todo]), params.max_reprojection_px, params.min_views
+        )
+        rec = _replace_rows(rec, todo, sub)
+    return rec
+
+
+def _observation_table(labels: list[np.ndarray], m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Identities with any label, and their (r, C) image-marker table (-1 where none)."""
+    table = np.full((m, len(labels)), -1, dtype=np.int64)
+    for c, lab in enumerate(labels):
+        i = np.flatnonzero(lab >= 0)
+        table[lab[i], c] = i
+    ids = np.flatnonzero((table >= 0).any(axis=1))
+    return ids, table[ids]
+
+
+def _pixels(views: list[_View | None], obs: np.ndarray) -> np.ndarray:
+    pixels = np.full(obs.shape + (2,), np.nan)
+    for c, v in enumerate(views):
+        sel = obs[:, c] >= 0
+        if v is not None and sel.any():
+            pixels[sel, c] = v.centres[obs[sel, c]]
+    return pixels
+
+
+def _unlabel(labels: list[np.ndarray], obs: np.ndarray, mask: np.ndarray) -> None:
+    for c, lab in enumerate(labels):
+        lab[obs[mask[:, c], c]] = -1
+
+
+def _strain_bits(table, points, views, labels, params, tol, rng) -> float:
+    """S = -log2 of the mean fraction of identities strain leaves for unidentified markers."""
+    if table is None or params.strain_bits_samples <= 0:
+        return 0.0
+    origins, directions = [], []
+    for c, v in enumerate(views):
+        if v is not None:
+            free = labels[c] < 0
+            origins.append(v.origins[free])
+            directions.append(v.directions[free])
+    origins = np.concatenate(origins) if origins else np.zeros((0, 3))
+    directions = np.concatenate(directions) if directions else np.zeros((0, 3))
+    if len(origins) == 0:
+        return 0.0
+    pick = rng.choice(
+        len(origins), size=min(params.strain_bits_samples, len(origins)), replace=False
+    )
+    frac = surviving_fraction(
+        table, points, origins[pick], directions[pick], params.max_strain, tol
+    ).mean()
+    return float(-np.log2(max(frac, 1.0 / table.n_markers)))
+
+
+# --------------------------------------------------------------------------- result file
+
+
+def save_frame_result(result: FrameResult, path: str | os.PathLike) -> Path:
+    """Write a FrameResult as one ``.npz`` (arrays plus a JSON ``meta`` entry), atomically."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        raise ClothcapError(f"{path}: a frame result is an .npz file")
+    offsets = np.concatenate([[0], np.cumsum([len(lab) for lab in result.labels])])
+    meta = {
+        "format": FORMAT,
+        "version": VERSION,
+        "frame": result.frame,
+        "camera_names": list(result.camera_names),
+        "iterations": [asdict(s) for s in result.iterations],
+        "budget": None if result.budget is None else asdict(result.budget),
+    }
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(
+            fh,
+            marker_ids=np.asarray(result.marker_ids, dtype=np.int64),
+            points_m=np.asarray(result.points, dtype=np.float64),
+            reprojection_px=np.asarray(result.reprojection_px, dtype=np.float64),
+            observations=np.asarray(result.observations, dtype=np.int64),
+            labels=np.concatenate(result.labels).astype(np.int64)
+            if result.labels
+            else np.zeros(0, np.int64),
+            labels_offsets=offsets.astype(np.int64),
+            meta=np.array(json.dumps(meta, allow_nan=True)),
+        )
+    return path
+
+
+def load_frame_result(path: str | os.PathLike) -> FrameResult:
+    """Read a FrameResult written by ``save_frame_result``; ClothcapError if malformed."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise ClothcapError(f"{path}: frame result not found") from None
+    except (OSError, ValueError) as exc:
+        raise ClothcapError(f"{path}: not a readable .npz frame result ({exc})") from None
+    need = (
+        "marker_ids",
+        "points_m",
+        "reprojection_px",
+        "observations",
+        "labels",
+        "labels_offsets",
+        "meta",
+    )
+    missing = [k for k in need if k not in data]
+    if missing:
+        raise ClothcapError(f"{path}: frame result lacks {', '.join(missing)}")
+    try:
+        meta = json.loads(str(data["meta"]))
+        if meta.get("format") != FORMAT:
+            raise ValueError(f"format is {meta.get('format')!r}, expected {FORMAT!r}")
+        names = tuple(str(n) for n in meta["camera_names"])
+        ids = data["marker_ids"].astype(np.int64)
+        r, n_cam = len(ids), len(names)
+        pts, rep, obs = data["points_m"], data["reprojection_px"], data["observations"]
+        off = data["labels_offsets"].astype(np.int64)
+        if pts.shape != (r, 3) or rep.shape != (r,) or obs.shape != (r, n_cam):
+            raise ValueError(
+                f"{r} markers but points {pts.shape}, reprojection {rep.shape}, "
+                f"observations {obs.shape} for {n_cam} cameras"
+            )
+        if (
+            off.shape != (n_cam + 1,)
+            or off[0] != 0
+            or off[-1] != len(data["labels"])
+            or np.any(np.diff(off) < 0)
+        ):
+            raise ValueError("labels_offsets do not split labels into one run per camera")
+        labels = tuple(data["labels"][off[c] : off[c + 1]].astype(np.int64) for c in range(n_cam))
+        iterations = tuple(IterationStats(**s) for s in meta["iterations"])
+        budget = None if meta.get("budget") is None else FrameBudget(**meta["budget"])
+    except (KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
+        raise ClothcapError(f"{path}: malformed frame result ({exc})") from None
+    return FrameResult(
+        frame=int(meta.get("frame", -1)),
+        camera_names=names,
+        marker_ids=ids,
+        points=pts.astype(np.float64),
+        reprojection_px=rep.astype(np.float64),
+        observations=obs.astype(np.int64),
+        labels=labels,
+        iterations=iterations,
+        budget=budget,
+    )

@@ -1,0 +1,157 @@
+"""Reference colours measured from the cameras' images of the flat, unworn cloth.
+
+The paper photographs the printed cloth with its own video cameras, so that colours are
+compared in the cameras' colour space (section 3.2), and estimates the colour model's one
+free parameter, the variance, for the recording set-up (section 4). Here each camera sees
+the flat cloth once (``flat/CAM.png``):
+
+1. detect the markers and their image links (appendix A);
+2. identify a first set with the N = 3 neighbourhood affinity against the *printed*
+   colours (a loose sigma: printer and camera shift colours);
+3. per panel, fit a homography from the panel's flat layout to the undistorted image by
+   RANSAC on those matches; every marker's predicted centre then claims the nearest blob;
+4. a marker's reference colour is the mean of its observations over the cameras, and sigma
+   is the pooled spread of the observations about those means.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from clothcap.camera.model import Camera
+from clothcap.correspond.affinity import (
+    affinities,
+    match_threshold,
+    neighbour_factors,
+    unique_matches,
+)
+from clothcap.correspond.colour_model import colour_candidates
+from clothcap.detect import detect_frame
+from clothcap.errors import ClothcapError
+from clothcap.pattern.design import Pattern
+
+
+@dataclass(frozen=True)
+class ReferenceMeasurement:
+    """What ``measure_reference_colours`` found.
+
+    reference_plane : (M, 2) float, measured colour-plane reference per marker (the printed
+        colour's point where a marker was never observed)
+    sigma : float, pooled colour noise sigma, colour-plane units
+    observations : (M,) int, how many images observed each marker
+    identified : (C,) int, markers identified per image
+    """
+
+    reference_plane: np.ndarray
+    sigma: float
+    observations: np.ndarray
+    identified: np.ndarray
+
+
+def identify_flat_markers(
+    pattern: Pattern,
+    camera: Camera,
+    image_rgb: np.ndarray,
+    *,
+    printed_sigma: float = 0.08,
+    max_offset_edges: float = 0.3,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Identify the markers in one camera's image of the flat cloth.
+
+    pattern : Pattern, M markers
+    camera : Camera, the image's calibrated camera (lens distortion is removed first)
+    image_rgb : (h, w, 3) uint8
+    printed_sigma : float, colour-plane sigma between printed and observed colour for the
+        first, neighbourhood-based identification
+    max_offset_edges : float, a blob is claimed by a marker whose predicted centre lies within
+        this many marker edges
+    returns : marker ids (k,) int and their observed colours (k, 2) colour-plane points
+    """
+    det = detect_frame(image_rgb)
+    n = len(det.centres)
+    if n < 8:
+        return np.zeros(0, np.int64), np.zeros((0, 2))
+    cand = colour_candidates(det.colours, pattern.printed_plane, printed_sigma)
+    factors = neighbour_factors(cand, det.links, pattern.neighbours)
+    a = affinities(cand.affinity, factors, 3)
+    labels = unique_matches(cand.rows, cand.cols, a, match_threshold(3), n)
+    g = pattern.garment
+    uv = g.face_uv.mean(axis=1)  # unwrapped flat layout, as the cloth lies
+    xy = camera.undistort(det.centres)
+    tree = cKDTree(xy)
+    ids, cols = [], []
+    for panel in range(len(g.panel_names)):
+        sel = np.flatnonzero((labels >= 0) & (g.face_panel[np.maximum(labels, 0)] == panel))
+        if len(sel) < 8:
+            continue
+        # RANSAC threshold: a fifth of a marker edge, in normalised image units.
+        scale = np.median(np.linalg.norm(xy[sel] - xy[sel].mean(0), axis=1)) / np.median(
+            np.linalg.norm(uv[labels[sel]] - uv[labels[sel]].mean(0), axis=1)
+        )
+        edge_img = scale * g.marker_edge_m
+        H, inliers = cv2.findHomography(uv[labels[sel]], xy[sel], cv2.RANSAC, 0.2 * edge_img)
+        if H is None or inliers.sum() < 8:
+            continue
+        members = np.flatnonzero(g.face_panel == panel)
+        pred = cv2.perspectiveTransform(uv[members][:, None, :], H)[:, 0]
+        dist, blob = tree.query(pred, distance_upper_bound=max_offset_edges * edge_img)
+        ok = np.isfinite(dist)
+        # A blob claimed twice belongs to neither claimant.
+        claimed = np.bincount(blob[ok], minlength=n + 1)
+        ok[ok] &= claimed[blob[ok]] == 1
+        ids.append(members[ok])
+        cols.append(det.colours[blob[ok]])
+    if not ids:
+        return np.zeros(0, np.int64), np.zeros((0, 2))
+    return np.concatenate(ids), np.concatenate(cols)
+
+
+def measure_reference_colours(
+    pattern: Pattern,
+    cameras: list[Camera],
+    images: list[np.ndarray],
+    *,
+    printed_sigma: float = 0.08,
+) -> ReferenceMeasurement:
+    """Reference colours and colour-model sigma from images of the flat cloth.
+
+    pattern : Pattern, M markers
+    cameras : list of C Camera, one per image
+    images : list of C (h, w, 3) uint8 images of the flat cloth
+    returns : ReferenceMeasurement
+    """
+    if len(cameras) != len(images) or not images:
+        raise ValueError("need one camera per flat image, and at least one image")
+    m = pattern.n_markers
+    all_ids, all_cols, identified = [], [], []
+    for cam, img in zip(cameras, images, strict=True):
+        ids, cols = identify_flat_markers(pattern, cam, img, printed_sigma=printed_sigma)
+        all_ids.append(ids)
+        all_cols.append(cols)
+        identified.append(len(ids))
+    ids = np.concatenate(all_ids)
+    cols = np.concatenate(all_cols)
+    count = np.bincount(ids, minlength=m)
+    if count.sum() < 0.5 * m:
+        raise ClothcapError(
+            f"identified only {count.sum()} marker observations in {len(images)} flat image(s) "
+            f"of a {m}-marker pattern: is the flat cloth in view, and is it this pattern?"
+        )
+    mean = np.zeros((m, 2))
+    np.add.at(mean, ids, cols)
+    seen = count > 0
+    mean[seen] /= count[seen, None]
+    reference = np.where(seen[:, None], mean, pattern.printed_plane)
+    # Pooled 2D variance about each marker's mean: sum |r|^2 / (2 (n_obs - n_markers)).
+    resid = cols - mean[ids]
+    dof = 2 * (len(ids) - int(seen.sum()))
+    if dof <= 0:
+        raise ClothcapError(
+            "every marker was seen by one flat image only: sigma needs two or more views"
+        )
+    sigma = float(np.sqrt((resid**2).sum() / dof))
+    return ReferenceMeasurement(reference, sigma, count, np.asarray(identified))

@@ -1,0 +1,115 @@
+"""Marker detection and image neighbours (paper appendix A), and the per-frame detection file.
+
+``detect_frame`` runs both steps on one image; ``save_detections`` / ``load_detections`` write
+and read ``CAPTURE/detect/CAM/NNNNNN.npz`` (docs/formats.md).
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from clothcap.detect.blobs import (
+    DEFAULT_PARAMS,
+    DetectParams,
+    ImageMarkers,
+    _detect,
+    colour_plane,
+    detect_markers,
+)
+from clothcap.detect.links import _links, image_neighbours
+from clothcap.errors import ClothcapError
+from clothcap.io.atomic import atomic_path
+
+__all__ = [
+    "DetectParams",
+    "ImageMarkers",
+    "detect_frame",
+    "detect_markers",
+    "detections_path",
+    "image_neighbours",
+    "load_detections",
+    "save_detections",
+]
+
+FORMAT = "clothcap.detections"
+VERSION = 1
+
+
+def detect_frame(image_rgb: np.ndarray, params: DetectParams = DEFAULT_PARAMS) -> ImageMarkers:
+    """Markers and their image-neighbour links in one image.
+
+    image_rgb : (h, w, 3) uint8, sRGB
+    params : DetectParams
+    returns : ImageMarkers with ``links`` filled in
+    """
+    plane = colour_plane(image_rgb)
+    markers = _detect(plane, params)
+    return replace(markers, links=_links(markers, params, plane))
+
+
+def detections_path(capture_root: str | os.PathLike, camera: str, frame: int) -> Path:
+    """``CAPTURE/detect/CAM/NNNNNN.npz``, the detection file of one camera and frame."""
+    return Path(capture_root) / "detect" / camera / f"{int(frame):06d}.npz"
+
+
+def save_detections(path: str | os.PathLike, det: ImageMarkers) -> Path:
+    """Write one image's detections to ``path`` (.npz) atomically; returns the path."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        raise ClothcapError(f"{path}: a detection file must end in .npz")
+    arrays = {
+        "format": np.array(FORMAT),
+        "version": np.array(VERSION),
+        "centres_px": np.asarray(det.centres, dtype=np.float64),
+        "colours_plane": np.asarray(det.colours, dtype=np.float64),
+        "ellipses_px2": np.asarray(det.ellipses, dtype=np.float64),
+        "areas_px": np.asarray(det.areas, dtype=np.int64),
+        "links": np.asarray(det.links, dtype=np.int64).reshape(-1, 2),
+    }
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, **arrays)
+    return path
+
+
+def load_detections(path: str | os.PathLike) -> ImageMarkers:
+    """Read a detection file written by ``save_detections``.
+
+    Raises ClothcapError naming the file when it is missing, unreadable, of another format or
+    version, or holds arrays of the wrong shape or non-finite values.
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        raise ClothcapError(f"{path}: no such detection file") from None
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise ClothcapError(f"{path}: not a readable .npz detection file ({exc})") from None
+    if str(arrays.get("format", "")) != FORMAT:
+        raise ClothcapError(f"{path}: not a clothcap detection file (format {FORMAT!r} expected)")
+    if int(arrays.get("version", -1)) != VERSION:
+        raise ClothcapError(
+            f"{path}: detection file version {arrays.get('version')} unsupported "
+            f"(this clothcap reads version {VERSION})"
+        )
+    missing = {"centres_px", "colours_plane", "ellipses_px2", "areas_px", "links"} - arrays.keys()
+    if missing:
+        raise ClothcapError(f"{path}: detection file lacks {sorted(missing)}")
+    for key in ("centres_px", "colours_plane", "ellipses_px2"):
+        if not np.all(np.isfinite(arrays[key])):
+            raise ClothcapError(f"{path}: {key} holds NaN or infinite values")
+    try:
+        return ImageMarkers(
+            centres=arrays["centres_px"].astype(np.float64),
+            colours=arrays["colours_plane"].astype(np.float64),
+            ellipses=arrays["ellipses_px2"].astype(np.float64),
+            areas=arrays["areas_px"].astype(np.int64),
+            links=arrays["links"].astype(np.int64).reshape(-1, 2),
+        )
+    except ValueError as exc:
+        raise ClothcapError(f"{path}: {exc}") from None

@@ -1,0 +1,393 @@
+"""Marker detection: uniformly coloured blobs in the luminance-free colour plane (appendix A).
+
+Every pixel is mapped to the colour plane (HSV with V dropped, ``(s cos h, s sin h)``);
+unsaturated pixels (the white gaps printed between triangles, grey background) and very dark
+ones are not marker pixels. Blobs are found in two stages, repeated over increasing pixel
+distance thresholds (the paper's affinity thresholds) on the pixels no earlier pass explained:
+
+1. *Region growing on pixel similarity*: 4-neighbouring pixels join when their colour-plane
+   distance is below the pass's threshold. This is sensitive to noise and leaks across
+   smoothed colour boundaries, so its regions only seed stage 2.
+2. *Regrowing from the mean colour*: each seed's mean colour is computed and the seed grows
+   (up to ``regrow_radius_px``) over the pixels close to that colour; the blob must contain
+   the seed's centre of mass. Closeness is measured across the ray from white through the
+   mean colour, since blur blends a marker with the white gap along that ray, and a blob pixel
+   must be at least ``blob_coverage`` marker (so the blob outlines the printed triangle); the
+   blurred rim left outside is explained by the blob and not searched again.
+
+The first pass is the strictest; later, looser passes pick up markers whose every pixel
+differs from its neighbours by more (small, strongly saturated or noisy markers). Blobs
+outside ``[min_area, max_area]`` pixels, and blobs cut by the image border, are rejected.
+Per blob: sub-pixel centre (centroid), mean colour (of its core), covariance (the fitted
+ellipse) and area.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import cv2
+import numpy as np
+
+from clothcap.errors import ClothcapError
+
+
+@dataclass(frozen=True)
+class DetectParams:
+    """Settings of marker detection and image-neighbour linking.
+
+    pixel_distances : tuple of float, increasing; colour-plane distances below which
+        4-neighbouring pixels join a stage-1 region, one detection pass each
+    saturation_floor : float, pixels of lower colour-plane saturation are not marker pixels
+    value_floor : float in [0, 1], pixels of lower HSV value (too dark for a hue) are not
+        marker pixels
+    min_seed_area : int, pixels; smaller stage-1 regions seed nothing
+    regrow_distance : float, colour-plane distance of a blob pixel from the ray through its
+        seed's mean colour (and between the mean colours of two touching blobs)
+    blob_coverage : float in (0, 1], a blob pixel's colour lies within ``1 - blob_coverage``
+        of its blob's mean colour along the mean colour's ray
+    regrow_radius_px : float, pixels; how far beyond its seed a blob may regrow
+    min_area, max_area : int, pixels; blob size limits
+    link_candidates : int, nearest markers (in pixels) examined per marker when voting
+    link_votes : int, links each marker votes for (the paper's three closest)
+    ellipse_ratio : float >= 1, largest axis-length ratio between two ellipses still similar
+    max_link_sigma : float, largest link length in the voting marker's ellipse metric
+        (Mahalanobis distance, ellipse standard deviations)
+    min_link_colour_distance : float, linked markers closer in colour conflict with the
+        printed pattern (printed neighbours are dissimilar); 0 disables
+    link_samples : int, pixels sampled along a link for the colour check; 0 disables
+    link_colour_tolerance : float, colour-plane distance a sampled pixel may lie from the
+        blends of the white gap with the two markers' colours
+    """
+
+    pixel_distances: tuple[float, ...] = (0.05, 0.12, 0.3)
+    saturation_floor: float = 0.12
+    value_floor: float = 0.25
+    min_seed_area: int = 3
+    regrow_distance: float = 0.12
+    blob_coverage: float = 0.6
+    regrow_radius_px: float = 12.0
+    min_area: int = 20
+    max_area: int = 1500
+    link_candidates: int = 10
+    link_votes: int = 3
+    ellipse_ratio: float = 2.0
+    max_link_sigma: float = 5.5
+    min_link_colour_distance: float = 0.15
+    link_samples: int = 9
+    link_colour_tolerance: float = 0.15
+
+    def __post_init__(self) -> None:
+        d = tuple(float(x) for x in np.atleast_1d(self.pixel_distances))
+        if not d or any(not 0 < x <= 2 for x in d) or list(d) != sorted(d):
+            raise ClothcapError(
+                f"pixel distances must be increasing values in (0, 2], got {self.pixel_distances}"
+            )
+        object.__setattr__(self, "pixel_distances", d)
+        positive = ("regrow_distance", "regrow_radius_px", "max_link_sigma")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ClothcapError(f"detect parameter {name} must be positive")
+        if not 0 < self.blob_coverage <= 1:
+            raise ClothcapError(f"blob_coverage must be in (0, 1], got {self.blob_coverage}")
+        if not 1 <= self.min_area <= self.max_area:
+            raise ClothcapError(
+                f"blob area limits must satisfy 1 <= min_area <= max_area, "
+                f"got {self.min_area}, {self.max_area}"
+            )
+        if not self.ellipse_ratio >= 1:
+            raise ClothcapError(f"ellipse_ratio must be >= 1, got {self.ellipse_ratio}")
+        for name in ("link_candidates", "link_votes", "min_seed_area"):
+            if getattr(self, name) < 1:
+                raise ClothcapError(f"detect parameter {name} must be at least 1")
+        for name in ("saturation_floor", "value_floor", "min_link_colour_distance"):
+            if not 0 <= getattr(self, name) <= 2:
+                raise ClothcapError(f"detect parameter {name} must be in [0, 2]")
+        if self.link_samples < 0 or self.link_colour_tolerance < 0:
+            raise ClothcapError("link_samples and link_colour_tolerance must be non-negative")
+
+    def as_dict(self) -> dict:
+        """The settings as plain values (for provenance records)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+#: The default settings (a module-level instance, so defaults are not rebuilt per call).
+DEFAULT_PARAMS = DetectParams()
+
+
+@dataclass(frozen=True)
+class ImageMarkers:
+    """The markers detected in one image.
+
+    centres : (n, 2) float, pixels; sub-pixel blob centres in the distorted image, pixel
+        (0, 0) the centre of the top-left pixel
+    colours : (n, 2) float, mean colour of each blob's core (its pixels more saturated than
+        the blob's mean) as a colour-plane point
+    ellipses : (n, 2, 2) float, pixels^2; covariance of each blob (its fitted ellipse)
+    areas : (n,) int, pixels
+    links : (k, 2) int, image-neighbour links ``i < j`` kept after voting and colour check
+    """
+
+    centres: np.ndarray
+    colours: np.ndarray
+    ellipses: np.ndarray
+    areas: np.ndarray
+    links: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = len(self.centres)
+        shapes = {
+            "centres": (self.centres, (n, 2)),
+            "colours": (self.colours, (n, 2)),
+            "ellipses": (self.ellipses, (n, 2, 2)),
+            "areas": (self.areas, (n,)),
+        }
+        for name, (arr, shape) in shapes.items():
+            if np.shape(arr) != shape:
+                raise ValueError(
+                    f"ImageMarkers.{name} must have shape {shape}, got {np.shape(arr)}"
+                )
+        links = np.asarray(self.links)
+        if links.ndim != 2 or links.shape[1] != 2:
+            raise ValueError(f"ImageMarkers.links must have shape (k, 2), got {links.shape}")
+        bad = len(links) and (links.min() < 0 or links.max() >= n)
+        if bad or np.any(links[:, 0] >= links[:, 1]):
+            raise ValueError("ImageMarkers.links must hold marker indices i < j")
+
+    @property
+    def n_markers(self) -> int:
+        return int(len(self.centres))
+
+
+def empty_links() -> np.ndarray:
+    """(0, 2) int: no links."""
+    return np.zeros((0, 2), dtype=np.int64)
+
+
+def detect_markers(image_rgb: np.ndarray, *, params: DetectParams = DEFAULT_PARAMS) -> ImageMarkers:
+    """Detect the colour markers of one image (blobs only; ``links`` is empty).
+
+    image_rgb : (h, w, 3) uint8, sRGB
+    params : DetectParams
+    returns : ImageMarkers, blobs in detection order (pass by pass)
+    """
+    return _detect(colour_plane(image_rgb), params)
+
+
+def colour_plane(image_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The image in the colour plane, and its HSV value.
+
+    image_rgb : (h, w, 3) uint8, sRGB
+    returns : x, y (h, w) float32, colour-plane coordinates ``(s cos h, s sin h)``;
+        value (h, w) float32, HSV value in [0, 1]
+
+    The same mapping as ``clothcap.pattern.colour.rgb_to_plane``, in float32 through OpenCV
+    (a quarter of its time on a 640x480 image).
+    """
+    image_rgb = np.asarray(image_rgb)
+    if image_rgb.ndim != 3 or image_rgb.shape[2] != 3 or image_rgb.dtype != np.uint8:
+        raise ValueError(
+            f"image must be (h, w, 3) uint8 RGB, got {image_rgb.shape} {image_rgb.dtype}"
+        )
+    rgb = image_rgb.astype(np.float32)
+    rgb *= np.float32(1 / 255)
+    hue, sat, value = cv2.split(cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV))
+    x, y = cv2.polarToCart(sat, hue, angleInDegrees=True)
+    return x, y, value
+
+
+def _max_neighbour_distance(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(h, w) float32: largest colour-plane distance from each pixel to a 4-neighbour.
+
+    Stage 1 joins pixels across edges shorter than a threshold; cutting every pixel that has a
+    longer incident edge turns that into one binary connected-components call (it cuts a line
+    of pixels rather than of edges; stage 2 regrows what the cut removed).
+    """
+    horiz = cv2.magnitude(x[:, 1:] - x[:, :-1], y[:, 1:] - y[:, :-1])
+    vert = cv2.magnitude(x[1:] - x[:-1], y[1:] - y[:-1])
+    out = np.zeros_like(x)
+    np.maximum(out[:, 1:], horiz, out=out[:, 1:])
+    np.maximum(out[:, :-1], horiz, out=out[:, :-1])
+    np.maximum(out[1:], vert, out=out[1:])
+    np.maximum(out[:-1], vert, out=out[:-1])
+    return out
+
+
+def _detect(plane: tuple[np.ndarray, np.ndarray, np.ndarray], params: DetectParams) -> ImageMarkers:
+    x, y, value = plane
+    marker_px = (x * x + y * y >= params.saturation_floor**2) & (value >= params.value_floor)
+    gradient = _max_neighbour_distance(x, y)
+    claimed = np.zeros(x.shape, dtype=bool)
+    found = []
+    for max_step in params.pixel_distances:
+        free = marker_px & ~claimed
+        blobs = _one_pass(x, y, free, free & (gradient < max_step), params)
+        if blobs is not None:
+            claimed.reshape(-1)[blobs[0]] = True
+            if blobs[1] is not None:
+                found.append(blobs[1])
+    if not found:
+        return ImageMarkers(
+            np.zeros((0, 2)),
+            np.zeros((0, 2)),
+            np.zeros((0, 2, 2)),
+            np.zeros(0, np.int64),
+            empty_links(),
+        )
+    centres, colours, ellipses, areas = (np.concatenate(v) for v in zip(*found, strict=True))
+    return ImageMarkers(centres, colours, ellipses, areas, empty_links())
+
+
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+_SQUARE = np.ones((3, 3), np.uint8)
+
+
+def _nonzero(mask: np.ndarray) -> np.ndarray:
+    """Flat indices of the nonzero pixels of a (h, w) bool or uint8 mask, in raster order."""
+    found = cv2.findNonZero(mask.view(np.uint8))  # a third of np.flatnonzero's time
+    if found is None:
+        return np.zeros(0, dtype=np.intp)
+    found = found.reshape(-1, 2).astype(np.intp)
+    return found[:, 1] * mask.shape[1] + found[:, 0]
+
+
+def _close_to_mean(xf, yf, pixels, owners, mean_x, mean_y, params):
+    """(near, rim) bool per pixel: in its owner's blob; a blend of its owner with the gap.
+
+    Blurred into the white gap, a marker's colour desaturates along the ray from the origin
+    through it: the distance to the mean colour is measured across that ray (the hue change
+    the gap does not explain), and along it a blob pixel must lie within ``1 - blob_coverage``
+    of the mean: at least that much marker, and not a neighbour of the same hue printed
+    more or less saturated.
+    """
+    px, py = xf[pixels], yf[pixels]
+    mx, my = mean_x[owners], mean_y[owners]
+    along = (px * mx + py * my) / np.maximum(mx * mx + my * my, 1e-12)
+    rim = (px - along * mx) ** 2 + (py - along * my) ** 2 < params.regrow_distance**2
+    return rim & (np.abs(along - 1) <= 1 - params.blob_coverage), rim
+
+
+def _one_pass(x: np.ndarray, y: np.ndarray, free: np.ndarray, seeds: np.ndarray, params):
+    """One detection pass: stage-1 regions as seeds, stage-2 regrowing, size threshold.
+
+    Returns (flat indices of the pixels the blobs explain, (centres, colours, ellipses,
+    areas) of the blobs not cut by the image border, or None) or None when the pass finds
+    nothing.
+    """
+    h, w = free.shape
+    xf, yf = x.reshape(-1), y.reshape(-1)
+    n_seed, seed_lab = cv2.connectedComponents(
+        seeds.view(np.uint8), connectivity=4, ltype=cv2.CV_32S
+    )
+    seed_px = _nonzero(seeds)
+    lab = seed_lab.reshape(-1)[seed_px]
+    seed_area = np.bincount(lab, minlength=n_seed)
+    good = seed_area >= params.min_seed_area
+    good[0] = False
+    if not good.any():
+        return None
+    area = np.maximum(seed_area, 1)
+    mean_x = (np.bincount(lab, xf[seed_px], n_seed) / area).astype(np.float32)
+    mean_y = (np.bincount(lab, yf[seed_px], n_seed) / area).astype(np.float32)
+    seed_y, seed_x = np.divmod(seed_px, w)
+    centre_x = np.bincount(lab, seed_x, n_seed) / area
+    centre_y = np.bincount(lab, seed_y, n_seed) / area
+
+    # Stage 2: each seed regrows over the free pixels close to its mean colour, one pixel ring
+    # per step (alternating cross and square steps approximate a Euclidean disk). A pixel is
+    # tested once, against the seed that reaches it first, and joins when close.
+    owner = seed_lab.astype(np.uint16 if n_seed < 2**16 else np.float32)
+    owner_flat = owner.reshape(-1)
+    owner_flat[seed_px[~good[lab]]] = 0
+    seed_px = seed_px[good[lab]]
+    near, rim = _close_to_mean(xf, yf, seed_px, owner_flat[seed_px], mean_x, mean_y, params)
+    owner_flat[seed_px[~near]] = 0
+    rims = [seed_px[rim & ~near]]
+    rim_owners = [seed_lab.reshape(-1)[rims[0]].astype(np.intp)]
+    untested = free.copy()
+    untested.reshape(-1)[seed_px] = False
+    for step in range(int(np.ceil(params.regrow_radius_px))):
+        grown = cv2.dilate(owner, _CROSS if step % 2 == 0 else _SQUARE)
+        front = _nonzero(untested & (grown > 0))
+        if len(front) == 0:
+            break
+        reached = grown.reshape(-1)[front].astype(np.intp)
+        near, rim = _close_to_mean(xf, yf, front, reached, mean_x, mean_y, params)
+        owner_flat[front[near]] = reached[near]
+        untested.reshape(-1)[front] = False
+        rims.append(front[rim & ~near])
+        rim_owners.append(reached[rim & ~near])
+    cand = _nonzero(owner > 0)
+    ol = owner_flat[cand].astype(np.intp)
+    rim_cand, rim_ol = np.concatenate(rims), np.concatenate(rim_owners)
+    accept = np.zeros(h * w, dtype=bool)
+    accept[cand] = True
+    in_blob = np.zeros(h * w, dtype=np.intp)
+    in_blob[cand] = ol
+    # Touching seeds of dissimilar mean colour (two markers without a gap between them) must
+    # not merge through their shared boundary: cut the pixels where the owner changes to a
+    # dissimilar one. Seeds of similar colour (fragments of one marker) merge into one blob.
+    for step, interior in ((1, cand % w < w - 1), (w, cand < (h - 1) * w)):
+        a, oa = cand[interior], ol[interior]
+        ob = in_blob[a + step]
+        differ = (ob != oa) & (ob > 0)
+        a, oa, ob = a[differ], oa[differ], ob[differ]
+        cut = (mean_x[oa] - mean_x[ob]) ** 2 + (mean_y[oa] - mean_y[ob]) ** 2
+        a = a[cut >= params.regrow_distance**2]
+        accept[a] = False
+        accept[a + step] = False
+    n_blob, blob_lab = cv2.connectedComponents(
+        accept.reshape(h, w).view(np.uint8), connectivity=4, ltype=cv2.CV_32S
+    )
+    blob_flat = blob_lab.reshape(-1)
+    cand_blob = blob_flat[cand]
+    # A blob is regrown from a seed's centre of mass: it must contain one.
+    cx = np.clip(np.rint(centre_x[good]).astype(np.intp), 0, w - 1)
+    cy = np.clip(np.rint(centre_y[good]).astype(np.intp), 0, h - 1)
+    seed_blob = np.zeros(n_seed, dtype=np.intp)
+    seed_blob[np.flatnonzero(good)] = blob_lab[cy, cx]
+    is_blob = np.zeros(n_blob, dtype=bool)
+    is_blob[seed_blob] = True
+    is_blob[0] = False
+    blob_area = np.bincount(cand_blob, minlength=n_blob)
+    is_blob &= (blob_area >= params.min_area) & (blob_area <= params.max_area)
+    if not is_blob.any():
+        return None
+    # A blob cut by the image border is not a whole marker (its centre would be off): its
+    # pixels are explained, but it is not reported.
+    col = cand % w
+    on_border = (cand < w) | (cand >= (h - 1) * w) | (col == 0) | (col == w - 1)
+    whole = is_blob & (np.bincount(cand_blob[on_border], minlength=n_blob) == 0)
+    explained = np.concatenate([cand[is_blob[cand_blob]], rim_cand[is_blob[seed_blob[rim_ol]]]])
+    if not whole.any():
+        return explained, None
+    index = np.cumsum(whole) - 1  # blob label -> output index (where whole)
+    keep = whole[cand_blob]
+    pixels, labels = cand[keep], index[cand_blob[keep]]
+    return explained, _blob_stats(pixels, labels, int(whole.sum()), xf, yf, w)
+
+
+def _blob_stats(pixels, labels, n: int, xf: np.ndarray, yf: np.ndarray, w: int):
+    """Centres, mean colours, covariances and areas of labelled pixel sets."""
+    py, px = np.divmod(pixels, w)
+    area = np.bincount(labels, minlength=n)
+    cx = np.bincount(labels, px, n) / area
+    cy = np.bincount(labels, py, n) / area
+    dx, dy = px - cx[labels], py - cy[labels]
+    # Each pixel is a unit square: its own second moment, 1/12 per axis, is added so the
+    # covariance is that of the covered area rather than of the pixel centres.
+    sxx = np.bincount(labels, dx * dx, n) / area + 1 / 12
+    syy = np.bincount(labels, dy * dy, n) / area + 1 / 12
+    sxy = np.bincount(labels, dx * dy, n) / area
+    # The blob's rim is its colour blended with the white gap; its colour is the mean over its
+    # core, the pixels more saturated (along the mean colour's ray) than the blob's mean.
+    cxp, cyp = xf[pixels], yf[pixels]
+    mx, my = np.bincount(labels, cxp, n) / area, np.bincount(labels, cyp, n) / area
+    core = cxp * mx[labels] + cyp * my[labels] >= (mx * mx + my * my)[labels]
+    n_core = np.bincount(labels, core, n)
+    colours = np.stack(
+        [np.bincount(labels, cxp * core, n) / n_core, np.bincount(labels, cyp * core, n) / n_core],
+        axis=1,
+    )
+    ellipses = np.stack([np.stack([sxx, sxy], 1), np.stack([sxy, syy], 1)], 1)
+    return np.stack([cx, cy], 1), colours, ellipses, area.astype(np.int64)

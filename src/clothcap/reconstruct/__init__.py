@@ -1,0 +1,21 @@
+"""3D reconstruction of identified markers: multi-view triangulation with reprojection pruning."""
+
+from clothcap.reconstruct.triangulate import (
+    Reconstruction,
+    project,
+    reconstruct,
+    refine,
+    reprojection_errors,
+    triangulate,
+    triangulate_linear,
+)
+
+__all__ = [
+    "Reconstruction",
+    "project",
+    "reconstruct",
+    "refine",
+    "reprojection_errors",
+    "triangulate",
+    "triangulate_linear",
+]

@@ -1,0 +1,236 @@
+"""Multi-view triangulation of identified markers (paper section 4, "3D Reconstruction").
+
+Markers with the same identity in two or more views are triangulated with the textbook
+methods [Hartley and Zisserman 2000]: a linear (DLT) estimate on undistorted normalised image
+coordinates, refined by minimising the reprojection error in the distorted images
+(Levenberg-Marquardt, batched over markers). Points whose reprojection error exceeds 2 pixels
+in a view lose that view; points left with fewer than two views are discarded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from clothcap.camera.model import CameraGroup
+
+
+@dataclass(frozen=True)
+class Reconstruction:
+    """Triangulated markers.
+
+    points : (r, 3) float, metres; NaN for discarded rows
+    reprojection_px : (r, C) float, pixels, per view; NaN where the view is not used
+    used : (r, C) bool, the views each point was triangulated from
+    """
+
+    points: np.ndarray
+    reprojection_px: np.ndarray
+    used: np.ndarray
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(r,) bool, rows with a 3D point."""
+        return np.all(np.isfinite(self.points), axis=1)
+
+    @property
+    def mean_reprojection_px(self) -> np.ndarray:
+        """(r,) float, pixels: mean reprojection error over each point's views (NaN if none)."""
+        n = self.used.sum(axis=1)
+        total = np.where(self.used, self.reprojection_px, 0.0).sum(axis=1)
+        return np.where(n > 0, total / np.maximum(n, 1), np.nan)
+
+
+def _check_pixels(cameras: CameraGroup, pixels: np.ndarray) -> np.ndarray:
+    pixels = np.asarray(pixels, dtype=np.float64)
+    if pixels.ndim != 3 or pixels.shape[1:] != (len(cameras), 2):
+        raise ValueError(f"pixels must be (r, {len(cameras)}, 2), got {pixels.shape}")
+    return pixels
+
+
+def project(cameras: CameraGroup, points: np.ndarray) -> np.ndarray:
+    """Distorted pixel positions of points in every camera.
+
+    points : (r, 3) float, metres
+    returns : (r, C, 2) float, pixels; NaN for NaN points or points behind a camera
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    out = np.full((len(points), len(cameras), 2), np.nan)
+    ok = np.all(np.isfinite(points), axis=1)
+    for c, cam in enumerate(cameras):
+        front = ok.copy()
+        front[ok] = cam.depth(points[ok]) > 0
+        out[front, c] = cam.project(points[front])
+    return out
+
+
+def reprojection_errors(cameras: CameraGroup, points: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """Pixel distance between observed and reprojected markers, per view.
+
+    points : (r, 3) float, metres
+    pixels : (r, C, 2) float, observed distorted pixels, NaN where not observed
+    returns : (r, C) float, pixels; NaN where not observed, inf where behind the camera
+    """
+    pixels = _check_pixels(cameras, pixels)
+    proj = project(cameras, points)
+    err = np.linalg.norm(proj - pixels, axis=2)
+    seen = np.all(np.isfinite(pixels), axis=2)
+    return np.where(seen, np.where(np.isfinite(err), err, np.inf), np.nan)
+
+
+def triangulate_linear(cameras: CameraGroup, pixels: np.ndarray) -> np.ndarray:
+    """DLT triangulation on undistorted normalised coordinates.
+
+    pixels : (r, C, 2) float, distorted pixels, NaN where not observed
+    returns : (r, 3) float, metres; NaN for rows with fewer than two views
+    """
+    pixels = _check_pixels(cameras, pixels)
+    r = len(pixels)
+    seen = np.all(np.isfinite(pixels), axis=2)
+    ata = np.zeros((r, 4, 4))
+    for c, cam in enumerate(cameras):
+        rows = np.flatnonzero(seen[:, c])
+        if len(rows) == 0:
+            continue
+        xy = cam.undistort(pixels[rows, c])
+        p = np.hstack([cam.R, cam.translation[:, None]])
+        # Rows of the DLT system: x P3 - P1 and y P3 - P2; normal equations accumulate A^T A.
+        a1 = xy[:, 0:1] * p[2] - p[0]
+        a2 = xy[:, 1:2] * p[2] - p[1]
+        ata[rows] += a1[:, :, None] * a1[:, None, :] + a2[:, :, None] * a2[:, None, :]
+    out = np.full((r, 3), np.nan)
+    ok = seen.sum(axis=1) >= 2
+    if ok.any():
+        _, vec = np.linalg.eigh(ata[ok])
+        h = vec[:, :, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[ok] = h[:, :3] / h[:, 3:4]
+    return out
+
+
+def _residuals_and_jacobian(cameras, points, pixels, seen):
+    """Stacked residuals (r, C, 2) and Jacobians (r, C, 2, 3) of the distorted projections."""
+    r = len(points)
+    res = np.zeros((r, len(cameras), 2))
+    jac = np.zeros((r, len(cameras), 2, 3))
+    for c, cam in enumerate(cameras):
+        rows = np.flatnonzero(seen[:, c])
+        if len(rows) == 0:
+            continue
+        px, j = cv2.projectPoints(
+            points[rows], cam.rotation, cam.translation, cam.matrix, cam.distortions
+        )
+        res[rows, c] = px.reshape(-1, 2) - pixels[rows, c]
+        # d(pixel)/d(point) = d(pixel)/d(translation) @ R, since camera coords are R X + t.
+        jac[rows, c] = j[:, 3:6].reshape(-1, 2, 3) @ cam.R
+    return res, jac
+
+
+def refine(
+    cameras: CameraGroup, points: np.ndarray, pixels: np.ndarray, iterations: int = 10
+) -> np.ndarray:
+    """Minimise each point's reprojection error (distortion included), Levenberg-Marquardt.
+
+    points : (r, 3) float, metres, initial estimates (NaN rows are left alone)
+    pixels : (r, C, 2) float, distorted pixels, NaN where not observed
+    returns : (r, 3) float, metres
+    """
+    pixels = _check_pixels(cameras, pixels)
+    points = np.array(points, dtype=np.float64)
+    seen = np.all(np.isfinite(pixels), axis=2) & np.all(np.isfinite(points), axis=1)[:, None]
+    live = np.flatnonzero(seen.sum(axis=1) >= 2)
+    if len(live) == 0:
+        return points
+    x, pix, sn = points[live], pixels[live], seen[live]
+    res, jac = _residuals_and_jacobian(cameras, x, pix, sn)
+    cost = (res**2).sum(axis=(1, 2))
+    lam = np.full(len(x), 1e-3)
+    for _ in range(iterations):
+        h = np.einsum("rcki,rckj->rij", jac, jac)
+        g = np.einsum("rcki,rck->ri", jac, res)
+        damp = lam[:, None, None] * (np.trace(h, axis1=1, axis2=2)[:, None, None] / 3.0 + 1e-12)
+        step = np.linalg.solve(h + damp * np.eye(3), -g[:, :, None])[:, :, 0]
+        trial = x + step
+        res_t, jac_t = _residuals_and_jacobian(cameras, trial, pix, sn)
+        cost_t = (res_t**2).sum(axis=(1, 2))
+        better = np.isfinite(cost_t) & (cost_t < cost)
+        x[better], res[better], jac[better], cost[better] = (
+            trial[better],
+            res_t[better],
+            jac_t[better],
+            cost_t[better],
+        )
+        lam = np.where(better, lam * 0.1, lam * 10.0)
+        if np.all(np.abs(step) < 1e-10):
+            break
+    points[live] = x
+    return points
+
+
+def triangulate(cameras: CameraGroup, pixels: np.ndarray, refine_points: bool = True) -> np.ndarray:
+    """Triangulate markers seen in two or more views: DLT, then nonlinear refinement.
+
+    cameras : CameraGroup, C cameras
+    pixels : (r, C, 2) float, distorted pixel positions; NaN where a view does not see it
+    returns : (r, 3) float, metres; NaN for rows with fewer than two views
+    """
+    points = triangulate_linear(cameras, pixels)
+    return refine(cameras, points, pixels) if refine_points else points
+
+
+def reconstruct(
+    cameras: CameraGroup,
+    pixels: np.ndarray,
+    max_reprojection_px: float = 2.0,
+    min_views: int = 2,
+    leave_one_out: bool = True,
+) -> Reconstruction:
+    """Triangulate and prune by reprojection error.
+
+    While a point's worst view reprojects further than ``max_reprojection_px``, that view is
+    dropped (a point with only ``min_views`` views is discarded instead) and the point is
+    triangulated again. With ``leave_one_out``, a point seen in more views than
+    ``min_views`` is also judged by its worst view's error against the point triangulated
+    from its other views (linear triangulation), so one wrong view cannot hide by pulling
+    the point towards itself.
+
+    pixels : (r, C, 2) float, distorted pixels, NaN where not observed
+    returns : Reconstruction
+    """
+    pixels = _check_pixels(cameras, pixels)
+    if min_views < 2:
+        raise ValueError("min_views must be at least 2")
+    used = np.all(np.isfinite(pixels), axis=2)
+    used[used.sum(axis=1) < min_views] = False
+    points = np.full((len(pixels), 3), np.nan)
+    err = np.full(used.shape, np.nan)
+    todo = np.flatnonzero(used.any(axis=1))
+    for _ in range(len(cameras)):
+        if len(todo) == 0:
+            break
+        pix = np.where(used[todo, :, None], pixels[todo], np.nan)
+        points[todo] = triangulate(cameras, pix)
+        err[todo] = reprojection_errors(cameras, points[todo], pix)
+        e = np.where(used[todo], err[todo], -1.0)
+        worst = np.argmax(e, axis=1)
+        crit = e[np.arange(len(todo)), worst]
+        many = np.flatnonzero(used[todo].sum(axis=1) > min_views)
+        if leave_one_out and len(many):
+            rest = pix[many].copy()
+            rest[np.arange(len(many)), worst[many]] = np.nan
+            loo = triangulate_linear(cameras, rest)
+            proj = project(cameras, loo)[np.arange(len(many)), worst[many]]
+            d = np.linalg.norm(proj - pix[many, worst[many]], axis=1)
+            crit[many] = np.maximum(crit[many], np.where(np.isfinite(d), d, np.inf))
+        bad = crit > max_reprojection_px
+        rows = todo[bad]
+        few = used[rows].sum(axis=1) <= min_views
+        used[rows[few]] = False
+        used[rows[~few], worst[bad][~few]] = False
+        todo = rows[~few]
+    gone = ~used.any(axis=1)
+    points[gone] = np.nan
+    err[~used] = np.nan
+    return Reconstruction(points, err, used)

@@ -1,0 +1,608 @@
+"""The synthetic studio's renderer: Embree ray casting of the printed cloth and its props.
+
+One image is traced in a few vectorised batches: one Embree call for the primary rays of all
+sub-pixel samples, one occlusion call per light for the shadow rays. The cloth is textured
+with its printed pattern: every marker triangle in its printed colour, separated from its
+neighbours by a thin unprinted (white) gap, found from the hit's barycentric coordinates; the
+back of the cloth is unprinted fabric. Shading is Lambertian under point and directional
+lights plus ambient light, in linear RGB; the sensor adds shot and read noise and encodes
+8-bit sRGB. Eye rays come from ``Camera.rays`` (which undistorts), so images carry the
+calibrated lens distortion.
+
+Alongside each image the renderer returns the *marker-id image*: the marker whose printed
+front-side area the ray through each pixel centre hits, -1 elsewhere.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import embreex.mesh_construction as _mc
+import embreex.rtcore_scene as _rs
+import numpy as np
+
+from clothcap.camera.model import Camera
+from clothcap.errors import ClothcapError
+from clothcap.pattern.colour import linear_to_srgb, srgb_to_linear
+from clothcap.pattern.design import Pattern
+
+#: Shadow-ray origins are pushed this far off the surface (metres) to miss their own triangle.
+SHADOW_EPSILON_M = 2e-4
+#: Smooth (interpolated) normals are used only where they are within ~60 degrees of the face
+#: normal, so creases such as a cup's rim stay sharp.
+_SMOOTH_COS = 0.5
+
+
+# --------------------------------------------------------------------------- scene description
+@dataclass(frozen=True)
+class PointLight:
+    """A point light.
+
+    position_m : (3,) float, metres
+    intensity : (3,) float, linear RGB irradiance on a surface 1 m away facing the light
+    """
+
+    position_m: np.ndarray
+    intensity: np.ndarray
+
+
+@dataclass(frozen=True)
+class DirectionalLight:
+    """A distant light.
+
+    direction : (3,) float, unit vector from the scene towards the light
+    irradiance : (3,) float, linear RGB irradiance on a surface facing the light
+    """
+
+    direction: np.ndarray
+    irradiance: np.ndarray
+
+
+@dataclass(frozen=True)
+class Studio:
+    """The lights and the unlit surroundings.
+
+    lights : tuple of PointLight / DirectionalLight
+    ambient : (3,) float, linear RGB irradiance reaching every surface (no shadows)
+    background_rgb : (3,) float, linear RGB radiance where a ray hits nothing
+    floor_rgb : (3,) float, linear albedo of the floor plane
+    floor_half_size_m : float, the floor is a square of twice this side around the origin
+    """
+
+    lights: tuple
+    ambient: np.ndarray = dataclasses.field(default_factory=lambda: np.full(3, 0.12))
+    background_rgb: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.array([0.018, 0.02, 0.024])
+    )
+    floor_rgb: np.ndarray = dataclasses.field(default_factory=lambda: np.array([0.3, 0.29, 0.27]))
+    floor_half_size_m: float = 20.0
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A uniformly coloured triangle mesh (a cup, an arm).
+
+    name : str
+    vertices : (n, 3) float, metres
+    faces : (f, 3) int
+    rgb : (3,) float, linear albedo
+    """
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    rgb: np.ndarray
+
+
+@dataclass(frozen=True)
+class PrintedCloth:
+    """The cloth with its printed pattern.
+
+    vertices : (V, 3) float, metres
+    faces : (M, 3) int, one triangle per marker; the printed (front) side is the one
+        ``cross(v1 - v0, v2 - v0)`` points to
+    printed_albedo : (M, 3) float, linear albedo of each marker's ink
+    fabric_albedo : (3,) float, linear albedo of the unprinted fabric (gaps and back side)
+    gap_fraction : float, width of the white gap between printed triangles over the edge
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    printed_albedo: np.ndarray
+    fabric_albedo: np.ndarray
+    gap_fraction: float
+
+    @property
+    def printed_barycentric_min(self) -> float:
+        """Smallest barycentric coordinate of a printed point.
+
+        A gap of width g between equilateral triangles of edge e leaves each point printed
+        when its distance to every edge, ``b_k * e * sqrt(3) / 2``, is at least ``g / 2``.
+        """
+        return self.gap_fraction / np.sqrt(3.0)
+
+    @property
+    def printed_area_fraction(self) -> float:
+        """Printed area over the triangle area: the inner triangle is scaled by 1 - 3 b_min."""
+        return (1.0 - 3.0 * self.printed_barycentric_min) ** 2
+
+
+@dataclass(frozen=True)
+class SceneGeometry:
+    """Everything a ray can hit at one instant.
+
+    cloth : PrintedCloth
+    surfaces : tuple of Surface, the props
+    floor_z : float or None, height of the floor plane (metres), None for no floor
+    """
+
+    cloth: PrintedCloth
+    surfaces: tuple[Surface, ...] = ()
+    floor_z: float | None = None
+
+    def lerp(self, other: SceneGeometry, t: float) -> SceneGeometry:
+        """The geometry a fraction ``t`` of the way to ``other`` (same topology)."""
+        cloth = dataclasses.replace(
+            self.cloth, vertices=(1 - t) * self.cloth.vertices + t * other.cloth.vertices
+        )
+        surfaces = tuple(
+            dataclasses.replace(a, vertices=(1 - t) * a.vertices + t * b.vertices)
+            for a, b in zip(self.surfaces, other.surfaces, strict=True)
+        )
+        return SceneGeometry(cloth, surfaces, self.floor_z)
+
+
+def printed_cloth(
+    pattern: Pattern,
+    vertices: np.ndarray,
+    faces: np.ndarray | None = None,
+    *,
+    gap_fraction: float = 0.09,
+    fabric_albedo: float = 0.85,
+) -> PrintedCloth:
+    """The printed cloth of ``pattern`` at ``vertices``.
+
+    vertices : (V, 3) float, metres, in garment vertex order (or any order ``faces`` indexes)
+    faces : (M, 3) int, defaults to the garment's faces
+    gap_fraction : float in [0, 0.5), white gap between printed triangles over the edge
+    fabric_albedo : float, linear albedo of the white fabric; ink multiplies it
+    """
+    faces = pattern.garment.faces if faces is None else np.asarray(faces)
+    vertices = np.asarray(vertices, dtype=np.float64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or not np.isfinite(vertices).all():
+        raise ValueError(f"vertices must be a finite (V, 3) array, got shape {vertices.shape}")
+    if faces.shape != (pattern.n_markers, 3) or faces.max() >= len(vertices):
+        raise ValueError("faces must be (M, 3) indices into vertices, one per marker")
+    if not 0 <= gap_fraction < 0.5:
+        raise ClothcapError(f"gap fraction {gap_fraction} is outside [0, 0.5)")
+    ink = srgb_to_linear(pattern.printed_rgb)
+    return PrintedCloth(
+        vertices=vertices,
+        faces=faces.astype(np.int64),
+        printed_albedo=fabric_albedo * ink,
+        fabric_albedo=np.full(3, float(fabric_albedo)),
+        gap_fraction=float(gap_fraction),
+    )
+
+
+# --------------------------------------------------------------------------- options and output
+@dataclass(frozen=True)
+class RenderOptions:
+    """How a camera forms its image.
+
+    supersample : int, s x s stratified samples per pixel (anti-aliasing); 1 = pixel centres
+    noise_sigma : float, Gaussian read noise, fraction of full scale (linear)
+    full_well : float, electrons at full scale for shot noise (variance = signal / full_well);
+        0 for none
+    defocus_sigma_px : float, Gaussian blur of the optics, pixels (0 = sharp)
+    motion_blur : float, fraction of the frame interval the shutter is open (used by the
+        scene writer, which passes the geometry across the shutter to ``render_view``)
+    exposure : float, scale of scene radiance onto the sensor's full scale
+    jpeg_quality : int in [1, 100] or None; the camera delivers JPEG at this quality
+    """
+
+    supersample: int = 2
+    noise_sigma: float = 0.003
+    full_well: float = 2000.0
+    defocus_sigma_px: float = 0.0
+    motion_blur: float = 0.0
+    exposure: float = 1.0
+    jpeg_quality: int | None = None
+
+    def __post_init__(self) -> None:
+        if int(self.supersample) != self.supersample or self.supersample < 1:
+            raise ClothcapError(f"supersample must be a positive integer, got {self.supersample}")
+        if self.noise_sigma < 0 or self.full_well < 0 or self.defocus_sigma_px < 0:
+            raise ClothcapError("noise sigma, full well and defocus must not be negative")
+        if not 0 <= self.motion_blur <= 1:
+            raise ClothcapError(f"motion blur {self.motion_blur} is outside [0, 1] (shutter)")
+        if self.jpeg_quality is not None and not 1 <= self.jpeg_quality <= 100:
+            raise ClothcapError(f"JPEG quality {self.jpeg_quality} is outside [1, 100]")
+
+
+@dataclass(frozen=True)
+class Render:
+    """One rendered view.
+
+    image : (h, w, 3) uint8, sRGB, as the camera delivers it (after JPEG if requested)
+    marker_ids : (h, w) int32, marker whose printed front hits the pixel-centre ray, or -1
+    encoded : bytes or None, the JPEG file when ``jpeg_quality`` is set
+    """
+
+    image: np.ndarray
+    marker_ids: np.ndarray
+    encoded: bytes | None = None
+
+
+@dataclass(frozen=True)
+class ViewRays:
+    """A camera's eye rays, reusable across frames (undistorting is the slow part).
+
+    origin : (3,) float, metres, the camera centre
+    samples : (h, w, s*s, 3) float32, unit directions of the sub-pixel samples
+    centres : (h, w, 3) float32, unit directions through the pixel centres
+    """
+
+    origin: np.ndarray
+    samples: np.ndarray
+    centres: np.ndarray
+
+
+def view_rays(camera: Camera, supersample: int = 2) -> ViewRays:
+    """The eye rays of every pixel of ``camera``, ``supersample`` x ``supersample`` each."""
+    s = int(supersample)
+    if s < 1:
+        raise ClothcapError(f"supersample must be a positive integer, got {supersample}")
+    w, h = camera.size
+    offsets = (np.arange(s) + 0.5) / s - 0.5
+    oy, ox = np.meshgrid(offsets, offsets, indexing="ij")
+    yy, xx = np.mgrid[0:h, 0:w]
+    px = xx[:, :, None] + ox.ravel()[None, None, :]
+    py = yy[:, :, None] + oy.ravel()[None, None, :]
+    pixels = np.stack([px, py], axis=-1).reshape(-1, 2)
+    _, d = camera.rays(pixels)
+    samples = d.astype(np.float32).reshape(h, w, s * s, 3)
+    if s % 2 == 1:
+        centres = samples[:, :, (s * s) // 2].copy()
+    else:
+        _, dc = camera.rays(np.stack([xx, yy], axis=-1).reshape(-1, 2).astype(np.float64))
+        centres = dc.astype(np.float32).reshape(h, w, 3)
+    return ViewRays(camera.centre.copy(), samples, centres)
+
+
+# --------------------------------------------------------------------------- tracing
+class _Tracer:
+    """An Embree scene of one SceneGeometry, with per-face data of all its meshes stacked.
+
+    Mesh g's faces are global faces ``offsets[g]:offsets[g + 1]``; mesh 0 is the cloth.
+    """
+
+    def __init__(self, geometry: SceneGeometry, studio: Studio) -> None:
+        self.scene = _rs.EmbreeScene()
+        cloth = geometry.cloth
+        meshes = [(cloth.vertices, cloth.faces, cloth.printed_albedo)]
+        meshes += [(s.vertices, s.faces, s.rgb) for s in geometry.surfaces]
+        if geometry.floor_z is not None:
+            a, z = studio.floor_half_size_m, geometry.floor_z
+            quad = np.array([[-a, -a, z], [a, -a, z], [a, a, z], [-a, a, z]])
+            meshes.append((quad, np.array([[0, 1, 2], [0, 2, 3]]), studio.floor_rgb))
+        face_normals, corner_normals, albedo, offsets = [], [], [], [0]
+        for vertices, faces, rgb in meshes:
+            vertices = np.asarray(vertices, dtype=np.float64)
+            faces = np.asarray(faces, dtype=np.int64)
+            _mc.TriangleMesh(self.scene, vertices.astype(np.float32), faces.astype(np.int32))
+            fn, vn = _normals(vertices, faces)
+            face_normals.append(fn)
+            corner_normals.append(vn[faces])
+            albedo.append(np.broadcast_to(np.asarray(rgb, dtype=np.float64), (len(faces), 3)))
+            offsets.append(offsets[-1] + len(faces))
+        self.offsets = np.array(offsets)
+        self.face_normals = np.concatenate(face_normals).astype(np.float32)
+        self.corner_normals = np.concatenate(corner_normals).astype(np.float32)
+        self.face_albedo = np.concatenate(albedo).astype(np.float32)
+        self.cloth_normals = self.face_normals[: offsets[1]]
+
+    def intersect(self, origins: np.ndarray, directions: np.ndarray) -> dict:
+        return self.scene.run(
+            np.ascontiguousarray(origins, dtype=np.float32),
+            np.ascontiguousarray(directions, dtype=np.float32),
+            output=1,
+        )
+
+    def occluded(self, origins: np.ndarray, directions: np.ndarray, dists: np.ndarray):
+        hit = self.scene.run(
+            np.ascontiguousarray(origins, dtype=np.float32),
+            np.ascontiguousarray(directions, dtype=np.float32),
+            dists=np.ascontiguousarray(dists, dtype=np.float32),
+            query="OCCLUDED",
+        )
+        return hit != -1
+
+
+def _normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit face normals (f, 3) and area-weighted unit vertex normals (n, 3)."""
+    p = vertices[faces]
+    cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    vn = np.zeros_like(vertices)
+    for k in range(3):
+        np.add.at(vn, faces[:, k], cross)
+    fn = cross / np.maximum(np.linalg.norm(cross, axis=1, keepdims=True), 1e-300)
+    vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+    return fn, vn
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,ij->i", a, b)
+
+
+def _marker_of_hits(tracer: _Tracer, cloth: PrintedCloth, hit: dict, directions: np.ndarray):
+    """Marker id (n,) of hits on a printed front area, -1 elsewhere."""
+    prim = hit["primID"]
+    on_cloth = hit["geomID"] == 0
+    fn = tracer.cloth_normals[np.where(on_cloth, prim, 0)]
+    front = on_cloth & (_dot(fn, directions) < 0)
+    u, v = hit["u"], hit["v"]
+    bary_min = np.minimum(np.minimum(u, v), 1.0 - u - v)
+    printed = front & (bary_min >= cloth.printed_barycentric_min)
+    return np.where(printed, prim, -1).astype(np.int32)
+
+
+def _shade(
+    tracer: _Tracer,
+    cloth: PrintedCloth,
+    studio: Studio,
+    origin: np.ndarray,
+    directions: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Shade unit rays ``directions`` from ``origin``.
+
+    returns : radiance (n, 3) float32 linear RGB; marker id (n,) int32 (-1 none); and a key
+        (n,) int64 that differs wherever the image may have an edge: another mesh, another
+        cloth triangle, printed or gap, lit or shadowed by each light
+    """
+    n = len(directions)
+    origin = np.asarray(origin, dtype=np.float32)
+    hit = tracer.intersect(np.broadcast_to(origin, (n, 3)), directions)
+    marker = _marker_of_hits(tracer, cloth, hit, directions)
+    radiance = np.empty((n, 3), dtype=np.float32)
+    radiance[:] = studio.background_rgb
+    geom = hit["geomID"].astype(np.int64)
+    key = (geom + 1) << 40
+    key |= np.where(geom == 0, hit["primID"].astype(np.int64) << 8, 0)
+    key |= (marker >= 0).astype(np.int64) << 7
+    idx = np.flatnonzero(geom >= 0)
+    if len(idx) == 0:
+        return radiance, marker, key
+    d = directions[idx]
+    face = tracer.offsets[hit["geomID"][idx]] + hit["primID"][idx]
+    u, v = hit["u"][idx], hit["v"][idx]
+    position = origin + hit["tfar"][idx][:, None] * d
+    n_geo = tracer.face_normals[face]
+    corners = tracer.corner_normals[face]
+    n_smooth = (1 - u - v)[:, None] * corners[:, 0] + u[:, None] * corners[:, 1]
+    n_smooth += v[:, None] * corners[:, 2]
+    # The cloth's gaps and back are unprinted fabric; everything else has its face albedo.
+    albedo = tracer.face_albedo[face]
+    fabric = (hit["geomID"][idx] == 0) & (marker[idx] < 0)
+    albedo[fabric] = cloth.fabric_albedo
+    # Two-sided surfaces: turn both normals towards the viewer.
+    sign = np.where(_dot(n_geo, d) > 0, -1.0, 1.0).astype(np.float32)[:, None]
+    n_geo *= sign
+    n_smooth *= sign / np.sqrt(np.maximum(_dot(n_smooth, n_smooth), 1e-30))[:, None]
+    crease = _dot(n_smooth, n_geo) < _SMOOTH_COS
+    n_smooth[crease] = n_geo[crease]
+    irradiance = np.empty((len(idx), 3), dtype=np.float32)
+    irradiance[:] = studio.ambient
+    shadow_origin = position + np.float32(SHADOW_EPSILON_M) * n_geo
+    for bit, light in enumerate(studio.lights):
+        if isinstance(light, PointLight):
+            to_light = np.asarray(light.position_m, dtype=np.float32) - position
+            dist = np.sqrt(_dot(to_light, to_light))
+            to_light /= dist[:, None]
+            colour = np.asarray(light.intensity, dtype=np.float32)
+        else:
+            to_light = np.broadcast_to(np.asarray(light.direction, dtype=np.float32), d.shape)
+            dist = np.full(len(idx), 1e4, dtype=np.float32)
+            colour = np.asarray(light.irradiance, dtype=np.float32)
+        cos = _dot(n_smooth, to_light)
+        # Light behind the geometric surface does not reach the side the camera sees.
+        lit = np.flatnonzero((cos > 0) & (_dot(n_geo, to_light) > 0))
+        if len(lit) == 0:
+            continue
+        blocked = tracer.occluded(
+            shadow_origin[lit], to_light[lit], dist[lit] - 2 * SHADOW_EPSILON_M
+        )
+        lit = lit[~blocked]
+        weight = np.zeros(len(idx), dtype=np.float32)
+        weight[lit] = cos[lit] if isinstance(light, DirectionalLight) else cos[lit] / dist[lit] ** 2
+        irradiance += weight[:, None] * colour
+        key[idx[lit]] |= 1 << (bit % 7)
+    radiance[idx] = albedo * irradiance
+    return radiance, marker, key
+
+
+# --------------------------------------------------------------------------- the camera
+def render_view(
+    camera: Camera,
+    geometry: SceneGeometry,
+    studio: Studio,
+    options: RenderOptions = RenderOptions(),  # noqa: B008 (frozen, immutable default)
+    *,
+    seed: int = 0,
+    rays: ViewRays | None = None,
+    shutter: Sequence[SceneGeometry] = (),
+) -> Render:
+    """Render what ``camera`` sees of ``geometry``.
+
+    camera : Camera, its size, intrinsics, distortion and pose
+    geometry : SceneGeometry at the frame instant (gives the marker-id image)
+    studio : Studio, lights and surroundings
+    options : RenderOptions
+    seed : int, seed of the sensor noise
+    rays : ViewRays of this camera and ``options.supersample`` (computed if None)
+    shutter : SceneGeometry sequence over the open shutter (motion blur); sub-pixel sample j
+        is traced in ``shutter[j % len(shutter)]``; empty = ``geometry`` for all samples
+    returns : Render
+    """
+    s = options.supersample
+    w, h = camera.size
+    if rays is None:
+        rays = view_rays(camera, s)
+    if rays.samples.shape != (h, w, s * s, 3):
+        raise ValueError(f"rays do not match camera {camera.name!r} and supersample {s}")
+    if len(shutter) > s * s:
+        raise ClothcapError(
+            f"motion blur needs at most supersample^2 = {s * s} shutter instants, "
+            f"got {len(shutter)}"
+        )
+    tracer = _Tracer(geometry, studio)
+    origin = rays.origin
+    centre, ids, key = _shade(tracer, geometry.cloth, studio, origin, rays.centres.reshape(-1, 3))
+    samples = rays.samples.reshape(h * w, s * s, 3)
+    if s == 1:
+        linear = centre
+    elif shutter:
+        # Motion blur: every pixel needs its samples spread over the shutter.
+        linear = np.zeros((h * w, 3), dtype=np.float32)
+        for k, geo in enumerate(shutter):
+            cols = np.arange(k, s * s, len(shutter))
+            tr = tracer if geo is geometry else _Tracer(geo, studio)
+            rgb, _, _ = _shade(tr, geo.cloth, studio, origin, samples[:, cols].reshape(-1, 3))
+            linear += rgb.reshape(h * w, len(cols), 3).sum(axis=1)
+        linear /= s * s
+    else:
+        # Adaptive anti-aliasing: only pixels whose key differs from a neighbour's can hold
+        # an edge (of a silhouette, a printed triangle or a shadow); only they are sampled.
+        edge = _edge_pixels(key.reshape(h, w)).ravel()
+        linear = centre
+        sel = np.flatnonzero(edge)
+        if len(sel):
+            rgb, _, _ = _shade(tracer, geometry.cloth, studio, origin, samples[sel].reshape(-1, 3))
+            linear[sel] = rgb.reshape(len(sel), s * s, 3).mean(axis=1)
+    image, encoded = _sensor(linear.reshape(h, w, 3).astype(np.float64), options, seed)
+    return Render(image, ids.reshape(h, w), encoded)
+
+
+def _edge_pixels(key: np.ndarray) -> np.ndarray:
+    """(h, w) bool: pixels whose key differs from one of their 8 neighbours'."""
+    edge = np.zeros(key.shape, dtype=bool)
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        a = key[max(dy, 0) :, max(dx, 0) : key.shape[1] + min(dx, 0)]
+        b = key[: key.shape[0] - dy, max(-dx, 0) : key.shape[1] - max(dx, 0)]
+        diff = a != b
+        edge[max(dy, 0) :, max(dx, 0) : key.shape[1] + min(dx, 0)] |= diff
+        edge[: key.shape[0] - dy, max(-dx, 0) : key.shape[1] - max(dx, 0)] |= diff
+    return edge
+
+
+def _sensor(linear: np.ndarray, options: RenderOptions, seed: int):
+    """Optics blur, sensor noise, sRGB 8-bit encoding and (optionally) JPEG."""
+    signal = linear * options.exposure
+    if options.defocus_sigma_px > 0:
+        signal = cv2.GaussianBlur(signal, (0, 0), options.defocus_sigma_px)
+    rng = np.random.default_rng(seed)
+    variance = np.full_like(signal, options.noise_sigma**2)
+    if options.full_well > 0:
+        variance += np.clip(signal, 0, None) / options.full_well
+    signal = signal + np.sqrt(variance) * rng.standard_normal(signal.shape)
+    image = np.round(linear_to_srgb(np.clip(signal, 0.0, 1.0)) * 255.0).astype(np.uint8)
+    if options.jpeg_quality is None:
+        return image, None
+    ok, buf = cv2.imencode(
+        ".jpg",
+        cv2.cvtColor(image, cv2.COLOR_RGB2BGR),
+        [cv2.IMWRITE_JPEG_QUALITY, options.jpeg_quality],
+    )
+    if not ok:
+        raise ClothcapError("JPEG encoding failed")
+    decoded = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    return decoded, buf.tobytes()
+
+
+# --------------------------------------------------------------------------- ground truth
+def projected_marker_area(
+    camera: Camera, vertices: np.ndarray, faces: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel area of each marker's triangle seen from its front, and whether it faces us.
+
+    vertices : (V, 3) float, metres
+    faces : (M, 3) int
+    returns : area (M,) float, pixels (0 when back-facing, behind the camera or entirely
+        outside the image); front_facing (M,) bool
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    p = vertices[faces]
+    normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    front = np.einsum("ij,ij->i", normal, camera.centre - p.mean(axis=1)) > 0
+    in_front = (camera.depth(p.reshape(-1, 3)).reshape(-1, 3) > 0).all(axis=1)
+    px = camera.project(p.reshape(-1, 3)).reshape(-1, 3, 2)
+    e1, e2 = px[:, 1] - px[:, 0], px[:, 2] - px[:, 0]
+    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    w, h = camera.size
+    inside = (px[..., 0] >= -0.5) & (px[..., 0] <= w - 0.5)
+    inside &= (px[..., 1] >= -0.5) & (px[..., 1] <= h - 0.5)
+    keep = front & in_front & inside.any(axis=1)
+    return np.where(keep, area, 0.0), front
+
+
+def marker_pixel_counts(marker_ids: np.ndarray, n_markers: int) -> np.ndarray:
+    """(M,) int32: pixels of each marker in a marker-id image (-1 = none)."""
+    ids = np.asarray(marker_ids).ravel()
+    return np.bincount(ids[ids >= 0], minlength=n_markers)[:n_markers].astype(np.int32)
+
+
+def unoccluded_marker_pixels(
+    camera: Camera, cloth: PrintedCloth, rays: ViewRays | None = None
+) -> np.ndarray:
+    """Pixels each marker's printed area would cover if nothing hid it.
+
+    Every pixel-centre ray near a marker (its projected bounding box plus a pixel) is
+    intersected with the marker's triangle alone, and counted when it hits the printed front
+    area, exactly as the marker-id image does but without occlusion. Back-facing markers and
+    markers behind the camera count 0.
+    rays : ViewRays of ``camera`` (only ``centres`` is used; computed if None)
+    returns : (M,) int32, pixels
+    """
+    w, h = camera.size
+    centres = view_rays(camera, 1).centres if rays is None else rays.centres
+    p = np.asarray(cloth.vertices, dtype=np.float64)[cloth.faces]
+    origin = camera.centre
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    normal = np.cross(e1, e2)
+    ok = np.einsum("ij,ij->i", normal, origin - p.mean(axis=1)) > 0
+    ok &= (camera.depth(p.reshape(-1, 3)).reshape(-1, 3) > 0).all(axis=1)
+    px = camera.project(p.reshape(-1, 3)).reshape(-1, 3, 2)
+    lo = np.maximum(np.floor(px.min(axis=1)) - 1, 0).astype(np.int64)
+    hi = np.minimum(np.ceil(px.max(axis=1)) + 1, [w - 1, h - 1]).astype(np.int64)
+    ok &= (hi >= lo).all(axis=1)
+    counts = np.zeros(len(p), dtype=np.int32)
+    idx = np.flatnonzero(ok)
+    if len(idx) == 0:
+        return counts
+    span = hi[idx] - lo[idx] + 1
+    kw, kh = int(span[:, 0].max()), int(span[:, 1].max())
+    gx, gy = np.meshgrid(np.arange(kw), np.arange(kh))
+    b_min = cloth.printed_barycentric_min
+    # Moller-Trumbore over every marker's box of pixels at once, in chunks bounding memory.
+    step = max(1, 1_000_000 // (kw * kh))
+    for start in range(0, len(idx), step):
+        sel = idx[start : start + step]
+        x = lo[sel, 0, None, None] + gx
+        y = lo[sel, 1, None, None] + gy
+        valid = (x <= hi[sel, 0, None, None]) & (y <= hi[sel, 1, None, None])
+        d = centres[np.minimum(y, h - 1), np.minimum(x, w - 1)].astype(np.float64)
+        a, b = e1[sel, None, None], e2[sel, None, None]
+        q = np.cross(d, b)
+        det = np.einsum("...i,...i", a, q)
+        s = origin - p[sel, 0, None, None]
+        inv = 1.0 / np.where(np.abs(det) > 1e-30, det, 1e-30)
+        u = np.einsum("...i,...i", s, q) * inv
+        r = np.cross(s, a)
+        v = np.einsum("...i,...i", d, r) * inv
+        dist = np.einsum("...i,...i", b, r) * inv
+        bary = np.minimum(np.minimum(u, v), 1.0 - u - v)
+        counts[sel] = (valid & (det > 0) & (dist > 0) & (bary >= b_min)).sum(axis=(1, 2))
+    return counts

@@ -1,0 +1,102 @@
+"""Camera rigs of the synthetic studio: cameras on rings around the subject, looking at it.
+
+Each camera gets a small seeded lens distortion (k1, k2) and principal-point offset, so that
+a pipeline which ignores the calibration's distortion visibly loses accuracy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+
+from clothcap.camera.model import CameraGroup, look_at
+from clothcap.errors import ClothcapError
+
+
+def ring_rig(
+    n_cameras: int,
+    target: Sequence[float],
+    *,
+    radius_m: float | Sequence[float],
+    heights_m: float | Sequence[float],
+    size: tuple[int, int] = (640, 480),
+    fov_x_deg: float = 50.0,
+    azimuth0_deg: float = 0.0,
+    jitter_deg: float = 4.0,
+    k1_range: tuple[float, float] = (-0.12, -0.03),
+    k2_range: tuple[float, float] = (0.0, 0.06),
+    principal_jitter_px: float = 3.0,
+    seed: int = 0,
+    prefix: str = "cam",
+) -> CameraGroup:
+    """Cameras evenly around a vertical axis through ``target``, each looking at it.
+
+    n_cameras : int, number of cameras, named ``{prefix}0``, ``{prefix}1``, ...
+    target : (3,) float, metres, the point every camera looks at (world z up)
+    radius_m : float or sequence of float, horizontal distance of the cameras from the axis,
+        metres, cycled over the cameras
+    heights_m : float or sequence of float, camera heights (world z, metres), cycled over the
+        cameras, so two values make two interleaved rings
+    size : (width, height) int, pixels
+    fov_x_deg : float, horizontal field of view of the undistorted camera, degrees
+    azimuth0_deg : float, azimuth of camera 0, degrees
+    jitter_deg : float, seeded uniform jitter of each azimuth, degrees
+    k1_range, k2_range : (low, high) float, seeded uniform radial distortion coefficients
+    principal_jitter_px : float, seeded uniform offset of the principal point, pixels
+    seed : int, seed of every random choice
+    returns : CameraGroup
+    """
+    target = np.asarray(target, dtype=np.float64)
+    heights = np.atleast_1d(np.asarray(heights_m, dtype=np.float64))
+    radii = np.atleast_1d(np.asarray(radius_m, dtype=np.float64))
+    if int(n_cameras) != n_cameras or n_cameras < 1:
+        raise ClothcapError(f"a rig needs a positive number of cameras, got {n_cameras}")
+    if target.shape != (3,) or not np.isfinite(target).all():
+        raise ClothcapError(f"rig target must be a finite 3D point, got {target}")
+    if not (len(radii) and np.all(radii > 0) and len(heights) and np.isfinite(heights).all()):
+        raise ClothcapError("rig radius must be positive and heights finite")
+    if not 1 <= fov_x_deg < 170 or min(size) < 8:
+        raise ClothcapError(f"bad rig field of view {fov_x_deg} or image size {size}")
+    n = int(n_cameras)
+    rng = np.random.default_rng(seed)
+    azimuth = np.deg2rad(azimuth0_deg + 360.0 * np.arange(n) / n)
+    azimuth += np.deg2rad(rng.uniform(-jitter_deg, jitter_deg, n))
+    k1 = rng.uniform(*k1_range, n)
+    k2 = rng.uniform(*k2_range, n)
+    principal = rng.uniform(-principal_jitter_px, principal_jitter_px, (n, 2))
+    cameras = []
+    for i in range(n):
+        eye = np.array(
+            [
+                target[0] + radii[i % len(radii)] * np.cos(azimuth[i]),
+                target[1] + radii[i % len(radii)] * np.sin(azimuth[i]),
+                heights[i % len(heights)],
+            ]
+        )
+        cam = look_at(
+            f"{prefix}{i}",
+            eye,
+            target,
+            size=size,
+            fov_x_deg=fov_x_deg,
+            distortions=(k1[i], k2[i], 0.0, 0.0, 0.0),
+        )
+        matrix = cam.matrix.copy()
+        matrix[:2, 2] += principal[i]
+        cameras.append(dataclasses.replace(cam, matrix=matrix))
+    return CameraGroup(tuple(cameras), {"rig": "ring", "seed": int(seed)})
+
+
+def fit_radius(
+    extent_m: float, fov_x_deg: float, size: tuple[int, int], fill: float = 0.8
+) -> float:
+    """Distance at which a subject ``extent_m`` across fills ``fill`` of the narrower view.
+
+    extent_m : float, metres; returns metres
+    """
+    w, h = size
+    half = np.tan(np.deg2rad(fov_x_deg) / 2)
+    half = min(half, half * h / w)
+    return float(extent_m / (2 * fill * half))
