@@ -202,10 +202,12 @@ def pattern_measure(capture: Path) -> None:
 
     cap = open_capture(capture, check_footage=False)
     res = measure_capture(cap)
-    seen = int((res.observations > 0).sum())
+    seen = int((res.reference.observations > 0).sum())
     click.echo(
         f"{cap.root / 'pattern.json'}: reference colours of {seen}/{cap.pattern.n_markers} "
-        f"markers from {len(res.identified)} flat image(s); colour sigma {res.sigma:.4f}"
+        f"markers from {len(res.reference.identified)} flat image(s); colour sigma "
+        f"{res.sigma:.4f} from {len(res.sigma_frames)} capture frame(s) "
+        f"(flat images alone: {res.sigma_flat:.4f})"
     )
 
 

@@ -32,12 +32,34 @@ from clothcap.io.capture import Capture, open_capture
 
 
 # --------------------------------------------------------------------------- measure
-def measure_capture(capture: Capture):
-    """Measure the pattern's reference colours and colour sigma from ``flat/`` images.
+@dataclass(frozen=True)
+class Measurement:
+    """What ``measure_capture`` found.
 
-    Updates ``pattern.json`` in place (atomically) and returns the ReferenceMeasurement.
+    reference : ReferenceMeasurement from the flat images (reference colours, flat sigma)
+    sigma : the colour-model sigma written to the pattern (colour-plane units)
+    sigma_flat : sigma of the flat images alone (camera noise only)
+    sigma_frames : per bootstrap frame, the sigma of its final matches
     """
+
+    reference: object
+    sigma: float
+    sigma_flat: float
+    sigma_frames: tuple[float, ...]
+
+
+def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measurement:
+    """Measure the pattern's reference colours and the colour model's sigma.
+
+    Reference colours come from ``flat/`` images (the printed cloth laid flat, seen by the
+    capture cameras). The flat images only show camera noise; the worn cloth adds shading,
+    inter-reflection and tilt, so sigma is then estimated from the matches of a few
+    capture frames, corresponded with a generous sigma (the paper's "variance computed
+    empirically for each recording set-up"). Updates ``pattern.json`` atomically.
+    """
+    from clothcap.correspond.iterate import correspond_frame
     from clothcap.correspond.reference import measure_reference_colours
+    from clothcap.detect import detect_frame
     from clothcap.pattern.patternfile import save_pattern
 
     cams, images = [], []
@@ -51,12 +73,28 @@ def measure_capture(capture: Capture):
             f"{capture.root / 'flat'}: no images of the flat cloth (flat/CAM.png): photograph "
             "the printed cloth laid flat with the capture cameras first"
         )
-    result = measure_reference_colours(capture.pattern, cams, images)
-    save_pattern(
-        capture.pattern.with_reference(result.reference_plane, result.sigma),
-        capture.root / "pattern.json",
-    )
-    return result
+    ref = measure_reference_colours(capture.pattern, cams, images)
+    pattern = capture.pattern.with_reference(ref.reference_plane, ref.sigma)
+    frames = list(capture.info.frames)
+    if bootstrap_frames > 0 and frames:
+        picks = sorted({frames[int(i)] for i in np.linspace(0, len(frames) - 1, bootstrap_frames)})
+    else:
+        picks = []
+    generous = max(4.0 * ref.sigma, 0.03)
+    sigmas = []
+    for frame in picks:
+        markers = []
+        for cam in capture.calibration:
+            try:
+                markers.append(detect_frame(capture.read_frame(cam.name, frame)))
+            except ClothcapError:
+                markers.append(None)
+        res = correspond_frame(pattern, capture.calibration, markers, sigma=generous, frame=frame)
+        if res.budget is not None and np.isfinite(res.budget.sigma_measured):
+            sigmas.append(float(res.budget.sigma_measured))
+    sigma = max(float(np.median(sigmas)), ref.sigma) if sigmas else ref.sigma
+    save_pattern(pattern.with_reference(ref.reference_plane, sigma), capture.root / "pattern.json")
+    return Measurement(ref, sigma, ref.sigma, tuple(sigmas))
 
 
 # --------------------------------------------------------------------------- acquire
@@ -547,7 +585,10 @@ def run_capture(
     if capture.pattern.colour_sigma is None or force:
         res = timed("measure", lambda: measure_capture(capture))
         capture = open_capture(root)
-        yield f"measure: reference colours measured, colour sigma {res.sigma:.4f}"
+        yield (
+            f"measure: reference colours measured; colour sigma {res.sigma:.4f} "
+            f"(flat images alone: {res.sigma_flat:.4f})"
+        )
     else:
         yield "measure: up to date"
     summary = timed(
@@ -600,6 +641,7 @@ def run_demo(out: str | os.PathLike, *, n_frames: int | None = None, workers: in
 
 __all__ = [
     "AcquireSummary",
+    "Measurement",
     "acquire_capture",
     "frame_result_path",
     "load_results",
