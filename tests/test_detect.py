@@ -5,6 +5,7 @@ the triangles, under a perspective map (so blobs are tilted ellipses of varying 
 grey background, with smooth shading that scales the colours' linear RGB (V changes, hue and
 saturation do not), Gaussian blur and noise. Every marker's true centre is the perspective
 image of its triangle's centroid, and its true image neighbours are its lattice neighbours.
+One test also runs on the synthetic studio's render of a bent sheet (cached in .cache/).
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ class Drawn:
 
     image: np.ndarray  # (h, w, 3) uint8 sRGB
     centres: np.ndarray  # (m, 2) float, pixels: true centre of every marker
-    visible: np.ndarray  # (m,) bool: the marker's whole triangle is inside the image
+    visible: np.ndarray  # (m,) bool: the marker is wholly in view (in the image, not hidden)
     lattice_links: np.ndarray  # (e, 2) int, lattice neighbour pairs i < j
     colours_linear: np.ndarray  # (m, 3) float, linear RGB of each marker
     id_image: np.ndarray  # (h, w) int: marker printed at each pixel centre, -1 none
@@ -197,11 +198,8 @@ def identify(drawn: Drawn, centres: np.ndarray) -> np.ndarray:
     xy = np.clip(c[:, None, :] + offsets[None], 0, [w - 1, h - 1])
     ids = drawn.id_image[xy[..., 1], xy[..., 0]]  # (n, 9)
     centre_id = ids[:, 4]
-    best = np.full(len(c), -1)
-    for k in range(len(c)):  # test scoring only: a few thousand detections
-        vals, counts = np.unique(ids[k][ids[k] >= 0], return_counts=True)
-        if len(vals):
-            best[k] = vals[np.argmax(counts)]
+    votes = (ids[:, :, None] == ids[:, None, :]).sum(axis=2) * (ids >= 0)
+    best = np.where(votes.max(axis=1) > 0, ids[np.arange(len(c)), votes.argmax(axis=1)], -1)
     return np.where(centre_id >= 0, centre_id, best)
 
 

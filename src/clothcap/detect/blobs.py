@@ -251,6 +251,33 @@ def _nonzero(mask: np.ndarray) -> np.ndarray:
     return found[:, 1] * mask.shape[1] + found[:, 0]
 
 
+def _sparse_front(pixels, owners, untested_flat, w: int, square: bool):
+    """The untested 4- (or 8-) neighbours of ``pixels`` and the largest owner reaching each.
+
+    The same as one dilation step of the owner image, restricted to the neighbours of a few
+    pixels (the regrowing front once most blobs have stopped growing).
+    """
+    n = len(untested_flat)
+    x = pixels % w
+    steps = [(1, 0), (-1, 0), (0, 1), (0, -1)]
+    if square:
+        steps += [(1, 1), (-1, 1), (1, -1), (-1, -1)]
+    front, reached = [], []
+    for dx, dy in steps:
+        target = pixels + dy * w + dx
+        ok = (x + dx >= 0) & (x + dx < w) & (target >= 0) & (target < n)
+        front.append(target[ok])
+        reached.append(owners[ok])
+    front, reached = np.concatenate(front), np.concatenate(reached).astype(np.intp)
+    keep = untested_flat[front]
+    front, reached = front[keep], reached[keep]
+    order = np.lexsort((-reached, front))
+    front, reached = front[order], reached[order]
+    first = np.ones(len(front), dtype=bool)
+    first[1:] = front[1:] != front[:-1]
+    return front[first], reached[first]
+
+
 def _close_to_mean(xf, yf, pixels, owners, mean_x, mean_y, params):
     """(near, rim) bool per pixel: in its owner's blob; a blend of its owner with the gap.
 
@@ -305,18 +332,26 @@ def _one_pass(x: np.ndarray, y: np.ndarray, free: np.ndarray, seeds: np.ndarray,
     rims = [seed_px[rim & ~near]]
     rim_owners = [seed_lab.reshape(-1)[rims[0]].astype(np.intp)]
     untested = free.copy()
-    untested.reshape(-1)[seed_px] = False
+    untested_flat = untested.reshape(-1)
+    untested_flat[seed_px] = False
+    recent = [seed_px[near], seed_px[near]]  # pixels that joined in the last two steps
     for step in range(int(np.ceil(params.regrow_radius_px))):
-        grown = cv2.dilate(owner, _CROSS if step % 2 == 0 else _SQUARE)
-        front = _nonzero(untested & (grown > 0))
+        square = step % 2 == 1
+        grew = np.concatenate(recent)
+        if len(grew) > h * w // 64:
+            grown = cv2.dilate(owner, _SQUARE if square else _CROSS)
+            front = _nonzero(untested & (grown > 0))
+            reached = grown.reshape(-1)[front].astype(np.intp)
+        else:  # a thin front: step from the pixels that just joined, not the whole image
+            front, reached = _sparse_front(grew, owner_flat[grew], untested_flat, w, square)
         if len(front) == 0:
             break
-        reached = grown.reshape(-1)[front].astype(np.intp)
         near, rim = _close_to_mean(xf, yf, front, reached, mean_x, mean_y, params)
         owner_flat[front[near]] = reached[near]
-        untested.reshape(-1)[front] = False
+        untested_flat[front] = False
         rims.append(front[rim & ~near])
         rim_owners.append(reached[rim & ~near])
+        recent = [recent[1], front[near]]
     cand = _nonzero(owner > 0)
     ol = owner_flat[cand].astype(np.intp)
     rim_cand, rim_ol = np.concatenate(rims), np.concatenate(rim_owners)
