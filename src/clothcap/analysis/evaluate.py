@@ -123,3 +123,83 @@ def _seconds_per_frame(capture: Capture) -> float | None:
     except (OSError, json.JSONDecodeError):
         return None
     return float(np.median(list(secs.values()))) if secs else None
+
+
+def evaluate_mesh(capture: Capture, results: dict, params=None) -> dict:
+    """The mesh-processing scores (``clothcap evaluate`` adds them to the same object).
+
+    Meshes the acquired frames three ways with the same meshing and holes: linear fill only,
+    MeshIK fill (unsmoothed), and the full stage (MeshIK + smoothing), and compares each with
+    the simulated vertices:
+
+        observed_rmse_mm          vertices placed from recovered markers (final output)
+        fill_rmse_mm_linear       filled vertices, linear fill (paper 5.2's first pass)
+        fill_rmse_mm_meshik       the same vertices, MeshIK fill
+        hole_fraction_mean/max    unobserved vertices per frame
+        jitter_rigid_before/after RMS frame-to-frame acceleration error (mm per frame^2) of
+                                  the most rigid half of the vertex-frames, before and after
+                                  smoothing
+        rmse_flexible_before_mm/after_mm   error of the most flexible quarter
+    """
+    import dataclasses
+
+    from clothcap.mesh import MeshParams, process_sequence
+    from clothcap.mesh.smooth import neighbourhoods, non_rigidity
+
+    if not results:
+        raise ClothcapError(f"{capture.root / 'correspond'}: no acquisition results to evaluate")
+    params = params or MeshParams()
+    truth = load_truth(capture)
+    index = {int(f): i for i, f in enumerate(truth["frames"])}
+    frames = sorted(results)
+    true_v = truth["vertices"][[index[f] for f in frames]]
+    ids = [results[f].marker_ids for f in frames]
+    pts = [results[f].points for f in frames]
+    runs = {
+        "linear": dataclasses.replace(params, meshik_passes=0, smooth=False),
+        "meshik": dataclasses.replace(params, smooth=False),
+        "final": params,
+    }
+    seqs = {k: process_sequence(capture.pattern, ids, pts, params=p) for k, p in runs.items()}
+    observed = seqs["final"].observed
+    valid = ~np.isnan(seqs["final"].vertices).any(axis=2)
+    filled = ~observed & valid
+
+    def rmse_mm(v, mask):
+        err = np.linalg.norm(v - true_v, axis=2)[mask]
+        return 1000 * float(np.sqrt(np.mean(err**2))) if err.size else None
+
+    out = {
+        "mesh_frames": len(frames),
+        "observed_rmse_mm": rmse_mm(seqs["final"].vertices, observed & valid),
+        "fill_rmse_mm_linear": rmse_mm(seqs["linear"].vertices, filled),
+        "fill_rmse_mm_meshik": rmse_mm(seqs["meshik"].vertices, filled),
+        "hole_fraction_mean": float((~observed).mean()),
+        "hole_fraction_max": float((~observed).mean(axis=1).max()),
+        "hole_fraction_per_frame": [float(x) for x in (~observed).mean(axis=1)],
+    }
+    if len(frames) >= 3:
+        g = capture.pattern.garment
+        rigidity = non_rigidity(true_v, neighbourhoods(g.faces, g.rest_vertices))[1:-1]
+        rigid = rigidity <= np.quantile(rigidity, 0.5)
+        flexible = rigidity >= np.quantile(rigidity, 0.75)
+        ok = valid[1:-1] & valid[:-2] & valid[2:]
+
+        def accel(v):
+            return v[2:] - 2 * v[1:-1] + v[:-2]
+
+        def jitter_mm(v):
+            err = np.linalg.norm(accel(v) - accel(true_v), axis=2)[rigid & ok]
+            return 1000 * float(np.sqrt(np.mean(err**2)))
+
+        def flex_mm(v):
+            err = np.linalg.norm(v[1:-1] - true_v[1:-1], axis=2)[flexible & ok]
+            return 1000 * float(np.sqrt(np.mean(err**2)))
+
+        out.update(
+            jitter_rigid_before=jitter_mm(seqs["meshik"].vertices),
+            jitter_rigid_after=jitter_mm(seqs["final"].vertices),
+            rmse_flexible_before_mm=flex_mm(seqs["meshik"].vertices),
+            rmse_flexible_after_mm=flex_mm(seqs["final"].vertices),
+        )
+    return out
