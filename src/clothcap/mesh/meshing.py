@@ -55,11 +55,15 @@ def vertex_adjacency(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
     return adj
 
 
-def meshing_regulariser(faces: np.ndarray, rest_vertices: np.ndarray) -> sp.csr_matrix:
+def meshing_regulariser(
+    faces: np.ndarray, rest_vertices: np.ndarray, high_pass: bool = True
+) -> sp.csr_matrix:
     """Sparse (r, n) rows that vanish on flat rest cloth (see the module docstring).
 
     faces : (m, 3) int
     rest_vertices : (n, 3) float, metres; the rest layout, to find sharp boundary corners
+    high_pass : bool, penalise the change of the second differences from vertex to vertex
+        rather than the second differences themselves, so smooth curvature is not flattened
     """
     faces = np.asarray(faces)
     rest = np.asarray(rest_vertices, dtype=np.float64)
@@ -79,7 +83,17 @@ def meshing_regulariser(faces: np.ndarray, rest_vertices: np.ndarray) -> sp.csr_
     boundary = (sp.eye(n) - sp.diags(1.0 / np.maximum(rim_degree, 1)) @ rim_adj).tocsr()[on_rim]
     edge = np.mean(np.linalg.norm(rest[faces[:, 1]] - rest[faces[:, 0]], axis=1))
     straight = np.linalg.norm(boundary @ rest, axis=1) < 0.1 * edge
-    return sp.vstack([interior, boundary[straight]]).tocsr()
+    # One second-difference row per vertex (zero at sharp corners), indexed by vertex.
+    rows = np.r_[np.flatnonzero(~on_rim), np.flatnonzero(on_rim)[straight]]
+    second = sp.vstack([interior, boundary[straight]]).tocoo()
+    second = sp.csr_matrix((second.data, (rows[second.row], second.col)), shape=(n, n))
+    if not high_pass:
+        return second[rows]
+    # High-pass: each row minus the mean of its neighbours' rows. Smoothly curved cloth has
+    # smoothly varying second differences, which this cancels, while the three-colouring
+    # mode alternates from vertex to vertex and is penalised more than before (2.25x).
+    smooth = sp.diags(1.0 / np.maximum(degree, 1)) @ adj
+    return ((sp.eye(n) - smooth) @ second).tocsr()
 
 
 def vertices_from_centres(
@@ -88,7 +102,7 @@ def vertices_from_centres(
     marker_ids: np.ndarray,
     centres: np.ndarray,
     *,
-    smoothness: float = 1.0,
+    smoothness: float = 0.3,
     min_markers: int = 3,
     regulariser: sp.csr_matrix | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:

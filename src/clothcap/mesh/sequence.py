@@ -37,7 +37,7 @@ class MeshParams:
     noise_floor_m : float or None, metres per frame; None estimates it from the sequence
     """
 
-    smoothness: float = 1.0
+    smoothness: float = 0.3
     min_markers: int = 3
     ring: int = 2
     n_examples: int = 8
@@ -80,6 +80,7 @@ def process_sequence(
     params: MeshParams = MeshParams(),
     basis: np.ndarray | None = None,
     progress: Callable[[str, int, int], None] | None = None,
+    frame_times: np.ndarray | None = None,
 ) -> MeshSequence:
     """Mesh, fill and smooth a capture's identified markers.
 
@@ -90,6 +91,7 @@ def process_sequence(
     basis : (k, V, 3) float, metres, optional complete example poses for hole filling (the
         paper's extreme poses); by default examples come from the sequence itself
     progress : called as ``progress(stage, done, total)``
+    frame_times : (T,) float, distinct frame times for hole filling (``fill_sequence``)
     returns : MeshSequence
     """
     garment = pattern.garment
@@ -133,6 +135,7 @@ def process_sequence(
         n_examples=params.n_examples,
         meshik_passes=params.meshik_passes,
         progress=progress,
+        frame_times=frame_times,
     )
     if params.smooth:
         valid = np.isfinite(filled).all(axis=(1, 2))
