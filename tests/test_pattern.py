@@ -13,7 +13,7 @@ from clothcap.pattern import (
     plane_distance,
     save_pattern,
 )
-from clothcap.pattern.colour import plane_to_rgb, rgb_to_plane
+from clothcap.pattern.colour import linear_to_srgb, plane_to_rgb, rgb_to_plane, srgb_to_linear
 
 
 @pytest.fixture(scope="module", params=["sheet", "tube", "pants"])
@@ -177,7 +177,11 @@ def test_bad_template_arguments_are_user_errors():
         new_pattern("sheet", circumference_m=1.0)
 
 
-def test_colour_plane_ignores_luminosity():
+def test_colour_plane_ignores_shading_of_linear_light():
     rgb = plane_to_rgb(np.array([[0.5, 0.2], [-0.3, 0.6]]))
+    linear = srgb_to_linear(rgb)
     for scale in (0.2, 0.5, 1.0):
-        np.testing.assert_allclose(rgb_to_plane(rgb * scale), rgb_to_plane(rgb), atol=1e-5)
+        shaded = linear_to_srgb(linear * scale)
+        np.testing.assert_allclose(rgb_to_plane(shaded), rgb_to_plane(rgb), atol=1e-5)
+    # Scaling the encoded sRGB values instead is not shading, and does move the plane point.
+    assert np.abs(rgb_to_plane(rgb * 0.3) - rgb_to_plane(rgb)).max() > 0.01

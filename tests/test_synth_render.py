@@ -102,9 +102,10 @@ def test_marker_centre_projects_onto_centroid_of_its_id_pixels(camera, waved, ra
     centroid, _ = _id_centroids(quiet_render.marker_ids, m)
     diff = camera.project(centres[good]) - centroid[good]
     err = np.linalg.norm(diff, axis=1)
+    # What is left is the pixel grid's sampling (see test_synth_scenes): small, unbiased.
     assert err.max() < 0.5
     assert np.median(err) < 0.15
-    assert np.abs(diff.mean(axis=0)).max() < 0.05  # no bias: only the pixel grid's rounding
+    assert np.abs(diff.mean(axis=0)).max() < 0.05
     # The images carry the lens distortion: the undistorted projection misses by pixels.
     pinhole = dataclasses.replace(camera, distortions=np.zeros(5))
     err_pinhole = np.linalg.norm(pinhole.project(centres[good]) - centroid[good], axis=1)

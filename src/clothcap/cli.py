@@ -278,7 +278,7 @@ def info(capture: Path) -> None:
     "--marker-edge",
     type=float,
     default=None,
-    help="Marker triangle edge in metres [drop: 0.03, sleeve: 0.012].",
+    help="Marker triangle edge in metres [drop: 0.03, sleeve: 0.02].",
 )
 @click.option(
     "--noise",
@@ -398,7 +398,15 @@ def synth(
     type=click.IntRange(min=1),
     default=1,
     show_default=True,
-    help="Frames processed in parallel (processes).",
+    help="Frames processed in parallel (worker processes of a local Dask cluster).",
+)
+@click.option(
+    "--scheduler",
+    default=None,
+    metavar="tcp://HOST:PORT",
+    envvar="DASK_SCHEDULER_ADDRESS",
+    help="Run the frames on this Dask scheduler's workers instead (they must see CAPTURE "
+    "at the same path) [env: DASK_SCHEDULER_ADDRESS].",
 )
 @click.option(
     "--sigma",
@@ -407,7 +415,7 @@ def synth(
     help="Colour-model sigma [default: the measured one in pattern.json].",
 )
 @click.option("--force", is_flag=True, help="Recompute frames that are already complete.")
-def acquire(capture: Path, frames, workers: int, sigma, force: bool) -> None:
+def acquire(capture: Path, frames, workers: int, scheduler, sigma, force: bool) -> None:
     """Detect, identify and reconstruct the markers of CAPTURE's frames.
 
     Writes detect/CAM/NNNNNN.npz and correspond/NNNNNN.npz per frame; frames already
@@ -418,19 +426,31 @@ def acquire(capture: Path, frames, workers: int, sigma, force: bool) -> None:
 
     cap = open_capture(capture)
     chosen = parse_frames(frames, cap)
-    summary = acquire_capture(cap, chosen, workers=workers, sigma=sigma, force=force)
+    summary = acquire_capture(
+        cap, chosen, workers=workers, scheduler=scheduler, sigma=sigma, force=force
+    )
     skipped = len(summary.frames) - len(summary.computed)
     click.echo(
         f"{cap.root / 'correspond'}: {len(summary.computed)} frame(s) acquired"
         + (f", {skipped} already complete" if skipped else "")
         + (f", {len(summary.problems)} with missing views" if summary.problems else "")
     )
+    for warning in summary.warnings:
+        click.echo(f"clothcap: warning: {warning}", err=True)
 
 
 # --------------------------------------------------------------------------- mesh
 @main.command("mesh")
 @click.argument("capture", type=click.Path(file_okay=False, path_type=Path))
-def mesh(capture: Path) -> None:
+@click.option(
+    "--window",
+    type=click.IntRange(min=0),
+    default=48,
+    show_default=True,
+    help="Frames per processing window (memory stays bounded); 0: the whole sequence at once.",
+)
+@click.option("--force", is_flag=True, help="Remesh even if the mesh file is up to date.")
+def mesh(capture: Path, window: int, force: bool) -> None:
     """Turn CAPTURE's identified markers into one mesh sequence (mesh/meshes.npz).
 
     Vertices are placed from the recovered marker centres (paper 5.1), holes are filled
@@ -441,7 +461,7 @@ def mesh(capture: Path) -> None:
     from clothcap.pipeline import mesh_capture, mesh_path
 
     cap = open_capture(capture, check_footage=False)
-    seq = mesh_capture(cap)
+    seq = mesh_capture(cap, window_frames=window or None, force=force)
     filled = float((seq.filled_by > 0).mean())
     click.echo(
         f"{mesh_path(cap.root)}: {seq.n_frames} frames, {seq.vertices.shape[1]} vertices, "
@@ -486,11 +506,27 @@ def export(capture: Path, fmt: str, out) -> None:
     type=click.IntRange(min=1),
     default=1,
     show_default=True,
-    help="Frames acquired in parallel (processes).",
+    help="Frames acquired in parallel (worker processes of a local Dask cluster).",
+)
+@click.option(
+    "--scheduler",
+    default=None,
+    metavar="tcp://HOST:PORT",
+    envvar="DASK_SCHEDULER_ADDRESS",
+    help="Acquire on this Dask scheduler's workers [env: DASK_SCHEDULER_ADDRESS].",
+)
+@click.option(
+    "--mesh-window",
+    type=click.IntRange(min=0),
+    default=48,
+    show_default=True,
+    help="Frames per mesh-processing window; 0: the whole sequence at once.",
 )
 @click.option("--format", "fmt", default="usd", show_default=True, help="Export format.")
 @click.option("--force", is_flag=True, help="Recompute every stage.")
-def run_cmd(capture: Path, workers: int, fmt: str, force: bool) -> None:
+def run_cmd(
+    capture: Path, workers: int, scheduler, mesh_window: int, fmt: str, force: bool
+) -> None:
     """The main job: measure, acquire, mesh, export and report CAPTURE.
 
     Each stage is skipped when its results are already up to date.
@@ -499,7 +535,15 @@ def run_cmd(capture: Path, workers: int, fmt: str, force: bool) -> None:
     from clothcap.pipeline import run_capture
 
     cap = open_capture(capture)
-    for line in run_capture(cap, workers=workers, export_format=fmt, force=force):
+    lines = run_capture(
+        cap,
+        workers=workers,
+        scheduler=scheduler,
+        export_format=fmt,
+        mesh_window=mesh_window or None,
+        force=force,
+    )
+    for line in lines:
         click.echo(line)
 
 
@@ -534,11 +578,18 @@ def evaluate(capture: Path, as_json: bool) -> None:
     from clothcap.pipeline import load_results
 
     cap = open_capture(capture, check_footage=False)
-    scores = evaluate_acquisition(cap, load_results(cap))
+    results = load_results(cap)
+    scores = evaluate_acquisition(cap, results)
+    if (cap.root / "mesh").exists():
+        from clothcap.analysis.evaluate import evaluate_mesh
+
+        scores.update(evaluate_mesh(cap, results))
     if as_json:
         click.echo(json.dumps(scores, indent=1))
     else:
         for k, v in scores.items():
+            if isinstance(v, list):
+                v = f"[{len(v)} values]"
             click.echo(f"{k:32s} {v:.4g}" if isinstance(v, float) else f"{k:32s} {v}")
 
 
@@ -606,6 +657,69 @@ def bench_acquire_cmd(frames: int, cache: Path) -> None:
     from clothcap.analysis.bench import bench_acquire
 
     click.echo(json.dumps(bench_acquire(cache, n_frames=frames), indent=1))
+
+
+@bench.command("long")
+@click.option(
+    "--frames", type=click.IntRange(min=1), default=1000, show_default=True, help="Capture length."
+)
+@click.option(
+    "--rendered",
+    type=click.IntRange(min=1),
+    default=4,
+    show_default=True,
+    help="Distinct frames rendered and cycled through the capture.",
+)
+@click.option(
+    "--timed-frames",
+    type=click.IntRange(min=1),
+    default=16,
+    show_default=True,
+    help="Frames acquisition is timed on, per worker count.",
+)
+@click.option(
+    "--workers",
+    default="1,2",
+    show_default=True,
+    help="Worker counts to time acquisition with, comma-separated.",
+)
+@click.option(
+    "--window", type=click.IntRange(min=1), default=48, show_default=True, help="Mesh window."
+)
+@click.option(
+    "--whole-frames",
+    type=click.IntRange(min=2),
+    default=None,
+    help="Also mesh this many frames both windowed and as one whole sequence (memory growth).",
+)
+@click.option(
+    "--cache",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path(".cache/bench"),
+    show_default=True,
+    help="Folder for the benchmark captures (made once).",
+)
+def bench_long_cmd(frames, rendered, timed_frames, workers, window, whole_frames, cache) -> None:
+    """Frames per second and peak memory of acquisition and mesh processing on a long
+    pants-scale capture (each stage its own process; memory of its whole process tree)."""
+    import json
+
+    from clothcap.analysis.bench import bench_long
+
+    try:
+        counts = tuple(int(w) for w in workers.split(","))
+    except ValueError:
+        raise ClothcapError(f"--workers {workers!r}: expected counts like 1,2") from None
+    out = bench_long(
+        cache,
+        frames,
+        rendered=rendered,
+        timed_frames=timed_frames,
+        workers=counts,
+        window=window,
+        whole_frames=whole_frames,
+    )
+    click.echo(json.dumps(out, indent=1))
 
 
 # --------------------------------------------------------------------------- calibrate
@@ -703,6 +817,219 @@ def calibration_convert(src, dst) -> None:
     group = read_calibration(src)
     write_calibration(group, dst)
     click.echo(f"{dst}: {len(group)} cameras ({', '.join(group.names)})")
+
+
+@bench.command("mesh")
+@click.option(
+    "--frames",
+    type=click.IntRange(min=2),
+    default=12,
+    show_default=True,
+    help="Frames per benchmark scene.",
+)
+@click.option(
+    "--cache",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path(".cache/bench"),
+    show_default=True,
+    help="Folder for the benchmark captures (made once).",
+)
+def bench_mesh_cmd(frames: int, cache: Path) -> None:
+    """Mesh-processing seconds per frame on drop and on a pants-scale sheet."""
+    import json
+
+    from clothcap.analysis.bench import bench_mesh
+
+    click.echo(json.dumps(bench_mesh(cache, n_frames=frames), indent=1))
+
+
+# --------------------------------------------------------------------------- retarget
+class _DefaultGroup(_Group):
+    """A group whose first argument, when not one of its commands, goes to ``run``."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        if args and args[0] not in self.commands and args[0] not in ("-h", "--help"):
+            args = ["run", *args]
+        return super().parse_args(ctx, args)
+
+
+@main.group("retarget", cls=_DefaultGroup)
+def retarget_group() -> None:
+    """Animate a captured garment with motion capture (paper 6.2).
+
+    \b
+    clothcap retarget basis CAPTURE --poses 27     pick the extreme poses
+    clothcap retarget CAPTURE --bvh FILE --out DIR  (= retarget run) animate them
+    clothcap retarget evaluate CAPTURE             score against a synthetic truth
+    """
+
+
+@retarget_group.command("basis")
+@click.argument("capture", type=click.Path(file_okay=False, path_type=Path))
+@click.option(
+    "--poses", type=click.IntRange(min=1), default=27, show_default=True, help="Basis poses."
+)
+@click.option(
+    "--min-observed",
+    type=click.FloatRange(0, 1),
+    default=0.5,
+    show_default=True,
+    help="Least fraction of observed (not filled) vertices a frame needs to be picked.",
+)
+@click.option(
+    "--skeleton",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="BVH recorded with the footage [default: CAPTURE/truth/skeleton.npz].",
+)
+@click.option("--unit", default="auto", show_default=True, help="The BVH's length unit.")
+@click.option(
+    "--offset", type=int, default=0, show_default=True, help="BVH frame at the first capture frame."
+)
+def retarget_basis(capture: Path, poses: int, min_observed: float, skeleton, unit, offset) -> None:
+    """Pick CAPTURE's extreme poses from mesh/meshes.npz into retarget/basis.npz."""
+    from clothcap.io.capture import open_capture
+    from clothcap.retarget.basis import basis_path, capture_basis, capture_skeleton, save_basis
+
+    cap = open_capture(capture, check_footage=False)
+    motion = capture_skeleton(cap, skeleton, unit=unit, offset=offset)
+    basis = capture_basis(cap, poses, skeleton=motion, min_observed=min_observed)
+    path = save_basis(basis, basis_path(cap.root))
+    frames = ", ".join(str(f) for f in basis.frames)
+    click.echo(f"{path}: {basis.n_poses} poses, frames {frames}")
+
+
+@retarget_group.command("run")
+@click.argument("capture", type=click.Path(file_okay=False, path_type=Path))
+@click.option(
+    "--bvh",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    required=True,
+    help="Motion-capture clip to animate the garment with.",
+)
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Folder for the animated mesh sequence (CLIP.FORMAT).",
+)
+@click.option(
+    "--format",
+    "fmt",
+    default="usd",
+    show_default=True,
+    type=click.Choice(
+        ["usd", "abc", "alembic", "pc2", "mdd", "obj", "ply", "glb", "gltf"], case_sensitive=False
+    ),
+    help="Export format (obj/ply write a folder).",
+)
+@click.option(
+    "--unit",
+    default="auto",
+    show_default=True,
+    help="BVH length unit: metres per unit, m, cm, mm, inch, cmu or auto.",
+)
+@click.option(
+    "--fps",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Output frame rate [default: the capture's].",
+)
+def retarget_run(capture: Path, bvh: Path, out: Path, fmt: str, unit: str, fps) -> None:
+    """Animate CAPTURE's basis (retarget/basis.npz) with the BVH clip and export it.
+
+    The garment follows the clip's hip, knee and ankle joints (proxies in MeshIK) and its
+    global position and orientation follow the clip's root (pelvis).
+    """
+    import statistics
+
+    from tqdm import tqdm
+
+    from clothcap.io.capture import open_capture
+    from clothcap.retarget.retarget import retarget_capture
+
+    cap = open_capture(capture, check_footage=False)
+    with tqdm(desc="retarget", unit="frame", disable=None, leave=False) as bar:
+
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        path, result = retarget_capture(
+            cap, bvh, out, fmt=fmt, unit=unit, fps=fps, progress=progress
+        )
+    ms = 1000 * statistics.median(result.seconds.tolist())
+    click.echo(
+        f"{path}: {result.vertices.shape[0]} frames at {result.fps:g} fps, "
+        f"{ms:.0f} ms per frame (median)"
+    )
+
+
+@retarget_group.command("evaluate")
+@click.argument("capture", type=click.Path(file_okay=False, path_type=Path))
+@click.option(
+    "--max-frames",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Score at most this many frames (evenly spread) [default: all not in the basis].",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def retarget_evaluate(capture: Path, max_frames, as_json: bool) -> None:
+    """Retarget a synthetic CAPTURE's own skeleton motion; score it against the simulation.
+
+    Frames in the basis are left out. Writes retarget/evaluation.json.
+    """
+    import json
+
+    from clothcap.io.atomic import write_text_atomic
+    from clothcap.io.capture import open_capture
+    from clothcap.retarget.retarget import evaluate_retarget
+
+    cap = open_capture(capture, check_footage=False)
+    scores = evaluate_retarget(cap, max_frames=max_frames)
+    write_text_atomic(cap.root / "retarget" / "evaluation.json", json.dumps(scores, indent=1))
+    if as_json:
+        click.echo(json.dumps(scores, indent=1))
+    else:
+        for k, v in scores.items():
+            if isinstance(v, list):
+                v = f"[{len(v)} values]"
+            click.echo(f"{k:32s} {v:.4g}" if isinstance(v, float) else f"{k:32s} {v}")
+
+
+@bench.command("retarget")
+@click.option(
+    "--capture",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="A capture with retarget/basis.npz and a skeleton [default: the pants simulation, "
+    "its basis picked from the simulated cloth].",
+)
+@click.option(
+    "--frames",
+    type=click.IntRange(min=1),
+    default=48,
+    show_default=True,
+    help="Frames to retarget.",
+)
+@click.option("--poses", type=click.IntRange(min=1), default=27, show_default=True)
+@click.option(
+    "--cache",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path(".cache/bench"),
+    show_default=True,
+    help="Folder for the pants simulation (made once).",
+)
+def bench_retarget_cmd(capture, frames: int, poses: int, cache: Path) -> None:
+    """Retargeting milliseconds per frame (median) with 27 basis poses (paper: 5-10 s)."""
+    import json
+
+    from clothcap.retarget.retarget import bench_retarget
+
+    click.echo(
+        json.dumps(bench_retarget(cache, capture=capture, n_frames=frames, n_poses=poses), indent=1)
+    )
 
 
 def run() -> None:

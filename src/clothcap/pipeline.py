@@ -7,20 +7,25 @@ skips what is already complete, so an interrupted run resumes where it stopped.
     measure   flat/CAM.png           -> pattern.json (reference colours, colour sigma)
     acquire   footage/               -> detect/CAM/NNNNNN.npz, correspond/NNNNNN.npz,
                                         correspond/summary.json
-    mesh      correspond/            -> mesh/meshes.npz
+    mesh      correspond/            -> mesh/meshes.npz (via mesh/parts/, one per window)
     export    mesh/meshes.npz        -> export/NAME.EXT (USD, Alembic, PC2, MDD, OBJ, PLY, glTF)
     report    all of the above       -> report.html
-    run       all stages in order, each skipped when its output is newer than its inputs;
-              stage wall times in timings.json
+    run       all stages in order; acquire and mesh recompute only what their recorded
+              input fingerprints show out of date; stage wall times in timings.json
 """
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import hashlib
 import json
 import os
+import sys
 import time
+import zipfile
+import zlib
 from collections.abc import Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -64,8 +69,7 @@ def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measureme
 
     cams, images = [], []
     for cam in capture.calibration:
-        img = capture.read_flat(cam.name)
-        if img is not None:
+        for img in capture.read_flat(cam.name):
             cams.append(cam)
             images.append(img)
     if not images:
@@ -73,7 +77,10 @@ def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measureme
             f"{capture.root / 'flat'}: no images of the flat cloth (flat/CAM.png): photograph "
             "the printed cloth laid flat with the capture cameras first"
         )
-    ref = measure_reference_colours(capture.pattern, cams, images)
+    try:
+        ref = measure_reference_colours(capture.pattern, cams, images)
+    except ClothcapError as exc:
+        raise ClothcapError(f"{capture.root / 'flat'}: {exc}") from None
     pattern = capture.pattern.with_reference(ref.reference_plane, ref.sigma)
     frames = list(capture.info.frames)
     if bootstrap_frames > 0 and frames:
@@ -90,8 +97,19 @@ def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measureme
             except ClothcapError:
                 markers.append(None)
         res = correspond_frame(pattern, capture.calibration, markers, sigma=generous, frame=frame)
-        if res.budget is not None and np.isfinite(res.budget.sigma_measured):
-            sigmas.append(float(res.budget.sigma_measured))
+        # The colour errors of the reconstructed (strain- and reprojection-checked) matches.
+        d = [
+            np.hypot(*(det.colours[lab >= 0] - ref.reference_plane[lab[lab >= 0]]).T)
+            for det, lab in zip(markers, res.labels, strict=True)
+            if det is not None
+        ]
+        d = np.concatenate(d) if d else np.zeros(0)
+        if len(d) >= 20:
+            # The plain maximum-likelihood sigma of the Gaussian model, sqrt(E[d^2] / 2): it
+            # covers the heavy tail of shaded and foreshortened markers, where a core-only
+            # (truncated) estimate would gate them out. On the studio's sleeve: 0.91 -> 0.94
+            # of visible markers recovered, no mislabels either way.
+            sigmas.append(float(np.sqrt(np.mean(d**2) / 2.0)))
     sigma = max(float(np.median(sigmas)), ref.sigma) if sigmas else ref.sigma
     save_pattern(pattern.with_reference(ref.reference_plane, sigma), capture.root / "pattern.json")
     return Measurement(ref, sigma, ref.sigma, tuple(sigmas))
@@ -104,14 +122,16 @@ class AcquireSummary:
 
     frames : list of int, the frames asked for
     computed : list of int, frames processed in this run (the rest were already complete)
-    problems : dict frame -> list of str, cameras that were missing or unreadable
+    problems : dict frame -> list of str, cameras that were missing, unreadable or blank
     seconds_per_frame : dict frame -> float, wall time of each processed frame
+    warnings : list of str, doubts about the whole run (e.g. a pattern that does not match)
     """
 
     frames: list[int]
     computed: list[int]
     problems: dict[int, list[str]] = field(default_factory=dict)
     seconds_per_frame: dict[int, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
 
 def frame_result_path(root: str | os.PathLike, frame: int) -> Path:
@@ -144,75 +164,240 @@ def parse_frames(spec: str | None, capture: Capture) -> list[int]:
     return chosen
 
 
-def _result_complete(path: Path) -> bool:
-    from clothcap.correspond.iterate import load_frame_result
+def _digest(*parts) -> str:
+    """Hex SHA-256 of numbers, strings, arrays and nested lists, tuples and dicts."""
+    h = hashlib.sha256()
 
-    if not path.exists():
-        return False
-    try:
-        load_frame_result(path)
-    except ClothcapError:
-        return False
-    return True
+    def feed(x) -> None:
+        if isinstance(x, np.ndarray):
+            a = np.ascontiguousarray(x)
+            h.update(f"a{a.dtype.str}{a.shape}".encode())
+            h.update(a.tobytes())
+        elif isinstance(x, dict):
+            h.update(b"{")
+            for k in sorted(x, key=str):
+                feed(str(k))
+                feed(x[k])
+            h.update(b"}")
+        elif isinstance(x, (list, tuple)):
+            h.update(f"[{len(x)}".encode())
+            for v in x:
+                feed(v)
+            h.update(b"]")
+        else:
+            h.update(f"{type(x).__name__}:{x!r};".encode())
+
+    feed(parts)
+    return h.hexdigest()[:32]
 
 
-# Per-process state of pool workers: the opened capture and its rest distances, loaded once
-# by the initializer rather than once per frame.
-_WORKER: dict = {}
+def acquire_inputs(
+    capture: Capture, sigma: float, detect_params=None, correspond_params=None
+) -> str:
+    """Fingerprint of everything a frame's correspondence depends on besides its images.
 
+    The calibration, the pattern (geometry, neighbours, reference colours), sigma, the
+    detection and correspondence parameters and the clothcap version: a frame result
+    recorded with another fingerprint is recomputed.
+    """
+    from clothcap import __version__
+    from clothcap.correspond.iterate import CorrespondParams
+    from clothcap.detect import DetectParams
 
-def _init_worker(root: str, sigma: float, detect_params, correspond_params) -> None:
-    import cv2
-
-    from clothcap.correspond.strain import rest_distances
-
-    cv2.setNumThreads(1)
-    capture = open_capture(root, check_footage=False)
-    edge = capture.pattern.garment.marker_edge_m
-    _WORKER.update(
-        capture=capture,
-        sigma=sigma,
-        detect_params=detect_params,
-        correspond_params=correspond_params,
-        rest=rest_distances(capture.pattern, correspond_params.strain_radius_edges * edge),
+    p, g = capture.pattern, capture.pattern.garment
+    cameras = [
+        (c.name, tuple(c.size), c.matrix, c.distortions, c.rotation, c.translation)
+        for c in capture.calibration
+    ]
+    pattern = (g.faces, g.face_uv, g.face_panel, g.panel_period_m, g.rest_vertices)
+    pattern += (float(g.marker_edge_m), p.neighbours, p.reference_plane, p.printed_rgb)
+    return _digest(
+        "acquire",
+        __version__,
+        cameras,
+        pattern,
+        float(sigma),
+        repr(detect_params or DetectParams()),
+        repr(correspond_params or CorrespondParams()),
     )
 
 
-def _acquire_frame(frame: int) -> tuple[int, list[str], float]:
-    """Detect, correspond and reconstruct one frame in a worker; write its files."""
+def _footage_stamp(capture: Capture, camera: str, frame: int):
+    """What identifies a camera's image of a frame: file name, size and mtime (or None)."""
+    if capture.info.footage == "images":
+        path = capture.frame_path(camera, frame)
+    else:
+        path = capture.video_path(camera)
+    if path is None:
+        return None
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (path.name, st.st_size, st.st_mtime_ns)
+
+
+@dataclass(frozen=True)
+class _AcquireJob:
+    """What every acquisition task of a run shares (hashable: the key of its worker cache)."""
+
+    root: str
+    sigma: float
+    detect_params: object
+    correspond_params: object
+    inputs: str
+    reuse_detections: bool = True
+
+
+@functools.lru_cache(maxsize=2)
+def _job_context(job: _AcquireJob):
+    """The opened capture and its rest distances, once per worker process and job."""
+    from clothcap.correspond.strain import rest_distances
+
+    capture = open_capture(job.root, check_footage=False)
+    seen = acquire_inputs(capture, job.sigma, job.detect_params, job.correspond_params)
+    if seen != job.inputs:
+        raise ClothcapError(
+            f"{job.root}: calibration.toml or pattern.json changed during acquisition; run it again"
+        )
+    edge = capture.pattern.garment.marker_edge_m
+    rest = rest_distances(capture.pattern, job.correspond_params.strain_radius_edges * edge)
+    return capture, rest
+
+
+def _plan_frame(capture: Capture, job: _AcquireJob, frame: int) -> tuple[str, tuple]:
+    """The fingerprints of a frame's result and of each camera's detections."""
+    stamps = [_footage_stamp(capture, c, frame) for c in capture.cameras]
+    detect = repr(job.detect_params)
+    return (
+        _digest(job.inputs, int(frame), stamps),
+        tuple(None if s is None else _digest("detect", detect, s) for s in stamps),
+    )
+
+
+def _matching_detections(path: Path, inputs: str | None):
+    """The detections in ``path`` if they load and were made from ``inputs``, else None."""
+    from clothcap.detect import load_detections
+
+    if inputs is None or not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            stored = str(z["inputs"]) if "inputs" in z.files else None
+        if stored != inputs:
+            return None
+        return load_detections(path)
+    except (ClothcapError, OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error):
+        return None
+
+
+def _acquire_frame(
+    job: _AcquireJob, frame: int, inputs: str, detect_inputs: tuple
+) -> tuple[int, list[str], float, int, int]:
+    """Detect, correspond and reconstruct one frame; write its files. Runs in a worker.
+
+    Detections whose images and parameters are unchanged are reused.
+    returns : frame, problems, seconds, markers identified, most markers detected in a view
+    """
     from clothcap.correspond.iterate import correspond_frame, save_frame_result
     from clothcap.detect import detect_frame, detections_path, save_detections
 
     t0 = time.perf_counter()
-    w = _WORKER
-    capture: Capture = w["capture"]
-    markers, problems = [], []
-    for cam in capture.calibration:
-        try:
-            image = capture.read_frame(cam.name, frame)
-            if image.shape[:2] != (cam.size[1], cam.size[0]):
-                raise ClothcapError(
-                    f"camera {cam.name} frame {frame}: image is {image.shape[1]}x"
-                    f"{image.shape[0]}, calibration says {cam.size[0]}x{cam.size[1]}"
-                )
-        except ClothcapError as exc:
-            problems.append(str(exc))
-            markers.append(None)
-            continue
-        det = detect_frame(image, w["detect_params"])
-        save_detections(detections_path(capture.root, cam.name, frame), det)
+    capture, rest = _job_context(job)
+    markers, problems, views = [], [], []
+    for cam, dfp in zip(capture.calibration, detect_inputs, strict=True):
+        path = detections_path(capture.root, cam.name, frame)
+        det = _matching_detections(path, dfp) if job.reuse_detections else None
+        if det is None:
+            try:
+                image = capture.read_frame(cam.name, frame)
+                if image.shape[:2] != (cam.size[1], cam.size[0]):
+                    raise ClothcapError(
+                        f"camera {cam.name} frame {frame}: image is {image.shape[1]}x"
+                        f"{image.shape[0]}, calibration says {cam.size[0]}x{cam.size[1]}"
+                    )
+            except ClothcapError as exc:
+                problems.append(str(exc))
+                markers.append(None)
+                path.unlink(missing_ok=True)  # a stale view must not look like this run's
+                continue
+            det = detect_frame(image, job.detect_params)
+            save_detections(path, det, inputs=dfp)
+        if len(det.centres) == 0:
+            problems.append(f"camera {cam.name} frame {frame}: no markers detected (blank image?)")
         markers.append(det)
+        views.append(cam.name)
     result = correspond_frame(
         capture.pattern,
         capture.calibration,
         markers,
-        sigma=w["sigma"],
-        params=w["correspond_params"],
-        rest=w["rest"],
+        sigma=job.sigma,
+        params=job.correspond_params,
+        rest=rest,
         frame=frame,
     )
-    save_frame_result(result, frame_result_path(capture.root, frame))
-    return frame, problems, time.perf_counter() - t0
+    secs = time.perf_counter() - t0
+    run = {"inputs": inputs, "views": views, "problems": problems, "seconds": round(secs, 4)}
+    save_frame_result(result, frame_result_path(capture.root, frame), run=run)
+    detected = max((len(m.centres) for m in markers if m is not None), default=0)
+    return frame, problems, secs, len(result.marker_ids), detected
+
+
+def _frame_complete(root: Path, frame: int, inputs: str) -> bool:
+    """The frame's result loads, was made from ``inputs`` and its detection files exist."""
+    from clothcap.correspond.iterate import load_frame_meta, load_frame_result
+    from clothcap.detect import detections_path
+
+    path = frame_result_path(root, frame)
+    if not path.exists():
+        return False
+    try:
+        load_frame_result(path)
+        run = load_frame_meta(path).get("run") or {}
+    except ClothcapError:
+        return False
+    if not isinstance(run, dict) or run.get("inputs") != inputs:
+        return False
+    return all(detections_path(root, c, frame).exists() for c in run.get("views", ()))
+
+
+@contextlib.contextmanager
+def capture_lock(root: str | os.PathLike):
+    """Hold ``CAPTURE/.clothcap.lock`` (an advisory ``flock``) while a stage writes.
+
+    A second run on the same capture fails at once with a one-line error instead of
+    racing the first; the lock goes with its process, even on SIGKILL.
+    """
+    import fcntl
+
+    path = Path(root) / ".clothcap.lock"
+    try:
+        fh = open(path, "a+")  # noqa: SIM115 - held for the duration of the context
+    except OSError as exc:
+        raise ClothcapError(f"{path}: cannot write into the capture ({exc.strerror})") from None
+    try:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ClothcapError(
+                f"{root}: another clothcap run is writing this capture (lock {path.name})"
+            ) from None
+        yield path
+    finally:
+        fh.close()
+
+
+def remove_stale_temporaries(*folders: Path) -> int:
+    """Delete temporary files (``.NAME.tmp-*``) an interrupted writer left in ``folders``
+    and their sub-folders; returns how many. Call it holding ``capture_lock``."""
+    n = 0
+    for folder in folders:
+        if folder.is_dir():
+            for tmp in folder.rglob(".*.tmp-*"):
+                with contextlib.suppress(FileNotFoundError):
+                    tmp.unlink()
+                    n += 1
+    return n
 
 
 def acquire_capture(
@@ -220,6 +405,7 @@ def acquire_capture(
     frames: Iterable[int] | None = None,
     *,
     workers: int = 1,
+    scheduler: str | None = None,
     sigma: float | None = None,
     detect_params=None,
     correspond_params=None,
@@ -230,17 +416,27 @@ def acquire_capture(
 
     capture : Capture
     frames : absolute frame numbers (all if None)
-    workers : processes working on frames in parallel (frames are independent)
+    workers : worker processes of a local Dask cluster (1: in this process, without Dask)
+    scheduler : ``tcp://HOST:PORT`` of a Dask scheduler to run the frames on (default
+        ``$DASK_SCHEDULER_ADDRESS``); its workers must see the capture at the same path
     sigma : colour-model sigma; the measured ``pattern.colour_sigma`` if None
-    force : recompute frames whose results already exist
+    force : recompute frames whose results are complete and current
     returns : AcquireSummary; results are in ``correspond/`` and ``detect/``
+
+    A frame is skipped when its result loads and was made from the same inputs
+    (``acquire_inputs`` and its images' names, sizes and times); detections whose images
+    and parameters did not change are reused.
     """
     from tqdm import tqdm
 
     from clothcap.correspond.iterate import CorrespondParams
     from clothcap.detect import DetectParams
+    from clothcap.scaleout import run_frames, scheduler_address
 
     frames = list(capture.info.frames if frames is None else frames)
+    outside = [f for f in frames if f not in capture.info.frames]
+    if outside:
+        raise ClothcapError(f"{capture.root}: frames {outside[:5]} are outside the capture")
     if sigma is None:
         sigma = capture.pattern.colour_sigma
     if sigma is None:
@@ -250,62 +446,134 @@ def acquire_capture(
         )
     if workers < 1:
         raise ClothcapError(f"--workers must be at least 1, got {workers}")
+    scheduler = scheduler_address(scheduler)
     detect_params = detect_params or DetectParams()
     correspond_params = correspond_params or CorrespondParams()
-    todo = [f for f in frames if force or not _result_complete(frame_result_path(capture.root, f))]
-    summary = AcquireSummary(frames, todo)
-    init = (str(capture.root), float(sigma), detect_params, correspond_params)
-    bar = tqdm(total=len(todo), desc="acquire", unit="frame", disable=not progress or None)
-    try:
-        if workers == 1 or len(todo) <= 1:
-            _init_worker(*init)
-            results = (_acquire_frame(f) for f in todo)
-            for frame, problems, secs in results:
-                _record(summary, frame, problems, secs, bar)
-        else:
-            with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=init) as pool:
-                futures = [pool.submit(_acquire_frame, f) for f in todo]
-                for fut in as_completed(futures):
-                    _record(summary, *fut.result(), bar)
-    finally:
-        bar.close()
-        _WORKER.clear()
-    _write_summary(capture, summary)
+    root = capture.root.resolve()
+    job = _AcquireJob(
+        str(root),
+        float(sigma),
+        detect_params,
+        correspond_params,
+        acquire_inputs(capture, sigma, detect_params, correspond_params),
+        reuse_detections=not force,
+    )
+    with capture_lock(root):
+        remove_stale_temporaries(root / "correspond", root / "detect")
+        plans = {f: _plan_frame(capture, job, f) for f in frames}
+        todo = [f for f in frames if force or not _frame_complete(root, f, plans[f][0])]
+        summary = AcquireSummary(frames, todo)
+        bar = tqdm(total=len(todo), desc="acquire", unit="frame", disable=not progress or None)
+
+        counts = []
+
+        def done(out) -> None:
+            frame, problems, secs, identified, detected = out
+            counts.append((identified, detected))
+            for p in problems:
+                msg = f"clothcap: frame {frame}: {p} (processed with the other cameras)"
+                bar.write(msg, file=sys.stderr)
+            bar.update(1)
+
+        calls = [(job, f, *plans[f]) for f in todo]
+        try:
+            if scheduler is None and workers == 1:
+                with _one_thread():
+                    run_frames(_acquire_frame, calls, done)
+            else:
+                run_frames(
+                    _acquire_frame,
+                    calls,
+                    done,
+                    workers=workers,
+                    scheduler=scheduler,
+                    label="acquire",
+                )
+        finally:
+            bar.close()
+            _job_context.cache_clear()
+        _collect_summary(capture, summary)
+        _write_summary(capture)
+    summary.warnings.extend(_pattern_warnings(capture, counts))
     return summary
 
 
-def _record(summary: AcquireSummary, frame, problems, secs, bar) -> None:
-    if problems:
-        summary.problems[frame] = problems
-        for p in problems:
-            bar.write(f"clothcap: frame {frame}: {p} (processed with the other cameras)")
-    summary.seconds_per_frame[frame] = secs
-    bar.update(1)
+def _pattern_warnings(capture: Capture, counts: list[tuple[int, int]]) -> list[str]:
+    """A warning when the cameras see plenty of markers but few get identified.
+
+    Occlusion hides markers from every camera at once; a pattern file that is not the
+    printed one (another seed) lets detection find them all and identification almost none.
+    """
+    counts = [(i, d) for i, d in counts if d >= 20]
+    if not counts:
+        return []
+    identified, detected = np.median(np.asarray(counts, dtype=float), axis=0)
+    if identified >= 0.2 * detected:
+        return []
+    return [
+        f"{capture.root / 'pattern.json'}: the cameras detect {detected:.0f} markers per "
+        f"frame but only {identified:.0f} are identified (median over {len(counts)} frames): "
+        "is this the pattern printed on the cloth (template, seed)?"
+    ]
 
 
-def _write_summary(capture: Capture, summary: AcquireSummary) -> None:
-    """Merge this run into ``correspond/summary.json`` (timings and problems per frame)."""
-    path = capture.root / "correspond" / "summary.json"
-    old = {}
-    if path.exists():
+@contextlib.contextmanager
+def _one_thread():
+    """OpenCV and BLAS on one thread for the duration (as in the Dask workers)."""
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    n = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with threadpool_limits(1):
+            yield
+    finally:
+        cv2.setNumThreads(n)
+
+
+def _collect_summary(capture: Capture, summary: AcquireSummary) -> None:
+    """Fill the summary's problems and timings from the frame results' ``run`` records."""
+    from clothcap.correspond.iterate import load_frame_meta
+
+    for f in summary.frames:
         try:
-            old = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError):
-            old = {}
-    secs = {
-        **old.get("seconds_per_frame", {}),
-        **{str(k): v for k, v in summary.seconds_per_frame.items()},
-    }
-    probs = {**old.get("problems", {}), **{str(k): v for k, v in summary.problems.items()}}
-    for f in summary.computed:
-        if f not in summary.problems:
-            probs.pop(str(f), None)
+            run = load_frame_meta(frame_result_path(capture.root, f)).get("run") or {}
+        except ClothcapError:
+            continue
+        if run.get("problems"):
+            summary.problems[f] = list(run["problems"])
+        if f in summary.computed and "seconds" in run:
+            summary.seconds_per_frame[f] = float(run["seconds"])
+
+
+def _write_summary(capture: Capture) -> None:
+    """``correspond/summary.json``: timings and problems of every frame with a result.
+
+    Rebuilt from the results' own records, so a killed run loses nothing of it.
+    """
+    from clothcap.correspond.iterate import load_frame_meta
+
+    secs, probs = {}, {}
+    for f in capture.info.frames:
+        path = frame_result_path(capture.root, f)
+        if not path.exists():
+            continue
+        try:
+            run = load_frame_meta(path).get("run") or {}
+        except ClothcapError:
+            continue
+        if "seconds" in run:
+            secs[str(f)] = run["seconds"]
+        if run.get("problems"):
+            probs[str(f)] = run["problems"]
     doc = {
         "format": "clothcap.acquire-summary",
         "version": 1,
         "seconds_per_frame": secs,
         "problems": probs,
     }
+    path = capture.root / "correspond" / "summary.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(path, json.dumps(doc, indent=1, sort_keys=True))
 
@@ -329,47 +597,154 @@ def mesh_path(root: str | os.PathLike) -> Path:
     return Path(root) / "mesh" / "meshes.npz"
 
 
-def mesh_capture(capture: Capture, *, params=None, progress: bool = True):
+#: Default mesh windows: 48 frames (2 s at 24 fps) with 24 frames of examples either side.
+MESH_WINDOW_FRAMES = 48
+MESH_MARGIN_FRAMES = 24
+
+
+class _FolderStore:
+    """Window parts as ``mesh/parts/KIND-AAAAAA-BBBBBB.npz``, each with its ``inputs``."""
+
+    def __init__(self, folder: Path, force: bool = False) -> None:
+        self.folder, self.force = folder, force
+        self.names: set[str] = set()  # parts of this layout
+        self.written: set[str] = set()  # parts written by this run
+
+    def get(self, name: str, inputs: str) -> dict | None:
+        self.names.add(name)
+        path = self.folder / f"{name}.npz"
+        if (self.force and name not in self.written) or not path.exists():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if "inputs" not in z.files or str(z["inputs"]) != inputs:
+                    return None
+                return {k: z[k] for k in z.files if k != "inputs"}
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error):
+            return None
+
+    def put(self, name: str, inputs: str, arrays: dict) -> None:
+        from clothcap.io.atomic import atomic_path
+
+        self.names.add(name)
+        with atomic_path(self.folder / f"{name}.npz") as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(fh, inputs=np.array(inputs), **arrays)
+        self.written.add(name)
+
+    def prune(self) -> None:
+        """Remove parts of other window layouts (left by runs with other settings)."""
+        for path in self.folder.glob("*.npz"):
+            if path.stem not in self.names:
+                path.unlink(missing_ok=True)
+
+
+def _frame_key(result) -> str:
+    """Fingerprint of what meshing takes from a frame: its marker ids and points."""
+    if result is None:
+        return "none"
+    return _digest(np.asarray(result.marker_ids), np.asarray(result.points))
+
+
+def mesh_capture(
+    capture: Capture,
+    *,
+    params=None,
+    window_frames: int | None = MESH_WINDOW_FRAMES,
+    margin_frames: int = MESH_MARGIN_FRAMES,
+    force: bool = False,
+    progress: bool = True,
+):
     """Mesh, hole-fill and smooth the acquired frames into ``mesh/meshes.npz``.
 
     Every frame of the capture takes part; a frame without an acquisition result counts as
-    a frame with no recovered markers (filled from the others). Returns the MeshSequence.
+    a frame with no recovered markers (filled from the others). The work runs in windows of
+    ``window_frames`` (``clothcap.mesh.windows``; None: the whole sequence at once) whose
+    parts are kept in ``mesh/parts/``, so memory does not grow with the capture and an
+    interrupted run resumes. Nothing is recomputed when the frames, the pattern and the
+    settings are those the existing mesh file was made from (unless ``force``).
+    returns : the MeshSequence
     """
     from tqdm import tqdm
 
-    from clothcap.mesh import MeshParams, process_sequence, save_mesh_sequence
+    from clothcap.correspond.iterate import load_frame_result
+    from clothcap.mesh import MeshParams, load_mesh_sequence, save_mesh_sequence
+    from clothcap.mesh.windows import process_windows
 
-    results = load_results(capture)
-    if not results:
-        raise ClothcapError(
-            f"{capture.root / 'correspond'}: no acquisition results; run "
-            f"'clothcap acquire {capture.root}' first"
-        )
+    params = params or MeshParams()
+    root = capture.root
     frames = list(capture.info.frames)
-    empty_ids, empty_pts = np.zeros(0, np.int64), np.zeros((0, 3))
-    ids = [results[f].marker_ids if f in results else empty_ids for f in frames]
-    pts = [results[f].points if f in results else empty_pts for f in frames]
-    bar: list = [None, None]  # the current stage's name and tqdm bar: one bar at a time
+    with capture_lock(root):
+        remove_stale_temporaries(root / "mesh")
+        keys, found = [], 0
+        for f in frames:
+            path = frame_result_path(root, f)
+            result = load_frame_result(path) if path.exists() else None
+            found += result is not None
+            keys.append(_frame_key(result))
+        if not found:
+            raise ClothcapError(
+                f"{root / 'correspond'}: no acquisition results; run "
+                f"'clothcap acquire {root}' first"
+            )
+        seq_inputs = _digest("mesh", keys, repr(params), window_frames, margin_frames)
+        out = mesh_path(root)
+        if not force and _stored_inputs(out) == seq_inputs:
+            with contextlib.suppress(ClothcapError):
+                return load_mesh_sequence(out)
 
-    def report(stage: str, done: int, total: int) -> None:
-        if not progress:
-            return
-        if bar[0] != stage:
+        def load_frames(lo: int, hi: int):
+            ids, pts = [], []
+            for f in frames[lo:hi]:
+                path = frame_result_path(root, f)
+                if path.exists():
+                    r = load_frame_result(path)
+                    ids.append(r.marker_ids)
+                    pts.append(r.points)
+                else:
+                    ids.append(np.zeros(0, np.int64))
+                    pts.append(np.zeros((0, 3)))
+            return ids, pts
+
+        bar: list = [None, None]  # the current stage's name and tqdm bar: one bar at a time
+
+        def report(stage: str, done: int, total: int) -> None:
+            if not progress:
+                return
+            if bar[0] != stage:
+                if bar[1] is not None:
+                    bar[1].close()
+                bar[0] = stage
+                bar[1] = tqdm(total=total, desc=f"mesh: {stage}", unit="window", disable=None)
+            bar[1].n = done
+            bar[1].refresh()
+
+        store = _FolderStore(root / "mesh" / "parts", force=force)
+        try:
+            seq, _ = process_windows(
+                capture.pattern,
+                load_frames,
+                keys,
+                params=params,
+                window_frames=window_frames,
+                margin_frames=margin_frames,
+                store=store,
+                progress=report,
+            )
+        finally:
             if bar[1] is not None:
                 bar[1].close()
-            bar[0], bar[1] = stage, tqdm(total=total, desc=f"mesh: {stage}", unit="frame")
-        bar[1].n = done
-        bar[1].refresh()
-
-    try:
-        seq = process_sequence(
-            capture.pattern, ids, pts, params=params or MeshParams(), progress=report
-        )
-    finally:
-        if bar[1] is not None:
-            bar[1].close()
-    save_mesh_sequence(seq, mesh_path(capture.root))
+        save_mesh_sequence(seq, out, inputs=seq_inputs)
+        store.prune()
     return seq
+
+
+def _stored_inputs(path: Path) -> str | None:
+    """The ``inputs`` fingerprint stored in an .npz file, or None."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return str(z["inputs"]) if "inputs" in z.files else None
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error):
+        return None
 
 
 def export_flags(seq) -> np.ndarray:
@@ -556,24 +931,22 @@ def run_capture(
     capture: Capture,
     *,
     workers: int = 1,
+    scheduler: str | None = None,
     export_format: str = "usd",
+    mesh_window: int | None = MESH_WINDOW_FRAMES,
     force: bool = False,
     progress: bool = True,
 ):
     """The main job: measure (if needed), acquire, mesh, export and report.
 
-    Each stage is skipped when its output is newer than its inputs (acquisition resumes
-    frame by frame on its own). Yields one line per stage; stage wall times are merged
-    into ``timings.json``.
+    Acquisition and meshing recompute only what their recorded input fingerprints say is
+    out of date (frame by frame, window by window), so an interrupted run resumes.
+    workers, scheduler : as ``acquire_capture``; mesh_window : as ``mesh_capture``'s
+    ``window_frames``. Yields one line per stage; stage wall times are merged into
+    ``timings.json``.
     """
     root = capture.root
     timings = _load_json(root / "timings.json")
-
-    def newer(output: Path, *inputs: Path) -> bool:
-        if force or not output.exists():
-            return False
-        t = output.stat().st_mtime
-        return all(not i.exists() or i.stat().st_mtime <= t for i in inputs)
 
     def timed(stage: str, fn):
         t0 = time.perf_counter()
@@ -592,16 +965,27 @@ def run_capture(
     else:
         yield "measure: up to date"
     summary = timed(
-        "acquire", lambda: acquire_capture(capture, workers=workers, force=force, progress=progress)
+        "acquire",
+        lambda: acquire_capture(
+            capture, workers=workers, scheduler=scheduler, force=force, progress=progress
+        ),
     )
     done = len(summary.frames) - len(summary.computed)
     yield f"acquire: {len(summary.computed)} frame(s) computed, {done} up to date"
-    results = sorted((root / "correspond").glob("[0-9]*.npz"))
-    newest_result = max(results, key=lambda p: p.stat().st_mtime) if results else root
-    if newer(mesh_path(root), newest_result):
+    for warning in summary.warnings:
+        yield f"acquire: warning: {warning}"
+
+    def stamp(path: Path):
+        return path.stat().st_mtime_ns if path.exists() else None
+
+    before = stamp(mesh_path(root))
+    seq = timed(
+        "mesh",
+        lambda: mesh_capture(capture, window_frames=mesh_window, force=force, progress=progress),
+    )
+    if before is not None and stamp(mesh_path(root)) == before:
         yield "mesh: up to date"
     else:
-        seq = timed("mesh", lambda: mesh_capture(capture, progress=progress))
         yield f"mesh: {seq.n_frames} frames meshed and filled"
     out = timed("export", lambda: export_capture(capture, export_format))
     yield f"export: {out}"
@@ -640,7 +1024,12 @@ def run_demo(out: str | os.PathLike, *, n_frames: int | None = None, workers: in
 
 
 __all__ = [
+    "MESH_MARGIN_FRAMES",
+    "MESH_WINDOW_FRAMES",
     "AcquireSummary",
+    "acquire_inputs",
+    "capture_lock",
+    "remove_stale_temporaries",
     "Measurement",
     "acquire_capture",
     "frame_result_path",

@@ -85,10 +85,23 @@ def load_calibration(path: str | os.PathLike) -> CameraGroup:
     cams = []
     for key in keys:
         t = doc[key]
+        if not isinstance(t, dict):
+            raise ClothcapError(f"{path}: {key} must be a table [{key}], not a {type(t).__name__}")
         try:
+            size = t["size"]
+            if (
+                not isinstance(size, list)
+                or len(size) != 2
+                or not all(isinstance(v, int) and not isinstance(v, bool) for v in size)
+                or not all(0 < v <= 1 << 16 for v in size)
+            ):
+                raise ValueError(
+                    f"size must be [width, height], a positive image size in pixels, "
+                    f"got {size!r:.40}"
+                )
             cam = Camera(
                 name=str(t.get("name", key)),
-                size=tuple(int(v) for v in t["size"]),
+                size=(size[0], size[1]),
                 matrix=np.asarray(t["matrix"], dtype=np.float64),
                 distortions=np.asarray(t.get("distortions", [0.0] * 5), dtype=np.float64),
                 rotation=np.asarray(t["rotation"], dtype=np.float64).ravel(),
@@ -112,6 +125,9 @@ def _validate_camera(path: Path, key: str, cam: Camera) -> None:
         raise ClothcapError(f"{path}: [{key}] holds NaN or infinite values")
     if cam.size[0] <= 0 or cam.size[1] <= 0:
         raise ClothcapError(f"{path}: [{key}] size {list(cam.size)} is not a positive image size")
+    R = cam.R
+    if not np.all(np.isfinite(R)) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+        raise ClothcapError(f"{path}: [{key}] rotation is not a valid Rodrigues vector")
     K = cam.matrix
     if abs(np.linalg.det(K)) < 1e-9 or K[0, 0] <= 0 or K[1, 1] <= 0 or abs(K[2, 2] - 1) > 1e-9:
         raise ClothcapError(f"{path}: [{key}] matrix is not a valid intrinsic matrix (singular?)")

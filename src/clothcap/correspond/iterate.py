@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
+import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -575,8 +577,14 @@ def _strain_bits(table, points, views, labels, params, tol, rng) -> float:
 # --------------------------------------------------------------------------- result file
 
 
-def save_frame_result(result: FrameResult, path: str | os.PathLike) -> Path:
-    """Write a FrameResult as one ``.npz`` (arrays plus a JSON ``meta`` entry), atomically."""
+def save_frame_result(
+    result: FrameResult, path: str | os.PathLike, *, run: dict | None = None
+) -> Path:
+    """Write a FrameResult as one ``.npz`` (arrays plus a JSON ``meta`` entry), atomically.
+
+    run : JSON-ready dict stored as ``meta["run"]`` (the stage runner's input fingerprint,
+        problems and timing; read back with ``load_frame_meta``)
+    """
     path = Path(path)
     if path.suffix != ".npz":
         raise ClothcapError(f"{path}: a frame result is an .npz file")
@@ -589,6 +597,8 @@ def save_frame_result(result: FrameResult, path: str | os.PathLike) -> Path:
         "iterations": [asdict(s) for s in result.iterations],
         "budget": None if result.budget is None else asdict(result.budget),
     }
+    if run is not None:
+        meta["run"] = run
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(
             fh,
@@ -613,7 +623,7 @@ def load_frame_result(path: str | os.PathLike) -> FrameResult:
             data = {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise ClothcapError(f"{path}: frame result not found") from None
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise ClothcapError(f"{path}: not a readable .npz frame result ({exc})") from None
     need = (
         "marker_ids",
@@ -651,7 +661,7 @@ def load_frame_result(path: str | os.PathLike) -> FrameResult:
         labels = tuple(data["labels"][off[c] : off[c + 1]].astype(np.int64) for c in range(n_cam))
         iterations = tuple(IterationStats(**s) for s in meta["iterations"])
         budget = None if meta.get("budget") is None else FrameBudget(**meta["budget"])
-    except (KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
+    except (KeyError, TypeError, AttributeError, ValueError, json.JSONDecodeError) as exc:
         raise ClothcapError(f"{path}: malformed frame result ({exc})") from None
     return FrameResult(
         frame=int(meta.get("frame", -1)),
@@ -664,3 +674,23 @@ def load_frame_result(path: str | os.PathLike) -> FrameResult:
         iterations=iterations,
         budget=budget,
     )
+
+
+def load_frame_meta(path: str | os.PathLike) -> dict:
+    """The JSON ``meta`` entry of a frame result alone (cheap); ClothcapError if unreadable."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return json.loads(str(z["meta"]))
+    except FileNotFoundError:
+        raise ClothcapError(f"{path}: frame result not found") from None
+    except (
+        OSError,
+        ValueError,
+        KeyError,
+        EOFError,
+        zipfile.BadZipFile,
+        zlib.error,
+        json.JSONDecodeError,
+    ) as exc:
+        raise ClothcapError(f"{path}: not a readable .npz frame result ({exc})") from None

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import zipfile
+import zlib
 from dataclasses import replace
 from pathlib import Path
 
@@ -57,8 +58,14 @@ def detections_path(capture_root: str | os.PathLike, camera: str, frame: int) ->
     return Path(capture_root) / "detect" / camera / f"{int(frame):06d}.npz"
 
 
-def save_detections(path: str | os.PathLike, det: ImageMarkers) -> Path:
-    """Write one image's detections to ``path`` (.npz) atomically; returns the path."""
+def save_detections(
+    path: str | os.PathLike, det: ImageMarkers, *, inputs: str | None = None
+) -> Path:
+    """Write one image's detections to ``path`` (.npz) atomically; returns the path.
+
+    inputs : str, optional fingerprint of what the detections were made from (stored as the
+        ``inputs`` entry; the stage runner recomputes detections whose inputs changed)
+    """
     path = Path(path)
     if path.suffix != ".npz":
         raise ClothcapError(f"{path}: a detection file must end in .npz")
@@ -71,6 +78,8 @@ def save_detections(path: str | os.PathLike, det: ImageMarkers) -> Path:
         "areas_px": np.asarray(det.areas, dtype=np.int64),
         "links": np.asarray(det.links, dtype=np.int64).reshape(-1, 2),
     }
+    if inputs is not None:
+        arrays["inputs"] = np.array(str(inputs))
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, **arrays)
     return path
@@ -88,7 +97,7 @@ def load_detections(path: str | os.PathLike) -> ImageMarkers:
             arrays = {k: data[k] for k in data.files}
     except FileNotFoundError:
         raise ClothcapError(f"{path}: no such detection file") from None
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise ClothcapError(f"{path}: not a readable .npz detection file ({exc})") from None
     if str(arrays.get("format", "")) != FORMAT:
         raise ClothcapError(f"{path}: not a clothcap detection file (format {FORMAT!r} expected)")

@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 
 from clothcap.errors import ClothcapError
+from clothcap.pattern.colour import srgb_to_linear
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,7 @@ class DetectParams:
     max_link_sigma: float = 5.5
     min_link_colour_distance: float = 0.15
     link_samples: int = 9
-    link_colour_tolerance: float = 0.15
+    link_colour_tolerance: float = 0.2
 
     def __post_init__(self) -> None:
         d = tuple(float(x) for x in np.atleast_1d(self.pixel_distances))
@@ -174,6 +175,10 @@ def detect_markers(image_rgb: np.ndarray, *, params: DetectParams = DEFAULT_PARA
     return _detect(colour_plane(image_rgb), params)
 
 
+#: sRGB decoding of every 8-bit value (IEC 61966-2-1), as a lookup table.
+_SRGB_TO_LINEAR = srgb_to_linear(np.arange(256) / 255.0).astype(np.float32)
+
+
 def colour_plane(image_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The image in the colour plane, and its HSV value.
 
@@ -189,9 +194,11 @@ def colour_plane(image_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
         raise ValueError(
             f"image must be (h, w, 3) uint8 RGB, got {image_rgb.shape} {image_rgb.dtype}"
         )
-    rgb = image_rgb.astype(np.float32)
-    rgb *= np.float32(1 / 255)
-    hue, sat, value = cv2.split(cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV))
+    # Hue and saturation of linear light (clothcap.pattern.colour); value stays the encoded
+    # sRGB brightness, which the detection thresholds are stated in.
+    value = image_rgb.max(axis=2).astype(np.float32)
+    value *= np.float32(1 / 255)
+    hue, sat, _ = cv2.split(cv2.cvtColor(_SRGB_TO_LINEAR[image_rgb], cv2.COLOR_RGB2HSV))
     x, y = cv2.polarToCart(sat, hue, angleInDegrees=True)
     return x, y, value
 

@@ -6,7 +6,8 @@
       pattern.json              the garment pattern (clothcap.pattern.patternfile)
       footage/CAM/NNNNNN.png    synchronized images, one folder per camera (or .jpg) ...
       footage/CAM.mp4           ... or one video per camera (.mp4, .avi, .mkv, .mov)
-      flat/CAM.png              each camera's image of the flat, unworn cloth (optional)
+      flat/CAM.png              each camera's image of the flat, unworn cloth (optional),
+      flat/CAM/NN.png           or several, each showing part of it
       truth/                    ground truth, for synthetic captures (clothcap.synth)
       <stage>/                  what each later stage writes (detect/, correspond/, ...)
 
@@ -94,6 +95,11 @@ def load_capture_info(root: str | os.PathLike) -> CaptureInfo:
         raise ClothcapError(f"{path}: not readable TOML ({exc})") from None
     try:
         cap = doc["capture"]
+        if not isinstance(cap, dict):
+            raise TypeError("[capture] must be a table")
+        cams = cap["cameras"]
+        if not isinstance(cams, list) or not all(isinstance(c, str) and c for c in cams):
+            raise TypeError("cameras must be a list of camera names")
         if cap.get("format") != FORMAT:
             raise ValueError(f"format is {cap.get('format')!r}, expected {FORMAT!r}")
         info = CaptureInfo(
@@ -172,13 +178,19 @@ class Capture:
             raise ClothcapError(f"{self.root / 'footage'}: no video for camera {camera!r}")
         return read_video_frame(path, frame - self.info.first_frame)
 
-    def read_flat(self, camera: str) -> np.ndarray | None:
-        """The camera's image of the flat, unworn cloth (RGB uint8), or None if absent."""
-        for ext in IMAGE_EXTS:
-            p = self.root / "flat" / f"{camera}{ext}"
-            if p.exists():
-                return read_image(p)
-        return None
+    def flat_paths(self, camera: str) -> list[Path]:
+        """The camera's images of the flat, unworn cloth: ``flat/CAM.png`` and/or the tiles
+        ``flat/CAM/*.png`` (a large garment is photographed in parts), sorted."""
+        paths = [self.root / "flat" / f"{camera}{ext}" for ext in IMAGE_EXTS]
+        paths = [p for p in paths if p.exists()]
+        folder = self.root / "flat" / camera
+        if folder.is_dir():
+            paths += sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_EXTS)
+        return paths
+
+    def read_flat(self, camera: str) -> list[np.ndarray]:
+        """The camera's images of the flat cloth (RGB uint8), possibly none."""
+        return [read_image(p) for p in self.flat_paths(camera)]
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
@@ -245,7 +257,8 @@ def open_capture(root: str | os.PathLike, check_footage: bool = True) -> Capture
     missing = [c for c in info.cameras if c not in calib.names]
     if missing:
         raise ClothcapError(
-            f"{root / 'calibration.toml'}: no calibration for camera(s) {', '.join(missing)}"
+            f"{root / 'calibration.toml'}: no calibration for camera(s) {', '.join(missing)} "
+            "named in capture.toml"
         )
     calib = CameraGroup(tuple(calib[c] for c in info.cameras), calib.metadata)
     pattern = load_pattern(root / "pattern.json")

@@ -259,20 +259,30 @@ def meshik_fill(
 
 
 def _pick_examples(
-    observed: np.ndarray, complete: np.ndarray, region: HoleRegion, frame: int, n_examples: int
+    observed: np.ndarray,
+    complete: np.ndarray,
+    region: HoleRegion,
+    frame: int,
+    n_examples: int,
+    times: np.ndarray,
 ) -> np.ndarray:
-    """Frames (not ``frame``) with the highest fraction of the region observed, nearest first
-    among ties; only frames whose region is complete (filled) qualify."""
+    """Frames (not ``frame``) with the highest fraction of the region observed, nearest in
+    time first among ties; only frames whose region is complete (filled) qualify."""
     fraction = observed[:, region.vertices].mean(axis=1)
     ok = complete[:, region.vertices].all(axis=1) & (fraction > 0)
     ok[frame] = False
     cand = np.flatnonzero(ok)
-    order = np.lexsort((np.abs(cand - frame), -fraction[cand]))
+    order = np.lexsort((np.abs(times[cand] - times[frame]), -fraction[cand]))
     return cand[order[:n_examples]]
 
 
 def _fill_empty_frame(
-    garment: Garment, state: np.ndarray, valid: np.ndarray, frame: int, basis: np.ndarray | None
+    garment: Garment,
+    state: np.ndarray,
+    valid: np.ndarray,
+    frame: int,
+    basis: np.ndarray | None,
+    times: np.ndarray,
 ) -> np.ndarray | None:
     """A frame with nothing observed, filled entirely from examples.
 
@@ -281,14 +291,16 @@ def _fill_empty_frame(
     interpolation; with an explicit basis only, the basis's mean pose. None when there
     is neither.
     """
-    before = np.flatnonzero(valid[:frame])
-    after = frame + 1 + np.flatnonzero(valid[frame + 1 :])
-    sides = ([before[-1]] if len(before) else []) + ([after[0]] if len(after) else [])
+    t = times[frame]
+    before = np.flatnonzero(valid & (times < t))
+    after = np.flatnonzero(valid & (times > t))
+    sides = [before[np.argmax(times[before])]] if len(before) else []
+    sides += [after[np.argmin(times[after])]] if len(after) else []
     faces = garment.faces
     if sides:
         examples = state[sides]
         if len(sides) == 2:
-            alpha = (frame - sides[0]) / (sides[1] - sides[0])
+            alpha = (t - times[sides[0]]) / (times[sides[1]] - times[sides[0]])
             weights = np.array([1 - alpha, alpha])
         else:
             weights = np.ones(1)
@@ -315,6 +327,7 @@ def fill_sequence(
     n_examples: int = 8,
     meshik_passes: int = 2,
     progress: Callable[[str, int, int], None] | None = None,
+    frame_times: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fill every hole of a mesh sequence: linearly, then by MeshIK passes.
 
@@ -327,6 +340,9 @@ def fill_sequence(
     n_examples : int, examples per hole taken from the sequence
     meshik_passes : int, passes over the sequence (each uses the previous pass's fills)
     progress : called as ``progress(stage, done, total)`` per frame
+    frame_times : (T,) float, distinct times of the frames (default 0 .. T-1); examples are
+        ranked nearest in time, an empty frame blends the valid frames nearest before and
+        after it in time (lets a window of a sequence carry extra example frames)
     returns : filled (T, n, 3) (NaN in skipped frames); filled_by (T, n) uint8 codes
         (FILL_NONE / FILL_LINEAR / FILL_MESHIK); skipped frame indices (s,) int
     """
@@ -343,6 +359,10 @@ def fill_sequence(
             raise ClothcapError(f"example basis must be (k, {n}, 3) poses, got {basis.shape}")
         if not np.isfinite(basis).all():
             raise ClothcapError("example basis poses must be complete (no NaN)")
+    times = np.arange(t_count, dtype=np.float64) if frame_times is None else frame_times
+    times = np.asarray(times, dtype=np.float64)
+    if times.shape != (t_count,) or len(np.unique(times)) != t_count:
+        raise ValueError(f"frame_times must be ({t_count},) distinct times")
     state = np.where(observed[..., None], vertices, np.nan)
     filled_by = np.zeros((t_count, n), dtype=np.uint8)
     valid = observed.any(axis=1)
@@ -382,7 +402,7 @@ def fill_sequence(
                 if basis is not None:
                     examples = basis[:, region.vertices]
                 else:
-                    frames = _pick_examples(observed, complete, region, t, n_examples)
+                    frames = _pick_examples(observed, complete, region, t, n_examples, times)
                     if len(frames) == 0:
                         continue
                     examples = source[frames][:, region.vertices]
@@ -405,7 +425,7 @@ def fill_sequence(
 
     skipped = []
     for t in np.flatnonzero(~valid):
-        filled = _fill_empty_frame(garment, state, valid, int(t), basis)
+        filled = _fill_empty_frame(garment, state, valid, int(t), basis, times)
         if filled is None:
             skipped.append(int(t))
         else:

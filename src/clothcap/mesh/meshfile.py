@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -19,12 +20,20 @@ VERSION = 1
 __all__ = ["load_mesh_sequence", "save_mesh_sequence"]
 
 
-def save_mesh_sequence(sequence: MeshSequence, path: str | os.PathLike) -> Path:
-    """Write ``sequence`` to ``path`` (compressed .npz) atomically."""
+def save_mesh_sequence(
+    sequence: MeshSequence, path: str | os.PathLike, *, inputs: str | None = None
+) -> Path:
+    """Write ``sequence`` to ``path`` (compressed .npz) atomically.
+
+    inputs : str, optional fingerprint of what the sequence was made from (the ``inputs``
+        entry; the stage runner remeshes when it changes)
+    """
     path = Path(path)
+    extra = {} if inputs is None else {"inputs": np.array(str(inputs))}
     with atomic_path(path, suffix=".npz") as tmp:
         np.savez_compressed(
             tmp,
+            **extra,
             format=np.array(FORMAT),
             version=np.array(VERSION),
             faces=sequence.faces.astype(np.int32),
@@ -44,7 +53,7 @@ def load_mesh_sequence(path: str | os.PathLike) -> MeshSequence:
             arrays = {k: data[k] for k in data.files}
     except FileNotFoundError:
         raise ClothcapError(f"{path}: mesh file not found") from None
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise ClothcapError(f"{path}: not a readable mesh file ({exc})") from None
     try:
         if str(arrays["format"]) != FORMAT:

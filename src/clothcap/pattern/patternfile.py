@@ -70,13 +70,15 @@ def load_pattern(path: str | os.PathLike) -> Pattern:
         raise ClothcapError(f"{path}: not a readable pattern file ({exc})") from None
     try:
         return _pattern_from_dict(data)
-    except (KeyError, TypeError, ValueError, IndexError) as exc:
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError, OverflowError) as exc:
         raise ClothcapError(
             f"{path}: malformed pattern file ({type(exc).__name__}: {exc})"
         ) from None
 
 
 def _pattern_from_dict(data: dict) -> Pattern:
+    if not isinstance(data, dict):
+        raise TypeError("the file must hold a JSON object")
     if data.get("format") != FORMAT:
         raise ValueError(f"format is {data.get('format')!r}, expected {FORMAT!r}")
     if data.get("version") != VERSION:
@@ -103,10 +105,26 @@ def _pattern_from_dict(data: dict) -> Pattern:
         raise ValueError("marker neighbours do not match the marker triangles")
     rgb = np.asarray(mk["printed_srgb8"], dtype=np.float64).reshape(m, 3) / 255.0
     ref = np.asarray(mk["reference_plane"], dtype=np.float64).reshape(m, 2)
-    for name, arr in (("rest_m", rest), ("printed_rgb", rgb), ("reference_plane", ref)):
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} holds non-finite values")
+    uv = garment.face_uv
+    for name, arr in (("rest_m", rest), ("corners_uv_m", uv), ("reference_plane", ref)):
+        if not np.all(np.isfinite(arr)) or np.abs(arr).max() > 1e3:
+            raise ValueError(f"{name} holds non-finite or absurd values")
+    if not np.all(np.isfinite(rgb)) or rgb.min() < 0 or rgb.max() > 1:
+        raise ValueError("printed_srgb8 must hold values in 0..255")
+    if not garment.panel_names or garment.face_panel.min() < 0:
+        raise ValueError("markers must name panels of the pattern")
+    if garment.face_panel.max() >= len(garment.panel_names):
+        raise ValueError("a marker names a panel the pattern does not have")
+    period = garment.panel_period_m
+    if period.shape != (len(garment.panel_names),) or not np.all(np.isfinite(period)):
+        raise ValueError("each panel needs one finite period_m")
+    if period.min() < 0:
+        raise ValueError("panel period_m must not be negative")
+    if not (np.isfinite(garment.marker_edge_m) and garment.marker_edge_m > 0):
+        raise ValueError(f"marker_edge_m must be positive, got {garment.marker_edge_m}")
     sigma = data.get("colour_sigma")
+    if sigma is not None and not (np.isfinite(float(sigma)) and float(sigma) > 0):
+        raise ValueError(f"colour_sigma must be positive or null, got {sigma!r}")
     return Pattern(
         garment=garment,
         params={k: float(v) for k, v in data["params_m"].items()},

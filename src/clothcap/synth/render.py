@@ -193,7 +193,9 @@ def printed_cloth(
 class RenderOptions:
     """How a camera forms its image.
 
-    supersample : int, s x s stratified samples per pixel (anti-aliasing); 1 = pixel centres
+    supersample : int, s x s stratified samples per pixel (anti-aliasing) where a pixel may
+        hold an edge (its surface, marker, gap or shadow differs from a neighbour's; the
+        rest are shaded once at their centre); 1 = pixel centres only
     noise_sigma : float, Gaussian read noise, fraction of full scale (linear)
     full_well : float, electrons at full scale for shot noise (variance = signal / full_well);
         0 for none
@@ -338,16 +340,59 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", a, b)
 
 
-def _marker_of_hits(tracer: _Tracer, cloth: PrintedCloth, hit: dict, directions: np.ndarray):
-    """Marker id (n,) of hits on a printed front area, -1 elsewhere."""
+def _marker_of_hits(
+    cloth: PrintedCloth, hit: dict, origin: np.ndarray, directions: np.ndarray
+) -> np.ndarray:
+    """Marker id (n,) of hits on a printed front area, -1 elsewhere.
+
+    Embree finds the triangle; whether the hit is on its printed front is decided in float64
+    by ``_printed_hit``, the same arithmetic ``unoccluded_marker_pixels`` uses, so the two
+    agree to the last pixel.
+    """
     prim = hit["primID"]
-    on_cloth = hit["geomID"] == 0
-    fn = tracer.cloth_normals[np.where(on_cloth, prim, 0)]
-    front = on_cloth & (_dot(fn, directions) < 0)
-    u, v = hit["u"], hit["v"]
-    bary_min = np.minimum(np.minimum(u, v), 1.0 - u - v)
-    printed = front & (bary_min >= cloth.printed_barycentric_min)
-    return np.where(printed, prim, -1).astype(np.int32)
+    idx = np.flatnonzero(hit["geomID"] == 0)
+    marker = np.full(len(prim), -1, dtype=np.int32)
+    if len(idx):
+        p = cloth.vertices[cloth.faces[prim[idx]]]
+        d = directions[idx].astype(np.float64)
+        printed = _printed_hit(np.asarray(origin, np.float64), d, p, cloth.printed_barycentric_min)
+        marker[idx[printed]] = prim[idx[printed]]
+    return marker
+
+
+def _printed_hit(origin: np.ndarray, d: np.ndarray, p: np.ndarray, b_min: float) -> np.ndarray:
+    """Whether rays from ``origin`` along ``d`` (..., 3) meet triangles ``p`` (..., 3, 3)
+    from the front, in front of the origin, at barycentric coordinates all >= ``b_min``.
+
+    Moller-Trumbore in float64, written component-wise so that the result of a ray-triangle
+    pair does not depend on the shape of the batch it is computed in.
+    """
+    e1 = p[..., 1, :] - p[..., 0, :]
+    e2 = p[..., 2, :] - p[..., 0, :]
+    s = origin - p[..., 0, :]
+
+    def dot(a, b):
+        return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+    def cross(a, b):
+        return np.stack(
+            [
+                a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+            ],
+            axis=-1,
+        )
+
+    q = cross(d, e2)
+    det = dot(e1, q)  # = -d . (e1 x e2): positive when the ray meets the front side
+    front = det > 0
+    inv = 1.0 / np.where(front, det, 1.0)
+    r = cross(s, e1)
+    u = dot(s, q) * inv
+    v = dot(d, r) * inv
+    t = dot(e2, r) * inv
+    return front & (t > 0) & (np.minimum(np.minimum(u, v), 1.0 - u - v) >= b_min)
 
 
 def _shade(
@@ -364,9 +409,10 @@ def _shade(
         cloth triangle, printed or gap, lit or shadowed by each light
     """
     n = len(directions)
-    origin = np.asarray(origin, dtype=np.float32)
+    marker_origin = np.asarray(origin, dtype=np.float64)
+    origin = marker_origin.astype(np.float32)
     hit = tracer.intersect(np.broadcast_to(origin, (n, 3)), directions)
-    marker = _marker_of_hits(tracer, cloth, hit, directions)
+    marker = _marker_of_hits(cloth, hit, marker_origin, directions)
     radiance = np.empty((n, 3), dtype=np.float32)
     radiance[:] = studio.background_rgb
     geom = hit["geomID"].astype(np.int64)
@@ -585,8 +631,7 @@ def unoccluded_marker_pixels(
     span = hi[idx] - lo[idx] + 1
     kw, kh = int(span[:, 0].max()), int(span[:, 1].max())
     gx, gy = np.meshgrid(np.arange(kw), np.arange(kh))
-    b_min = cloth.printed_barycentric_min
-    # Moller-Trumbore over every marker's box of pixels at once, in chunks bounding memory.
+    # Every marker's box of pixels at once, in chunks bounding memory.
     step = max(1, 1_000_000 // (kw * kh))
     for start in range(0, len(idx), step):
         sel = idx[start : start + step]
@@ -594,15 +639,7 @@ def unoccluded_marker_pixels(
         y = lo[sel, 1, None, None] + gy
         valid = (x <= hi[sel, 0, None, None]) & (y <= hi[sel, 1, None, None])
         d = centres[np.minimum(y, h - 1), np.minimum(x, w - 1)].astype(np.float64)
-        a, b = e1[sel, None, None], e2[sel, None, None]
-        q = np.cross(d, b)
-        det = np.einsum("...i,...i", a, q)
-        s = origin - p[sel, 0, None, None]
-        inv = 1.0 / np.where(np.abs(det) > 1e-30, det, 1e-30)
-        u = np.einsum("...i,...i", s, q) * inv
-        r = np.cross(s, a)
-        v = np.einsum("...i,...i", d, r) * inv
-        dist = np.einsum("...i,...i", b, r) * inv
-        bary = np.minimum(np.minimum(u, v), 1.0 - u - v)
-        counts[sel] = (valid & (det > 0) & (dist > 0) & (bary >= b_min)).sum(axis=(1, 2))
+        tri = np.broadcast_to(p[sel, None, None], (len(sel), kh, kw, 3, 3))
+        hit = _printed_hit(origin, d, tri, cloth.printed_barycentric_min)
+        counts[sel] = (valid & hit).sum(axis=(1, 2))
     return counts

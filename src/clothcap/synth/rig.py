@@ -87,16 +87,3 @@ def ring_rig(
         matrix[:2, 2] += principal[i]
         cameras.append(dataclasses.replace(cam, matrix=matrix))
     return CameraGroup(tuple(cameras), {"rig": "ring", "seed": int(seed)})
-
-
-def fit_radius(
-    extent_m: float, fov_x_deg: float, size: tuple[int, int], fill: float = 0.8
-) -> float:
-    """Distance at which a subject ``extent_m`` across fills ``fill`` of the narrower view.
-
-    extent_m : float, metres; returns metres
-    """
-    w, h = size
-    half = np.tan(np.deg2rad(fov_x_deg) / 2)
-    half = min(half, half * h / w)
-    return float(extent_m / (2 * fill * half))

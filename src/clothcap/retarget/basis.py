@@ -1,0 +1,464 @@
+"""The basis of extreme poses (paper sections 5.2 and 6.2, figure 12), and skeleton files.
+
+The paper captures 27 extreme poses of the pants "covering the major modes of deformation"
+and uses them both to fill holes and to retarget motion capture. Here they are picked from a
+captured, hole-filled mesh sequence: each frame is taken into its skeleton's root frame
+(pelvis at the origin, pelvis rotation removed), described by its triangles' rotation
+logarithms relative to the most typical frame (weighted by sqrt(area), so the feature distance
+is an area integral), and farthest-point sampling in that space picks poses that are as far
+from each other as possible, starting from the typical one (the basis's first pose, used as
+MeshIK's rest mesh).
+
+Files: ``CAPTURE/retarget/basis.npz`` (``save_basis``) and the skeleton of a synthetic
+capture, ``CAPTURE/truth/skeleton.npz`` (``save_skeleton``); both in docs/formats.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from clothcap.errors import ClothcapError
+from clothcap.io.atomic import atomic_path
+from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion
+
+__all__ = [
+    "LEG_PARENTS",
+    "Basis",
+    "basis_path",
+    "capture_basis",
+    "capture_skeleton",
+    "deformation_features",
+    "farthest_poses",
+    "from_root_frame",
+    "load_basis",
+    "load_skeleton",
+    "save_basis",
+    "save_skeleton",
+    "select_basis",
+    "to_root_frame",
+]
+
+BASIS_FORMAT = "clothcap.retarget-basis"
+SKELETON_FORMAT = "clothcap.skeleton"
+VERSION = 1
+
+#: Parent of each of ``REQUIRED_JOINTS`` (-1: the root, the pelvis).
+LEG_PARENTS = (-1, 0, 1, 2, 0, 4, 5)
+
+
+@dataclass(frozen=True)
+class Basis:
+    """Extreme poses of a garment with the skeleton poses they were captured in.
+
+    faces : (M, 3) int, the garment's triangles
+    meshes : (k, V, 3) float, metres, each pose in its skeleton's root frame
+    joint_names : (J,) str
+    joint_parents : (J,) int, each joint's parent (an earlier index), -1 for the one root
+    joints : (k, J, 3) float, metres, root frame (the root at the origin)
+    frames : (k,) int, the capture frame numbers the poses come from
+    root_position : (k, 3) float, metres, world position of the root
+    root_rotation : (k, 3, 3) float, world orientation of the root (root frame -> world)
+    fps : float, frames per second of the capture
+    """
+
+    faces: np.ndarray
+    meshes: np.ndarray
+    joint_names: tuple[str, ...]
+    joint_parents: np.ndarray
+    joints: np.ndarray
+    frames: np.ndarray
+    root_position: np.ndarray
+    root_rotation: np.ndarray
+    fps: float
+
+    def __post_init__(self) -> None:
+        problems = _basis_problems(self)
+        if problems:
+            raise ValueError("; ".join(problems))
+
+    @property
+    def n_poses(self) -> int:
+        return int(self.meshes.shape[0])
+
+    @property
+    def root(self) -> int:
+        """Index of the root joint."""
+        return int(np.flatnonzero(self.joint_parents == -1)[0])
+
+    def world_meshes(self) -> np.ndarray:
+        """(k, V, 3) float, metres: the poses where they were captured."""
+        return from_root_frame(self.meshes, self.root_position, self.root_rotation)
+
+
+def to_root_frame(
+    points: np.ndarray, root_position: np.ndarray, root_rotation: np.ndarray
+) -> np.ndarray:
+    """World points in the root frame, ``R^T (p - o)``.
+
+    points : (T, N, 3) float, metres; root_position : (T, 3); root_rotation : (T, 3, 3)
+    returns : (T, N, 3) float, metres
+    """
+    p = np.asarray(points, dtype=np.float64) - np.asarray(root_position, float)[:, None]
+    return p @ np.asarray(root_rotation, float)
+
+
+def from_root_frame(
+    points: np.ndarray, root_position: np.ndarray, root_rotation: np.ndarray
+) -> np.ndarray:
+    """Root-frame points in the world, ``R p + o`` (the inverse of ``to_root_frame``)."""
+    p = np.asarray(points, dtype=np.float64) @ np.swapaxes(np.asarray(root_rotation, float), 1, 2)
+    return p + np.asarray(root_position, float)[:, None]
+
+
+def deformation_features(meshes: np.ndarray, faces: np.ndarray, reference: int) -> np.ndarray:
+    """Per-frame deformation features: the triangles' rotation logs relative to a frame.
+
+    meshes : (T, V, 3) float, metres, finite (rigid motion already removed)
+    faces : (M, 3) int
+    reference : int, the frame the rotations are measured from
+    returns : (T, 3 M) float, radians times metres: log R_j sqrt(area_j) of every triangle j
+    """
+    from clothcap.mesh.meshik import MeshIK
+
+    meshes = np.asarray(meshes, dtype=np.float64)
+    ik = MeshIK(meshes[reference], faces, meshes)
+    e1 = meshes[reference][faces[:, 1]] - meshes[reference][faces[:, 0]]
+    e2 = meshes[reference][faces[:, 2]] - meshes[reference][faces[:, 0]]
+    sqrt_area = np.sqrt(0.5 * np.linalg.norm(np.cross(e1, e2), axis=1))
+    return (ik.rotation_logs * sqrt_area[:, None]).reshape(len(meshes), -1)
+
+
+def farthest_poses(features: np.ndarray, k: int, first: int) -> np.ndarray:
+    """Farthest-point sampling: k rows, each the farthest from those picked before it.
+
+    features : (T, D) float
+    k : int, 1 <= k <= T
+    first : int, the row picked first
+    returns : (k,) int, row indices in the order picked
+    """
+    x = np.asarray(features, dtype=np.float64)
+    if x.ndim != 2 or not 1 <= int(k) <= len(x):
+        raise ValueError(f"need 1 <= k <= {len(x)} rows of (T, D) features, got k = {k}")
+    picked = [int(first)]
+    nearest = np.linalg.norm(x - x[first], axis=1)
+    for _ in range(int(k) - 1):
+        nxt = int(np.argmax(nearest))
+        picked.append(nxt)
+        nearest = np.minimum(nearest, np.linalg.norm(x - x[nxt], axis=1))
+    return np.array(picked, dtype=np.int64)
+
+
+def select_basis(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    joints: np.ndarray,
+    joint_names: tuple[str, ...] | list[str],
+    joint_parents: tuple[int, ...] | np.ndarray,
+    root_rotation: np.ndarray,
+    k: int,
+    *,
+    frames: np.ndarray | None = None,
+    fps: float = 24.0,
+    candidates: np.ndarray | None = None,
+) -> Basis:
+    """Pick k extreme poses of a mesh sequence (farthest-point sampling, module docstring).
+
+    vertices : (T, V, 3) float, metres, world; frames with NaN are never picked
+    faces : (M, 3) int
+    joints : (T, J, 3) float, metres, world joint positions
+    joint_names : (J,) str; joint_parents : (J,) int, -1 for the root
+    root_rotation : (T, 3, 3) float, the root's world orientation
+    k : int, poses to pick (the paper: 27)
+    frames : (T,) int, frame numbers (default 0..T-1)
+    fps : float, frames per second
+    candidates : (T,) bool, frames allowed (default: every complete frame)
+    returns : Basis, poses in the order picked
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    joints = np.asarray(joints, dtype=np.float64)
+    root_rotation = np.asarray(root_rotation, dtype=np.float64)
+    parents = np.asarray(joint_parents, dtype=np.int64)
+    if vertices.ndim != 3 or vertices.shape[2] != 3:
+        raise ValueError(f"vertices must be (T, V, 3), got {vertices.shape}")
+    t_count = len(vertices)
+    if joints.shape != (t_count, len(joint_names), 3) or parents.shape != (len(joint_names),):
+        raise ValueError(
+            f"joints must be ({t_count}, {len(joint_names)}, 3) with one parent per joint"
+        )
+    if root_rotation.shape != (t_count, 3, 3):
+        raise ValueError(f"root_rotation must be ({t_count}, 3, 3), got {root_rotation.shape}")
+    frames = np.arange(t_count) if frames is None else np.asarray(frames, dtype=np.int64)
+    ok = np.isfinite(vertices).all(axis=(1, 2)) & np.isfinite(joints).all(axis=(1, 2))
+    if candidates is not None:
+        ok &= np.asarray(candidates, dtype=bool)
+    pool = np.flatnonzero(ok)
+    if not 1 <= int(k) <= len(pool):
+        raise ClothcapError(
+            f"cannot pick {k} basis poses from {len(pool)} usable frames (complete meshes"
+            + (" with enough observed vertices)" if candidates is not None else ")")
+        )
+    root = int(np.flatnonzero(parents == -1)[0]) if (parents == -1).sum() == 1 else -1
+    if root < 0:
+        raise ValueError("joint_parents must name exactly one root (-1)")
+    origin = joints[pool, root]
+    local = to_root_frame(vertices[pool], origin, root_rotation[pool])
+    # The most typical frame: nearest the mean shape in the root frame.
+    typical = int(np.argmin(np.sum((local - local.mean(axis=0)) ** 2, axis=(1, 2))))
+    features = deformation_features(local, np.asarray(faces), typical)
+    order = farthest_poses(features, int(k), typical)
+    chosen = pool[order]
+    return Basis(
+        faces=np.asarray(faces, dtype=np.int64),
+        meshes=local[order],
+        joint_names=tuple(str(n) for n in joint_names),
+        joint_parents=parents,
+        joints=to_root_frame(joints[chosen], origin[order], root_rotation[chosen]),
+        frames=frames[chosen],
+        root_position=origin[order],
+        root_rotation=root_rotation[chosen],
+        fps=float(fps),
+    )
+
+
+# --------------------------------------------------------------------------- files
+def basis_path(root: str | os.PathLike) -> Path:
+    """``CAPTURE/retarget/basis.npz``."""
+    return Path(root) / "retarget" / "basis.npz"
+
+
+def save_basis(basis: Basis, path: str | os.PathLike) -> Path:
+    """Write ``basis`` to ``path`` (compressed .npz) atomically."""
+    path = Path(path)
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez_compressed(
+            tmp,
+            format=np.array(BASIS_FORMAT),
+            version=np.array(VERSION),
+            faces=basis.faces.astype(np.int32),
+            meshes_m=basis.meshes,
+            joint_names=np.array(basis.joint_names),
+            joint_parents=basis.joint_parents.astype(np.int32),
+            joints_m=basis.joints,
+            frames=basis.frames.astype(np.int64),
+            root_position_m=basis.root_position,
+            root_rotation=basis.root_rotation,
+            fps=np.array(basis.fps),
+        )
+    return path
+
+
+def load_basis(path: str | os.PathLike) -> Basis:
+    """Read and validate a basis file; raises ClothcapError naming the file and problem."""
+    path = Path(path)
+    arrays = _read_npz(path, "basis", BASIS_FORMAT)
+    try:
+        fields = dict(
+            faces=arrays["faces"].astype(np.int64),
+            meshes=arrays["meshes_m"].astype(np.float64),
+            joint_names=tuple(str(n) for n in arrays["joint_names"]),
+            joint_parents=arrays["joint_parents"].astype(np.int64),
+            joints=arrays["joints_m"].astype(np.float64),
+            frames=arrays["frames"].astype(np.int64),
+            root_position=arrays["root_position_m"].astype(np.float64),
+            root_rotation=arrays["root_rotation"].astype(np.float64),
+            fps=float(arrays["fps"]),
+        )
+    except KeyError as exc:
+        raise ClothcapError(f"{path}: malformed basis file (missing {exc})") from None
+    except (TypeError, ValueError) as exc:
+        raise ClothcapError(f"{path}: malformed basis file ({exc})") from None
+    basis = object.__new__(Basis)
+    for name, value in fields.items():
+        object.__setattr__(basis, name, value)
+    problems = _basis_problems(basis)
+    if problems:
+        raise ClothcapError(f"{path}: malformed basis file ({'; '.join(problems)})")
+    return basis
+
+
+def save_skeleton(motion: Motion, path: str | os.PathLike, frames: np.ndarray) -> Path:
+    """Write a skeleton's joint positions per frame (compressed .npz) atomically.
+
+    motion : Motion, one pose per frame of ``frames``
+    frames : (T,) int, the capture frame numbers of the poses
+    """
+    path = Path(path)
+    frames = np.asarray(frames, dtype=np.int64)
+    if frames.shape != (motion.n_frames,):
+        raise ValueError(f"frames must be ({motion.n_frames},), got {frames.shape}")
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez_compressed(
+            tmp,
+            format=np.array(SKELETON_FORMAT),
+            version=np.array(VERSION),
+            joint_names=np.array(motion.joint_names),
+            positions_m=motion.positions,
+            root_rotation=motion.root_rotation,
+            frames=frames,
+            fps=np.array(motion.fps),
+            source=np.array(motion.source),
+        )
+    return path
+
+
+def load_skeleton(path: str | os.PathLike) -> tuple[Motion, np.ndarray]:
+    """Read a skeleton file: the Motion and its (T,) capture frame numbers."""
+    path = Path(path)
+    arrays = _read_npz(path, "skeleton", SKELETON_FORMAT)
+    try:
+        names = tuple(str(n) for n in arrays["joint_names"])
+        frames = arrays["frames"].astype(np.int64)
+        motion = Motion(
+            joint_names=names,
+            positions=arrays["positions_m"].astype(np.float64),
+            root_rotation=arrays["root_rotation"].astype(np.float64),
+            fps=float(arrays["fps"]),
+            source=str(arrays["source"]),
+        )
+    except KeyError as exc:
+        raise ClothcapError(f"{path}: malformed skeleton file (missing {exc})") from None
+    except (TypeError, ValueError) as exc:
+        raise ClothcapError(f"{path}: malformed skeleton file ({exc})") from None
+    if names[: len(REQUIRED_JOINTS)] != REQUIRED_JOINTS or frames.shape != (motion.n_frames,):
+        raise ClothcapError(
+            f"{path}: malformed skeleton file (joints must start {', '.join(REQUIRED_JOINTS)} "
+            "and frames must give one frame number per pose)"
+        )
+    return motion, frames
+
+
+# --------------------------------------------------------------------------- captures
+def capture_skeleton(
+    capture, bvh: str | os.PathLike | None = None, *, unit: float | str = "auto", offset: int = 0
+) -> Motion:
+    """The skeleton pose at every frame of a capture, resampled to its frame rate.
+
+    capture : Capture
+    bvh : a BVH clip recorded with the capture, its first frame at the capture's first frame
+        plus ``offset`` frames; None reads ``truth/skeleton.npz`` (synthetic captures)
+    unit : the BVH's unit (``read_bvh``)
+    returns : Motion with one pose per capture frame (``capture.info.frames``)
+    """
+    from clothcap.retarget.bvh import read_bvh, resample
+
+    info = capture.info
+    if bvh is None:
+        path = Path(capture.root) / "truth" / "skeleton.npz"
+        if not path.exists():
+            raise ClothcapError(
+                f"{path}: no skeleton; give the motion capture recorded with the footage "
+                "(--skeleton FILE.bvh)"
+            )
+        motion, frames = load_skeleton(path)
+        where = {int(f): i for i, f in enumerate(frames)}
+        missing = [f for f in info.frames if f not in where]
+        if missing:
+            raise ClothcapError(f"{path}: no skeleton pose for frames {missing[:5]}...")
+        rows = [where[f] for f in info.frames]
+    else:
+        motion = resample(read_bvh(bvh, unit=unit), info.fps)
+        rows = list(range(int(offset), int(offset) + info.n_frames))
+        if rows[0] < 0 or rows[-1] >= motion.n_frames:
+            raise ClothcapError(
+                f"{bvh}: {motion.n_frames} frames at {info.fps:g} fps do not cover the "
+                f"capture's {info.n_frames} frames from offset {offset}"
+            )
+    return dataclasses.replace(
+        motion, positions=motion.positions[rows], root_rotation=motion.root_rotation[rows]
+    )
+
+
+def capture_basis(
+    capture,
+    k: int = 27,
+    *,
+    skeleton: Motion | None = None,
+    min_observed: float = 0.0,
+    mesh_file: str | os.PathLike | None = None,
+) -> Basis:
+    """Pick ``k`` extreme poses of a capture's mesh sequence (``mesh/meshes.npz``).
+
+    capture : Capture
+    skeleton : Motion with one pose per capture frame (default ``capture_skeleton(capture)``)
+    min_observed : float in [0, 1], the least fraction of observed vertices a frame needs
+    mesh_file : the mesh sequence (default ``CAPTURE/mesh/meshes.npz``)
+    returns : Basis of the ``REQUIRED_JOINTS`` skeleton
+    """
+    from clothcap.mesh import load_mesh_sequence
+
+    path = Path(mesh_file) if mesh_file is not None else Path(capture.root) / "mesh/meshes.npz"
+    if not path.exists():
+        raise ClothcapError(f"{path}: no mesh sequence; run 'clothcap mesh {capture.root}' first")
+    seq = load_mesh_sequence(path)
+    info = capture.info
+    if seq.n_frames != info.n_frames:
+        raise ClothcapError(f"{path}: {seq.n_frames} frames, the capture has {info.n_frames}")
+    if not 0.0 <= float(min_observed) <= 1.0:
+        raise ClothcapError(f"min_observed must be in [0, 1], got {min_observed}")
+    skeleton = capture_skeleton(capture) if skeleton is None else skeleton
+    if skeleton.n_frames != info.n_frames:
+        raise ClothcapError(
+            f"{skeleton.source}: {skeleton.n_frames} poses, the capture has {info.n_frames} frames"
+        )
+    j = len(REQUIRED_JOINTS)
+    return select_basis(
+        seq.vertices,
+        seq.faces,
+        skeleton.positions[:, :j],
+        REQUIRED_JOINTS,
+        LEG_PARENTS,
+        skeleton.root_rotation,
+        k,
+        frames=np.asarray(list(info.frames)),
+        fps=info.fps,
+        candidates=seq.observed.mean(axis=1) >= float(min_observed),
+    )
+
+
+# --------------------------------------------------------------------------- helpers
+def _read_npz(path: Path, what: str, fmt: str) -> dict:
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        raise ClothcapError(f"{path}: {what} file not found") from None
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise ClothcapError(f"{path}: not a readable {what} file ({exc})") from None
+    try:
+        if str(arrays["format"]) != fmt:
+            raise ClothcapError(f"{path}: format is {str(arrays['format'])!r}, expected {fmt!r}")
+        if int(arrays["version"]) != VERSION:
+            raise ClothcapError(f"{path}: {what} file version {int(arrays['version'])} unknown")
+    except KeyError as exc:
+        raise ClothcapError(f"{path}: malformed {what} file (missing {exc})") from None
+    return arrays
+
+
+def _basis_problems(b: Basis) -> list[str]:
+    problems = []
+    m = b.meshes
+    if m.ndim != 3 or m.shape[2] != 3 or len(m) == 0 or not np.isfinite(m).all():
+        return [f"meshes must be finite (k, V, 3) with k > 0, got {m.shape}"]
+    k, v = m.shape[:2]
+    j = len(b.joint_names)
+    f = b.faces
+    if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0 or f.min() < 0 or f.max() >= v:
+        problems.append(f"faces must be (M, 3) vertex ids in [0, {v})")
+    if b.joints.shape != (k, j, 3) or not np.isfinite(b.joints).all():
+        problems.append(f"joints must be finite ({k}, {j}, 3)")
+    p = b.joint_parents
+    if p.shape != (j,) or (p == -1).sum() != 1 or np.any((p >= np.arange(j)) | (p < -1)):
+        problems.append("joint_parents must give one root (-1) and each joint an earlier parent")
+    if b.frames.shape != (k,):
+        problems.append(f"frames must be ({k},)")
+    if b.root_position.shape != (k, 3) or b.root_rotation.shape != (k, 3, 3):
+        problems.append(f"root_position and root_rotation must be ({k}, 3) and ({k}, 3, 3)")
+    if not (np.isfinite(b.fps) and b.fps > 0):
+        problems.append(f"fps must be positive, got {b.fps}")
+    return problems

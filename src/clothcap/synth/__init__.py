@@ -1,0 +1,1 @@
+"""The synthetic studio: simulated garments, camera rigs and rendered captures."""

@@ -1,0 +1,69 @@
+"""Short synthetic-studio captures for the end-to-end tests, made once and cached.
+
+A capture is simulated over the scene's whole clip (the cloth needs time to fall and fold)
+but only a few late frames are rendered. Cached under ``.cache/tests/`` keyed by its
+parameters; a cache entry is reused only when ``open_capture`` accepts it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+from pathlib import Path
+
+from clothcap.errors import ClothcapError
+from clothcap.io.capture import open_capture
+
+CACHE = Path(__file__).resolve().parent.parent / ".cache" / "tests"
+
+
+def studio_capture(
+    scene: str, frames: range, *, seed: int = 0, n_cameras: int | None = None, tag: str = ""
+) -> Path:
+    """A capture of ``scene`` holding the simulated ``frames`` (absolute frame numbers)."""
+    from clothcap.pattern import new_pattern
+    from clothcap.synth import cloth
+    from clothcap.synth.render import RenderOptions
+    from clothcap.synth.scenes import SCENES, scene_rig, write_capture
+
+    key = f"{scene}-f{frames.start}-{frames.stop}-s{seed}-c{n_cameras}{tag}"
+    root = CACHE / key
+    try:
+        open_capture(root)
+        return root
+    except ClothcapError:
+        shutil.rmtree(root, ignore_errors=True)
+    spec = SCENES[scene]
+    if n_cameras is not None:
+        spec = dataclasses.replace(spec, n_cameras=n_cameras)
+    pattern = new_pattern(spec.template, seed=seed, marker_edge_m=spec.marker_edge_m, **spec.size_m)
+    motion = getattr(cloth, spec.simulate)(pattern, n_frames=frames.stop, fps=spec.fps, seed=seed)
+    sl = slice(frames.start, frames.stop)
+    clip = dataclasses.replace(
+        motion,
+        vertices=motion.vertices[sl],
+        obstacles=tuple(dataclasses.replace(o, vertices=o.vertices[sl]) for o in motion.obstacles),
+    )
+    tmp = root.with_name(root.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    write_capture(
+        tmp,
+        pattern,
+        clip,
+        scene_rig(spec, clip, seed),
+        RenderOptions(),
+        name=scene,
+        seed=seed,
+        extra={"scene": scene, "seed": seed},
+        first_frame=frames.start,
+        progress=False,
+        workers=2,
+    )
+    tmp.rename(root)
+    return root
+
+
+def fresh_copy(root: Path, dest: Path) -> Path:
+    """A private copy of a cached capture without stage outputs, for tests that write."""
+    shutil.copytree(root, dest, ignore=shutil.ignore_patterns("detect", "correspond", "mesh"))
+    return dest

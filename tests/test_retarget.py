@@ -1,0 +1,191 @@
+"""Retargeting with MeshIK and joint proxies (paper section 6.2), on an analytic knee.
+
+A tube (``new_pattern("tube", ...)``) bent at its middle plays a leg: a two-bone skeleton
+(hip at the bottom ring's centre, knee at the bend, ankle at the top ring's centre) drives
+it; the basis holds bends at a few angles, and retargeting must reproduce other angles under
+any global position and orientation of the skeleton's root.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from _mesh_shapes import bend_tube
+from clothcap.errors import ClothcapError
+from clothcap.pattern import new_pattern
+from clothcap.pattern.garment import face_neighbours
+from clothcap.retarget.basis import (
+    Basis,
+    farthest_poses,
+    load_basis,
+    save_basis,
+    select_basis,
+    to_root_frame,
+)
+from clothcap.retarget.proxies import attach_proxies
+from clothcap.retarget.retarget import Retargeter, conform_bones, retarget
+
+JOINTS = ("hip", "knee", "ankle")
+PARENTS = (-1, 0, 1)
+BASIS_ANGLES = (0.0, 30.0, 60.0, 90.0, 120.0)
+
+
+@pytest.fixture(scope="module")
+def leg():
+    g = new_pattern("tube", circumference_m=0.3, length_m=0.5, marker_edge_m=0.02).garment
+    rest = g.rest_vertices
+    z_max = float(rest[:, 2].max())
+    axis = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, z_max / 2], [0.0, 0.0, z_max]])
+
+    def pose(angle_deg, rotation=None, translation=None):
+        """The tube bent by angle_deg and its skeleton, rigidly moved: (V, 3), (3, 3)."""
+        both = bend_tube(np.concatenate([rest, axis]), np.radians(angle_deg))
+        if rotation is not None:
+            both = both @ rotation.T + translation
+        return both[: len(rest)], both[len(rest) :]
+
+    meshes, joints = (np.array(a) for a in zip(*[pose(a) for a in BASIS_ANGLES], strict=True))
+    identity = np.broadcast_to(np.eye(3), (len(BASIS_ANGLES), 3, 3))
+    basis = select_basis(meshes, g.faces, joints, JOINTS, PARENTS, identity, len(BASIS_ANGLES))
+    return g, pose, basis, Retargeter(basis)
+
+
+def _rmse_mm(a, b):
+    return 1000 * float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=-1))))
+
+
+def _random_roots(n, seed):
+    rng = np.random.default_rng(seed)
+    return Rotation.random(n, random_state=rng).as_matrix(), rng.uniform(-2, 2, (n, 3))
+
+
+def test_retargeting_a_new_knee_angle_reproduces_the_bent_tube(leg):
+    g, pose, basis, rt = leg
+    angles = (15.0, 45.0, 75.0, 105.0)
+    rotations, translations = _random_roots(len(angles), seed=1)
+    truth, joints = (
+        np.array(a)
+        for a in zip(
+            *[pose(a, r, t) for a, r, t in zip(angles, rotations, translations, strict=True)],
+            strict=True,
+        )
+    )
+    # The tube's "bones" are chords of a smooth bend, not rigid: keep the clip's lengths.
+    result = retarget(basis, joints, rotations, fps=24.0, retargeter=rt, conform=False)
+    for t, angle in enumerate(angles):
+        # The best a basis pose can do without MeshIK: the nearest angle, rigidly placed.
+        nearest = basis.meshes[np.argmin(np.abs(np.array(BASIS_ANGLES)[basis.frames] - angle))]
+        nearest_world = nearest @ rotations[t].T + joints[t, 0]
+        assert _rmse_mm(nearest_world, truth[t]) > 15.0
+        assert _rmse_mm(result.vertices[t], truth[t]) < 0.5, angle
+    assert np.all(np.abs(result.weights.sum(axis=1) - 1) < 0.01)
+
+
+def test_global_position_and_orientation_follow_the_skeleton_root(leg):
+    g, pose, basis, rt = leg
+    rotations, translations = _random_roots(3, seed=2)
+    poses = [pose(70.0, r, t) for r, t in zip(rotations, translations, strict=True)]
+    joints = np.array([j for _, j in poses])
+    result = retarget(basis, joints, rotations, fps=24.0, retargeter=rt, conform=False)
+    local = to_root_frame(result.vertices, joints[:, 0], rotations)
+    # The same local shape everywhere, placed by the root's transform.
+    assert _rmse_mm(local[1], local[0]) < 1e-3 and _rmse_mm(local[2], local[0]) < 1e-3
+    for t, (truth, _) in enumerate(poses):
+        assert _rmse_mm(result.vertices[t], truth) < 0.5
+    # Ignoring the root's orientation (identity) would put the garment elsewhere.
+    wrong = retarget(
+        basis, joints[:1], np.eye(3)[None], fps=24.0, retargeter=rt, conform=False
+    ).vertices[0]
+    assert _rmse_mm(wrong, poses[0][0]) > 50.0
+
+
+def test_conformed_skeleton_keeps_the_clip_joint_angles_and_the_basis_bone_lengths(leg):
+    g, pose, basis, rt = leg
+    _, joints = pose(50.0)
+    taller = joints[0] + 1.3 * (joints - joints[0])  # the same angles, longer bones
+    conformed = conform_bones(taller[None], np.array(PARENTS), rt.bone_lengths)[0]
+    np.testing.assert_allclose(
+        np.linalg.norm(np.diff(conformed, axis=0), axis=1), rt.bone_lengths[1:], rtol=1e-12
+    )
+    direction = np.diff(conformed, axis=0)
+    clip = np.diff(joints, axis=0)
+    cos = np.sum(direction * clip, 1) / np.linalg.norm(direction, axis=1)
+    np.testing.assert_allclose(cos / np.linalg.norm(clip, axis=1), 1.0, atol=1e-12)
+    a = retarget(basis, taller[None], np.eye(3)[None], fps=24.0, retargeter=rt).vertices[0]
+    b = retarget(basis, joints[None], np.eye(3)[None], fps=24.0, retargeter=rt).vertices[0]
+    assert _rmse_mm(a, b) < 1e-3
+
+
+def test_proxies_join_each_joint_to_its_nearest_ring_and_keep_the_mesh_manifold(leg):
+    g, pose, basis, rt = leg
+    proxies = rt.proxies
+    assert proxies.joint_names == ("knee", "ankle")
+    extended = np.concatenate([g.faces, proxies.faces])
+    face_neighbours(extended)  # raises if an edge borders more than two triangles
+    v = g.n_vertices
+    for p, name in enumerate(proxies.joint_names):
+        j = JOINTS.index(name)
+        d = np.linalg.norm(basis.meshes - basis.joints[:, j : j + 1], axis=2).mean(axis=0)
+        others = np.setdiff1d(np.arange(v), proxies.attached[p])
+        assert d[proxies.attached[p]].max() <= d[others].min() + 1e-12
+        fan = proxies.faces[proxies.faces[:, 0] == v + p]
+        assert len(fan) >= 5 and set(fan[:, 1:].ravel()) <= set(proxies.attached[p])
+    # Rims never reuse a cloth edge.
+    cloth = {tuple(sorted(e)) for f in g.faces for e in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0]))}
+    assert not any(tuple(sorted(f[1:])) in cloth for f in proxies.faces)
+    with pytest.raises(ValueError, match="n_attached"):
+        attach_proxies(g.faces, basis.meshes, basis.joints[:, 1:], ("k", "a"), n_attached=3)
+
+
+def test_basis_picks_the_typical_pose_first_then_the_extremes_despite_rigid_motion(leg):
+    g, pose, _, _ = leg
+    angles = np.linspace(0.0, 120.0, 13)
+    rotations, translations = _random_roots(len(angles), seed=3)
+    meshes, joints = (
+        np.array(a)
+        for a in zip(
+            *[pose(a, r, t) for a, r, t in zip(angles, rotations, translations, strict=True)],
+            strict=True,
+        )
+    )
+    basis = select_basis(
+        meshes, g.faces, joints, JOINTS, PARENTS, rotations, 3, frames=np.arange(100, 113)
+    )
+    assert basis.frames[0] == 106  # 60 degrees: nearest the mean shape
+    assert set(basis.frames[1:]) == {100, 112}  # 0 and 120 degrees
+    # Stored in the root frame: the same angle from any root transform looks the same.
+    np.testing.assert_allclose(basis.meshes[0], pose(60.0)[0], atol=1e-9)
+    np.testing.assert_allclose(basis.world_meshes(), meshes[basis.frames - 100], atol=1e-9)
+    # Frames with holes are never picked.
+    holed = meshes.copy()
+    holed[[0, 12], 5] = np.nan
+    b2 = select_basis(holed, g.faces, joints, JOINTS, PARENTS, rotations, 3)
+    assert not {0, 12} & set(b2.frames)
+
+
+def test_farthest_point_sampling_picks_the_farthest_each_time():
+    x = np.array([[0.0], [1.0], [10.0], [4.0], [6.0]])
+    np.testing.assert_array_equal(farthest_poses(x, 4, first=1), [1, 2, 4, 3])
+
+
+def test_basis_file_round_trips_and_bad_files_name_the_problem(leg, tmp_path):
+    _, _, basis, _ = leg
+    path = save_basis(basis, tmp_path / "retarget" / "basis.npz")
+    back = load_basis(path)
+    for field in ("faces", "meshes", "joints", "joint_parents", "frames", "root_rotation"):
+        np.testing.assert_array_equal(getattr(back, field), getattr(basis, field))
+    assert back.joint_names == basis.joint_names and back.fps == basis.fps
+    with pytest.raises(ClothcapError, match="not found"):
+        load_basis(tmp_path / "missing.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(ClothcapError, match="junk.npz: not a readable basis"):
+        load_basis(tmp_path / "junk.npz")
+    arrays = dict(np.load(path))
+    arrays["joint_parents"] = np.array([-1, -1, 1], dtype=np.int32)
+    np.savez(tmp_path / "bad.npz", **arrays)
+    with pytest.raises(ClothcapError, match="bad.npz: malformed basis file.*joint_parents"):
+        load_basis(tmp_path / "bad.npz")
+    with pytest.raises(ValueError, match="joints"):
+        Basis(**{**basis.__dict__, "joints": basis.joints[:, :2]})
