@@ -417,6 +417,10 @@ def test_second_run_on_a_capture_being_written_is_refused(cap):
 
 def test_unreachable_or_malformed_scheduler_is_a_one_line_error(cap):
     import dask
+    import distributed  # noqa: F401 - loads its config defaults before the override below
+
+    # (dask.config.set on a key that does not exist yet deletes the whole "distributed"
+    # table on exit, defaults included, breaking every later Client in this process.)
 
     _one_line_error(_cli("acquire", cap, "--scheduler", "localhost:8786"), "tcp://HOST:PORT")
     with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
