@@ -635,21 +635,30 @@ def bench() -> None:
     """Benchmarks: print JSON with medians of time per frame and peak memory."""
 
 
+def _bench_scene_options(default_frames: int):
+    """The options every scene benchmark takes: frames per scene and the capture cache."""
+
+    def decorate(fn):
+        fn = click.option(
+            "--cache",
+            type=click.Path(file_okay=False, path_type=Path),
+            default=Path(".cache/bench"),
+            show_default=True,
+            help="Folder for the benchmark captures (made once).",
+        )(fn)
+        return click.option(
+            "--frames",
+            type=click.IntRange(min=2),
+            default=default_frames,
+            show_default=True,
+            help="Frames per benchmark scene.",
+        )(fn)
+
+    return decorate
+
+
 @bench.command("acquire")
-@click.option(
-    "--frames",
-    type=click.IntRange(min=1),
-    default=6,
-    show_default=True,
-    help="Frames per benchmark scene.",
-)
-@click.option(
-    "--cache",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=Path(".cache/bench"),
-    show_default=True,
-    help="Folder for the benchmark captures (made once).",
-)
+@_bench_scene_options(6)
 def bench_acquire_cmd(frames: int, cache: Path) -> None:
     """Acquisition seconds per frame on drop and on a pants-scale sheet (one core)."""
     import json
@@ -820,20 +829,7 @@ def calibration_convert(src, dst) -> None:
 
 
 @bench.command("mesh")
-@click.option(
-    "--frames",
-    type=click.IntRange(min=2),
-    default=12,
-    show_default=True,
-    help="Frames per benchmark scene.",
-)
-@click.option(
-    "--cache",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=Path(".cache/bench"),
-    show_default=True,
-    help="Folder for the benchmark captures (made once).",
-)
+@_bench_scene_options(12)
 def bench_mesh_cmd(frames: int, cache: Path) -> None:
     """Mesh-processing seconds per frame on drop and on a pants-scale sheet."""
     import json
