@@ -945,16 +945,36 @@ def run_capture(
     ``window_frames``. Yields one line per stage; stage wall times are merged into
     ``timings.json``.
     """
+    from tqdm import tqdm
+
     root = capture.root
     timings = _load_json(root / "timings.json")
+    # One display across the stages; each stage's own bar (frames, windows) runs below it.
+    overall = tqdm(
+        total=len(RUN_STAGES), desc="run", unit="stage", position=0, disable=not progress or None
+    )
 
     def timed(stage: str, fn):
+        overall.set_description(f"run: {stage}")
         t0 = time.perf_counter()
         value = fn()
         timings[stage] = time.perf_counter() - t0
         write_text_atomic(root / "timings.json", json.dumps(timings, indent=1))
+        overall.update(1)
         return value
 
+    try:
+        yield from _run_stages(
+            capture, timed, overall, workers, scheduler, export_format, mesh_window, force, progress
+        )
+    finally:
+        overall.close()
+
+
+def _run_stages(
+    capture, timed, overall, workers, scheduler, export_format, mesh_window, force, progress
+):
+    root = capture.root
     if capture.pattern.colour_sigma is None or force:
         res = timed("measure", lambda: measure_capture(capture))
         capture = open_capture(root)
@@ -963,6 +983,7 @@ def run_capture(
             f"(flat images alone: {res.sigma_flat:.4f})"
         )
     else:
+        overall.update(1)
         yield "measure: up to date"
     summary = timed(
         "acquire",
