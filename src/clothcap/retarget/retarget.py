@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from clothcap.errors import ClothcapError
 from clothcap.retarget.basis import Basis, from_root_frame, to_root_frame
@@ -30,6 +31,7 @@ from clothcap.retarget.proxies import Proxies, attach_proxies, with_proxies
 __all__ = [
     "RetargetResult",
     "Retargeter",
+    "bench_retarget",
     "conform_bones",
     "evaluate_retarget",
     "retarget",
@@ -65,8 +67,14 @@ def conform_bones(joints: np.ndarray, parents: np.ndarray, lengths: np.ndarray) 
         keeps the clip's offset.
     """
     joints = np.asarray(joints, dtype=np.float64)
+    parents = np.asarray(parents)
+    lengths = np.asarray(lengths, dtype=np.float64)
+    if joints.ndim != 3 or joints.shape[2] != 3 or parents.shape != (joints.shape[1],):
+        raise ValueError(f"joints must be (T, J, 3) with one parent per joint, got {joints.shape}")
+    if lengths.shape != parents.shape or np.any(parents >= np.arange(len(parents))):
+        raise ValueError("lengths must be (J,) and every parent an earlier joint (or -1)")
     out = joints.copy()
-    for j, p in enumerate(np.asarray(parents)):
+    for j, p in enumerate(parents):
         if p < 0:
             continue
         bone = joints[:, j] - joints[:, p]
@@ -82,11 +90,20 @@ class Retargeter:
     basis : Basis
     proxy_joints : names of the joints to proxy (default: every joint but the root; for the
         leg skeleton the hips, knees and ankles, the paper's six joints of figure 11)
-    n_attached : int, cloth vertices joined to each proxy
+    n_attached : int, cloth vertices joined to each proxy (about two rings of the pants)
 
     Attributes: ``proxies`` (Proxies), ``ik`` (MeshIK over the extended meshes, rest mesh the
     basis's first pose), ``system`` (its factored system constrained at the proxies),
     ``bone_lengths`` (J,) metres, the basis skeleton's mean bone lengths.
+
+    ``solve_local`` minimises MeshIK's energy (``MeshIKSystem.solve``'s) by the same
+    Gauss-Newton iteration on the weights with the vertices eliminated, reusing the system's
+    factorisation, but forms the Jacobian of all k examples at once from per-example stretch
+    columns computed here once: with T_j = exp(phi_j) S_j, dT_j/dw_i = R_j ([v_ij]x S_j +
+    S_ij), v_ij the right Jacobian of SO(3) at phi_j applied to log R_ij. It stops when an
+    iteration lowers the energy by less than ``tolerance`` (relative): warm-started from the
+    previous frame a few iterations do, and tighter convergence does not bring the garment
+    closer to the truth (the energy, not the iteration, limits it).
     """
 
     def __init__(
@@ -94,7 +111,7 @@ class Retargeter:
         basis: Basis,
         *,
         proxy_joints: tuple[str, ...] | list[str] | None = None,
-        n_attached: int = 12,
+        n_attached: int = 48,
     ):
         from clothcap.mesh.meshik import MeshIK
 
@@ -108,7 +125,11 @@ class Retargeter:
         self.proxy_index = np.array([names.index(n) for n in proxy_joints], dtype=np.int64)
         joints = basis.joints[:, self.proxy_index]
         self.proxies: Proxies = attach_proxies(
-            basis.faces, basis.meshes, joints, tuple(proxy_joints), n_attached=n_attached
+            basis.faces,
+            basis.meshes,
+            joints,
+            tuple(proxy_joints),
+            n_attached=min(n_attached, basis.meshes.shape[1]),
         )
         faces = np.concatenate([basis.faces, self.proxies.faces])
         examples = with_proxies(basis.meshes, joints)
@@ -117,28 +138,105 @@ class Retargeter:
         parents = basis.joint_parents
         bones = basis.joints - basis.joints[:, np.maximum(parents, 0)]
         self.bone_lengths = np.where(parents >= 0, np.linalg.norm(bones, axis=2).mean(axis=0), 0)
+        # MeshIK's feature rows (its _targets) of each example's stretch: S_ij [q1 q2] sqrt(a_j).
+        ik = self.ik
+        columns = ik._frame[:, :, :2] * ik._sqrt_area[:, None, None]  # (m, 3, 2)
+        self._stretch_cols = ik.stretches @ columns  # (k, m, 3, 2)
+        self._logs = ik.rotation_logs  # (k, m, 3)
+        example_cols = np.linalg.matmul(ik._example_gradients, columns)  # (k, m, 3, 2)
+        # (2m, 3k), columns example-major: example i's rows in columns 3i .. 3i + 2.
+        self._example_rows = example_cols.transpose(1, 3, 0, 2).reshape(-1, 3 * ik.n_examples)
+
+    def _rows(self, weights: np.ndarray, fixed: np.ndarray):
+        """MeshIK's right-hand side (2m, 3) for ``weights``, with R (m, 3, 3), S-columns and
+        the blended logs phi (m, 3)."""
+        phi = np.tensordot(weights, self._logs, axes=1)
+        rot = Rotation.from_rotvec(phi).as_matrix()
+        cols = np.tensordot(weights, self._stretch_cols, axes=1)  # (m, 3, 2)
+        rows = np.einsum("mab,mbc->mca", rot, cols).reshape(-1, 3) - fixed
+        return rows, rot, cols, phi
+
+    def _energy(self, rows: np.ndarray) -> float:
+        _, residual = self.system._project_out(rows)
+        return float(np.sum(residual * residual))
 
     def solve_local(
         self,
         proxy_positions: np.ndarray,
         weights0: np.ndarray | None = None,
         *,
-        max_iterations: int = 30,
-        tolerance: float = 1e-6,
+        max_iterations: int = 10,
+        tolerance: float = 1e-2,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The garment for one skeleton pose, in the root frame.
 
         proxy_positions : (P, 3) float, metres, root frame, in ``proxies.joint_names`` order
         weights0 : (k,) float, starting weights (None: the best single basis pose)
+        max_iterations : int, Gauss-Newton iterations at most
+        tolerance : float, stop when an iteration lowers the energy by less than this fraction
         returns : vertices (V, 3) float, metres, root frame; weights (k,) float
         """
-        vertices, weights = self.system.solve(
-            proxy_positions,
-            weights0=weights0,
-            max_iterations=max_iterations,
-            tolerance=tolerance,
-        )
+        pos = np.asarray(proxy_positions, dtype=np.float64)
+        system, k = self.system, self.ik.n_examples
+        if pos.shape != (len(system.constraint_ids), 3) or not np.isfinite(pos).all():
+            raise ValueError(f"proxy_positions must be finite ({len(system.constraint_ids)}, 3)")
+        fixed = system._g_fixed @ pos
+        if weights0 is None:
+            # Every single example as a start, all k in one batched solve.
+            starts = self._example_rows - np.tile(fixed, k)
+            _, residual = system._project_out(starts)
+            energy = np.sum(residual.reshape(len(residual), k, 3) ** 2, axis=(0, 2))
+            weights = np.eye(k)[int(np.argmin(energy))]
+        else:
+            weights = np.asarray(weights0, dtype=np.float64).copy()
+            if weights.shape != (k,) or not np.isfinite(weights).all():
+                raise ValueError(f"weights0 must be finite ({k},), got {weights.shape}")
+        for _ in range(int(max_iterations)):
+            rows, rot, cols, phi = self._rows(weights, fixed)
+            jac = self._jacobian(rot, cols, phi)  # (2m, 3k): rows, then (coordinate, example)
+            _, residual = system._project_out(np.concatenate([rows, jac], axis=1))
+            r_rows = residual[:, :3].ravel()
+            r_jac = residual[:, 3:].reshape(-1, k)
+            jac = jac.reshape(-1, k)
+            energy = float(r_rows @ r_rows)
+            jtj = jac.T @ r_jac
+            jtj = 0.5 * (jtj + jtj.T) + 1e-10 * max(float(np.trace(jtj)), 1e-300) * np.eye(k)
+            step = -np.linalg.solve(jtj, jac.T @ r_rows)
+            # Backtracking keeps every accepted step an energy decrease.
+            for _ in range(8):
+                trial = self._energy(self._rows(weights + step, fixed)[0])
+                if trial < energy:
+                    break
+                step = 0.5 * step
+            else:
+                break
+            weights = weights + step
+            if energy - trial <= tolerance * energy:
+                break
+        free, _ = system._project_out(self._rows(weights, fixed)[0])
+        vertices = np.empty((self.ik.n_vertices, 3))
+        vertices[system.constraint_ids] = pos
+        vertices[system.free_ids] = free
         return vertices[: self.proxies.n_cloth_vertices], weights
+
+    def _jacobian(self, rot: np.ndarray, cols: np.ndarray, phi: np.ndarray) -> np.ndarray:
+        """d rows / d weights, (2m, 3k), in MeshIK's row layout, by the formula in the class
+        docstring (vectorised over examples and triangles)."""
+        theta = np.linalg.norm(phi, axis=1)
+        small = theta < 1e-4
+        t = np.where(small, 1.0, theta)
+        a = np.where(small, 0.5 - theta**2 / 24, (1 - np.cos(t)) / t**2)[None, :, None]
+        b = np.where(small, 1 / 6 - theta**2 / 120, (t - np.sin(t)) / t**3)[None, :, None]
+        logs = self._logs
+        c1 = np.cross(phi[None], logs)
+        v = logs - a * c1 + b * np.cross(phi[None], c1)  # (k, m, 3)
+        # [v]x applied to each stretch column, written out (cheaper than k*m 3x3 products).
+        v0, v1, v2 = v[..., 0, None], v[..., 1, None], v[..., 2, None]
+        s0, s1, s2 = cols[None, :, 0], cols[None, :, 1], cols[None, :, 2]
+        turned = np.stack([v1 * s2 - v2 * s1, v2 * s0 - v0 * s2, v0 * s1 - v1 * s0], axis=2)
+        jac = np.einsum("mab,kmbc->kmac", rot, turned + self._stretch_cols, optimize=True)
+        k, m = logs.shape[:2]
+        return jac.transpose(1, 3, 2, 0).reshape(2 * m, 3 * k)
 
 
 def retarget(
@@ -149,7 +247,7 @@ def retarget(
     fps: float,
     conform: bool = True,
     retargeter: Retargeter | None = None,
-    max_iterations: int = 30,
+    max_iterations: int = 10,
     progress: Callable[[int, int], None] | None = None,
 ) -> RetargetResult:
     """Animate the basis's garment with a skeleton's motion.
@@ -316,7 +414,7 @@ def bench_retarget(
     n_frames: int = 48,
     n_poses: int = 27,
 ) -> dict:
-    """Milliseconds per retargeted frame (median) for the pants, one process.
+    """Milliseconds per retargeted frame (median) for the pants, on one core.
 
     capture : a capture with ``retarget/basis.npz`` and a skeleton; by default the studio's
         pants simulation (made once under ``cache``) with ``n_poses`` basis poses picked from
@@ -345,7 +443,8 @@ def bench_retarget(
     else:
         from clothcap.synth.pants import simulated_pants
 
-        pattern, vertices, skeleton = simulated_pants(cache)
+        pattern, cloth, skeleton = simulated_pants(cache)
+        vertices = cloth.vertices
         basis = select_basis(
             vertices,
             pattern.garment.faces,
@@ -358,16 +457,19 @@ def bench_retarget(
         )
         rows = np.flatnonzero(~np.isin(np.arange(len(vertices)), basis.frames))[: int(n_frames)]
         truth = vertices[rows]
-    start = time.perf_counter()
-    rt = Retargeter(basis)
-    setup_s = time.perf_counter() - start
-    result = retarget(
-        basis,
-        skeleton.positions[rows, :j],
-        skeleton.root_rotation[rows],
-        fps=basis.fps,
-        retargeter=rt,
-    )
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):  # one core, as the acquisition benchmark
+        start = time.perf_counter()
+        rt = Retargeter(basis)
+        setup_s = time.perf_counter() - start
+        result = retarget(
+            basis,
+            skeleton.positions[rows, :j],
+            skeleton.root_rotation[rows],
+            fps=basis.fps,
+            retargeter=rt,
+        )
     out = {
         "ms_per_frame_median": 1000 * float(np.median(result.seconds)),
         "ms_per_frame_p90": 1000 * float(np.percentile(result.seconds, 90)),
