@@ -868,9 +868,9 @@ def retarget_group() -> None:
 @click.option(
     "--min-observed",
     type=click.FloatRange(0, 1),
-    default=0.5,
+    default=0.0,
     show_default=True,
-    help="Least fraction of observed (not filled) vertices a frame needs to be picked.",
+    help="Least fraction of observed (not hole-filled) vertices a frame needs to be picked.",
 )
 @click.option(
     "--skeleton",
