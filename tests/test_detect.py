@@ -611,7 +611,7 @@ def test_detection_file_round_trips(tmp_path, sheet_found):
 
 def test_bad_detection_files_are_refused_naming_the_file(tmp_path, sheet_found):
     markers, _ = sheet_found
-    with pytest.raises(ClothcapError, match="no such detection file"):
+    with pytest.raises(ClothcapError, match="detection file not found"):
         load_detections(tmp_path / "missing.npz")
     garbage = tmp_path / "garbage.npz"
     garbage.write_bytes(b"not a zip")

@@ -45,6 +45,7 @@ from clothcap.correspond.strain import (
 )
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
+from clothcap.io.npzfile import read_npz
 from clothcap.pattern.design import Pattern
 from clothcap.reconstruct.triangulate import Reconstruction, reconstruct
 
@@ -618,13 +619,7 @@ def save_frame_result(
 def load_frame_result(path: str | os.PathLike) -> FrameResult:
     """Read a FrameResult written by ``save_frame_result``; ClothcapError if malformed."""
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except FileNotFoundError:
-        raise ClothcapError(f"{path}: frame result not found") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-        raise ClothcapError(f"{path}: not a readable .npz frame result ({exc})") from None
+    data = read_npz(path, ".npz frame result")
     need = (
         "marker_ids",
         "points_m",

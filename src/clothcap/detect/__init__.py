@@ -7,8 +7,6 @@ and read ``CAPTURE/detect/CAM/NNNNNN.npz`` (docs/formats.md).
 from __future__ import annotations
 
 import os
-import zipfile
-import zlib
 from dataclasses import replace
 from pathlib import Path
 
@@ -25,6 +23,7 @@ from clothcap.detect.blobs import (
 from clothcap.detect.links import _links, image_neighbours
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
+from clothcap.io.npzfile import read_npz
 
 __all__ = [
     "DetectParams",
@@ -92,13 +91,7 @@ def load_detections(path: str | os.PathLike) -> ImageMarkers:
     version, or holds arrays of the wrong shape or non-finite values.
     """
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except FileNotFoundError:
-        raise ClothcapError(f"{path}: no such detection file") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-        raise ClothcapError(f"{path}: not a readable .npz detection file ({exc})") from None
+    arrays = read_npz(path, ".npz detection file")
     if str(arrays.get("format", "")) != FORMAT:
         raise ClothcapError(f"{path}: not a clothcap detection file (format {FORMAT!r} expected)")
     if int(arrays.get("version", -1)) != VERSION:

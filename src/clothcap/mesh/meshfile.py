@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import os
-import zipfile
-import zlib
 from pathlib import Path
 
 import numpy as np
 
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
+from clothcap.io.npzfile import read_npz
 from clothcap.mesh.holes import FILL_MESHIK
 from clothcap.mesh.sequence import MeshSequence
 
@@ -48,13 +47,7 @@ def save_mesh_sequence(
 def load_mesh_sequence(path: str | os.PathLike) -> MeshSequence:
     """Read and validate a mesh file; raises ClothcapError naming the file and problem."""
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except FileNotFoundError:
-        raise ClothcapError(f"{path}: mesh file not found") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-        raise ClothcapError(f"{path}: not a readable mesh file ({exc})") from None
+    arrays = read_npz(path, "mesh file")
     try:
         if str(arrays["format"]) != FORMAT:
             raise ValueError(f"format is {str(arrays['format'])!r}, expected {FORMAT!r}")

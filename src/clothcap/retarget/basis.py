@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import numpy as np
 
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
+from clothcap.io.npzfile import read_npz
 from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion
 
 __all__ = [
@@ -423,13 +423,7 @@ def capture_basis(
 
 # --------------------------------------------------------------------------- helpers
 def _read_npz(path: Path, what: str, fmt: str) -> dict:
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except FileNotFoundError:
-        raise ClothcapError(f"{path}: {what} file not found") from None
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise ClothcapError(f"{path}: not a readable {what} file ({exc})") from None
+    arrays = read_npz(path, f"{what} file")
     try:
         if str(arrays["format"]) != fmt:
             raise ClothcapError(f"{path}: format is {str(arrays['format'])!r}, expected {fmt!r}")
