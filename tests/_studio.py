@@ -1,7 +1,8 @@
 """Short synthetic-studio captures for the end-to-end tests, made once and cached.
 
 A capture is simulated over the scene's whole clip (the cloth needs time to fall and fold)
-but only a few late frames are rendered. Cached under ``.cache/tests/`` keyed by its
+but only a few late frames are rendered, by the rig the whole clip would have (so markers are
+as small in the images as in the full scene). Cached under ``.cache/tests/`` keyed by its
 parameters; a cache entry is reused only when ``open_capture`` accepts it.
 """
 
@@ -18,15 +19,25 @@ CACHE = Path(__file__).resolve().parent.parent / ".cache" / "tests"
 
 
 def studio_capture(
-    scene: str, frames: range, *, seed: int = 0, n_cameras: int | None = None, tag: str = ""
+    scene: str,
+    frames: range,
+    *,
+    seed: int = 0,
+    n_cameras: int | None = None,
+    size: tuple[int, int] | None = None,
+    tag: str = "",
 ) -> Path:
-    """A capture of ``scene`` holding the simulated ``frames`` (absolute frame numbers)."""
+    """A capture of ``scene`` holding the simulated ``frames`` (absolute frame numbers).
+
+    n_cameras, size : override the scene's rig (default: the scene's own)
+    """
     from clothcap.pattern import new_pattern
     from clothcap.synth import cloth
     from clothcap.synth.render import RenderOptions
     from clothcap.synth.scenes import SCENES, scene_rig, write_capture
 
-    key = f"{scene}-f{frames.start}-{frames.stop}-s{seed}-c{n_cameras}{tag}"
+    size_key = "" if size is None else f"-{size[0]}x{size[1]}"
+    key = f"{scene}-f{frames.start}-{frames.stop}-s{seed}-c{n_cameras}{size_key}-fullrig{tag}"
     root = CACHE / key
     try:
         open_capture(root)
@@ -36,8 +47,10 @@ def studio_capture(
     spec = SCENES[scene]
     if n_cameras is not None:
         spec = dataclasses.replace(spec, n_cameras=n_cameras)
+    if size is not None:
+        spec = dataclasses.replace(spec, size=tuple(size))
     pattern = new_pattern(spec.template, seed=seed, marker_edge_m=spec.marker_edge_m, **spec.size_m)
-    motion = getattr(cloth, spec.simulate)(pattern, n_frames=frames.stop, fps=spec.fps, seed=seed)
+    motion = getattr(cloth, spec.simulate)(pattern, n_frames=spec.n_frames, fps=spec.fps, seed=seed)
     sl = slice(frames.start, frames.stop)
     clip = dataclasses.replace(
         motion,
@@ -50,7 +63,7 @@ def studio_capture(
         tmp,
         pattern,
         clip,
-        scene_rig(spec, clip, seed),
+        scene_rig(spec, motion, seed),
         RenderOptions(),
         name=scene,
         seed=seed,

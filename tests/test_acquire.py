@@ -10,6 +10,8 @@ import pytest
 
 from _studio import fresh_copy, studio_capture
 from clothcap.analysis.evaluate import evaluate_acquisition
+from clothcap.correspond import CorrespondParams
+from clothcap.detect import DetectParams
 from clothcap.io.capture import open_capture
 from clothcap.pipeline import acquire_capture, frame_result_path, load_results, measure_capture
 
@@ -58,15 +60,41 @@ def test_drop_meets_acquisition_targets(drop):
     assert 9.7 < s["bits_needed"] < 9.8
 
 
-def test_sleeve_markers_are_identified_without_mislabels(sleeve):
-    # The sleeve meets the mislabel, reprojection and accuracy targets; its recovered
-    # fraction of visible markers (0.91 here) is still short of 0.95: detection misses the
-    # small, steeply turned markers (issue notes).
+def test_sleeve_meets_the_label_position_and_reprojection_targets(sleeve):
+    # 2 cm markers on a bending tube, filmed by the rig that frames the whole clip: many are
+    # small or steeply turned in every view.
     s = _scores(sleeve)
-    assert s["markers_recovered"] > 0.5 * s["visible_markers"], s
     assert s["mislabeled_fraction"] <= 0.002, s
     assert s["reprojection_px_mean"] <= 0.3, s
     assert s["rmse_mm"] <= 2.0, s
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 3 open: the sleeve recovers ~0.93 of its visible markers at 640x480 "
+    "(0.914 over the whole scene); the rest are slivers of 2-3 px at grazing angles",
+)
+def test_sleeve_recovers_95_percent_of_visible_markers(sleeve):
+    assert _scores(sleeve)["recovered_fraction_of_visible"] >= 0.95
+
+
+def test_small_marker_and_proximity_passes_recover_sleeve_markers_the_paper_misses(
+    sleeve, tmp_path
+):
+    # The same clip with the paper's method alone (no small-marker detection pass, no
+    # proximity pass): the two extensions recover markers it cannot, without mislabels.
+    cap = open_capture(fresh_copy(sleeve.root, tmp_path / "paper"))
+    acquire_capture(
+        cap,
+        detect_params=DetectParams(small_min_area=None),
+        correspond_params=CorrespondParams(proximity_radius_edges=None),
+        progress=False,
+    )
+    paper = evaluate_acquisition(cap, load_results(cap))
+    ours = _scores(sleeve)  # (acquires only the frames not yet acquired)
+    assert paper["mislabeled_fraction"] <= 0.002 and ours["mislabeled_fraction"] <= 0.002
+    gain = ours["recovered_fraction_of_visible"] - paper["recovered_fraction_of_visible"]
+    assert gain > 0.02, (paper, ours)
 
 
 def test_acquisition_resumes_and_skips_complete_frames(drop, tmp_path):

@@ -12,6 +12,7 @@ Run ``.venv/bin/python tests/test_correspond.py`` for the speed benchmark.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -38,6 +39,7 @@ from clothcap.correspond import (
     match_threshold,
     neighbour_factors,
     occluded,
+    predicted_centres,
     ray_distance,
     rest_distances,
     save_frame_result,
@@ -486,7 +488,8 @@ def test_correspondence_recovers_folded_sheet_markers():
     assert ev["rmse_mm"] <= 2.0, ev
     # The loop starts from neighbourhoods and ends on colour and strain alone (figure 6).
     its = res.iterations
-    assert [s.n_neighbours for s in its] == [3, 2, 1, 0]
+    assert [s.n_neighbours for s in its] == [3, 2, 1, 0, 0]
+    assert [s.proximity for s in its] == [False] * 4 + [True]
     assert its[0].strain_bits == 0 and its[-1].strain_bits > 6
     assert all(s.information_bits > res.budget.bits_needed for s in its[1:])
     assert res.budget.sigma_measured == pytest.approx(0.05, rel=0.1)
@@ -556,3 +559,62 @@ def _bench(repeats: int = 5) -> None:
 
 if __name__ == "__main__":
     _bench(int(sys.argv[1]) if len(sys.argv) > 1 else 5)
+
+
+# --------------------------------------------------------------------------- proximity pass
+
+
+def test_predicted_centres_come_from_known_neighbours_on_a_tube():
+    # The studio sleeve's tube (0.36 m round, 2 cm markers), a third of its markers unknown,
+    # across the wrapped seam too; fitted as the proximity pass fits (2 edges, 8 nearest).
+    pattern = new_pattern("tube", circumference_m=0.36, length_m=0.2, marker_edge_m=0.02)
+    points = pattern.garment.rest_vertices[pattern.garment.faces].mean(axis=1)
+    known = np.ones(pattern.n_markers, bool)
+    known[::3] = False
+    rest = rest_distances(pattern, 4 * 0.02)
+    fit = rest.restrict(known, 2 * 0.02).nearest(8)
+    pred = predicted_centres(pattern, fit, np.where(known[:, None], points, np.nan))
+    err = np.linalg.norm(pred[~known] - points[~known], axis=1)
+    # The curvature over a few markers biases the fit inwards, but it stays within the pass's
+    # 0.3 edges (6 mm), well under the 11.5 mm spacing of marker centres.
+    assert np.all(np.isfinite(err)) and err.max() < 0.3 * 0.02, err.max()
+    assert np.median(err) < 0.003
+    # Where nothing near is known there is no prediction.
+    alone = predicted_centres(
+        pattern, rest.restrict(np.zeros(pattern.n_markers, bool)).nearest(8), points
+    )
+    assert np.all(np.isnan(alone))
+
+
+def test_proximity_pass_labels_markers_whose_colour_alone_is_an_outlier():
+    sigma = 0.02
+    frame = sheet_frame(seed=1, colour_sigma=sigma)
+    # A tenth of the markers are seen 7 sigma off their reference colour in every view (the
+    # shaded markers of the studio): outside the colour gate, so colour cannot match them.
+    rng = np.random.default_rng(3)
+    shifted = rng.random(frame.pattern.n_markers) < 0.1
+    markers = []
+    for mk, ids in zip(frame.markers, frame.truth_ids, strict=True):
+        hit = (ids >= 0) & shifted[np.maximum(ids, 0)]
+        angle = rng.uniform(0, 2 * np.pi, hit.sum())
+        colours = mk.colours.copy()
+        colours[hit] += 7 * sigma * np.stack([np.cos(angle), np.sin(angle)], 1)
+        markers.append(dataclasses.replace(mk, colours=colours))
+    frame = dataclasses.replace(frame, markers=markers)
+    target = shifted & (frame.visible.sum(axis=1) >= 2)
+    assert target.sum() > 50
+
+    def run(params):
+        res = correspond_frame(
+            frame.pattern, frame.cameras, frame.markers, sigma=sigma, params=params
+        )
+        ev = evaluate(frame, res)
+        return ev, np.isin(np.flatnonzero(target), res.marker_ids).mean()
+
+    paper, paper_shifted = run(CorrespondParams(proximity_radius_edges=None))
+    ours, ours_shifted = run(CorrespondParams())
+    assert paper_shifted < 0.05
+    assert ours_shifted > 0.8, ours_shifted
+    assert ours["mislabeled_fraction"] <= 0.002, ours
+    assert ours["recovered_fraction_of_visible"] > paper["recovered_fraction_of_visible"] + 0.07
+    assert ours["reprojection_px_mean"] <= 0.3 and ours["rmse_mm"] <= 2.0, ours

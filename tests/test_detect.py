@@ -351,7 +351,7 @@ def test_blob_ellipses_follow_the_perspective_tilt():
 
 def test_later_looser_thresholds_find_markers_the_first_threshold_missed(sheet, sheet_found):
     _, full = sheet_found
-    first = DetectParams(pixel_distances=DetectParams().pixel_distances[:1])
+    first = DetectParams(pixel_distances=DetectParams().pixel_distances[:1], small_min_area=None)
     only_first = score(sheet, detect_markers(sheet.image, params=first))
     assert only_first.recall < 0.9 < 0.97 <= full.recall
     assert only_first.n_false == 0 and full.n_false == 0
@@ -389,8 +389,56 @@ def test_size_threshold_rejects_small_and_large_blobs():
         return sorted(int(np.argmin(np.linalg.norm(centres - c, axis=1))) for c in m.centres)
 
     assert found(min_area=6, max_area=10**5) == [0, 1, 2, 3]
-    assert found(min_area=50, max_area=10**5) == [0, 3]  # the specks are too small
-    assert found(min_area=50) == [0]  # and the patch too large for the default max_area
+    # (the paper's size threshold alone: no small-marker pass)
+    assert found(min_area=50, max_area=10**5, small_min_area=None) == [0, 3]  # specks too small
+    assert found(min_area=50, small_min_area=None) == [0]  # the patch too large for max_area
+
+
+def test_small_marker_pass_finds_markers_under_seven_pixels_across():
+    # Triangles of 6 px edge (about 16 px printed, 8-12 px of marker after blur): every pixel
+    # touches a blurred edge, so the paper's passes find no seed of 3 pixels and no blob of 20.
+    centres = np.array([(12.0 + 16 * k, 16.0 + 16 * (k % 2)) for k in range(6)])
+    shapes = [triangle(c, 6, up=k % 2 == 0) for k, c in enumerate(centres)]
+    colours = [(230, 30, 40), (40, 60, 230), (40, 200, 40), (200, 40, 200), (230, 200, 30)]
+    image = draw_shapes(shapes, colours + [(30, 200, 220)], size=(110, 48))
+    assert detect_markers(image, params=DetectParams(small_min_area=None)).n_markers == 0
+    found = detect_markers(image)
+    assert found.n_markers == 6
+    err = np.linalg.norm(found.centres[:, None] - centres[None], axis=2).min(axis=0)
+    assert err.max() < 0.6, err
+
+
+def test_small_marker_pass_keeps_only_blobs_of_printed_saturation():
+    # Six small specks: three printed colours and three pale tints (saturation ~0.2, above
+    # the marker-pixel floor of 0.12, as a tinted floor's blotches): only the printed count.
+    centres = np.array([(12.0 + 16 * k, 16.0 + 16 * (k % 2)) for k in range(6)])
+    shapes = [triangle(c, 6, up=k % 2 == 0) for k, c in enumerate(centres)]
+    printed = [(230, 30, 40), (40, 60, 230), (40, 200, 40)]
+    pale = [(235, 205, 205), (205, 235, 205), (205, 205, 235)]
+    colours = [printed[0], pale[0], printed[1], pale[1], printed[2], pale[2]]
+    image = draw_shapes(shapes, colours, size=(110, 48))
+    sat = np.hypot(*detect_markers(image, params=DetectParams(small_saturation_floor=0)).colours.T)
+    assert np.sum(sat < 0.25) == 3  # the pale specks are found as blobs without the floor
+    found = detect_markers(image)
+    near = np.linalg.norm(found.centres[:, None] - centres[None], axis=2).argmin(axis=1)
+    np.testing.assert_array_equal(np.sort(near), [0, 2, 4])
+
+
+def test_small_pass_blobs_inside_or_beside_a_found_marker_of_its_colour_are_fragments():
+    from clothcap.detect.blobs import _drop_fragments
+
+    params = DetectParams()
+    red, blue = np.array([0.8, 0.0]), np.array([-0.4, -0.6])
+    found = [(np.array([[10.0, 10.0]]), red[None], 4.0 * np.eye(2)[None], np.array([60]))]
+    # Small blobs at 0.5, 2 and 6 sd (ellipse sd 2 px) from the found red marker.
+    centres = np.array([[11.0, 10.0], [10.0, 14.0], [10.0, 14.0], [22.0, 10.0]])
+    colours = np.array([blue, red, blue, red])
+    new = (centres, colours, np.tile(np.eye(2), (4, 1, 1)), np.full(4, 8))
+    kept = _drop_fragments(new, found, params)
+    # inside the marker: a fragment whatever its colour; 2 sd off: a fragment when of the
+    # marker's colour (printed neighbours differ), a neighbour otherwise; 6 sd: a marker
+    np.testing.assert_array_equal(kept[0], centres[[2, 3]])
+    assert all(len(v) == 2 for v in kept)
 
 
 def test_detect_rejects_bad_images_and_settings():

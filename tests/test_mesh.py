@@ -22,7 +22,11 @@ from clothcap.mesh import (
     save_mesh_sequence,
     vertices_from_centres,
 )
-from clothcap.mesh.meshing import centroid_operator
+from clothcap.mesh.meshing import (
+    centroid_operator,
+    fully_recovered_vertices,
+    vertices_from_centres_sequence,
+)
 from clothcap.pattern import new_pattern
 
 
@@ -117,6 +121,26 @@ def test_vertex_with_too_few_recovered_markers_is_a_hole_vertex(tube):
         g.faces, g.rest_vertices, np.array([], dtype=int), np.zeros((0, 3))
     )
     assert not observed.any() and np.isnan(vertices).all()
+
+
+def test_sequence_meshing_of_frames_missing_few_markers_equals_solving_each_frame(tube):
+    # Frames missing up to 64 markers reuse the all-recovered factor (a Woodbury correction);
+    # the others are factored on their own. Both must give each frame's own least squares.
+    g = tube.garment
+    rng = np.random.default_rng(3)
+    ids, pts = [], []
+    for k, n_missing in enumerate((0, 1, 7, 40, 300)):
+        centres = bend_tube(g.rest_vertices, np.radians(10 * k))[g.faces].mean(axis=1)
+        keep = np.sort(rng.choice(g.n_markers, g.n_markers - n_missing, replace=False))
+        ids.append(keep)
+        pts.append(centres[keep] + rng.normal(0.0, 0.0005, (len(keep), 3)))
+    vertices, observed = vertices_from_centres_sequence(g.faces, g.rest_vertices, ids, pts)
+    for t in range(len(ids)):
+        one, seen = vertices_from_centres(g.faces, g.rest_vertices, ids[t], pts[t])
+        assert np.array_equal(seen, observed[t])
+        np.testing.assert_allclose(vertices[t][seen], one[seen], rtol=0, atol=1e-10)
+    full = fully_recovered_vertices(g.faces, g.n_vertices, ids, pts)
+    assert full[0].all() and not full[4].all() and (full <= observed).all()
 
 
 # ----------------------------------------------------------------------------- hole filling
@@ -317,3 +341,46 @@ def test_bad_mesh_file_is_reported_with_its_name(tmp_path):
         load_mesh_sequence(tmp_path / "absent.npz")
     with pytest.raises(ClothcapError, match="frames"):
         process_sequence(new_pattern("sheet"), [np.arange(3)], [])
+
+
+def test_region_no_frame_observed_is_filled_from_the_rest_pose(tube):
+    g = tube.garment
+    rest = g.rest_vertices
+    truth = np.stack([bend_tube(rest, a) for a in np.radians(np.linspace(20, 90, 8))])
+    # A quarter of the tube round the elbow that no camera ever sees (as on the studio
+    # sleeve), and passing holes. The frames hold only fills of it; the rest pose bends
+    # round where linear fill bridges flat (strip: linear 12.4 mm, MeshIK 7.5; picking
+    # examples among fills alone gave 11.6).
+    angle = np.abs(np.arctan2(rest[:, 1], rest[:, 0]))
+    strip = (angle > 0.75 * np.pi) & (np.abs(rest[:, 2] - 0.25) < 0.1)
+    observed = _occlude(rest, 2, len(truth), 0.05) & ~strip
+    x = np.where(observed[..., None], truth, np.nan)
+    linear, _, _ = fill_sequence(g, x, observed, meshik_passes=0, n_examples=6)
+    filled, by, _ = fill_sequence(g, x, observed, n_examples=6)
+    assert np.all(by[:, strip] == FILL_MESHIK)
+    meshik_mm = _rmse_mm(filled[:, strip], truth[:, strip])
+    assert meshik_mm <= 0.7 * _rmse_mm(linear[:, strip], truth[:, strip])
+
+
+def test_fills_of_rigidly_moving_cloth_are_smoothed_as_rigid(sheet):
+    truth, rigid, _ = _rigid_and_waving_sheet(sheet, 30)
+    rng = np.random.default_rng(2)
+    noisy = truth + rng.normal(0.0, 0.0005, truth.shape)
+    # A filled patch in the rigid part whose fill wobbles from frame to frame (3 mm).
+    rest = sheet.garment.rest_vertices
+    patch = rigid & (np.linalg.norm(rest[:, :2] - rest[rigid, :2].mean(axis=0), axis=1) < 0.05)
+    noisy[:, patch] += rng.normal(0.0, 0.003, (len(truth), int(patch.sum()), 3))
+    nbr = neighbourhoods(sheet.garment.faces, rest)
+    measured = np.broadcast_to(~patch, truth.shape[:2])
+    as_fills = flexibility_preserving_smooth(noisy, nbr, measured=measured)
+    as_cloth = flexibility_preserving_smooth(noisy, nbr)
+    # Its wobble read as flexible cloth is kept; read as a fill's, smoothed (1.7 vs 4.1 mm).
+    assert _rmse_mm(as_fills[:, patch], truth[:, patch]) < 0.85 * _rmse_mm(
+        as_cloth[:, patch], truth[:, patch]
+    )
+    # Regions are aligned on their measured points: the wobbling fills no longer shake the
+    # measured cloth around them (0.34 vs 0.53 mm).
+    near = ~patch & np.isin(np.arange(len(rest)), nbr[patch])
+    assert _rmse_mm(as_fills[:, near], truth[:, near]) < 0.9 * _rmse_mm(
+        as_cloth[:, near], truth[:, near]
+    )

@@ -84,6 +84,31 @@ def test_meshik_jacobian_matches_finite_differences(tube):
         step = np.eye(3)[i] * eps
         fd = (ik.blend(weights + step)[0] - ik.blend(weights - step)[0]) / (2 * eps)
         np.testing.assert_allclose(jac[..., i], fd, atol=1e-7 * np.abs(fd).max())
+    # The solver's vectorised feature rows and their Jacobian, columns d k + i.
+    rows, row_jac = ik._blend_rows(weights, True)
+    np.testing.assert_allclose(rows, ik._targets(ik.blend(weights, False)[0]), atol=1e-14)
+    for i in range(3):
+        step = np.eye(3)[i] * eps
+        fd = ik._blend_rows(weights + step, False)[0] - ik._blend_rows(weights - step, False)[0]
+        fd /= 2 * eps
+        np.testing.assert_allclose(row_jac[:, i::3], fd, atol=1e-7 * np.abs(fd).max())
+
+
+def test_weight_penalty_keeps_meshik_on_the_penalty_free_example(tube):
+    g, ends = tube
+    rest = g.rest_vertices
+    examples = np.stack([bend_tube(rest, np.radians(a)) for a in (30, 90)])
+    truth = bend_tube(rest, np.radians(60))
+    system = MeshIK(rest, g.faces, examples).constrain(ends)
+    free, w_free = system.solve(truth[ends])
+    zero, w_zero = system.solve(truth[ends], weight_penalty=np.zeros(2))
+    np.testing.assert_array_equal(w_zero, w_free)
+    # A penalty on the 90-degree example leaves the 30-degree one to bend into place.
+    held, w_held = system.solve(truth[ends], weight_penalty=np.array([0.0, 10.0]))
+    assert abs(w_held[1]) < 0.02 < 0.4 < w_free[1]
+    assert _rmse_mm(held, truth) > 2 * _rmse_mm(free, truth)
+    with pytest.raises(ValueError, match="weight_penalty"):
+        system.solve(truth[ends], weight_penalty=np.array([0.0, -1.0]))
 
 
 def _strip(count: int) -> tuple[np.ndarray, np.ndarray]:

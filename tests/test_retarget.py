@@ -88,6 +88,24 @@ def test_retargeting_a_new_knee_angle_reproduces_the_bent_tube(leg):
     assert np.all(np.abs(result.weights.sum(axis=1) - 1) < 0.01)
 
 
+def test_locality_prior_keeps_meshik_on_the_basis_pose_nearest_the_skeleton(leg):
+    g, pose, basis, _ = leg
+    _, joints = pose(40.0)
+    near = Retargeter(basis, locality=1e3)
+    target = joints[near.proxy_index]
+    penalty = near.weight_penalty(target)
+    nearest = int(np.argmin(np.abs(np.array(BASIS_ANGLES)[basis.frames] - 40.0)))
+    assert penalty[nearest] == 0 and np.all(np.delete(penalty, nearest) > 0)
+    _, w_near = near.solve_local(target)
+    _, w_free = Retargeter(basis).solve_local(target)
+    # Without the prior the 40-degree knee blends the 30- and 60-degree poses; with it the
+    # other poses get (almost) no weight.
+    assert np.abs(np.delete(w_near, nearest)).max() < 0.01
+    assert np.abs(np.delete(w_free, nearest)).max() > 0.2
+    with pytest.raises(ValueError, match="locality"):
+        Retargeter(basis, locality=-1.0)
+
+
 def test_global_position_and_orientation_follow_the_skeleton_root(leg):
     g, pose, basis, rt = leg
     rotations, translations = _random_roots(3, seed=2)
@@ -244,7 +262,7 @@ def test_retargeting_the_studio_motion_beats_the_nearest_basis_pose_by_half(pant
         basis.meshes[near], skeleton.positions[rows, 0], skeleton.root_rotation[rows]
     )
     assert rmse < 0.5 * _rmse_mm(placed, truth[rows])
-    # Measured 24.6 mm (the target, 20 mm, is not reached: see the report).
+    # Measured 24.6 mm over the 93 held-out frames (the target, 20 mm, is not reached).
     assert rmse < 30.0
 
 

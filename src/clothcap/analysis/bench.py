@@ -68,10 +68,11 @@ def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
         rest = rest_distances(
             capture.pattern, params.strain_radius_edges * capture.pattern.garment.marker_edge_m
         )
-        detect_s, correspond_s, total_s = [], [], []
+        detect_s, correspond_s, total_s, cpu_s = [], [], [], []
         for _ in range(repeats):
             for frame in capture.info.frames:
                 images = [capture.read_frame(c, frame) for c in capture.cameras]
+                c0 = time.process_time()
                 t0 = time.perf_counter()
                 markers = [detect_frame(img) for img in images]
                 t1 = time.perf_counter()
@@ -85,6 +86,7 @@ def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
                     frame=frame,
                 )
                 t2 = time.perf_counter()
+                cpu_s.append(time.process_time() - c0)
                 detect_s.append(t1 - t0)
                 correspond_s.append(t2 - t1)
                 total_s.append(t2 - t0)
@@ -93,6 +95,8 @@ def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
             "cameras": len(capture.cameras),
             "frames_timed": len(total_s),
             "seconds_per_frame_median": float(np.median(total_s)),
+            # CPU seconds of this (single-threaded) process: the figure to quote on a busy machine
+            "cpu_seconds_per_frame_median": float(np.median(cpu_s)),
             "detect_seconds_median": float(np.median(detect_s)),
             "correspond_seconds_median": float(np.median(correspond_s)),
             "detect_ms_per_image_median": 1000 * float(np.median(detect_s)) / len(capture.cameras),
@@ -115,6 +119,7 @@ def bench_mesh(cache: Path, n_frames: int = 12) -> dict:
         ids = [results[f].marker_ids for f in frames]
         pts = [results[f].points for f in frames]
         stamps: list[tuple[str, float]] = []
+        c0 = time.process_time()
         t0 = time.perf_counter()
         seq = process_sequence(
             capture.pattern,
@@ -126,6 +131,7 @@ def bench_mesh(cache: Path, n_frames: int = 12) -> dict:
             ),
         )
         total = time.perf_counter() - t0
+        cpu = time.process_time() - c0
         per_stage: dict[str, float] = {}
         prev = t0
         for stage, t in stamps:
@@ -135,6 +141,8 @@ def bench_mesh(cache: Path, n_frames: int = 12) -> dict:
             "markers": capture.pattern.n_markers,
             "frames": len(frames),
             "seconds_per_frame": total / len(frames),
+            # CPU seconds of this process (all its threads): less sensitive to other load.
+            "cpu_seconds_per_frame": cpu / len(frames),
             "seconds_per_frame_by_stage": {k: v / len(frames) for k, v in per_stage.items()},
             "hole_fraction_mean": float(1.0 - seq.observed.mean()),
         }

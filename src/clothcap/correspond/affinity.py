@@ -12,7 +12,6 @@ affinity of image marker i is above ``10^(-5 (N + 1))``.
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 from clothcap.correspond.colour_model import ColourCandidates
 
@@ -39,21 +38,12 @@ def _directed_links(links: np.ndarray, n_image: int) -> tuple[np.ndarray, np.nda
     return key // n_image, key % n_image
 
 
-def _expand(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """Concatenated ranges ``starts[q] .. starts[q] + counts[q]``."""
-    return np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
-
-
 def _sort3_desc(f: np.ndarray) -> np.ndarray:
     """Sort the rows of an (p, 3) array in decreasing order (a min/max network)."""
     a, b, c = f[:, 0], f[:, 1], f[:, 2]
     hi = np.maximum(np.maximum(a, b), c)
     lo = np.minimum(np.minimum(a, b), c)
     return np.stack([hi, a + b + c - hi - lo, lo], axis=1)
-
-
-#: Dense colour-affinity lookups per block, at most (float32): 64 MB.
-_DENSE_ENTRIES = 2**24
 
 
 def neighbour_factors(
@@ -79,40 +69,29 @@ def neighbour_factors(
     slot = np.arange(len(src)) - np.repeat(np.cumsum(deg) - deg, deg)
     table = np.full((n, max(width, 1)), -1, dtype=np.int64)
     table[src, slot] = dst
-    nb_all = np.where(neighbours >= 0, neighbours, m)  # column m of the dense block is 0
-    gated = sp.csr_matrix(
-        (candidates.affinity.astype(np.float32), candidates.cols, candidates.indptr),
-        shape=(n, m + 1),
-    )
+    nb_all = np.where(neighbours >= 0, neighbours, m)  # pattern marker m: no neighbour
     out = np.zeros((len(candidates.rows), 3))
-    if width == 0:
+    if width == 0 or len(candidates.rows) == 0:
         return out
-    cptr = candidates.indptr
-    # The gated colour affinities of the image neighbours are held dense (rows x (M + 1)) for
-    # a block of image markers at a time, so every c_kl is one lookup (memory stays bounded).
-    block = max(1, _DENSE_ENTRIES // ((m + 1) * width))
-    for i0 in range(0, n, block):
-        i1 = min(n, i0 + block)
-        p0, p1 = cptr[i0], cptr[i1]
-        if p1 == p0:
-            continue
-        ks = table[i0:i1]
-        uk, kslot = np.unique(ks[ks >= 0], return_inverse=True)
-        dense = np.zeros((len(uk) + 1, m + 1), dtype=np.float32)  # last row: no neighbour
-        dense[:-1] = gated[uk].toarray()
-        kmap = np.full(ks.shape, len(uk))
-        kmap[ks >= 0] = kslot
-        rows = candidates.rows[p0:p1] - i0
-        nb = nb_all[candidates.cols[p0:p1]]
-        # Lookups of c_kl and the max over image neighbours k: the first three link slots
-        # (most markers have three image neighbours) at once, further slots only where used.
-        kr = kmap[rows]
-        f = dense[kr[:, : min(width, 3), None], nb[:, None, :]].max(axis=1)
-        for slot in range(3, width):
-            sel = np.flatnonzero(kr[:, slot] < len(uk))
-            f[sel] = np.maximum(f[sel], dense[kr[sel, slot][:, None], nb[sel]])
-        out[p0:p1] = _sort3_desc(f.astype(np.float64))
-    return out
+    # c_kl by binary search in the sorted pair keys k (M + 1) + l: the gated pairs are few (a
+    # few per image marker), so this beats a dense (n, M) table, whose filling dominated.
+    keys = candidates.rows.astype(np.int64) * (m + 1) + candidates.cols
+    gated = candidates.affinity.astype(np.float32)
+
+    def lookup(k: np.ndarray, l: np.ndarray) -> np.ndarray:
+        q = k * (m + 1) + l  # negative where k = -1 (no image neighbour): never a key
+        pos = np.minimum(np.searchsorted(keys, q), len(keys) - 1)
+        return np.where(keys[pos] == q, gated[pos], np.float32(0.0))
+
+    nb = nb_all[candidates.cols]
+    # The max over image neighbours k: the first three link slots (most markers have three
+    # image neighbours) at once, further slots only where used.
+    kr = table[candidates.rows]
+    f = lookup(kr[:, : min(width, 3), None], nb[:, None, :]).max(axis=1)
+    for slot in range(3, width):
+        sel = np.flatnonzero(kr[:, slot] >= 0)
+        f[sel] = np.maximum(f[sel], lookup(kr[sel, slot][:, None], nb[sel]))
+    return _sort3_desc(f.astype(np.float64))
 
 
 def affinities(

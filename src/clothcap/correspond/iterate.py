@@ -39,6 +39,8 @@ from clothcap.correspond.strain import (
     exclude_candidates,
     marker_normals,
     occluded,
+    predicted_centres,
+    ray_distance,
     rest_distances,
     strain_prune,
     surviving_fraction,
@@ -85,6 +87,17 @@ class CorrespondParams:
         strain bits S against all M identities
     colour_bits_samples : Monte Carlo samples for the colour bits C
     seed : seed of those two samples
+    proximity_radius_edges : after the schedule, a proximity pass (not in the paper; None
+        skips it): an unlabelled image marker is a candidate for an unrecovered identity j
+        when its eye ray passes within this many marker edges of where j's recovered cloth
+        neighbours put it (``predicted_centres``), and for a recovered one when it passes as
+        near its point (such candidates only compete: they are never labelled); then strain,
+        facing and the threshold rule (N = 0) decide as in the schedule
+    proximity_fit_edges : the prediction is fitted to the ``strain_neighbours`` nearest known
+        markers within this many marker edges on the cloth (nearer: less curvature bias)
+    proximity_sigma_scale : the proximity pass's colour affinities use sigma times this:
+        geometry has narrowed the identities to a few, so colour need only tell those apart
+        (shaded and small markers stray several sigma from their reference colour)
     """
 
     schedule: tuple[int, ...] = (3, 2, 1, 0)
@@ -102,8 +115,17 @@ class CorrespondParams:
     strain_bits_samples: int = 32
     colour_bits_samples: int = 2048
     seed: int = 0
+    proximity_radius_edges: float | None = 0.3
+    proximity_fit_edges: float = 2.0
+    proximity_sigma_scale: float = 3.0
 
     def __post_init__(self) -> None:
+        if self.proximity_radius_edges is not None and not self.proximity_radius_edges > 0:
+            raise ValueError("proximity_radius_edges must be positive (or None)")
+        if not 0 < self.proximity_fit_edges <= self.strain_radius_edges:
+            raise ValueError("proximity_fit_edges must be in (0, strain_radius_edges]")
+        if not self.proximity_sigma_scale >= 1:
+            raise ValueError("proximity_sigma_scale must be >= 1")
         object.__setattr__(self, "schedule", tuple(int(n) for n in self.schedule))
         if not self.schedule or any(not 0 <= n <= 3 for n in self.schedule):
             raise ValueError(f"schedule must be neighbour counts in 0..3, got {self.schedule}")
@@ -136,6 +158,7 @@ class IterationStats:
     strain_bits : S, ``-log2`` of the fraction of identities strain leaves (0 before any point
         is known)
     information_bits : I = (N + 1) C + S - A
+    proximity : True for the proximity pass (candidates from predicted 3D positions)
     """
 
     n_neighbours: int
@@ -151,6 +174,7 @@ class IterationStats:
     labelled: int
     strain_bits: float
     information_bits: float
+    proximity: bool = False
 
 
 @dataclass(frozen=True)
@@ -292,13 +316,26 @@ def correspond_frame(
     stats: list[dict] = []
     previous = None
 
-    for n_nb in params.schedule:
+    passes = [(n, False) for n in params.schedule]
+    if params.proximity_radius_edges is not None:
+        passes.append((0, True))
+    for n_nb, proximity in passes:
         threshold = match_threshold(n_nb, params.threshold_base)
         table = rest.restrict(known).nearest(params.strain_neighbours) if known.any() else None
+        if proximity and table is None:
+            break
         s_bits = _strain_bits(table, points, views, labels, params, tol, rng)
         normals = None
         if table is not None and params.backface_min_cos is not None:
             normals = marker_normals(pattern, table, points)
+        if proximity:
+            # Known markers stand where they were reconstructed. They are candidates too, so
+            # that the view of a known marker in front is not given to a hidden one behind it,
+            # but they are not labelled: with the widened colour gate a stray blob near a known
+            # point's ray would pass as its view.
+            fit = rest.restrict(known, params.proximity_fit_edges * edge)
+            fit = fit.nearest(params.strain_neighbours)
+            predicted = np.where(known[:, None], points, predicted_centres(pattern, fit, points))
         n_cand = n_excl = n_face = n_new = 0
         for c, v in enumerate(views):
             if v is None:
@@ -306,9 +343,23 @@ def correspond_frame(
             lab = labels[c]
             taken = np.zeros(m, dtype=bool)
             taken[lab[lab >= 0]] = True
-            a = v.affinity[:, n_nb]
-            idx = np.flatnonzero((lab[v.rows] < 0) & ~taken[v.cols] & (a > threshold))
-            rows, cols, a = v.rows[idx], v.cols[idx], a[idx]
+            if proximity:
+                rows, cols, a = _proximity_candidates(
+                    cameras[c],
+                    v,
+                    np.flatnonzero(lab < 0),
+                    np.flatnonzero(~taken & np.isfinite(predicted[:, 0])),
+                    predicted,
+                    pattern.reference_plane,
+                    params.proximity_radius_edges * edge,
+                    sigma * params.proximity_sigma_scale,
+                )
+                idx = np.flatnonzero(a > threshold)
+            else:
+                a = v.affinity[:, n_nb]
+                idx = np.flatnonzero((lab[v.rows] < 0) & ~taken[v.cols] & (a > threshold))
+                rows, cols = v.rows, v.cols
+            rows, cols, a = rows[idx], cols[idx], a[idx]
             n_cand += len(idx)
             if table is not None and len(idx):
                 excluded = exclude_candidates(
@@ -334,6 +385,8 @@ def correspond_frame(
             hit = new >= 0
             dup = np.bincount(new[hit], minlength=m) > 1
             new[hit & dup[np.maximum(new, 0)]] = -1
+            if proximity:  # known markers only compete (see above); they gain no views
+                new[known[np.maximum(new, 0)]] = -1
             lab[new >= 0] = new[new >= 0]
             n_new += int((new >= 0).sum())
 
@@ -395,6 +448,7 @@ def correspond_frame(
                 reconstructed=int(keep.sum()),
                 labelled=int(sum((lab >= 0).sum() for lab in labels)),
                 strain_bits=s_bits,
+                proximity=proximity,
             )
         )
 
@@ -459,6 +513,33 @@ def correspond_frame(
         iterations=iterations,
         budget=budget,
     )
+
+
+def _proximity_candidates(
+    camera, view, free, ids, predicted, reference, radius_m, sigma
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs (image marker in ``free``, identity in ``ids``) whose eye ray passes within
+    ``radius_m`` of the identity's predicted centre, and their colour affinity at ``sigma``."""
+    none = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    if len(free) == 0 or len(ids) == 0:
+        return none
+    depth = camera.depth(predicted[ids])
+    ids = ids[depth > 0]
+    if len(ids) == 0:
+        return none
+    depth = depth[depth > 0]
+    # A pixel-radius bound of every pair, then the exact ray distance in metres.
+    bound = 1.5 * radius_m * float(camera.matrix[0, 0]) / float(depth.min())
+    pairs = cKDTree(view.centres[free]).sparse_distance_matrix(
+        cKDTree(camera.project(predicted[ids])), bound, output_type="ndarray"
+    )
+    rows, cols = free[pairs["i"]], ids[pairs["j"]]
+    near = ray_distance(predicted[cols], view.origins[rows], view.directions[rows]) < radius_m
+    rows, cols = rows[near], cols[near]
+    order = np.lexsort((cols, rows))
+    rows, cols = rows[order], cols[order]
+    d2 = ((view.colours[rows] - reference[cols]) ** 2).sum(axis=1)
+    return rows, cols, np.exp(-d2 / (2.0 * sigma**2))
 
 
 def _invisible_views(pattern, cameras, views, rest, ids, obs, rec, keep, params) -> np.ndarray:

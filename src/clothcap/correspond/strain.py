@@ -304,20 +304,9 @@ def strain_prune(
     return keep
 
 
-def marker_normals(pattern: Pattern, known: RestDistances, points: np.ndarray) -> np.ndarray:
-    """Printed-side normals of markers, estimated from the known markers near them.
-
-    For each marker j, the known markers a of ``known``'s row j on j's own panel give a
-    least-squares affine map from the parametric domain to 3D, ``X_a = X_0 + J (u_a - u_j)``;
-    the normal is ``J_u x J_v``, which points to the printed side (markers are counter-clockwise
-    in their panel). A tube's period wraps.
-
-    pattern : Pattern
-    known : RestDistances restricted to known markers (``RestDistances.restrict``)
-    points : (M, 3) float, metres; positions of the known markers
-    returns : (M, 3) float unit normals; NaN where fewer than three non-collinear known
-        markers are near
-    """
+def _local_affine(pattern: Pattern, known: RestDistances, points: np.ndarray):
+    """Least-squares affine maps ``X_a = X_0 + J (u_a - u_j)`` from each marker's known
+    same-panel neighbours: (X_0 (M, 3), J^T (M, 2, 3), ok (M,) bool)."""
     g = pattern.garment
     m = pattern.n_markers
     rows, a = known.rows, known.indices
@@ -349,12 +338,48 @@ def marker_normals(pattern: Pattern, known: RestDistances, points: np.ndarray) -
     ok = (n >= 3) & (det > (0.05 * edge2 * np.maximum(n, 1)) ** 2)
     inv = np.stack([suu[:, 2], -suu[:, 1], -suu[:, 1], suu[:, 0]], 1).reshape(-1, 2, 2)
     jt = inv @ sux / np.where(ok, det, 1.0)[:, None, None]  # rows: dX/du, dX/dv
+    # mean X_a = X_0 + J mean(u_a - u_j)
+    x0 = mx - np.einsum("mk,mkq->mq", mu, jt)
+    return x0, jt, ok
+
+
+def marker_normals(pattern: Pattern, known: RestDistances, points: np.ndarray) -> np.ndarray:
+    """Printed-side normals of markers, estimated from the known markers near them.
+
+    For each marker j, the known markers a of ``known``'s row j on j's own panel give a
+    least-squares affine map from the parametric domain to 3D, ``X_a = X_0 + J (u_a - u_j)``;
+    the normal is ``J_u x J_v``, which points to the printed side (markers are counter-clockwise
+    in their panel). A tube's period wraps.
+
+    pattern : Pattern
+    known : RestDistances restricted to known markers (``RestDistances.restrict``)
+    points : (M, 3) float, metres; positions of the known markers
+    returns : (M, 3) float unit normals; NaN where fewer than three non-collinear known
+        markers are near
+    """
+    _, jt, ok = _local_affine(pattern, known, points)
     normal = np.cross(jt[:, 0], jt[:, 1])
     length = np.linalg.norm(normal, axis=1)
     ok &= length > 0
-    out = np.full((m, 3), np.nan)
+    out = np.full((pattern.n_markers, 3), np.nan)
     out[ok] = normal[ok] / length[ok, None]
     return out
+
+
+def predicted_centres(pattern: Pattern, known: RestDistances, points: np.ndarray) -> np.ndarray:
+    """Where each marker should be in 3D, from the known markers near it on the cloth.
+
+    The offset ``X_0`` of the same local affine map as ``marker_normals`` (parametric domain
+    to 3D, fitted to the known markers of ``known``'s row j on j's panel).
+
+    pattern : Pattern
+    known : RestDistances restricted to known markers (a few nearest per marker)
+    points : (M, 3) float, metres; positions of the known markers
+    returns : (M, 3) float, metres; NaN where fewer than three non-collinear known markers
+        are near
+    """
+    x0, _, ok = _local_affine(pattern, known, points)
+    return np.where(ok[:, None], x0, np.nan)
 
 
 def back_facing(normals: np.ndarray, directions: np.ndarray, min_cos: float = 0.2) -> np.ndarray:

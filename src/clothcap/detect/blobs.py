@@ -18,6 +18,9 @@ distance thresholds (the paper's affinity thresholds) on the pixels no earlier p
 The first pass is the strictest; later, looser passes pick up markers whose every pixel
 differs from its neighbours by more (small, strongly saturated or noisy markers). Blobs
 outside ``[min_area, max_area]`` pixels, and blobs cut by the image border, are rejected.
+A last pass, not in the paper (``DetectParams.small_min_area``), finds markers under about
+7 pixels across from single-pixel seeds and keeps those of its blobs that are not fragments
+of markers already found.
 Per blob: sub-pixel centre (centroid), mean colour (of its core), covariance (the fitted
 ellipse) and area.
 """
@@ -28,6 +31,7 @@ from dataclasses import dataclass, fields
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from clothcap.errors import ClothcapError
 from clothcap.pattern.colour import srgb_to_linear
@@ -49,6 +53,21 @@ class DetectParams:
         of its blob's mean colour along the mean colour's ray
     regrow_radius_px : float, pixels; how far beyond its seed a blob may regrow
     min_area, max_area : int, pixels; blob size limits
+    small_min_area : int or None, pixels; a last pass (not in the paper; None skips it) over
+        the pixels no earlier pass explained, at ``small_pixel_distance``, in which a single
+        pixel (also any local maximum of saturation) seeds a region and blobs down to this
+        size (or ``min_area`` if less) count: small or steeply turned markers, whose every
+        pixel touches a blurred edge, leave no larger seeds. A blob of this pass is a fragment
+        of an earlier blob, not a marker, when its centre lies within ``fragment_sigma`` of
+        it in the earlier blob's ellipse metric (inside that marker), or within
+        ``fragment_sigma_same_colour`` and of its colour or a blend of it with the gap and a
+        neighbour (printed neighbours differ in colour)
+    small_pixel_distance : float, the small-marker pass's stage-1 pixel distance
+    small_saturation_floor : float, the small-marker pass's blobs are at least this saturated
+        (printed colours are; the blotches of a tinted background or floor just above
+        ``saturation_floor`` are not)
+    fragment_sigma, fragment_sigma_same_colour : float, Mahalanobis distances (ellipse
+        standard deviations; the centres of adjacent markers are about 2.8 apart)
     link_candidates : int, nearest markers (in pixels) examined per marker when voting
     link_votes : int, links each marker votes for (the paper's three closest)
     ellipse_ratio : float >= 1, largest axis-length ratio between two ellipses still similar
@@ -70,6 +89,11 @@ class DetectParams:
     regrow_radius_px: float = 12.0
     min_area: int = 20
     max_area: int = 1500
+    small_min_area: int | None = 6
+    small_pixel_distance: float = 0.3
+    small_saturation_floor: float = 0.25
+    fragment_sigma: float = 2.0
+    fragment_sigma_same_colour: float = 4.0
     link_candidates: int = 10
     link_votes: int = 3
     ellipse_ratio: float = 2.0
@@ -85,7 +109,13 @@ class DetectParams:
                 f"pixel distances must be increasing values in (0, 2], got {self.pixel_distances}"
             )
         object.__setattr__(self, "pixel_distances", d)
-        positive = ("regrow_distance", "regrow_radius_px", "max_link_sigma")
+        positive = (
+            "regrow_distance",
+            "regrow_radius_px",
+            "max_link_sigma",
+            "fragment_sigma",
+            "fragment_sigma_same_colour",
+        )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ClothcapError(f"detect parameter {name} must be positive")
@@ -98,10 +128,17 @@ class DetectParams:
             )
         if not self.ellipse_ratio >= 1:
             raise ClothcapError(f"ellipse_ratio must be >= 1, got {self.ellipse_ratio}")
+        if self.small_min_area is not None and self.small_min_area < 1:
+            raise ClothcapError(f"small_min_area must be >= 1 or None, got {self.small_min_area}")
         for name in ("link_candidates", "link_votes", "min_seed_area"):
             if getattr(self, name) < 1:
                 raise ClothcapError(f"detect parameter {name} must be at least 1")
-        for name in ("saturation_floor", "value_floor", "min_link_colour_distance"):
+        for name in (
+            "saturation_floor",
+            "value_floor",
+            "min_link_colour_distance",
+            "small_saturation_floor",
+        ):
             if not 0 <= getattr(self, name) <= 2:
                 raise ClothcapError(f"detect parameter {name} must be in [0, 2]")
         if self.link_samples < 0 or self.link_colour_tolerance < 0:
@@ -196,9 +233,14 @@ def colour_plane(image_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
         )
     # Hue and saturation of linear light (clothcap.pattern.colour); value stays the encoded
     # sRGB brightness, which the detection thresholds are stated in.
-    value = image_rgb.max(axis=2).astype(np.float32)
+    # (OpenCV's per-channel max and float lookup table: a tenth of NumPy's max over axis 2
+    # and a fifth of its fancy indexing.)
+    image_rgb = np.ascontiguousarray(image_rgb)
+    r, g, b = cv2.split(image_rgb)
+    value = cv2.max(cv2.max(r, g), b).astype(np.float32)
     value *= np.float32(1 / 255)
-    hue, sat, _ = cv2.split(cv2.cvtColor(_SRGB_TO_LINEAR[image_rgb], cv2.COLOR_RGB2HSV))
+    linear = cv2.LUT(image_rgb, _SRGB_TO_LINEAR)
+    hue, sat, _ = cv2.split(cv2.cvtColor(linear, cv2.COLOR_RGB2HSV))
     x, y = cv2.polarToCart(sat, hue, angleInDegrees=True)
     return x, y, value
 
@@ -222,17 +264,34 @@ def _max_neighbour_distance(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def _detect(plane: tuple[np.ndarray, np.ndarray, np.ndarray], params: DetectParams) -> ImageMarkers:
     x, y, value = plane
-    marker_px = (x * x + y * y >= params.saturation_floor**2) & (value >= params.value_floor)
+    sat = x * x + y * y  # squared saturation
+    marker_px = (sat >= params.saturation_floor**2) & (value >= params.value_floor)
     gradient = _max_neighbour_distance(x, y)
     claimed = np.zeros(x.shape, dtype=bool)
     found = []
-    for max_step in params.pixel_distances:
+    passes = [(d, params.min_seed_area, params.min_area) for d in params.pixel_distances]
+    if params.small_min_area is not None:
+        small = min(params.small_min_area, params.min_area)
+        passes.append((params.small_pixel_distance, 1, small))
+    for k, (max_step, min_seed_area, min_area) in enumerate(passes):
         free = marker_px & ~claimed
-        blobs = _one_pass(x, y, free, free & (gradient < max_step), params)
+        seeds = free & (gradient < max_step)
+        if k == len(params.pixel_distances):
+            # Small markers: every pixel of a few-pixel triangle touches a blurred edge, and
+            # the blended gap pixels around it join it to its neighbours; its most saturated
+            # pixel (a local maximum of saturation) seeds it instead.
+            seeds |= free & (sat >= cv2.dilate(np.where(free, sat, 0), _SQUARE))
+        blobs = _one_pass(x, y, free, seeds, params, min_seed_area, min_area)
         if blobs is not None:
             claimed.reshape(-1)[blobs[0]] = True
             if blobs[1] is not None:
-                found.append(blobs[1])
+                new = blobs[1]
+                if k == len(params.pixel_distances):
+                    blob_sat = (new[1] ** 2).sum(axis=1)
+                    new = tuple(v[blob_sat >= params.small_saturation_floor**2] for v in new)
+                if k == len(params.pixel_distances) and found:
+                    new = _drop_fragments(new, found, params)
+                found.append(new)
     if not found:
         return ImageMarkers(
             np.zeros((0, 2)),
@@ -243,6 +302,65 @@ def _detect(plane: tuple[np.ndarray, np.ndarray, np.ndarray], params: DetectPara
         )
     centres, colours, ellipses, areas = (np.concatenate(v) for v in zip(*found, strict=True))
     return ImageMarkers(centres, colours, ellipses, areas, empty_links())
+
+
+def _drop_fragments(new, found, params):
+    """The blobs of ``new`` (centres, colours, ellipses, areas) that are not fragments of a
+    blob in ``found``: centre within ``fragment_sigma`` of an earlier blob (its ellipse
+    metric), or within ``fragment_sigma_same_colour`` of one and of its colour or a blend of
+    it with the gap, or within that of two and a blend of both (between touching markers)."""
+    centres, colours, ellipses, _ = (np.concatenate(v) for v in zip(*found, strict=True))
+    inv = np.linalg.inv(ellipses)
+    # Candidate pairs within the largest ellipse's reach, then the exact test per pair.
+    far = max(params.fragment_sigma, params.fragment_sigma_same_colour)
+    reach = far * float(np.sqrt(np.linalg.eigvalsh(ellipses)[:, 1].max()))
+    pairs = cKDTree(new[0]).sparse_distance_matrix(cKDTree(centres), reach, output_type="ndarray")
+    i, j = pairs["i"], pairs["j"]
+    d = new[0][i] - centres[j]
+    maha2 = np.einsum("pa,pab,pb->p", d, inv[j], d)
+    # Its colour, or a blend of it with the white gap and a neighbour (the blurred rim): within
+    # regrow_distance across the ray from white through the earlier blob's colour, or less
+    # than half as saturated.
+    mean, col = colours[j], new[1][i]
+    mean2 = np.maximum((mean * mean).sum(axis=1), 1e-12)
+    along = (col * mean).sum(axis=1) / mean2
+    across2 = ((col - along[:, None] * mean) ** 2).sum(axis=1)
+    same = (across2 < params.regrow_distance**2) & (along > 0) & (along < 1 + params.blob_coverage)
+    same |= (col * col).sum(axis=1) < 0.25 * mean2
+    frag = np.zeros(len(new[0]), dtype=bool)
+    inside = maha2 < params.fragment_sigma**2
+    near = maha2 < params.fragment_sigma_same_colour**2
+    frag[i[inside | (same & near)]] = True
+    # Between two touching markers: a blend of both (and the gap), near each of them.
+    i, j = i[near], j[near]
+    order = np.argsort(i, kind="stable")
+    i, j = i[order], j[order]
+    pair = np.flatnonzero(i[1:] == i[:-1])  # consecutive near blobs of one small blob
+    if len(pair):
+        q = i[pair]
+        d = _distance_to_triangle(new[1][q], colours[j[pair]], colours[j[pair + 1]])
+        frag[q[d < params.regrow_distance]] = True
+    return tuple(v[~frag] for v in new)
+
+
+def _distance_to_triangle(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n,) distances of colour-plane points p to the triangles (white = origin, a, b)."""
+
+    def to_segment(u, v):
+        e = v - u
+        t = np.clip(((p - u) * e).sum(1) / np.maximum((e * e).sum(1), 1e-12), 0.0, 1.0)
+        return np.linalg.norm(p - u - t[:, None] * e, axis=1)
+
+    zero = np.zeros_like(p)
+    d = np.minimum(np.minimum(to_segment(zero, a), to_segment(zero, b)), to_segment(a, b))
+
+    # Inside: the point is on the same side of all three edges.
+    def cross(u, v, w):
+        return (v[:, 0] - u[:, 0]) * (w[:, 1] - u[:, 1]) - (v[:, 1] - u[:, 1]) * (w[:, 0] - u[:, 0])
+
+    s1, s2, s3 = cross(zero, a, p), cross(a, b, p), cross(b, zero, p)
+    inside = ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
+    return np.where(inside, 0.0, d)
 
 
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
@@ -278,7 +396,7 @@ def _sparse_front(pixels, owners, untested_flat, w: int, square: bool):
     front, reached = np.concatenate(front), np.concatenate(reached).astype(np.intp)
     keep = untested_flat[front]
     front, reached = front[keep], reached[keep]
-    order = np.lexsort((-reached, front))
+    order = np.argsort(front * n + (n - 1 - reached))  # by pixel, then largest owner first
     front, reached = front[order], reached[order]
     first = np.ones(len(front), dtype=bool)
     first[1:] = front[1:] != front[:-1]
@@ -301,8 +419,9 @@ def _close_to_mean(xf, yf, pixels, owners, mean_x, mean_y, params):
     return rim & (np.abs(along - 1) <= 1 - params.blob_coverage), rim
 
 
-def _one_pass(x: np.ndarray, y: np.ndarray, free: np.ndarray, seeds: np.ndarray, params):
-    """One detection pass: stage-1 regions as seeds, stage-2 regrowing, size threshold.
+def _one_pass(x, y, free, seeds, params, min_seed_area: int, min_area: int):
+    """One detection pass: stage-1 regions (at least ``min_seed_area`` pixels) as seeds,
+    stage-2 regrowing, size threshold (``min_area`` to ``params.max_area``).
 
     Returns (flat indices of the pixels the blobs explain, (centres, colours, ellipses,
     areas) of the blobs not cut by the image border, or None) or None when the pass finds
@@ -310,38 +429,38 @@ def _one_pass(x: np.ndarray, y: np.ndarray, free: np.ndarray, seeds: np.ndarray,
     """
     h, w = free.shape
     xf, yf = x.reshape(-1), y.reshape(-1)
-    n_seed, seed_lab = cv2.connectedComponents(
+    # OpenCV's centroids are integer coordinate sums over the area: the seeds' centres of mass.
+    n_seed, seed_lab, stats, centroids = cv2.connectedComponentsWithStats(
         seeds.view(np.uint8), connectivity=4, ltype=cv2.CV_32S
     )
-    seed_px = _nonzero(seeds)
-    lab = seed_lab.reshape(-1)[seed_px]
-    seed_area = np.bincount(lab, minlength=n_seed)
-    good = seed_area >= params.min_seed_area
+    seed_area = stats[:, cv2.CC_STAT_AREA]
+    good = seed_area >= min_seed_area
     good[0] = False
     if not good.any():
         return None
+    seed_px = _nonzero(seeds)
+    lab = seed_lab.reshape(-1)[seed_px]
     area = np.maximum(seed_area, 1)
     mean_x = (np.bincount(lab, xf[seed_px], n_seed) / area).astype(np.float32)
     mean_y = (np.bincount(lab, yf[seed_px], n_seed) / area).astype(np.float32)
-    seed_y, seed_x = np.divmod(seed_px, w)
-    centre_x = np.bincount(lab, seed_x, n_seed) / area
-    centre_y = np.bincount(lab, seed_y, n_seed) / area
+    centre_x, centre_y = centroids[:, 0], centroids[:, 1]
 
     # Stage 2: each seed regrows over the free pixels close to its mean colour, one pixel ring
     # per step (alternating cross and square steps approximate a Euclidean disk). A pixel is
     # tested once, against the seed that reaches it first, and joins when close.
-    owner = seed_lab.astype(np.uint16 if n_seed < 2**16 else np.float32)
+    kept = good[lab]
+    seed_px, lab = seed_px[kept], lab[kept]
+    near, rim = _close_to_mean(xf, yf, seed_px, lab, mean_x, mean_y, params)
+    owner = np.zeros((h, w), dtype=np.uint16 if n_seed < 2**16 else np.float32)
     owner_flat = owner.reshape(-1)
-    owner_flat[seed_px[~good[lab]]] = 0
-    seed_px = seed_px[good[lab]]
-    near, rim = _close_to_mean(xf, yf, seed_px, owner_flat[seed_px], mean_x, mean_y, params)
-    owner_flat[seed_px[~near]] = 0
+    joined = seed_px[near]
+    owner_flat[joined] = lab[near]
     rims = [seed_px[rim & ~near]]
-    rim_owners = [seed_lab.reshape(-1)[rims[0]].astype(np.intp)]
+    rim_owners = [lab[rim & ~near]]
     untested = free.copy()
     untested_flat = untested.reshape(-1)
     untested_flat[seed_px] = False
-    recent = [seed_px[near], seed_px[near]]  # pixels that joined in the last two steps
+    recent = [joined, joined]  # pixels that joined in the last two steps
     for step in range(int(np.ceil(params.regrow_radius_px))):
         square = step % 2 == 1
         grew = np.concatenate(recent)
@@ -359,19 +478,17 @@ def _one_pass(x: np.ndarray, y: np.ndarray, free: np.ndarray, seeds: np.ndarray,
         rims.append(front[rim & ~near])
         rim_owners.append(reached[rim & ~near])
         recent = [recent[1], front[near]]
-    cand = _nonzero(owner > 0)
+    in_blob = owner > 0
+    cand = _nonzero(in_blob)
+    accept = in_blob.reshape(-1)
     ol = owner_flat[cand].astype(np.intp)
     rim_cand, rim_ol = np.concatenate(rims), np.concatenate(rim_owners)
-    accept = np.zeros(h * w, dtype=bool)
-    accept[cand] = True
-    in_blob = np.zeros(h * w, dtype=np.intp)
-    in_blob[cand] = ol
     # Touching seeds of dissimilar mean colour (two markers without a gap between them) must
     # not merge through their shared boundary: cut the pixels where the owner changes to a
     # dissimilar one. Seeds of similar colour (fragments of one marker) merge into one blob.
     for step, interior in ((1, cand % w < w - 1), (w, cand < (h - 1) * w)):
         a, oa = cand[interior], ol[interior]
-        ob = in_blob[a + step]
+        ob = owner_flat[a + step].astype(np.intp)  # 0 off the blobs
         differ = (ob != oa) & (ob > 0)
         a, oa, ob = a[differ], oa[differ], ob[differ]
         cut = (mean_x[oa] - mean_x[ob]) ** 2 + (mean_y[oa] - mean_y[ob]) ** 2
@@ -392,7 +509,7 @@ def _one_pass(x: np.ndarray, y: np.ndarray, free: np.ndarray, seeds: np.ndarray,
     is_blob[seed_blob] = True
     is_blob[0] = False
     blob_area = np.bincount(cand_blob, minlength=n_blob)
-    is_blob &= (blob_area >= params.min_area) & (blob_area <= params.max_area)
+    is_blob &= (blob_area >= min_area) & (blob_area <= params.max_area)
     if not is_blob.any():
         return None
     # A blob cut by the image border is not a whole marker (its centre would be off): its

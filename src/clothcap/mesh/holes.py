@@ -4,9 +4,10 @@ For each hole in each frame the missing region plus a ring of two triangles arou
 out; the ring's known points are the constraints. Every hole is first filled linearly (the
 ring is triangulated across the gap in the garment's flat layout and missing points placed by
 barycentric coordinates); then MeshIK replaces the linear fill, with examples of the same
-region taken from the frames that observed most of it (or from an explicit basis of example
-poses, the paper's 27 extreme poses). Further MeshIK passes over the whole sequence replace
-the linearly filled parts of the examples, as the paper iterates.
+region taken from the frames that observed most of the missing section, plus the garment's
+rest pose (or from an explicit basis of example poses, the paper's 27 extreme poses).
+Further MeshIK passes over the whole sequence replace the linearly filled parts of the
+examples, as the paper iterates.
 """
 
 from __future__ import annotations
@@ -266,12 +267,20 @@ def _pick_examples(
     n_examples: int,
     times: np.ndarray,
 ) -> np.ndarray:
-    """Frames (not ``frame``) with the highest fraction of the region observed, nearest in
-    time first among ties; only frames whose region is complete (filled) qualify."""
-    fraction = observed[:, region.vertices].mean(axis=1)
-    ok = complete[:, region.vertices].all(axis=1) & (fraction > 0)
-    ok[frame] = False
-    cand = np.flatnonzero(ok)
+    """Frames (not ``frame``) with the highest fraction of the missing section (``region.hole``)
+    observed, nearest in time first among ties; only frames whose region is complete (filled)
+    qualify.
+
+    Frames that observed none of the hole are left out (they only hold fills of it, the paper's
+    "downweight the linear data"), unless no frame observed any of it: then the frames with
+    the most of the whole region observed.
+    """
+    complete = complete[:, region.vertices].all(axis=1)
+    complete[frame] = False
+    fraction = observed[:, region.hole].mean(axis=1)
+    if not (complete & (fraction > 0)).any():
+        fraction = observed[:, region.vertices].mean(axis=1)
+    cand = np.flatnonzero(complete & (fraction > 0))
     order = np.lexsort((np.abs(times[cand] - times[frame]), -fraction[cand]))
     return cand[order[:n_examples]]
 
@@ -317,6 +326,46 @@ def _fill_empty_frame(
     return solved + (target.mean(axis=0) - solved.mean(axis=0))
 
 
+def _fill_never_observed(
+    garment: Garment, state: np.ndarray, filled_by: np.ndarray, observed: np.ndarray, ring: int
+) -> None:
+    """Fill again, in place, the vertices that no frame observed, with the rest pose as the
+    only example: the sequence's frames hold nothing but fills of them.
+
+    The constraints are the ring around them in each frame (observed, or filled from frames
+    that saw it). Each frame's ring is turned onto the rest pose (Kabsch), solved there with
+    one factored system per region, and turned back: the same as aligning the example to it.
+    """
+    valid = observed.any(axis=1)
+    never = ~observed[valid].any(axis=0)
+    if not valid.any() or not never.any():
+        return
+    rest = garment.rest_vertices
+    local = np.full(len(rest), -1)
+    for region in find_holes(garment.faces, ~never, ring=ring):
+        if len(region.ring) == 0:
+            continue
+        local[region.vertices] = np.arange(len(region.vertices))
+        ik = MeshIK(
+            rest[region.vertices], local[garment.faces[region.faces]], rest[None, region.vertices]
+        )
+        system = ik.constrain(local[region.ring])
+        frames = np.flatnonzero(valid)
+        target = state[frames][:, region.ring]  # (t, c, 3)
+        source = np.broadcast_to(rest[region.ring], target.shape)
+        if len(region.ring) >= 3:
+            rot, trans = kabsch(target, source)  # each frame's ring onto the rest pose
+        else:
+            rot = np.broadcast_to(np.eye(3), (len(frames), 3, 3))
+            trans = source.mean(axis=1) - target.mean(axis=1)
+        for i, t in enumerate(frames):
+            solved, _ = system.solve(target[i] @ rot[i].T + trans[i])
+            hole = (solved[local[region.hole]] - trans[i]) @ rot[i]
+            if np.isfinite(hole).all():
+                state[t, region.hole] = hole
+                filled_by[t, region.hole] = FILL_MESHIK
+
+
 def fill_sequence(
     garment: Garment,
     vertices: np.ndarray,
@@ -335,9 +384,9 @@ def fill_sequence(
     vertices : (T, n, 3) float, metres; NaN where not observed
     observed : (T, n) bool
     basis : (k, n, 3) float, metres, optional complete example poses; without it the examples
-        are the sequence's own frames with the most of each region observed
+        are the sequence's own frames with the most of each hole observed, and the rest pose
     ring : int, rings of known vertices around a hole used as constraints
-    n_examples : int, examples per hole taken from the sequence
+    n_examples : int, examples per hole taken from the sequence (the rest pose is one more)
     meshik_passes : int, passes over the sequence (each uses the previous pass's fills)
     progress : called as ``progress(stage, done, total)`` per frame
     frame_times : (T,) float, distinct times of the frames (default 0 .. T-1); examples are
@@ -383,29 +432,40 @@ def fill_sequence(
     passes = min(meshik_passes, 1) if basis is not None else meshik_passes
     used: dict[tuple[int, int], np.ndarray] = {}
     rest_ik = MeshIK(garment.rest_vertices, garment.faces, garment.rest_vertices[None])
+    rest_polar = polar_decomposition(rest_ik.deformation_gradients(garment.rest_vertices))
     for p in range(passes):
         source = state.copy()
         complete = np.isfinite(source).all(axis=2)
         polar: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
         def frame_polar(frames, faces, source=source, polar=polar):
-            """Whole frames' deformation gradients, split once per pass and frame."""
+            """Whole frames' deformation gradients, split once per pass and frame, and the
+            rest pose's last."""
             for f in frames:
                 if int(f) not in polar:
                     polar[int(f)] = polar_decomposition(rest_ik.deformation_gradients(source[f]))
-            return tuple(np.stack([polar[int(f)][i][faces] for f in frames]) for i in (0, 1))
+            return tuple(
+                np.stack([polar[int(f)][i][faces] for f in frames] + [rest_polar[i][faces]])
+                for i in (0, 1)
+            )
 
         for t in range(t_count):
             for r, region in enumerate(regions[t]):
                 if len(region.ring) == 0:
                     continue
                 if basis is not None:
-                    examples = basis[:, region.vertices]
+                    examples, split = basis[:, region.vertices], None
                 else:
                     frames = _pick_examples(observed, complete, region, t, n_examples, times)
-                    if len(frames) == 0:
-                        continue
-                    examples = source[frames][:, region.vertices]
+                    # The rest pose joins the sequence's frames: the one complete example
+                    # with no fill in it, for the parts of the region no frame observed
+                    # (and the only one when no frame qualifies).
+                    examples = np.concatenate(
+                        [
+                            source[frames][:, region.vertices],
+                            garment.rest_vertices[None, region.vertices],
+                        ]
+                    )
                     # Examples unchanged since the last pass: the same fill again, skip it.
                     last = used.get((t, r))
                     if (
@@ -415,7 +475,7 @@ def fill_sequence(
                     ):
                         continue
                     used[(t, r)] = examples
-                split = None if basis is not None else frame_polar(frames, region.faces)
+                    split = frame_polar(frames, region.faces)
                 hole, _ = meshik_fill(garment, source[t], region, examples, split)
                 if np.isfinite(hole).all():
                     state[t, region.hole] = hole
@@ -423,6 +483,8 @@ def fill_sequence(
             if progress:
                 progress(f"MeshIK pass {p + 1}", t + 1, t_count)
 
+    if basis is None and passes > 0:
+        _fill_never_observed(garment, state, filled_by, observed, ring)
     skipped = []
     for t in np.flatnonzero(~valid):
         filled = _fill_empty_frame(garment, state, valid, int(t), basis, times)

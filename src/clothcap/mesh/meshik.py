@@ -10,13 +10,18 @@ blend with one weight per example: rotations are blended in log space, stretches
 Given some vertices' positions (the constraints), MeshIK finds the vertex positions x and
 weights w minimising sum_j area_j |T_j(x) - T_j(w)|^2 by Gauss-Newton. The fixed part of
 the linearised system (the gradient operator's normal matrix over the free vertices) is
-factored once by sparse Cholesky and reused every iteration (paper section 5.2).
+factored once by sparse Cholesky and reused every iteration (paper section 5.2). The
+Jacobian of all k examples' feature rows is one batched product with operands fixed per mesh
+(``MeshIK._blend_rows``). ``MeshIKSystem.solve`` takes a warm start (``weights0``) and an
+optional penalty on the weights (``weight_penalty``), as retargeting uses them.
 
 The fourth vertex of each solved triangle enters only its own triangle's term, so it is
 eliminated analytically: the energy reduces to the in-plane columns of T_j (``_gradient_operator``).
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 import scipy.sparse as sp
@@ -267,6 +272,48 @@ class MeshIK:
         d_t = d_rot @ stretch[None] + rot[None] @ self.stretches
         return rot @ stretch, np.moveaxis(d_t, 0, -1)
 
+    @functools.cached_property
+    def _blend_operands(self) -> tuple[np.ndarray, np.ndarray]:
+        """Constants of ``_blend_rows``: the examples' stretch feature columns S_ij q_c sqrt(a_j)
+        (k, m, 3, 2) and, per feature row (j, c), the stacked [log R_ij; S_ij q_c sqrt(a_j)]
+        of every example i (2m, 6, k)."""
+        k, m = self.n_examples, len(self.faces)
+        columns = self._frame[:, :, :2] * self._sqrt_area[:, None, None]  # (m, 3, 2)
+        stretch_cols = self.stretches @ columns
+        logs = np.broadcast_to(self.rotation_logs[:, :, None, :], (k, m, 2, 3))
+        stacked = np.concatenate([logs, stretch_cols.transpose(0, 1, 3, 2)], axis=3)
+        return stretch_cols, np.ascontiguousarray(stacked.transpose(1, 2, 3, 0).reshape(-1, 6, k))
+
+    def _blend_rows(
+        self, weights: np.ndarray, jacobian: bool
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Feature rows of the blend (``_targets(blend(weights)[0])``, (2m, 3)) and their
+        derivative by the weights (2m, 3k), columns (coordinate d, example i) at d k + i.
+
+        With T_j = R_j S_j and v_ij = J_r(phi_j) log R_ij = M_j log R_ij, row (j, c) moves by
+        R_j (v_ij x c_jc + S_ij q_c sqrt(a_j)); v x c = -[c]x v, so one (3, 6) matrix per row,
+        [-R_j [c_jc]x M_j | R_j], maps every example's stacked operand at once.
+        """
+        stretch_cols, operand = self._blend_operands
+        phi = np.tensordot(weights, self.rotation_logs, axes=1)  # (m, 3)
+        rot = Rotation.from_rotvec(phi).as_matrix()
+        cols = np.tensordot(weights, stretch_cols, axes=1)  # (m, 3, 2)
+        rows = np.matmul(rot, cols).transpose(0, 2, 1).reshape(-1, 3)
+        if not jacobian:
+            return rows, None
+        theta = np.linalg.norm(phi, axis=1)
+        small = theta < 1e-4
+        t = np.where(small, 1.0, theta)
+        a = np.where(small, 0.5 - theta**2 / 24, (1 - np.cos(t)) / t**2)
+        b = np.where(small, 1 / 6 - theta**2 / 120, (t - np.sin(t)) / t**3)
+        px = _skew(phi)
+        right_jac = np.eye(3) - a[:, None, None] * px + b[:, None, None] * (px @ px)  # M_j
+        turn = -(rot[:, None] @ _skew(cols.transpose(0, 2, 1))) @ right_jac[:, None]
+        m = len(self.faces)
+        lhs = np.concatenate([turn, np.broadcast_to(rot[:, None], (m, 2, 3, 3))], axis=3)
+        jac = np.matmul(lhs.reshape(-1, 3, 6), operand)  # (2m, 3, k)
+        return rows, jac.reshape(2 * m, -1)
+
     def constrain(self, constraint_ids: np.ndarray) -> MeshIKSystem:
         """Prefactor the system for a fixed set of constrained vertices.
 
@@ -332,20 +379,29 @@ class MeshIKSystem:
         optimise_weights: bool = True,
         max_iterations: int = 30,
         tolerance: float = 1e-9,
+        weight_penalty: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Vertex positions and example weights meeting the constraints.
 
         constraint_positions : (c, 3) float, metres, one per constraint id
-        weights0 : (k,) float, starting weights; by default the single example that fits best
+        weights0 : (k,) float, starting weights (a warm start, e.g. the previous frame's); by
+            default the single example that fits best
         optimise_weights : bool, False keeps ``weights0`` and only solves for the vertices
         max_iterations : int, Gauss-Newton iterations at most
         tolerance : float, stop when the relative decrease of the energy is below this
+        weight_penalty : (k,) float >= 0, optional; adds sum_i p_i w_i^2 (units of the energy,
+            m^2) to the energy, to keep the weights on examples the caller deems near
         returns : vertices (n, 3) float, metres (constraints met exactly); weights (k,) float
         """
         pos = np.asarray(constraint_positions, dtype=np.float64)
         c, k = len(self.constraint_ids), self.ik.n_examples
         if pos.shape != (c, 3) or not np.isfinite(pos).all():
             raise ValueError(f"constraint_positions must be finite ({c}, 3), got {pos.shape}")
+        penalty = np.zeros(k)
+        if weight_penalty is not None:
+            penalty = np.asarray(weight_penalty, dtype=np.float64)
+            if penalty.shape != (k,) or not np.isfinite(penalty).all() or penalty.min() < 0:
+                raise ValueError(f"weight_penalty must be finite and >= 0, ({k},)")
         fixed_part = self._g_fixed @ pos  # (2m, 3)
         ik = self.ik
 
@@ -358,28 +414,30 @@ class MeshIKSystem:
             one_hot = np.concatenate(
                 [ik._targets(ik._example_gradients[i]) - fixed_part for i in range(k)], axis=1
             )
-            weights = np.eye(k)[int(np.argmin(energy_of(one_hot)))]
+            weights = np.eye(k)[int(np.argmin(energy_of(one_hot) + penalty))]
         else:
             weights = np.asarray(weights0, dtype=np.float64)
             if weights.shape != (k,) or not np.isfinite(weights).all():
                 raise ValueError(f"weights0 must be finite ({k},), got {weights.shape}")
         for _ in range(max_iterations if optimise_weights else 0):
-            gradients, d_gradients = ik.blend(weights)
-            h = ik._targets(gradients) - fixed_part  # (2m, 3)
-            jac = np.stack([ik._targets(d_gradients[..., i]) for i in range(k)], axis=2)
-            _, resid = self._project_out(np.concatenate([h, jac.reshape(-1, 3 * k)], axis=1))
-            r_h, r_j = resid[:, :3], resid[:, 3:].reshape(-1, 3, k)
-            energy = float(np.sum(r_h**2))
+            rows, jac = ik._blend_rows(weights, True)
+            _, resid = self._project_out(np.concatenate([rows - fixed_part, jac], axis=1))
+            r_h, r_j = resid[:, :3], resid[:, 3:].reshape(-1, k)
+            energy = float(np.sum(r_h**2) + penalty @ weights**2)
             # Gauss-Newton on the weights with the vertices eliminated (Schur complement of
             # the joint linearised system [G_f, -J] over vertices and weights).
-            jtj = np.einsum("rdi,rdj->ij", jac, r_j)
-            jtr = np.einsum("rdi,rd->i", jac, r_h)
+            jac = jac.reshape(-1, k)
+            jtj = jac.T @ r_j
+            jtj = 0.5 * (jtj + jtj.T) + np.diag(penalty)
+            jtr = jac.T @ r_h.ravel() + penalty * weights
             damping = 1e-10 * max(float(np.trace(jtj)), 1e-300)
             step = -np.linalg.solve(jtj + damping * np.eye(k), jtr)
             # Backtracking keeps every accepted step an energy decrease.
             accepted = False
             for _ in range(8):
-                trial = energy_of(ik._targets(ik.blend(weights + step, False)[0]) - fixed_part)[0]
+                trial_w = weights + step
+                trial = energy_of(ik._blend_rows(trial_w, False)[0] - fixed_part)[0]
+                trial += float(penalty @ trial_w**2)
                 if trial < energy:
                     accepted = True
                     break
@@ -389,7 +447,7 @@ class MeshIKSystem:
             weights = weights + step
             if energy - trial <= tolerance * max(energy, 1e-300):
                 break
-        free_pos, _ = self._project_out(ik._targets(ik.blend(weights, False)[0]) - fixed_part)
+        free_pos, _ = self._project_out(ik._blend_rows(weights, False)[0] - fixed_part)
         vertices = np.empty((ik.n_vertices, 3))
         vertices[self.constraint_ids] = pos
         vertices[self.free_ids] = free_pos

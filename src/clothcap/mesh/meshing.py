@@ -26,9 +26,11 @@ from cholespy import CholeskySolverD, MatrixType
 
 __all__ = [
     "centroid_operator",
+    "fully_recovered_vertices",
     "meshing_regulariser",
     "vertex_adjacency",
     "vertices_from_centres",
+    "vertices_from_centres_sequence",
 ]
 
 
@@ -118,39 +120,145 @@ def vertices_from_centres(
     regulariser : ``meshing_regulariser(faces, rest_vertices)``, to reuse over frames
     returns : vertices (n, 3) float, metres, NaN at hole vertices; observed (n,) bool
     """
-    faces = np.asarray(faces)
-    ids = np.asarray(marker_ids)
-    centres = np.asarray(centres, dtype=np.float64)
-    m, n = len(faces), len(rest_vertices)
-    if ids.ndim != 1 or (len(ids) and not np.issubdtype(ids.dtype, np.integer)):
-        raise ValueError(f"marker_ids must be a (r,) integer array, got shape {ids.shape}")
-    if centres.shape != (len(ids), 3):
-        raise ValueError(f"centres must be ({len(ids)}, 3), got {centres.shape}")
-    if len(ids) and (ids.min() < 0 or ids.max() >= m or len(np.unique(ids)) != len(ids)):
-        raise ValueError(f"marker_ids must be distinct marker ids in [0, {m})")
     if smoothness <= 0 or min_markers < 1:
         raise ValueError("smoothness must be > 0 and min_markers >= 1")
-    good = np.isfinite(centres).all(axis=1)
-    ids, centres = ids[good], centres[good]
-    vertices = np.full((n, 3), np.nan)
-    n_adjacent = np.bincount(faces.ravel(), minlength=n)
-    n_recovered = np.bincount(faces[ids].ravel(), minlength=n)
-    observed = (n_recovered >= np.minimum(min_markers, n_adjacent)) & (n_recovered > 0)
-    if len(ids) == 0:
-        return vertices, observed
-    if regulariser is None:
-        regulariser = meshing_regulariser(faces, rest_vertices)
-    data = centroid_operator(faces, n)[ids]
-    # The regulariser vanishes on affine fields, so a tiny ridge keeps the system definite
-    # when few markers are recovered; it moves nothing measurably (1e-10 vs O(1) terms).
-    normal = (
-        data.T @ data + smoothness**2 * (regulariser.T @ regulariser) + 1e-10 * sp.eye(n)
-    ).tocoo()
-    rhs = np.ascontiguousarray(data.T @ centres)
-    solution = np.zeros_like(rhs)
-    # cholespy: CHOLMOD from a pip wheel (SciPy has no sparse Cholesky).
-    CholeskySolverD(
-        n, normal.row.astype(np.int32), normal.col.astype(np.int32), normal.data, MatrixType.COO
-    ).solve(rhs, solution)
-    vertices[observed] = solution[observed]
+    system = _CentroidSystem(faces, rest_vertices, smoothness, regulariser)
+    return system.vertices(marker_ids, centres, min_markers)
+
+
+def vertices_from_centres_sequence(
+    faces: np.ndarray,
+    rest_vertices: np.ndarray,
+    marker_ids_per_frame: list[np.ndarray],
+    centres_per_frame: list[np.ndarray],
+    *,
+    smoothness: float = 0.3,
+    min_markers: int = 3,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``vertices_from_centres`` of every frame, sharing one factored system.
+
+    marker_ids_per_frame : T arrays (r_t,) int; centres_per_frame : T arrays (r_t, 3), metres
+    returns : vertices (T, n, 3) float, metres, NaN at hole vertices; observed (T, n) bool
+    raises : ValueError naming the frame whose input is malformed
+
+    A frame missing few markers is solved from the all-recovered system's factor by a
+    low-rank (Woodbury) correction instead of a factorisation of its own.
+    """
+    if smoothness <= 0 or min_markers < 1:
+        raise ValueError("smoothness must be > 0 and min_markers >= 1")
+    if len(marker_ids_per_frame) != len(centres_per_frame):
+        raise ValueError("as many frames of marker ids as of centres needed")
+    system = _CentroidSystem(faces, rest_vertices, smoothness)
+    n = len(rest_vertices)
+    vertices = np.full((len(centres_per_frame), n, 3), np.nan)
+    observed = np.zeros((len(centres_per_frame), n), dtype=bool)
+    for t, (ids, pts) in enumerate(zip(marker_ids_per_frame, centres_per_frame, strict=True)):
+        try:
+            vertices[t], observed[t] = system.vertices(ids, pts, min_markers)
+        except ValueError as exc:
+            raise ValueError(f"frame {t}: {exc}") from None
     return vertices, observed
+
+
+def fully_recovered_vertices(
+    faces: np.ndarray, n_vertices: int, marker_ids_per_frame: list, centres_per_frame: list
+) -> np.ndarray:
+    """Vertices all of whose adjacent markers were recovered (with finite centres), per frame.
+
+    faces : (m, 3) int; n_vertices : int, n
+    marker_ids_per_frame : T arrays (r_t,) int; centres_per_frame : T arrays (r_t, 3), metres
+    returns : (T, n) bool
+
+    A vertex placed from only some of its markers leans on the regulariser and is the
+    noisier for it (studio sleeve: 2.2 mm RMS against 0.7 mm for fully recovered vertices).
+    """
+    faces = np.asarray(faces)
+    n_adjacent = np.bincount(faces.ravel(), minlength=n_vertices)
+    out = np.zeros((len(marker_ids_per_frame), n_vertices), dtype=bool)
+    for t, (ids, pts) in enumerate(zip(marker_ids_per_frame, centres_per_frame, strict=True)):
+        ids = np.asarray(ids, dtype=np.int64)[np.isfinite(np.asarray(pts)).all(axis=1)]
+        out[t] = np.bincount(faces[ids].ravel(), minlength=n_vertices) == n_adjacent
+    return out
+
+
+#: Missing markers up to which a frame is solved by a Woodbury correction of the
+#: all-recovered factor: r solves against it cost about what one factorisation does at 64 on
+#: a pants-scale garment (3075 markers).
+_WOODBURY_MAX_MISSING = 64
+
+
+class _CentroidSystem:
+    """The meshing normal equations of one garment (module docstring), per frame's markers.
+
+    The fixed part (regulariser and ridge) is formed once; the all-recovered system is
+    factored at most once and reused for frames missing few markers.
+    """
+
+    def __init__(self, faces, rest_vertices, smoothness, regulariser=None):
+        self.faces = np.asarray(faces)
+        self.n = len(rest_vertices)
+        if regulariser is None:
+            regulariser = meshing_regulariser(self.faces, rest_vertices)
+        self.centroids = centroid_operator(self.faces, self.n)
+        # The regulariser vanishes on affine fields, so a tiny ridge keeps the system definite
+        # when few markers are recovered; it moves nothing measurably (1e-10 vs O(1) terms).
+        self.fixed = (
+            smoothness**2 * (regulariser.T @ regulariser) + 1e-10 * sp.eye(self.n)
+        ).tocsr()
+        self.full = None
+
+    def _factor(self, normal: sp.spmatrix) -> CholeskySolverD:
+        normal = normal.tocoo()
+        # cholespy: CHOLMOD from a pip wheel (SciPy has no sparse Cholesky).
+        return CholeskySolverD(
+            self.n,
+            normal.row.astype(np.int32),
+            normal.col.astype(np.int32),
+            normal.data,
+            MatrixType.COO,
+        )
+
+    @staticmethod
+    def _solve(factor: CholeskySolverD, rhs: np.ndarray) -> np.ndarray:
+        rhs = np.ascontiguousarray(rhs, dtype=np.float64)
+        out = np.zeros_like(rhs)
+        factor.solve(rhs, out)
+        return out
+
+    def vertices(self, marker_ids, centres, min_markers):
+        faces, n, m = self.faces, self.n, len(self.faces)
+        ids = np.asarray(marker_ids)
+        centres = np.asarray(centres, dtype=np.float64)
+        if ids.ndim != 1 or (len(ids) and not np.issubdtype(ids.dtype, np.integer)):
+            raise ValueError(f"marker_ids must be a (r,) integer array, got shape {ids.shape}")
+        if centres.shape != (len(ids), 3):
+            raise ValueError(f"centres must be ({len(ids)}, 3), got {centres.shape}")
+        if len(ids) and (ids.min() < 0 or ids.max() >= m or len(np.unique(ids)) != len(ids)):
+            raise ValueError(f"marker_ids must be distinct marker ids in [0, {m})")
+        good = np.isfinite(centres).all(axis=1)
+        ids, centres = ids[good], centres[good]
+        vertices = np.full((n, 3), np.nan)
+        n_adjacent = np.bincount(faces.ravel(), minlength=n)
+        n_recovered = np.bincount(faces[ids].ravel(), minlength=n)
+        observed = (n_recovered >= np.minimum(min_markers, n_adjacent)) & (n_recovered > 0)
+        if len(ids) == 0:
+            return vertices, observed
+        rhs = self.centroids[ids].T @ centres
+        missing = np.ones(m, dtype=bool)
+        missing[ids] = False
+        if missing.sum() <= _WOODBURY_MAX_MISSING:
+            if self.full is None:
+                self.full = self._factor(self.centroids.T @ self.centroids + self.fixed)
+            # (K - U U^T)^-1 b with U = C_missing^T: z + Y (I - U^T Y)^-1 U^T z, Y = K^-1 U.
+            u = self.centroids[missing].T.toarray()  # (n, r)
+            z = self._solve(self.full, rhs)
+            if u.shape[1]:
+                y = self._solve(self.full, u)
+                capacitance = np.eye(u.shape[1]) - u.T @ y
+                z = z + y @ np.linalg.solve(capacitance, u.T @ z)
+            solution = z
+        else:
+            data = self.centroids[ids]
+            solution = self._solve(self._factor(data.T @ data + self.fixed), rhs)
+        vertices[observed] = solution[observed]
+        return vertices, observed

@@ -13,7 +13,7 @@ import numpy as np
 
 from clothcap.errors import ClothcapError
 from clothcap.mesh.holes import FILL_NONE, fill_sequence
-from clothcap.mesh.meshing import meshing_regulariser, vertices_from_centres
+from clothcap.mesh.meshing import fully_recovered_vertices, vertices_from_centres_sequence
 from clothcap.mesh.smooth import flexibility_preserving_smooth, neighbourhoods
 from clothcap.pattern.design import Pattern
 
@@ -27,7 +27,7 @@ class MeshParams:
     smoothness : float, meshing regulariser weight (``vertices_from_centres``)
     min_markers : int, recovered adjacent markers a vertex needs to count as observed
     ring : int, rings of known vertices around a hole used as MeshIK constraints (paper: 2)
-    n_examples : int, example frames per hole picked from the sequence
+    n_examples : int, example frames per hole picked from the sequence (besides the rest pose)
     meshik_passes : int, MeshIK passes over the sequence (the first replaces the linear fill,
         the next ones refine with the previous pass's fills as examples)
     smooth : bool, apply flexibility-preserving smoothing
@@ -39,7 +39,11 @@ class MeshParams:
     The smoothing defaults (1.5 frames, 1 mm per frame) were chosen on the studio's 48-frame
     drop (``clothcap evaluate``): rigid-region jitter 0.378 -> 0.156 mm per frame^2 with the
     most flexible quarter's error unchanged (1.042 -> 1.043 mm); the earlier 3 frames / 2 mm
-    blurred it (1.042 -> 1.423 mm) and reduced jitter less (0.259).
+    blurred it (1.042 -> 1.423 mm) and reduced jitter less (0.259). With the MeshIK fill's
+    examples picked by the hole's observed fraction: 0.376 -> 0.153 and 0.805 -> 0.803 mm.
+    With regions aligned on their fully recovered vertices only (fills and vertices missing
+    markers moving as the nearest well-measured region): drop 0.376 -> 0.152 and
+    0.805 -> 0.797 mm; sleeve 2.43 -> 0.56 and 4.27 -> 4.20 mm (seed 0, 48 frames).
     """
 
     smoothness: float = 0.3
@@ -105,32 +109,29 @@ def process_sequence(
             f"{len(marker_ids_per_frame)} frames of marker ids but {len(points_per_frame)} "
             "frames of points"
         )
-    t_count, n = len(points_per_frame), garment.n_vertices
+    t_count = len(points_per_frame)
     if t_count == 0:
         raise ClothcapError("no frames to mesh")
-    regulariser = meshing_regulariser(garment.faces, garment.rest_vertices)
-    vertices = np.full((t_count, n, 3), np.nan)
-    observed = np.zeros((t_count, n), dtype=bool)
-    for t, (ids, pts) in enumerate(zip(marker_ids_per_frame, points_per_frame, strict=True)):
-        ids = np.asarray(ids)
-        pts = np.asarray(pts, dtype=np.float64)
+    ids_per_frame, pts_per_frame = [], []
+    for ids, pts in zip(marker_ids_per_frame, points_per_frame, strict=True):
+        ids, pts = np.asarray(ids), np.asarray(pts, dtype=np.float64)
         if ids.size == 0:
-            ids = ids.astype(np.int64)
-            pts = pts.reshape(0, 3)
-        try:
-            vertices[t], observed[t] = vertices_from_centres(
-                garment.faces,
-                garment.rest_vertices,
-                ids,
-                pts,
-                smoothness=params.smoothness,
-                min_markers=params.min_markers,
-                regulariser=regulariser,
-            )
-        except ValueError as exc:
-            raise ClothcapError(f"frame {t}: {exc}") from None
-        if progress:
-            progress("meshing", t + 1, t_count)
+            ids, pts = ids.astype(np.int64), pts.reshape(0, 3)
+        ids_per_frame.append(ids)
+        pts_per_frame.append(pts)
+    try:
+        vertices, observed = vertices_from_centres_sequence(
+            garment.faces,
+            garment.rest_vertices,
+            ids_per_frame,
+            pts_per_frame,
+            smoothness=params.smoothness,
+            min_markers=params.min_markers,
+        )
+    except ValueError as exc:
+        raise ClothcapError(str(exc)) from None
+    if progress:
+        progress("meshing", t_count, t_count)
     filled, filled_by, skipped = fill_sequence(
         garment,
         vertices,
@@ -152,6 +153,9 @@ def process_sequence(
             rigidity_scale_m=params.rigidity_scale_m,
             noise_floor_m=params.noise_floor_m,
             valid=valid,
+            measured=fully_recovered_vertices(
+                garment.faces, garment.n_vertices, ids_per_frame, pts_per_frame
+            ),
         )
         if progress:
             progress("smoothing", t_count, t_count)

@@ -54,48 +54,96 @@ def neighbourhoods(faces: np.ndarray, rest_vertices: np.ndarray, size: int = 25)
     return col[pick].reshape(n, size)
 
 
-def _consecutive(x: np.ndarray, nbr: np.ndarray):
-    """Align each vertex's neighbourhood in frame t + 1 onto frame t (batched Kabsch).
+def _consecutive(x: np.ndarray, nbr: np.ndarray, measured: np.ndarray, min_measured: float):
+    """Align each vertex's neighbourhood in frame t + 1 onto frame t (batched Kabsch) on the
+    region's points measured in both frames.
 
-    x : (T, n, 3); nbr : (n, k)
+    x : (T, n, 3); nbr : (n, k); measured : (T, n) bool
     returns : rotations (T-1, n, 3, 3) and translations (T-1, n, 3) mapping frame t + 1 to
-        frame t (p -> R p + b), and the mean squared residual (T-1, n)
+        frame t (p -> R p + b), and the mean squared residual (T-1, n) of the measured points;
+        a region with fewer than ``min_measured`` (fraction) of them takes the nearest
+        region's that has enough (the identity and a NaN residual when none has)
     """
     pts = x[:, nbr]  # (T, n, k, 3)
-    mean = pts.mean(axis=2)
-    centred = pts - mean[:, :, None]
-    src, dst = centred[1:], centred[:-1]
-    u, sv, vt = np.linalg.svd(np.swapaxes(src, -1, -2) @ dst)
+    m = measured[:, nbr]
+    both = (m[1:] & m[:-1]).astype(np.float64)  # (T-1, n, k)
+    count = both.sum(axis=2)
+    known = count >= min_measured * nbr.shape[1]
+    w = both / np.maximum(count, 1.0)[..., None]
+    src, dst = pts[1:], pts[:-1]
+    mean_src = np.einsum("tnk,tnkj->tnj", w, src)
+    mean_dst = np.einsum("tnk,tnkj->tnj", w, dst)
+    src = src - mean_src[:, :, None]
+    dst = dst - mean_dst[:, :, None]
+    wsrc = w[..., None] * src
+    u, sv, vt = np.linalg.svd(np.swapaxes(wsrc, -1, -2) @ dst)
     d = np.sign(np.linalg.det(u @ vt))
     vt[..., 2, :] *= d[..., None]
     rot = np.swapaxes(u @ vt, -1, -2)  # dst ~ rot @ src
-    trans = mean[:-1] - np.einsum("tnij,tnj->tni", rot, mean[1:])
+    trans = mean_dst - np.einsum("tnij,tnj->tni", rot, mean_src)
     # Kabsch's residual from its singular values, without moving the k points.
     traced = sv[..., 0] + sv[..., 1] + d * sv[..., 2]
-    ss = np.sum(src**2, axis=(2, 3)) + np.sum(dst**2, axis=(2, 3))
-    residual = np.maximum(ss - 2 * traced, 0.0) / nbr.shape[1]
+    ss = np.einsum("tnkj,tnkj->tn", wsrc, src) + np.einsum("tnk,tnkj,tnkj->tn", w, dst, dst)
+    residual = np.maximum(ss - 2 * traced, 0.0)
+    # Too few measured points to tell the region's motion (a fill's own motion is its
+    # frame-to-frame error): it moves as the nearest region that has enough.
+    _from_nearest_known(known, nbr, rot, trans, residual)
+    rot[~known] = np.eye(3)  # nothing measured anywhere near: taken as not moving
+    trans[~known] = 0.0
+    residual[~known] = np.nan
     return rot, trans, residual
 
 
-def non_rigidity(vertices: np.ndarray, nbr: np.ndarray) -> np.ndarray:
+def _from_nearest_known(known, nbr, *arrays) -> None:
+    """In place, give each unknown (t, vertex) of ``arrays`` (T-1, n, ...) the values of the
+    first known vertex of its region (nearest first), sweep after sweep so that values spread
+    into large unknown areas; ``known`` (T-1, n) is updated."""
+    while True:
+        near = known[:, nbr]  # (T-1, n, k)
+        take = ~known & near.any(axis=2)
+        if not take.any():
+            return
+        t, v = np.nonzero(take)
+        src = nbr[v, np.argmax(near[t, v], axis=1)]
+        for arr in arrays:
+            arr[t, v] = arr[t, src]
+        known[t, v] = True
+
+
+def non_rigidity(
+    vertices: np.ndarray,
+    nbr: np.ndarray,
+    measured: np.ndarray | None = None,
+    min_measured: float = 0.5,
+) -> np.ndarray:
     """RMS motion of each vertex's region left after rigid alignment to the previous and next
-    frames (metres per frame).
+    frames (metres per frame), over the region's measured points.
 
     vertices : (T, n, 3) float, metres
     nbr : (n, k) int, from ``neighbourhoods``
-    returns : (T, n) float, metres; 0 for a single frame
+    measured : (T, n) bool, vertex-frames placed from measurements (default all)
+    min_measured : float, fraction of a region measured in both frames that an alignment needs
+    returns : (T, n) float, metres; NaN where neither neighbouring frame has enough measured
+        points; 0 for a single frame
     """
     x = np.asarray(vertices, dtype=np.float64)
+    measured = np.ones(x.shape[:2], bool) if measured is None else np.asarray(measured, bool)
+    if measured.shape != x.shape[:2]:
+        raise ValueError(f"measured must be {x.shape[:2]}")
     if len(x) < 2:
         return np.zeros(x.shape[:2])
-    residual = _consecutive(x, nbr)[2]
-    total = np.zeros(x.shape[:2])
-    count = np.zeros((len(x), 1))
-    total[:-1] += residual
-    total[1:] += residual
-    count[:-1] += 1
-    count[1:] += 1
-    return np.sqrt(total / count)
+    return _per_frame(_consecutive(x, nbr, measured, min_measured)[2])
+
+
+def _per_frame(residual: np.ndarray) -> np.ndarray:
+    """(T, n) RMS of the known (finite) mean squared residuals (T-1, n) of each frame's pairs
+    with its previous and next frames; NaN where neither is known."""
+    pad = np.full((1,) + residual.shape[1:], np.nan)
+    pairs = np.stack([np.concatenate([residual, pad]), np.concatenate([pad, residual])])
+    known = np.isfinite(pairs)
+    total = np.where(known, pairs, 0.0).sum(axis=0)
+    count = known.sum(axis=0)
+    return np.where(count > 0, np.sqrt(total / np.maximum(count, 1)), np.nan)
 
 
 def flexibility_preserving_smooth(
@@ -106,6 +154,8 @@ def flexibility_preserving_smooth(
     rigidity_scale_m: float = 0.002,
     noise_floor_m: float | None = None,
     valid: np.ndarray | None = None,
+    measured: np.ndarray | None = None,
+    min_measured: float = 0.5,
 ) -> np.ndarray:
     """Temporally smooth a mesh sequence, rigid motion heavily and non-rigid motion little.
 
@@ -120,6 +170,15 @@ def flexibility_preserving_smooth(
         near-rigidly from one frame to the next)
     valid : (T,) bool, frames to smooth and to use; runs of valid frames are smoothed apart
         and invalid (skipped) frames are left as they are
+    measured : (T, n) bool, vertex-frames placed from measurements (default all;
+        ``process_sequence`` passes the vertices with all their markers recovered). Regions
+        are aligned, and their non-rigid motion measured, on these points only: a fill's own
+        motion is its frame-to-frame error, not the cloth's motion
+    min_measured : float, fraction of a region measured in both frames that its alignment
+        needs; a region with fewer (mostly fills) moves, and flexes, as the nearest region
+        that has enough: aligned on a few points or on fills, the alignment's own jitter
+        would be carried back into the result (on the studio sleeve, whose underside is
+        never seen, that left rigid-region jitter at 2.3 of 2.4 mm per frame^2)
     returns : (T, n, 3) float, metres
 
     Each vertex's region is aligned to the previous and next frames; the aligned frames of a
@@ -136,29 +195,37 @@ def flexibility_preserving_smooth(
         raise ValueError(f"nbr must be ({n}, k) vertex indices")
     if sigma_frames <= 0 or rigidity_scale_m <= 0:
         raise ValueError("sigma_frames and rigidity_scale_m must be > 0")
+    if not 0.0 < min_measured <= 1.0:
+        raise ValueError("min_measured must be in (0, 1]")
     valid = np.ones(t_count, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
     if valid.shape != (t_count,):
         raise ValueError(f"valid must be ({t_count},)")
+    measured = np.ones((t_count, n), bool) if measured is None else np.asarray(measured, bool)
+    if measured.shape != (t_count, n):
+        raise ValueError(f"measured must be ({t_count}, {n})")
     edges = np.flatnonzero(np.diff(np.r_[0, valid.astype(np.int8), 0]))
     runs = [(a, b) for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a > 1]
-    motion = {a: non_rigidity(x[a:b], nbr) for a, b in runs}
+    aligned = {a: _consecutive(x[a:b], nbr, measured[a:b], min_measured) for a, b in runs}
+    motion = {a: _per_frame(r[2]) for a, r in aligned.items()}
     if noise_floor_m is None:
         pooled = np.concatenate([m.ravel() for m in motion.values()] or [np.zeros(1)])
-        noise_floor_m = float(np.percentile(pooled, 10))
+        pooled = pooled[np.isfinite(pooled)]
+        noise_floor_m = float(np.percentile(pooled, 10)) if pooled.size else 0.0
     out = x.copy()
     for a, b in runs:
+        rot, trans, _ = aligned[a]
         out[a:b] = _smooth_run(
-            x[a:b], nbr, motion[a], sigma_frames, rigidity_scale_m, noise_floor_m
+            x[a:b], rot, trans, motion[a], sigma_frames, rigidity_scale_m, noise_floor_m
         )
     return out
 
 
-def _smooth_run(x, nbr, motion, sigma_frames, scale, floor):
+def _smooth_run(x, rot, trans, motion, sigma_frames, scale, floor):
     """Smooth one run of valid frames (T >= 2) in each vertex's chained reference frame."""
     t_count, n = x.shape[:2]
-    excess_sq = np.maximum(motion**2 - floor**2, 0.0)
+    # Nothing measured near enough to show non-rigid motion: the full width.
+    excess_sq = np.maximum(np.nan_to_num(motion) ** 2 - floor**2, 0.0)
     sigma = sigma_frames / (1.0 + excess_sq / scale**2)  # (T, n)
-    rot, trans, _ = _consecutive(x, nbr)
     # Per vertex, frame t's coordinates carried into frame 0's: p -> A_t p + c_t.
     acc_r = np.empty((t_count, n, 3, 3))
     acc_t = np.empty((t_count, n, 3))

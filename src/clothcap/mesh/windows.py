@@ -34,6 +34,7 @@ from typing import Protocol
 import numpy as np
 
 from clothcap.errors import ClothcapError
+from clothcap.mesh.meshing import fully_recovered_vertices
 from clothcap.mesh.sequence import MeshParams, MeshSequence, process_sequence
 from clothcap.mesh.smooth import flexibility_preserving_smooth, neighbourhoods, non_rigidity
 from clothcap.pattern.design import Pattern
@@ -205,7 +206,7 @@ def process_windows(
     nbr = neighbourhoods(g.faces, g.rest_vertices, params.neighbourhood_size)
     floor = params.noise_floor_m
     if floor is None:
-        floor = _noise_floor(windows, filled, nbr, progress)
+        floor = _noise_floor(windows, filled, nbr, progress, g, load_frames)
     smooth_inputs = []
     for k, w in enumerate(windows):
         used = tuple(fill_inputs[j] for j in filled.overlapping(*w.smooth))
@@ -220,6 +221,7 @@ def process_windows(
                 rigidity_scale_m=params.rigidity_scale_m,
                 noise_floor_m=floor,
                 valid=valid,
+                measured=_fully_recovered(g, load_frames, *w.smooth),
             )
             a, b = w.core[0] - w.smooth[0], w.core[1] - w.smooth[0]
             store.put(f"smooth-{w.name}", inputs, {"vertices": out[a:b]})
@@ -267,8 +269,9 @@ class _FilledFrames:
     def overlapping(self, lo: int, hi: int) -> list[int]:
         return [k for k, w in enumerate(self.windows) if w.core[0] < hi and w.core[1] > lo]
 
-    def frames(self, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray]:
-        """(hi - lo, n, 3) filled vertices (NaN in skipped frames) and (hi - lo,) valid."""
+    def frames(self, lo: int, hi: int, key: str = "vertices") -> tuple[np.ndarray, np.ndarray]:
+        """(hi - lo, n, 3) filled vertices (NaN in skipped frames) and (hi - lo,) valid; or
+        another array of the fill parts (``key``, e.g. ``observed``) and its finite frames."""
         chunks = []
         for k in self.overlapping(lo, hi):
             if k not in self.cache:
@@ -279,12 +282,18 @@ class _FilledFrames:
                     raise ClothcapError(f"mesh part fill-{self.windows[k].name} went missing")
                 self.cache[k] = part
             a, b = self.windows[k].core
-            chunks.append(self.cache[k]["vertices"][max(lo, a) - a : min(hi, b) - a])
+            chunks.append(self.cache[k][key][max(lo, a) - a : min(hi, b) - a])
         x = np.concatenate(chunks)
-        return x, np.isfinite(x).all(axis=(1, 2))
+        return x, np.isfinite(x).reshape(len(x), -1).all(axis=1)
 
 
-def _noise_floor(windows, filled: _FilledFrames, nbr, progress) -> float:
+def _fully_recovered(garment, load_frames, lo: int, hi: int) -> np.ndarray:
+    """(hi - lo, n) bool, the smoothing's measured vertices (as ``process_sequence``'s)."""
+    ids, pts = load_frames(lo, hi)
+    return fully_recovered_vertices(garment.faces, garment.n_vertices, ids, pts)
+
+
+def _noise_floor(windows, filled: _FilledFrames, nbr, progress, garment, load_frames) -> float:
     """The whole sequence's smoothing noise floor from the filled cores.
 
     Non-rigid motion needs a frame's neighbours only, so each core's motion is computed with
@@ -295,19 +304,21 @@ def _noise_floor(windows, filled: _FilledFrames, nbr, progress) -> float:
     for k, w in enumerate(windows):
         lo, hi = max(0, w.core[0] - 1), min(t_count, w.core[1] + 1)
         x, valid = filled.frames(lo, hi)
+        measured = _fully_recovered(garment, load_frames, lo, hi)
         edges = np.flatnonzero(np.diff(np.r_[0, valid.astype(np.int8), 0]))
         for a, b in zip(edges[::2], edges[1::2], strict=True):
             if b - a < 2:
                 continue
-            motion = non_rigidity(x[a:b], nbr)
+            motion = non_rigidity(x[a:b], nbr, measured[a:b])
             # A core frame's run here has two frames or more exactly when its run in the
             # whole sequence has, and holds the same neighbours of it: the same motion.
             core = slice(max(a, w.core[0] - lo) - a, min(b, w.core[1] - lo) - a)
             pooled.append(motion[core].ravel())
         if progress:
             progress("noise floor", k + 1, len(windows))
-    pooled = [p for p in pooled if p.size] or [np.zeros(1)]
-    return float(np.percentile(np.concatenate(pooled), 10))
+    pooled = np.concatenate(pooled or [np.zeros(0)])
+    pooled = pooled[np.isfinite(pooled)]  # regions too little measured to align
+    return float(np.percentile(pooled, 10)) if pooled.size else 0.0
 
 
 def _assemble(faces, fills: list[dict], smooth: list[dict], t_count: int) -> MeshSequence:

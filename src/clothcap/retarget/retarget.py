@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from clothcap.errors import ClothcapError
 from clothcap.retarget.basis import Basis, from_root_frame, to_root_frame
@@ -91,19 +90,22 @@ class Retargeter:
     proxy_joints : names of the joints to proxy (default: every joint but the root; for the
         leg skeleton the hips, knees and ankles, the paper's six joints of figure 11)
     n_attached : int, cloth vertices joined to each proxy (about two rings of the pants)
+    locality : float >= 0, optional prior on MeshIK's weights (``weight_penalty``): the energy
+        gains locality * A * sum_i w_i^2 (d_i^2 - min d^2) / L^2, A the mesh's area, d_i the
+        RMS distance of basis pose i's proxies from the frame's, L the skeleton's RMS proxy
+        distance from the root. MeshIK's energy alone cannot tell cloth states with similar
+        joints apart; the prior favours basis poses whose skeleton is near. Default 0, the
+        paper's MeshIK: on the studio pants it gave no consistent gain (walk 24.6 -> 23.6 /
+        22.2 mm at 0.5 / 2, hop 23.1 -> 23.3 / 26.1 mm).
 
     Attributes: ``proxies`` (Proxies), ``ik`` (MeshIK over the extended meshes, rest mesh the
     basis's first pose), ``system`` (its factored system constrained at the proxies),
     ``bone_lengths`` (J,) metres, the basis skeleton's mean bone lengths.
 
-    ``solve_local`` minimises MeshIK's energy (``MeshIKSystem.solve``'s) by the same
-    Gauss-Newton iteration on the weights with the vertices eliminated, reusing the system's
-    factorisation, but forms the Jacobian of all k examples at once from per-example stretch
-    columns computed here once: with T_j = exp(phi_j) S_j, dT_j/dw_i = R_j ([v_ij]x S_j +
-    S_ij), v_ij the right Jacobian of SO(3) at phi_j applied to log R_ij. It stops when an
-    iteration lowers the energy by less than ``tolerance`` (relative): warm-started from the
-    previous frame a few iterations do, and tighter convergence does not bring the garment
-    closer to the truth (the energy, not the iteration, limits it).
+    ``solve_local`` is ``MeshIKSystem.solve`` (Gauss-Newton on the weights, warm-started from
+    the previous frame) stopping when an iteration lowers the energy by less than
+    ``tolerance`` (relative): tighter convergence does not bring the garment closer to the
+    truth (the energy, not the iteration, limits it).
     """
 
     def __init__(
@@ -112,9 +114,12 @@ class Retargeter:
         *,
         proxy_joints: tuple[str, ...] | list[str] | None = None,
         n_attached: int = 48,
+        locality: float = 0.0,
     ):
         from clothcap.mesh.meshik import MeshIK
 
+        if not (np.isfinite(locality) and locality >= 0):
+            raise ValueError(f"locality must be >= 0, got {locality}")
         self.basis = basis
         names = basis.joint_names
         if proxy_joints is None:
@@ -138,27 +143,27 @@ class Retargeter:
         parents = basis.joint_parents
         bones = basis.joints - basis.joints[:, np.maximum(parents, 0)]
         self.bone_lengths = np.where(parents >= 0, np.linalg.norm(bones, axis=2).mean(axis=0), 0)
-        # MeshIK's feature rows (its _targets) of each example's stretch: S_ij [q1 q2] sqrt(a_j).
-        ik = self.ik
-        columns = ik._frame[:, :, :2] * ik._sqrt_area[:, None, None]  # (m, 3, 2)
-        self._stretch_cols = ik.stretches @ columns  # (k, m, 3, 2)
-        self._logs = ik.rotation_logs  # (k, m, 3)
-        example_cols = np.linalg.matmul(ik._example_gradients, columns)  # (k, m, 3, 2)
-        # (2m, 3k), columns example-major: example i's rows in columns 3i .. 3i + 2.
-        self._example_rows = example_cols.transpose(1, 3, 0, 2).reshape(-1, 3 * ik.n_examples)
+        self.locality = float(locality)
+        self._basis_proxies = joints  # (k, P, 3), root frame
+        # The energy is an area integral (m^2), the distances relative to the skeleton's size.
+        area = (
+            0.5
+            * np.linalg.norm(
+                np.cross(
+                    examples[0][faces[:, 1]] - examples[0][faces[:, 0]],
+                    examples[0][faces[:, 2]] - examples[0][faces[:, 0]],
+                ),
+                axis=1,
+            ).sum()
+        )
+        self._penalty_scale = area / max(float(np.mean(np.sum(joints**2, axis=2))), 1e-300)
 
-    def _rows(self, weights: np.ndarray, fixed: np.ndarray):
-        """MeshIK's right-hand side (2m, 3) for ``weights``, with R (m, 3, 3), S-columns and
-        the blended logs phi (m, 3)."""
-        phi = np.tensordot(weights, self._logs, axes=1)
-        rot = Rotation.from_rotvec(phi).as_matrix()
-        cols = np.tensordot(weights, self._stretch_cols, axes=1)  # (m, 3, 2)
-        rows = np.einsum("mab,mbc->mca", rot, cols).reshape(-1, 3) - fixed
-        return rows, rot, cols, phi
-
-    def _energy(self, rows: np.ndarray) -> float:
-        _, residual = self.system._project_out(rows)
-        return float(np.sum(residual * residual))
+    def weight_penalty(self, proxy_positions: np.ndarray) -> np.ndarray:
+        """MeshIK's weight penalty for a skeleton pose (``MeshIKSystem.solve``), (k,) m^2:
+        ``locality`` times the mesh's area times how much farther, relative to the skeleton's
+        size, each basis pose's proxies are than the nearest basis pose's (mean squares)."""
+        d2 = np.sum((self._basis_proxies - proxy_positions[None]) ** 2, axis=2).mean(axis=1)
+        return self.locality * self._penalty_scale * (d2 - d2.min())
 
     def solve_local(
         self,
@@ -177,66 +182,17 @@ class Retargeter:
         returns : vertices (V, 3) float, metres, root frame; weights (k,) float
         """
         pos = np.asarray(proxy_positions, dtype=np.float64)
-        system, k = self.system, self.ik.n_examples
-        if pos.shape != (len(system.constraint_ids), 3) or not np.isfinite(pos).all():
-            raise ValueError(f"proxy_positions must be finite ({len(system.constraint_ids)}, 3)")
-        fixed = system._g_fixed @ pos
-        if weights0 is None:
-            # Every single example as a start, all k in one batched solve.
-            starts = self._example_rows - np.tile(fixed, k)
-            _, residual = system._project_out(starts)
-            energy = np.sum(residual.reshape(len(residual), k, 3) ** 2, axis=(0, 2))
-            weights = np.eye(k)[int(np.argmin(energy))]
-        else:
-            weights = np.asarray(weights0, dtype=np.float64).copy()
-            if weights.shape != (k,) or not np.isfinite(weights).all():
-                raise ValueError(f"weights0 must be finite ({k},), got {weights.shape}")
-        for _ in range(int(max_iterations)):
-            rows, rot, cols, phi = self._rows(weights, fixed)
-            jac = self._jacobian(rot, cols, phi)  # (2m, 3k): rows, then (coordinate, example)
-            _, residual = system._project_out(np.concatenate([rows, jac], axis=1))
-            r_rows = residual[:, :3].ravel()
-            r_jac = residual[:, 3:].reshape(-1, k)
-            jac = jac.reshape(-1, k)
-            energy = float(r_rows @ r_rows)
-            jtj = jac.T @ r_jac
-            jtj = 0.5 * (jtj + jtj.T) + 1e-10 * max(float(np.trace(jtj)), 1e-300) * np.eye(k)
-            step = -np.linalg.solve(jtj, jac.T @ r_rows)
-            # Backtracking keeps every accepted step an energy decrease.
-            for _ in range(8):
-                trial = self._energy(self._rows(weights + step, fixed)[0])
-                if trial < energy:
-                    break
-                step = 0.5 * step
-            else:
-                break
-            weights = weights + step
-            if energy - trial <= tolerance * energy:
-                break
-        free, _ = system._project_out(self._rows(weights, fixed)[0])
-        vertices = np.empty((self.ik.n_vertices, 3))
-        vertices[system.constraint_ids] = pos
-        vertices[system.free_ids] = free
+        n_proxies = len(self.system.constraint_ids)
+        if pos.shape != (n_proxies, 3) or not np.isfinite(pos).all():
+            raise ValueError(f"proxy_positions must be finite ({n_proxies}, 3)")
+        vertices, weights = self.system.solve(
+            pos,
+            weights0=weights0,
+            max_iterations=int(max_iterations),
+            tolerance=tolerance,
+            weight_penalty=self.weight_penalty(pos),
+        )
         return vertices[: self.proxies.n_cloth_vertices], weights
-
-    def _jacobian(self, rot: np.ndarray, cols: np.ndarray, phi: np.ndarray) -> np.ndarray:
-        """d rows / d weights, (2m, 3k), in MeshIK's row layout, by the formula in the class
-        docstring (vectorised over examples and triangles)."""
-        theta = np.linalg.norm(phi, axis=1)
-        small = theta < 1e-4
-        t = np.where(small, 1.0, theta)
-        a = np.where(small, 0.5 - theta**2 / 24, (1 - np.cos(t)) / t**2)[None, :, None]
-        b = np.where(small, 1 / 6 - theta**2 / 120, (t - np.sin(t)) / t**3)[None, :, None]
-        logs = self._logs
-        c1 = np.cross(phi[None], logs)
-        v = logs - a * c1 + b * np.cross(phi[None], c1)  # (k, m, 3)
-        # [v]x applied to each stretch column, written out (cheaper than k*m 3x3 products).
-        v0, v1, v2 = v[..., 0, None], v[..., 1, None], v[..., 2, None]
-        s0, s1, s2 = cols[None, :, 0], cols[None, :, 1], cols[None, :, 2]
-        turned = np.stack([v1 * s2 - v2 * s1, v2 * s0 - v0 * s2, v0 * s1 - v1 * s0], axis=2)
-        jac = np.einsum("mab,kmbc->kmac", rot, turned + self._stretch_cols, optimize=True)
-        k, m = logs.shape[:2]
-        return jac.transpose(1, 3, 2, 0).reshape(2 * m, 3 * k)
 
 
 def retarget(
