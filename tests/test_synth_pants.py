@@ -1,7 +1,8 @@
 """The pants studio scene (paper section 6.1, figure 8): pants on legs driven by mocap.
 
 A short capture (4 frames, 8 cameras at 640x480) is simulated, rendered and cached once under
-.cache/tests/, keyed by its parameters and by the source of the synth package.
+.cache/tests/, keyed by its parameters and by the source of the synth package; its simulation
+is kept in .cache/tests/pants-sim/ for the CLI test to reuse.
 """
 
 from __future__ import annotations
@@ -14,8 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
 import clothcap.synth.pants as pants_module
+from clothcap.cli import main
 from clothcap.correspond.iterate import CorrespondParams
 from clothcap.io.capture import open_capture
 from clothcap.pattern import new_pattern
@@ -33,6 +36,7 @@ from clothcap.synth.pants import (
 
 ROOT = Path(__file__).resolve().parents[1]
 CLIP = {"n_frames": 4, "n_cameras": 8, "seed": 3}
+SIM_CACHE = ROOT / ".cache" / "tests" / "pants-sim"
 
 pytestmark = pytest.mark.slow
 
@@ -46,7 +50,7 @@ def _cached_capture(**params) -> Path:
     if not (out / "truth" / "skeleton.npz").exists():
         tmp = out.with_name(out.name + ".partial")
         shutil.rmtree(tmp, ignore_errors=True)
-        make_pants_scene(tmp, progress=False, workers=2, **params)
+        make_pants_scene(tmp, progress=False, workers=2, cache_dir=SIM_CACHE, **params)
         shutil.rmtree(out, ignore_errors=True)
         tmp.rename(out)
     return out
@@ -168,3 +172,163 @@ def test_scene_rejects_other_templates():
         simulate_pants(pants, dataclasses.replace(motion, fps=30.0))
     with pytest.raises(ClothcapError, match="timestep"):
         simulate_pants(pants, motion, timestep=0.01)
+
+
+def test_synth_pants_cli_writes_a_capture_with_the_skeleton(studio, tmp_path):
+    cap = studio[0]
+    out = tmp_path / "pants"
+    args = ["synth", "pants", "--out", str(out), "--frames", "4", "--cameras", "2"]
+    args += ["--size", "160x120", "--seed", "3", "--supersample", "1", "--noise", "0"]
+    result = CliRunner().invoke(main, [*args, "--sim-cache", str(SIM_CACHE)])
+    assert result.exit_code == 0, result.output
+    assert "pants, 4 frames x 2 cameras, 3096 markers" in result.output
+    small = open_capture(out)
+    assert [c.size for c in small.calibration] == [(160, 120)] * 2
+    assert small.info.extra["synthetic"]["clip"] == "131_01.bvh"
+    assert len(list((out / "footage" / "cam1").glob("*.png"))) == 4
+    assert small.read_flat("cam0")  # the flat cloth, for ``pattern measure``
+    # The same simulation (cached) as the 8-camera capture, and its skeleton.
+    with (
+        np.load(out / "truth" / "markers.npz") as a,
+        np.load(cap.root / "truth" / "markers.npz") as b,
+    ):
+        np.testing.assert_array_equal(a["vertices"], b["vertices"])
+    skeleton, frames = load_skeleton(out / "truth" / "skeleton.npz")
+    np.testing.assert_array_equal(skeleton.positions, studio[4].positions)
+
+
+def test_synth_cli_refuses_bad_pants_options(tmp_path):
+    bvh = tmp_path / "arm.bvh"
+    bvh.write_text(
+        "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition "
+        "Zrotation Xrotation Yrotation\n JOINT Chest\n {\n  OFFSET 0 5 0\n  CHANNELS 3 "
+        "Zrotation Xrotation Yrotation\n  End Site\n  {\n   OFFSET 0 5 0\n  }\n }\n}\n"
+        "MOTION\nFrames: 1\nFrame Time: 0.0083333\n0 17 0 0 0 0 0 0 0\n"
+    )
+    out = str(tmp_path / "out")
+    cases = {
+        ("pants", "--bvh", str(bvh)): "missing",
+        ("pants", "--marker-edge", "0.02"): "marker edge is fixed",
+        ("pants", "--unit", "furlong"): "unit 'furlong'",
+        ("pants", "--size", "640by480"): "WxH",
+        ("pants", "--size", "64x48", "--width", "64", "--height", "48"): "not both",
+        ("drop", "--bvh", str(bvh)): "for the pants scene",
+    }
+    for args, message in cases.items():
+        result = CliRunner().invoke(main, ["synth", *args, "--out", out, "--frames", "1"])
+        assert result.exit_code == 2, (args, result.output)
+        assert message in result.output, (args, result.output)
+    assert not (tmp_path / "out" / "footage").exists()
+
+
+def test_flat_shots_identify_every_panel_of_the_pants_with_true_ids(studio):
+    """Reference colours (paper 3.2) need the flat pants measured panel by panel."""
+    from clothcap.correspond.reference import identify_flat_markers
+    from clothcap.detect import detect_frame
+
+    cap = studio[0]
+    g = cap.pattern.garment
+    with np.load(cap.root / "truth" / "flat.npz") as z:
+        truth_ids, shot_cams = z["ids"], z["cameras"]
+    seen, wrong, total = [], 0, 0
+    for cam in list(cap.calibration)[:2]:
+        shots = np.flatnonzero(shot_cams == cam.name)
+        for k, image in zip(shots, cap.read_flat(cam.name), strict=True):
+            ids, colours = identify_flat_markers(cap.pattern, cam, image)
+            det = detect_frame(image)
+            px = np.round(det.centres).astype(int)
+            blob_id = truth_ids[k][px[:, 1], px[:, 0]]
+            colour_of = np.full((cap.pattern.n_markers, 2), np.nan)
+            colour_of[blob_id[blob_id >= 0]] = det.colours[blob_id >= 0]
+            ok = np.all(np.abs(colour_of[ids] - colours) < 1e-12, axis=1)
+            wrong += int((~ok).sum())
+            total += int((blob_id >= 0).sum())
+            seen.append(ids[ok])
+    # Every blob of a printed marker is identified, and none wrongly; two cameras' shots
+    # cover every panel.
+    assert wrong == 0
+    assert sum(len(x) for x in seen) > 0.98 * total
+    seen = np.unique(np.concatenate(seen))
+    for panel in range(len(g.panel_names)):
+        members = np.flatnonzero(g.face_panel == panel)
+        assert np.isin(members, seen).mean() > 0.98, g.panel_names[panel]
+    # The pants of another colour draw are not these: nothing is identified.
+    other = new_pattern("pants", seed=4, marker_edge_m=PANTS_MARKER_EDGE_M, **PANTS_SIZE_M)
+    cam = cap.calibration[0]
+    assert all(len(identify_flat_markers(other, cam, im)[0]) == 0 for im in cap.read_flat(cam.name))
+
+
+#: Frames of the 120-frame studio clip the visibility test renders: outside the every-10th
+#: frames the rig's elevations were chosen on, one of them in the clip's deep crouch.
+VISIBILITY_FRAMES = (45, 95)
+
+
+@pytest.fixture(scope="module")
+def studio_visibility():
+    """Visible and unoccluded pixels (F, C, M) of the studio rig at ``VISIBILITY_FRAMES``.
+
+    The rig is framed on the whole 120-frame simulation (cached in .cache/pants/, shared with
+    the retargeting tests); the pixel counts are cached in .cache/tests/, keyed by the synth
+    package's source.
+    """
+    from clothcap.synth.pants import pants_lights, pants_rig, simulated_pants
+    from clothcap.synth.render import (
+        RenderOptions,
+        SceneGeometry,
+        Surface,
+        marker_pixel_counts,
+        printed_cloth,
+        render_view,
+        unoccluded_marker_pixels,
+        view_rays,
+    )
+    from clothcap.synth.scenes import SCENES
+
+    package = Path(pants_module.__file__).parent
+    src = b"".join((package / n).read_bytes() for n in ("pants.py", "render.py", "scenes.py"))
+    key = hashlib.sha256(repr(VISIBILITY_FRAMES).encode() + src).hexdigest()[:16]
+    path = ROOT / ".cache" / "tests" / f"pants-visibility-{key}.npz"
+    pattern, cloth, _ = simulated_pants(ROOT / ".cache" / "pants")
+    if not path.exists():
+        rig = pants_rig(SCENES["pants"], cloth, 0)
+        points = cloth.vertices.reshape(-1, 3)
+        studio = pants_lights((points.min(axis=0) + points.max(axis=0)) / 2)
+        rays = [view_rays(cam, 1) for cam in rig]
+        visible, expected = [], []
+        for t in VISIBILITY_FRAMES:
+            geometry = SceneGeometry(
+                printed_cloth(pattern, cloth.vertices[t]),
+                tuple(
+                    Surface(o.name, o.vertices[t], o.faces, np.array(o.rgb))
+                    for o in cloth.obstacles
+                ),
+                cloth.floor_z,
+            )
+            options = RenderOptions(supersample=1)
+            for cam, r in zip(rig, rays, strict=True):
+                ids = render_view(cam, geometry, studio, options, rays=r).marker_ids
+                visible.append(marker_pixel_counts(ids, pattern.n_markers))
+                expected.append(unoccluded_marker_pixels(cam, geometry.cloth, r))
+        shape = (len(VISIBILITY_FRAMES), len(rig), pattern.n_markers)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(
+            path,
+            visible=np.reshape(visible, shape),
+            expected=np.reshape(expected, shape),
+        )
+    with np.load(path) as z:
+        return pattern, z["visible"], z["expected"]
+
+
+def test_studio_rig_sees_most_pants_markers_twice_at_a_detectable_size(studio_visibility):
+    """Paper 6.1: 8 cameras at 640x480 recover 79% of the pants' markers; markers average
+    56 pixels per image."""
+    pattern, visible, expected = studio_visibility
+    fraction = np.divide(visible, expected, out=np.zeros(visible.shape), where=expected > 0)
+    seen = fraction >= 0.5  # (F, C, M): a camera sees at least half of the marker
+    # Reconstruction needs two views: the ceiling of the recovered fraction. Frame 45 is in
+    # the clip's deep crouch (59% here; the rig's every-10th frames: 57-94%, mean 79%).
+    assert (seen.sum(axis=1) >= 2).mean() > 0.6
+    # The detector keeps blobs of 20 pixels or more; the markers a camera sees cover about
+    # twice that.
+    assert np.median(visible[seen]) >= 30

@@ -242,7 +242,7 @@ def info(capture: Path) -> None:
 
 # --------------------------------------------------------------------------- synth
 @main.command("synth")
-@click.argument("scene", type=click.Choice(["drop", "sleeve"]))
+@click.argument("scene", type=click.Choice(["drop", "sleeve", "pants"]))
 @click.option(
     "--out",
     "-o",
@@ -254,14 +254,15 @@ def info(capture: Path) -> None:
     "--frames",
     type=click.IntRange(min=1),
     default=None,
-    help="Frames to simulate and render [scene default: 48].",
+    help="Frames to simulate and render [drop, sleeve: 48; pants: 120].",
 )
 @click.option(
     "--cameras",
     type=click.IntRange(min=1),
     default=None,
-    help="Cameras in the rig [drop: 6, sleeve: 10].",
+    help="Cameras in the rig [drop: 6, sleeve: 10, pants: 8].",
 )
+@click.option("--size", default=None, metavar="WxH", help="Image size in pixels [640x480].")
 @click.option(
     "--width",
     type=click.IntRange(min=8),
@@ -278,7 +279,25 @@ def info(capture: Path) -> None:
     "--marker-edge",
     type=float,
     default=None,
-    help="Marker triangle edge in metres [drop: 0.03, sleeve: 0.02].",
+    help="Marker triangle edge in metres [drop: 0.03, sleeve: 0.02; pants: fixed 0.027].",
+)
+@click.option(
+    "--bvh",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="pants: the motion-capture clip the legs follow [CMU 131_01.bvh].",
+)
+@click.option(
+    "--unit",
+    default="auto",
+    show_default=True,
+    help="pants: BVH length unit: metres per unit, m, cm, mm, inch, cmu or auto.",
+)
+@click.option(
+    "--sim-cache",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="pants: folder keeping the cloth simulation, reused when its inputs match.",
 )
 @click.option(
     "--noise",
@@ -339,7 +358,11 @@ def synth(
     cameras,
     width,
     height,
+    size,
     marker_edge,
+    bvh,
+    unit,
+    sim_cache,
     noise,
     jpeg,
     seed,
@@ -351,9 +374,10 @@ def synth(
 ) -> None:
     """Simulate SCENE, film it with a camera rig and write a capture with its ground truth.
 
-    Scenes: drop (a sheet dropped on a cup) and sleeve (a sleeve on a bending arm). Besides
-    the capture (capture.toml, calibration.toml, pattern.json, footage/), writes flat/ (each
-    camera's view of the flat cloth) and truth/ (see docs/formats.md).
+    Scenes: drop (a sheet dropped on a cup), sleeve (a sleeve on a bending arm) and pants
+    (pants on walking legs driven by motion capture, --bvh). Besides the capture
+    (capture.toml, calibration.toml, pattern.json, footage/), writes flat/ (each camera's
+    view of the flat cloth) and truth/ (pants: with skeleton.npz; see docs/formats.md).
     """
     import time
 
@@ -361,7 +385,13 @@ def synth(
 
     if (width is None) != (height is None):
         raise ClothcapError("--width and --height go together: give both or neither")
+    if size is not None:
+        if width is not None:
+            raise ClothcapError("give --size or --width/--height, not both")
+        width, height = _parse_size(size)
     size = None if width is None else (width, height)
+    if scene != "pants" and (bvh is not None or sim_cache is not None or unit != "auto"):
+        raise ClothcapError(f"--bvh, --unit and --sim-cache are for the pants scene, not {scene}")
     start = time.perf_counter()
     path = make_scene(
         scene,
@@ -379,6 +409,9 @@ def synth(
         defocus_sigma_px=defocus,
         motion_blur=motion_blur,
         workers=workers,
+        bvh=bvh,
+        unit=unit,
+        sim_cache=sim_cache,
     )
     from clothcap.io.capture import open_capture
 
@@ -387,6 +420,17 @@ def synth(
         f"{path}: {scene}, {cap.info.n_frames} frames x {len(cap.cameras)} cameras, "
         f"{cap.pattern.n_markers} markers, {time.perf_counter() - start:.1f} s"
     )
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    """``WxH`` -> (W, H) pixels, each at least 8."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ClothcapError(f"--size {text!r}: expected WxH in pixels, e.g. 640x480") from None
+    if min(w, h) < 8:
+        raise ClothcapError(f"--size {text!r}: images must be at least 8x8 pixels")
+    return w, h
 
 
 # --------------------------------------------------------------------------- acquire

@@ -6,10 +6,10 @@ free parameter, the variance, for the recording set-up (section 4). Here each ca
 the flat cloth once (``flat/CAM.png``):
 
 1. detect the markers and their image links (appendix A);
-2. identify a first set with the N = 3 neighbourhood affinity against the *printed*
-   colours (a loose sigma: printer and camera shift colours);
+2. give every blob its most likely marker under the N = 2 neighbourhood affinity against
+   the *printed* colours (a loose sigma: printer and camera shift colours);
 3. per panel, fit a homography from the panel's flat layout to the undistorted image by
-   RANSAC on those matches; every marker's predicted centre then claims the nearest blob;
+   RANSAC on those guesses; every marker's predicted centre then claims the nearest blob;
 4. a marker's reference colour is the mean of its observations over the cameras, and sigma
    is the pooled spread of the observations about those means.
 """
@@ -23,12 +23,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from clothcap.camera.model import Camera
-from clothcap.correspond.affinity import (
-    affinities,
-    match_threshold,
-    neighbour_factors,
-    unique_matches,
-)
+from clothcap.correspond.affinity import affinities, neighbour_factors
 from clothcap.correspond.colour_model import colour_candidates
 from clothcap.detect import detect_frame
 from clothcap.errors import ClothcapError
@@ -59,6 +54,7 @@ def identify_flat_markers(
     *,
     printed_sigma: float = 0.08,
     max_offset_edges: float = 0.3,
+    min_inlier_fraction: float = 0.3,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Identify the markers in one camera's image of the flat cloth.
 
@@ -69,6 +65,8 @@ def identify_flat_markers(
         first, neighbourhood-based identification
     max_offset_edges : float, a blob is claimed by a marker whose predicted centre lies within
         this many marker edges
+    min_inlier_fraction : float, a panel's homography needs at least this share of the blobs
+        guessed to be its markers as RANSAC inliers
     returns : marker ids (k,) int and their observed colours (k, 2) colour-plane points
     """
     det = detect_frame(image_rgb)
@@ -77,8 +75,10 @@ def identify_flat_markers(
         return np.zeros(0, np.int64), np.zeros((0, 2))
     cand = colour_candidates(det.colours, pattern.printed_plane, printed_sigma)
     factors = neighbour_factors(cand, det.links, pattern.neighbours)
-    a = affinities(cand.affinity, factors, 3)
-    labels = unique_matches(cand.rows, cand.cols, a, match_threshold(3), n)
+    # The best guess, not the threshold rule's unique match: at a loose sigma a 3000-marker
+    # pattern leaves almost no blob a single affinity above 1e-20 (16 of 2365 on the studio
+    # pants), while the best N = 2 guess is right for 99.7%; RANSAC below drops the rest.
+    labels = _best_candidates(cand.rows, cand.cols, affinities(cand.affinity, factors, 2), n)
     g = pattern.garment
     uv = g.face_uv.mean(axis=1)  # unwrapped flat layout, as the cloth lies
     xy = camera.undistort(det.centres)
@@ -94,7 +94,9 @@ def identify_flat_markers(
         )
         edge_img = scale * g.marker_edge_m
         H, inliers = cv2.findHomography(uv[labels[sel]], xy[sel], cv2.RANSAC, 0.2 * edge_img)
-        if H is None or inliers.sum() < 8:
+        # Right guesses agree on one homography; chance agreement of a few wrong ones (a
+        # pattern of another seed: up to 130 blobs of a panel's 1000) must not pass.
+        if H is None or inliers.sum() < max(8, min_inlier_fraction * len(sel)):
             continue
         members = np.flatnonzero(g.face_panel == panel)
         pred = cv2.perspectiveTransform(uv[members][:, None, :], H)[:, 0]
@@ -155,3 +157,16 @@ def measure_reference_colours(
         )
     sigma = float(np.sqrt((resid**2).sum() / dof))
     return ReferenceMeasurement(reference, sigma, count, np.asarray(identified))
+
+
+def _best_candidates(
+    rows: np.ndarray, cols: np.ndarray, affinity: np.ndarray, n_image: int
+) -> np.ndarray:
+    """(n_image,) int: each image marker's candidate of highest positive affinity, or -1."""
+    labels = np.full(n_image, -1, dtype=np.int64)
+    keep = affinity > 0
+    order = np.lexsort((-affinity[keep], rows[keep]))
+    r, c = rows[keep][order], cols[keep][order]
+    first = np.r_[True, r[1:] != r[:-1]] if len(r) else np.zeros(0, bool)
+    labels[r[first]] = c[first]
+    return labels

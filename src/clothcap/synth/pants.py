@@ -14,6 +14,9 @@ grow to full size, blends to the clip's first pose, and then plays the clip.
 
 By default the clip is played in place (``studio_motion``): the pelvis's horizontal travel is
 removed, as on a treadmill, so that a fixed camera ring sees the garment at full resolution.
+The studio (``pants_rig``, ``pants_lights``): 8 sideways cameras in two rings, at knee height
+and 30 degrees up, framing 99% of the cloth's positions over the clip (markers then cover
+about 40 pixels of an image, the paper's 56); six lights, three of them low fill lights.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from clothcap.synth.cloth import ClothMaterial
 
 __all__ = [
     "PANTS_MARKER_EDGE_M",
+    "PANTS_COVERAGE",
     "PANTS_MATERIAL",
     "PANTS_SCENE",
     "PANTS_SIZE_M",
@@ -41,6 +45,7 @@ __all__ = [
     "default_clip",
     "leg_capsules",
     "make_pants_scene",
+    "pants_lights",
     "pants_rig",
     "pants_rest_shape",
     "simulated_pants",
@@ -284,9 +289,17 @@ def simulate_pants(
     return ClothMotion(vertices, _obstacles(clip, legs), float(fps), floor_z=0.0)
 
 
-#: The studio's defaults (paper 6.1: 8 cameras at 640x480, 24 fps).
+#: The studio's defaults (paper 6.1: 8 cameras at 640x480, 24 fps). The cameras stand in two
+#: interleaved rings, at knee height (5 degrees above the cloth's middle) and at 30 degrees:
+#: legs are upright, so low cameras see them face on (on the 120-frame studio clip, 12 frames:
+#: 79% of markers in two or more views against 74% from 15 and 40 degrees).
 PANTS_SCENE = dict(
-    n_frames=120, fps=24.0, n_cameras=8, size=(640, 480), elevations_deg=(15.0, 40.0)
+    n_frames=120,
+    fps=24.0,
+    n_cameras=8,
+    size=(640, 480),
+    fov_x_deg=50.0,
+    elevations_deg=(5.0, 30.0),
 )
 
 
@@ -303,6 +316,9 @@ def make_pants_scene(
     seed: int = 0,
     noise: float | None = None,
     supersample: int | None = None,
+    jpeg_quality: int | None = None,
+    defocus_sigma_px: float = 0.0,
+    motion_blur: float = 0.0,
     cache_dir: str | Path | None = None,
     progress: bool = True,
     force: bool = False,
@@ -312,39 +328,43 @@ def make_pants_scene(
 
     Like ``scenes.make_scene`` (whose writer it uses), plus ``truth/skeleton.npz``: the
     skeleton's joint positions and root orientation at every frame (``save_skeleton``). The
-    cameras are mounted sideways (``pants_rig``): the standing subject is taller than wide.
+    cameras are mounted sideways (``pants_rig``): the standing subject is taller than wide;
+    the studio has fill lights at knee height (``pants_lights``).
 
     out_dir : the capture folder (an earlier synthetic capture there is replaced)
     bvh : the motion clip (default ``default_clip()``), ``unit`` its length unit
     start_s, in_place : which part of the clip is filmed and how (``studio_motion``)
     n_frames, n_cameras, size : defaults ``PANTS_SCENE`` (120 frames, 8 cameras, 640x480)
     seed : seed of the pattern colours, the simulation, the rig and the sensor noise
-    noise, supersample : RenderOptions (defaults: the renderer's)
+    noise, supersample, jpeg_quality, defocus_sigma_px, motion_blur : RenderOptions
+        (defaults: the renderer's)
     cache_dir : reuse (or keep) the simulation there (``simulated_pants``)
+    workers : int, processes rendering frames in parallel
     returns : Path of the capture folder
     """
     from clothcap.retarget.basis import save_skeleton
     from clothcap.synth.render import RenderOptions
-    from clothcap.synth.scenes import SceneSpec, _bar, _prepare_out_dir, write_capture
+    from clothcap.synth.scenes import SCENES, _bar, _prepare_out_dir, write_capture
 
-    spec = SceneSpec(
-        template="pants",
-        size_m=dict(PANTS_SIZE_M),
-        marker_edge_m=PANTS_MARKER_EDGE_M,
-        simulate="simulate_pants",
-        n_frames=PANTS_SCENE["n_frames"] if n_frames is None else int(n_frames),
-        fps=PANTS_SCENE["fps"],
-        n_cameras=PANTS_SCENE["n_cameras"] if n_cameras is None else int(n_cameras),
-        size=PANTS_SCENE["size"] if size is None else (int(size[0]), int(size[1])),
-        elevations_deg=PANTS_SCENE["elevations_deg"],
+    base = SCENES["pants"]
+    spec = dataclasses.replace(
+        base,
+        n_frames=base.n_frames if n_frames is None else int(n_frames),
+        n_cameras=base.n_cameras if n_cameras is None else int(n_cameras),
+        size=base.size if size is None else (int(size[0]), int(size[1])),
     )
     if spec.n_frames < 1 or spec.n_cameras < 1 or min(spec.size) < 8:
         raise ClothcapError("a scene needs at least 1 frame, 1 camera and 8x8 pixel images")
+    if int(workers) < 1:
+        raise ClothcapError(f"workers must be at least 1, got {workers}")
     options = RenderOptions()
     options = dataclasses.replace(
         options,
         noise_sigma=options.noise_sigma if noise is None else float(noise),
         supersample=options.supersample if supersample is None else int(supersample),
+        jpeg_quality=jpeg_quality,
+        defocus_sigma_px=float(defocus_sigma_px),
+        motion_blur=float(motion_blur),
     )
     clip_path = default_clip() if bvh is None else Path(bvh)
     out = _prepare_out_dir(Path(out_dir), force)
@@ -362,6 +382,7 @@ def make_pants_scene(
         )
     finally:
         if bar is not None:
+            bar.update(bar.total - bar.n)  # a cached simulation is done at once
             bar.close()
     extra = {
         "scene": "pants",
@@ -375,6 +396,7 @@ def make_pants_scene(
         "clip_start_s": float(start_s),
         "in_place": bool(in_place),
     }
+    points = cloth.vertices.reshape(-1, 3)
     write_capture(
         out,
         pattern,
@@ -384,6 +406,7 @@ def make_pants_scene(
         name="pants",
         seed=seed,
         extra=extra,
+        studio=pants_lights((points.min(axis=0) + points.max(axis=0)) / 2),
         progress=progress,
         workers=workers,
     )
@@ -391,21 +414,61 @@ def make_pants_scene(
     return out
 
 
-def pants_rig(spec, cloth, seed: int, fill: float = 0.95):
+#: The share of the cloth's vertex positions over the clip that each camera frames: a studio
+#: frames the performance, not its rarest extremes (a flapping cuff, the deepest crouch).
+PANTS_COVERAGE = 0.99
+
+
+def pants_lights(target: np.ndarray, irradiance: float = 0.18):
+    """The pants studio's six point lights, 2 m around ``target``: three 2 m above the floor
+    (as ``scenes.studio_lights``) and three fill lights at knee height (0.3 m) between them,
+    so that neither leg leaves the other in deep shadow; plus ambient light.
+
+    target : (3,) float, metres
+    irradiance : float, linear irradiance each light gives a surface at the target facing it
+    returns : Studio
+    """
+    from clothcap.synth.render import PointLight, Studio
+
+    target = np.asarray(target, dtype=np.float64)
+    if target.shape != (3,) or not np.isfinite(target).all():
+        raise ClothcapError(f"the lights' target must be a finite 3D point, got {target}")
+    lights = []
+    for azimuth_deg, height_m in (
+        (25, 2.0),
+        (145, 2.0),
+        (265, 2.0),
+        (85, 0.3),
+        (205, 0.3),
+        (325, 0.3),
+    ):
+        a = np.deg2rad(azimuth_deg)
+        position = np.array([target[0] + 2.0 * np.cos(a), target[1] + 2.0 * np.sin(a), height_m])
+        r2 = float(np.sum((position - target) ** 2))
+        lights.append(PointLight(position, np.full(3, irradiance * r2)))
+    return Studio(tuple(lights))
+
+
+def pants_rig(spec, cloth, seed: int, fill: float = 0.95, coverage: float = PANTS_COVERAGE):
     """The studio's ring of cameras, each mounted sideways (rolled 90 degrees).
 
-    ``scenes.scene_rig`` places portrait cameras (the image size's sides swapped) so that
-    every cloth vertex of every frame stays within ``fill`` of the view; each is then turned
-    about its optical axis into a camera of ``spec.size``: the same sensor and pixels, the
-    picture turned a quarter. The rig's lenses have radial distortion only, which the turn
-    leaves unchanged.
+    Portrait cameras (the image size's sides swapped) look from ``spec.elevations_deg`` at
+    the middle of the cloth's positions over the clip, each as close as it can be while
+    ``coverage`` of the cloth's vertex positions (all vertices of all frames) stay within
+    ``fill`` of its undistorted view; each is then turned about its optical axis into a
+    camera of ``spec.size``: the same sensor and pixels, the picture turned a quarter. The
+    rig's lenses have radial distortion only, which the turn leaves unchanged.
+
+    fill : float in (0, 1], share of the view's half-width and half-height framed
+    coverage : float in (0, 1], share of the vertex positions framed (1: every one)
     returns : CameraGroup
     """
     from clothcap.camera.model import CameraGroup
-    from clothcap.synth.scenes import scene_rig
 
+    if not (0 < fill <= 1 and 0 < coverage <= 1):
+        raise ClothcapError(f"fill and coverage must be in (0, 1], got {fill}, {coverage}")
     w, h = spec.size
-    portrait = scene_rig(dataclasses.replace(spec, size=(h, w)), cloth, seed, fill=fill)
+    portrait = _framed_rig(dataclasses.replace(spec, size=(h, w)), cloth, seed, fill, coverage)
     roll = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # x' = y, y' = -x
     cameras = []
     for cam in portrait:
@@ -491,6 +554,41 @@ def simulated_pants(
 
 
 # --------------------------------------------------------------------------- helpers
+def _framed_rig(spec, cloth, seed: int, fill: float, coverage: float):
+    """``scenes.scene_rig`` framing ``coverage`` of the cloth's vertex positions, not all."""
+    from clothcap.synth.rig import ring_rig
+
+    points = np.asarray(cloth.vertices, dtype=np.float64).reshape(-1, 3)
+    tail = 0.5 * (1.0 - coverage)
+    lo, hi = np.quantile(points, [tail, 1.0 - tail], axis=0)
+    target = (lo + hi) / 2
+    elev = np.deg2rad(np.asarray(spec.elevations_deg))
+    n = spec.n_cameras
+    elev = elev[np.arange(n) % len(elev)]
+
+    def rig(distance: np.ndarray):
+        return ring_rig(
+            n,
+            target,
+            radius_m=distance * np.cos(elev),
+            heights_m=target[2] + distance * np.sin(elev),
+            size=spec.size,
+            fov_x_deg=spec.fov_x_deg,
+            seed=seed,
+        )
+
+    # The same seed gives the same azimuths: the second rig moves each camera along its line
+    # of sight to the distance at which ``coverage`` of the points fit (a point at camera
+    # coordinates (x, y, z) about the target fits from distance d >= |x| / half - z).
+    distance = np.empty(n)
+    for i, cam in enumerate(rig(np.ones(n))):
+        local = (points - target) @ cam.R.T
+        half = np.array(cam.size) / (2 * np.diag(cam.matrix)[:2]) * fill
+        need = (np.abs(local[:, :2]) / half - local[:, 2:3]).max(axis=1)
+        distance[i] = np.quantile(need, coverage)
+    return rig(distance)
+
+
 def _lerp(track: np.ndarray, u: float) -> np.ndarray:
     """Linear interpolation of a (T, ...) track at fractional frame u (clamped)."""
     u = float(np.clip(u, 0, len(track) - 1))

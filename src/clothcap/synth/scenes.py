@@ -12,6 +12,8 @@ Scenes (after the paper's table in section 6.1):
 - ``sleeve``: a 0.36 x 0.585 m tube of 2 cm markers (1224) on an arm bending at the elbow;
   10 cameras at 640x480; 48 frames at 24 fps. (Smaller markers are an option, ``--marker-edge``:
   at 1.2 cm, 3360 markers, they cover about 17 pixels at 640x480, too few to detect well.)
+- ``pants``: pants of 2.7 cm markers (3096) on legs driven by motion capture, 8 cameras at
+  640x480, 120 frames at 24 fps (``clothcap.synth.pants``, which ``make_scene`` hands it to).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from clothcap.io.atomic import atomic_path
 from clothcap.io.capture import CaptureInfo, save_capture_info
 from clothcap.pattern.design import Pattern, new_pattern
 from clothcap.pattern.patternfile import save_pattern
+from clothcap.synth.pants import PANTS_MARKER_EDGE_M, PANTS_SCENE, PANTS_SIZE_M
 from clothcap.synth.render import (
     PointLight,
     PrintedCloth,
@@ -92,6 +95,18 @@ SCENES = {
         simulate="simulate_sleeve",
         n_cameras=10,
         elevations_deg=(20.0, 50.0, -5.0),
+    ),
+    "pants": SceneSpec(
+        template="pants",
+        size_m=dict(PANTS_SIZE_M),
+        marker_edge_m=PANTS_MARKER_EDGE_M,
+        simulate="simulate_pants",
+        n_frames=PANTS_SCENE["n_frames"],
+        fps=PANTS_SCENE["fps"],
+        n_cameras=PANTS_SCENE["n_cameras"],
+        size=PANTS_SCENE["size"],
+        fov_x_deg=PANTS_SCENE["fov_x_deg"],
+        elevations_deg=PANTS_SCENE["elevations_deg"],
     ),
 }
 
@@ -201,10 +216,13 @@ def make_scene(
     defocus_sigma_px: float = 0.0,
     motion_blur: float = 0.0,
     workers: int = 1,
+    bvh: str | Path | None = None,
+    unit: float | str = "auto",
+    sim_cache: str | Path | None = None,
 ) -> Path:
     """Simulate, film and write the synthetic scene ``name`` as a capture folder.
 
-    name : ``drop`` or ``sleeve`` (SCENES)
+    name : ``drop``, ``sleeve`` or ``pants`` (SCENES; pants: ``pants.make_pants_scene``)
     out_dir : folder to write; refused when it is non-empty and not a capture unless
         ``force``; an earlier synthetic capture there is replaced
     n_frames, n_cameras, size, marker_edge_m : override the scene's defaults
@@ -214,10 +232,37 @@ def make_scene(
     progress : bool, show tqdm progress bars
     supersample, defocus_sigma_px, motion_blur : RenderOptions
     workers : int, processes rendering frames in parallel
+    bvh, unit, sim_cache : pants only: the motion clip and its length unit, and a folder
+        keeping the simulation for reuse
     returns : Path of the capture folder
     """
     if name not in SCENES:
         raise ClothcapError(f"unknown scene {name!r}; choose from {sorted(SCENES)}")
+    if name == "pants":
+        from clothcap.synth.pants import make_pants_scene
+
+        if marker_edge_m is not None:
+            raise ClothcapError("the pants scene's marker edge is fixed (2.7 cm, 3096 markers)")
+        return make_pants_scene(
+            out_dir,
+            bvh=bvh,
+            unit=unit,
+            n_frames=n_frames,
+            n_cameras=n_cameras,
+            size=size,
+            seed=seed,
+            noise=noise,
+            supersample=supersample,
+            jpeg_quality=jpeg_quality,
+            defocus_sigma_px=defocus_sigma_px,
+            motion_blur=motion_blur,
+            cache_dir=sim_cache,
+            progress=progress,
+            force=force,
+            workers=workers,
+        )
+    if bvh is not None or sim_cache is not None:
+        raise ClothcapError(f"the {name} scene takes no motion clip or simulation cache")
     spec = SCENES[name]
     spec = dataclasses.replace(
         spec,
