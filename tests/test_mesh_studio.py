@@ -34,7 +34,7 @@ def _acquired(scene: str, frames: range, seed: int):
         shutil.rmtree(tmp, ignore_errors=True)
         fresh_copy(src, tmp)
         measure_capture(open_capture(tmp))
-        acquire_capture(open_capture(tmp), progress=False)
+        acquire_capture(open_capture(tmp), workers=2, progress=False)  # both cores
         tmp.rename(root)
     capture = open_capture(root)
     acquire_capture(capture, progress=False)  # only frames made from other inputs

@@ -12,11 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
-#: The acquisition benchmark's scenes: the paper's drop, and a sheet at the pants' scale
-#: (about 3000 markers, 8 cameras at 640x480; paper section 6.1).
+#: The acquisition benchmark's scenes: the paper's drop, a sheet at the pants' scale (about
+#: 3000 markers, 8 cameras at 640x480; paper section 6.1) and the pants scene itself. The
+#: sheet's 1.6 cm markers are under 10 px across when the whole sheet is in view, so few are
+#: recovered there: the pants scene is the one that times a working 3000-marker capture.
 ACQUIRE_SCENES = {
     "drop": dict(scene="drop", marker_edge_m=None, n_cameras=None),
     "pants_scale_sheet": dict(scene="drop", marker_edge_m=0.016, n_cameras=8),
+    "pants": dict(scene="pants", marker_edge_m=None, n_cameras=None),
 }
 
 
