@@ -464,11 +464,12 @@ def pants_rig(spec, cloth, seed: int, fill: float = 0.95, coverage: float = PANT
     returns : CameraGroup
     """
     from clothcap.camera.model import CameraGroup
+    from clothcap.synth.scenes import scene_rig
 
     if not (0 < fill <= 1 and 0 < coverage <= 1):
         raise ClothcapError(f"fill and coverage must be in (0, 1], got {fill}, {coverage}")
     w, h = spec.size
-    portrait = _framed_rig(dataclasses.replace(spec, size=(h, w)), cloth, seed, fill, coverage)
+    portrait = scene_rig(dataclasses.replace(spec, size=(h, w)), cloth, seed, fill, coverage)
     roll = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # x' = y, y' = -x
     cameras = []
     for cam in portrait:
@@ -554,41 +555,6 @@ def simulated_pants(
 
 
 # --------------------------------------------------------------------------- helpers
-def _framed_rig(spec, cloth, seed: int, fill: float, coverage: float):
-    """``scenes.scene_rig`` framing ``coverage`` of the cloth's vertex positions, not all."""
-    from clothcap.synth.rig import ring_rig
-
-    points = np.asarray(cloth.vertices, dtype=np.float64).reshape(-1, 3)
-    tail = 0.5 * (1.0 - coverage)
-    lo, hi = np.quantile(points, [tail, 1.0 - tail], axis=0)
-    target = (lo + hi) / 2
-    elev = np.deg2rad(np.asarray(spec.elevations_deg))
-    n = spec.n_cameras
-    elev = elev[np.arange(n) % len(elev)]
-
-    def rig(distance: np.ndarray):
-        return ring_rig(
-            n,
-            target,
-            radius_m=distance * np.cos(elev),
-            heights_m=target[2] + distance * np.sin(elev),
-            size=spec.size,
-            fov_x_deg=spec.fov_x_deg,
-            seed=seed,
-        )
-
-    # The same seed gives the same azimuths: the second rig moves each camera along its line
-    # of sight to the distance at which ``coverage`` of the points fit (a point at camera
-    # coordinates (x, y, z) about the target fits from distance d >= |x| / half - z).
-    distance = np.empty(n)
-    for i, cam in enumerate(rig(np.ones(n))):
-        local = (points - target) @ cam.R.T
-        half = np.array(cam.size) / (2 * np.diag(cam.matrix)[:2]) * fill
-        need = (np.abs(local[:, :2]) / half - local[:, 2:3]).max(axis=1)
-        distance[i] = np.quantile(need, coverage)
-    return rig(distance)
-
-
 def _lerp(track: np.ndarray, u: float) -> np.ndarray:
     """Linear interpolation of a (T, ...) track at fractional frame u (clamped)."""
     u = float(np.clip(u, 0, len(track) - 1))

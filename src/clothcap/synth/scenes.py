@@ -322,15 +322,22 @@ def make_scene(
     return out
 
 
-def scene_rig(spec: SceneSpec, motion, seed: int, fill: float = 0.9) -> CameraGroup:
+def scene_rig(
+    spec: SceneSpec, motion, seed: int, fill: float = 0.9, coverage: float = 1.0
+) -> CameraGroup:
     """The scene's ring rig, aimed at the middle of everything the clip shows.
 
     Cameras look from ``spec.elevations_deg`` at the centre of the cloth's bounding box over
     the whole clip, each as close as it can be while every cloth vertex of every frame stays
     within ``fill`` of its (undistorted) view.
+
+    coverage : float in (0, 1], share of the vertex positions (all vertices of all frames)
+        that must fit; below 1 the box and distances are quantiles, so rare extremes (the
+        pants' deep squat) do not shrink the cloth in every frame
     """
     points = np.asarray(motion.vertices, dtype=np.float64).reshape(-1, 3)
-    lo, hi = points.min(axis=0), points.max(axis=0)
+    tail = 0.5 * (1.0 - coverage)
+    lo, hi = np.quantile(points, [tail, 1.0 - tail], axis=0)
     target = (lo + hi) / 2
     elev = np.deg2rad(np.asarray(spec.elevations_deg))
     n = spec.n_cameras
@@ -354,8 +361,8 @@ def scene_rig(spec: SceneSpec, motion, seed: int, fill: float = 0.9) -> CameraGr
     for i, cam in enumerate(first):
         local = (points - target) @ cam.R.T  # camera axes: x right, y down, z forward
         half = np.array([cam.size[0], cam.size[1]]) / (2 * np.diag(cam.matrix)[:2]) * fill
-        need = np.abs(local[:, :2]) / half - local[:, 2:3]
-        distance[i] = need.max()
+        need = (np.abs(local[:, :2]) / half - local[:, 2:3]).max(axis=1)
+        distance[i] = np.quantile(need, coverage)
     return rig(distance)
 
 
