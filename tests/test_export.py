@@ -274,3 +274,10 @@ def test_sequence_folder_is_replaced_whole_and_foreign_files_are_kept(clip, tmp_
     with pytest.raises(ClothcapError, match="notes.txt"):
         ex.export_obj_sequence(folder, v, faces, FPS)
     assert (folder / "notes.txt").read_text() == "keep me"
+
+
+def test_cli_offers_every_export_format_and_only_known_names():
+    from clothcap.cli import _EXPORT_FORMAT
+    from clothcap.io.export import _ALIASES, FORMATS
+
+    assert set(FORMATS) <= set(_EXPORT_FORMAT.choices) <= set(FORMATS) | set(_ALIASES)

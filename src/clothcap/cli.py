@@ -514,6 +514,12 @@ def mesh(capture: Path, window: int, force: bool) -> None:
 
 
 # --------------------------------------------------------------------------- export
+#: io.export.FORMATS and its aliases, spelled out so that --help needs no heavy import.
+_EXPORT_FORMAT = click.Choice(
+    ["usd", "abc", "alembic", "pc2", "mdd", "obj", "ply", "glb", "gltf"], case_sensitive=False
+)
+
+
 @main.command("export")
 @click.argument("capture", type=click.Path(file_okay=False, path_type=Path))
 @click.option(
@@ -521,9 +527,7 @@ def mesh(capture: Path, window: int, force: bool) -> None:
     "fmt",
     default="usd",
     show_default=True,
-    type=click.Choice(
-        ["usd", "abc", "alembic", "pc2", "mdd", "obj", "ply", "glb", "gltf"], case_sensitive=False
-    ),
+    type=_EXPORT_FORMAT,
     help="usd/abc/glb carry per-vertex observed/filled flags; obj/ply write a folder.",
 )
 @click.option(
@@ -959,9 +963,7 @@ def retarget_basis(capture: Path, poses: int, min_observed: float, skeleton, uni
     "fmt",
     default="usd",
     show_default=True,
-    type=click.Choice(
-        ["usd", "abc", "alembic", "pc2", "mdd", "obj", "ply", "glb", "gltf"], case_sensitive=False
-    ),
+    type=_EXPORT_FORMAT,
     help="Export format (obj/ply write a folder).",
 )
 @click.option(
