@@ -345,9 +345,11 @@ def test_pose_prior_retargets_the_studio_motion_closer_than_the_paper_meshik(pan
         basis.meshes[near], skeleton.positions[rows, 0], skeleton.root_rotation[rows]
     )
     assert paper_rmse < 0.5 * _rmse_mm(placed, truth[rows])
-    # Measured over the 93 held-out frames: 23.6 mm with the prior, 24.6 mm the paper's MeshIK
-    # (the target, 20 mm, is not reached on this clip).
-    assert rmse < 24.0 < paper_rmse
+    # Measured over the 93 held-out frames: 20.05 mm with the prior, 22.93 mm the paper's
+    # MeshIK (the target is 20 mm; on other seeds of the simulation the prior gives
+    # 19-24 mm, and always less than the paper's MeshIK).
+    assert rmse < 0.95 * paper_rmse
+    assert rmse < 21.0
 
 
 @pytest.mark.slow
@@ -440,6 +442,13 @@ def test_retarget_commands_write_a_basis_and_an_animated_sequence(pants, tmp_pat
     assert res.exit_code == 0, res.output
     scores = json.loads(res.output)
     assert scores["frames_scored"] == t - 8 and scores["basis_rmse_mm"] < 1e-6
+    # Where the error lies: per frame (plotted), by height and by panel.
+    assert sorted(scores["frames"]) == sorted(set(range(t)) - set(basis.frames.tolist()))
+    per_frame = np.asarray(scores["retarget_frame_rmse_mm"])
+    assert abs(np.sqrt(np.mean(per_frame**2)) - scores["retarget_rmse_mm"]) < 1e-6
+    assert list(scores["retarget_rmse_mm_by_height"]) == ["top", "upper", "lower", "bottom"]
+    assert set(scores["retarget_rmse_mm_by_panel"]) == {"leg_left", "leg_right", "waist"}
+    assert (cap / "retarget" / "evaluation.svg").read_text().lstrip().startswith("<?xml")
     res = runner.invoke(
         main, ["retarget", str(tmp_path / "missing"), "--bvh", str(clip), "--out", str(tmp_path)]
     )

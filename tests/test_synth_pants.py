@@ -139,6 +139,18 @@ def test_pants_neither_sink_into_the_legs_nor_overstretch(studio):
     assert np.percentile(stretch - 1, 99) < 0.08
 
 
+def test_hems_rest_on_the_floor_in_the_crouch_instead_of_passing_through_it():
+    from clothcap.synth.pants import simulated_pants
+
+    _, cloth, _ = simulated_pants(ROOT / ".cache" / "pants")
+    assert cloth.floor_z == 0.0
+    lowest = cloth.vertices[:, :, 2].min(axis=1)  # (T,) metres
+    # The clip's crouch brings the hems down to the floor (without it, 74 mm through it)...
+    assert lowest.min() < 0.01
+    # ...which they rest on: at most the cloth's collision radius and contact softness below.
+    assert lowest.min() > -0.005
+
+
 def test_legs_hide_each_others_inner_sides(studio):
     cap, _, visible, expected, _, _ = studio
     g = cap.pattern.garment

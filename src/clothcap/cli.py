@@ -1050,10 +1050,14 @@ def retarget_run(
 def retarget_evaluate(capture: Path, max_frames, pose_prior: float, as_json: bool) -> None:
     """Retarget a synthetic CAPTURE's own skeleton motion; score it against the simulation.
 
-    Frames in the basis are left out. Writes retarget/evaluation.json.
+    Frames in the basis are left out. Writes retarget/evaluation.json and
+    retarget/evaluation.svg (the error per frame; gaps are the basis frames).
     """
     import json
 
+    import numpy as np
+
+    from clothcap.analysis.plots import plot_per_frame
     from clothcap.io.atomic import write_text_atomic
     from clothcap.io.capture import open_capture
     from clothcap.retarget.retarget import evaluate_retarget
@@ -1061,12 +1065,22 @@ def retarget_evaluate(capture: Path, max_frames, pose_prior: float, as_json: boo
     cap = open_capture(capture, check_footage=False)
     scores = evaluate_retarget(cap, max_frames=max_frames, pose_prior=pose_prior)
     write_text_atomic(cap.root / "retarget" / "evaluation.json", json.dumps(scores, indent=1))
+    per_frame = np.full(cap.info.n_frames, np.nan)
+    per_frame[np.asarray(scores["frames"]) - cap.info.first_frame] = scores[
+        "retarget_frame_rmse_mm"
+    ]
+    write_text_atomic(
+        cap.root / "retarget" / "evaluation.svg",
+        plot_per_frame({"retarget_rmse_mm": per_frame}, fps=cap.info.fps),
+    )
     if as_json:
         click.echo(json.dumps(scores, indent=1))
     else:
         for k, v in scores.items():
             if isinstance(v, list):
                 v = f"[{len(v)} values]"
+            elif isinstance(v, dict):
+                v = ", ".join(f"{name} {x:.4g}" for name, x in v.items()) or "-"
             click.echo(f"{k:32s} {v:.4g}" if isinstance(v, float) else f"{k:32s} {v}")
 
 

@@ -439,7 +439,11 @@ def evaluate_retarget(
     returns : dict of ``retarget_rmse_mm`` (over all scored vertices and frames),
         ``retarget_frame_rmse_mm_median`` and ``_max``, ``basis_rmse_mm`` (the basis meshes
         against the truth at their own frames: the capture's error), ``frames_scored``,
-        ``basis_poses``, ``ms_per_frame_median``, ``pose_prior``
+        ``basis_poses``, ``ms_per_frame_median``, ``pose_prior``; where the error lies:
+        ``retarget_rmse_mm_by_height`` (the vertices in quarters by their mean height over the
+        scored frames, ``top`` to ``bottom``: on pants the hems swing most) and
+        ``retarget_rmse_mm_by_panel`` (the pattern's panels, when the mesh is the garment's);
+        and per scored frame, ``frames`` and ``retarget_frame_rmse_mm``
     """
     from clothcap.retarget.basis import basis_path, capture_skeleton, load_basis
     from clothcap.retarget.bvh import REQUIRED_JOINTS
@@ -476,15 +480,47 @@ def evaluate_retarget(
     err = np.sum((result.vertices - truth[rows]) ** 2, axis=2)  # (T, V) m^2
     basis_rows = np.searchsorted(frames, basis.frames)
     basis_err = np.sum((basis.world_meshes() - truth[basis_rows]) ** 2, axis=2)
+    per_frame = 1000 * np.sqrt(err.mean(axis=1))
     return {
         "retarget_rmse_mm": 1000 * float(np.sqrt(err.mean())),
-        "retarget_frame_rmse_mm_median": 1000 * float(np.median(np.sqrt(err.mean(axis=1)))),
-        "retarget_frame_rmse_mm_max": 1000 * float(np.sqrt(err.mean(axis=1)).max()),
+        "retarget_frame_rmse_mm_median": float(np.median(per_frame)),
+        "retarget_frame_rmse_mm_max": float(per_frame.max()),
         "basis_rmse_mm": 1000 * float(np.sqrt(basis_err.mean())),
         "frames_scored": int(len(rows)),
         "basis_poses": basis.n_poses,
         "ms_per_frame_median": 1000 * float(np.median(result.seconds)),
         "pose_prior": float(pose_prior),
+        "retarget_rmse_mm_by_height": _rmse_by_height(err, truth[rows, :, 2].mean(axis=0)),
+        "retarget_rmse_mm_by_panel": _rmse_by_panel(err, capture),
+        "frames": frames[rows].tolist(),
+        "retarget_frame_rmse_mm": per_frame.tolist(),
+    }
+
+
+def _rmse_by_height(err: np.ndarray, height: np.ndarray) -> dict:
+    """RMSE (mm) of the vertices in quarters by height (V,) metres: top, upper, lower, bottom.
+    err : (T, V) squared errors, m^2."""
+    quarter = np.digitize(height, np.quantile(height, [0.25, 0.5, 0.75]))  # 0 lowest
+    names = ("bottom", "lower", "upper", "top")
+    return {
+        names[q]: 1000 * float(np.sqrt(err[:, quarter == q].mean()))
+        for q in (3, 2, 1, 0)
+        if np.any(quarter == q)
+    }
+
+
+def _rmse_by_panel(err: np.ndarray, capture) -> dict:
+    """RMSE (mm) per pattern panel, each vertex in the panel of a triangle using it; empty
+    when the mesh's vertices are not the garment's."""
+    garment = getattr(capture.pattern, "garment", None)
+    if garment is None or garment.n_vertices != err.shape[1]:
+        return {}
+    panel = np.full(garment.n_vertices, -1)
+    panel[garment.faces.ravel()] = np.repeat(garment.face_panel, 3)
+    return {
+        name: 1000 * float(np.sqrt(err[:, panel == i].mean()))
+        for i, name in enumerate(garment.panel_names)
+        if np.any(panel == i)
     }
 
 

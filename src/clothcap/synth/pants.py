@@ -10,7 +10,8 @@ The template's rest layout is only rough (edges near the crotch stretched up to 
 MuJoCo takes the initial shape as the cloth's rest shape, so the layout is first relaxed to
 the flat panels' edge lengths (``pants_rest_shape``). The simulation starts with the legs
 straight below the hips of the clip's first pose, lets the cloth settle while the capsules
-grow to full size, blends to the clip's first pose, and then plays the clip.
+grow to full size, blends to the clip's first pose, and then plays the clip. The cloth rests
+on a floor at z = 0 (in the clip's crouch the hems reach it).
 
 By default the clip is played in place (``studio_motion``): the pelvis's horizontal travel is
 removed, as on a treadmill, so that a fixed camera ring sees the garment at full resolution.
@@ -203,6 +204,7 @@ def simulate_pants(
     *,
     legs: Legs = Legs(),
     material=None,
+    floor: bool = True,
     timestep: float = 0.004,
     settle_s: float = 0.5,
     blend_s: float = 0.5,
@@ -218,12 +220,13 @@ def simulate_pants(
         the same seed, identical output)
     legs : Legs, the body's capsules
     material : cloth.ClothMaterial (default ``PANTS_MATERIAL``)
+    floor : bool, a floor plane at z = 0 the cloth rests on (the driven legs ignore it)
     timestep : float, seconds, MuJoCo's step, at most ``cloth.MAX_TIMESTEP_S``
     settle_s, blend_s : float, seconds of lead-in before frame 0: standing with straight legs
         while the capsules grow to full size, then blending to the clip's first pose
     progress : callable(done, total) or a tqdm-like object with ``update``
     returns : ClothMotion, ``vertices`` (T, V, 3) metres in the pattern's vertex order, the
-        five capsules as ObstacleTracks, ``floor_z`` 0
+        five capsules as ObstacleTracks, ``floor_z`` 0 (None without the floor)
     """
     import mujoco
 
@@ -257,7 +260,7 @@ def simulate_pants(
         rot = Rotation.concatenate([_from_down(ends - starts), rotations([u])])
         return pos, rot
 
-    geoms = _body_xml(capsules, poses(0.0), ring, material)
+    geoms = _body_xml(capsules, poses(0.0), ring, material, floor)
     model, data, used = _build(garment, rest, geoms, material, dt, pins=None, selfcollide="none")
     joints = [model.joint(name).id for name in (*capsules, "pelvis")]
     qpos_adr = model.jnt_qposadr[joints][:, None] + np.arange(7)
@@ -286,7 +289,8 @@ def simulate_pants(
     clip = dataclasses.replace(
         track, positions=track.positions[n_lead:], root_rotation=track.root_rotation[n_lead:]
     )
-    return ClothMotion(vertices, _obstacles(clip, legs), float(fps), floor_z=0.0)
+    floor_z = 0.0 if floor else None
+    return ClothMotion(vertices, _obstacles(clip, legs), float(fps), floor_z=floor_z)
 
 
 #: The studio's defaults (paper 6.1: 8 cameras at 640x480, 24 fps). The cameras stand in two
@@ -491,7 +495,7 @@ def pants_rig(spec, cloth, seed: int, fill: float = 0.95, coverage: float = PANT
 
 
 #: Bump when ``simulate_pants`` changes what it computes: ``simulated_pants`` caches by it.
-SIMULATION_VERSION = 1
+SIMULATION_VERSION = 2
 
 
 def simulated_pants(
@@ -629,12 +633,13 @@ def _fmt(values) -> str:
     return " ".join(f"{v:.9g}" for v in np.ravel(values))
 
 
-def _body_xml(capsules: dict, poses0, ring: np.ndarray, material) -> str:
-    """MJCF of the driven bodies (capsules along their local -z, the pelvis) and of the
-    waist ring's connection to the pelvis.
+def _body_xml(capsules: dict, poses0, ring: np.ndarray, material, floor: bool) -> str:
+    """MJCF of the driven bodies (capsules along their local -z, the pelvis), of the floor
+    and of the waist ring's connection to the pelvis.
 
     The bodies have free joints set kinematically every step; capsules collide with the cloth
-    only (contype 1, conaffinity 0, as the sleeve's arm). The connections need an
+    only (contype 1, conaffinity 0, as the sleeve's arm), and so does the floor (the same
+    bits: the two never collide with each other). The connections need an
     ``<equality>`` section, which ``cloth._build`` has no slot for: the worldbody is closed
     around it and reopened (MJCF merges repeated worldbody sections).
     """
@@ -660,6 +665,11 @@ def _body_xml(capsules: dict, poses0, ring: np.ndarray, material) -> str:
         'solimp="0.999 0.9999 0.001"/>'
         for i in ring
     )
+    if floor:
+        bodies.append(
+            f'<geom name="floor" type="plane" size="5 5 0.1" friction="{material.friction:.9g}" '
+            'contype="1" conaffinity="0"/>'
+        )
     return "".join(bodies) + f"</worldbody><equality>{connects}</equality><worldbody>"
 
 
