@@ -346,8 +346,8 @@ def test_pose_prior_retargets_the_studio_motion_closer_than_the_paper_meshik(pan
     )
     assert paper_rmse < 0.5 * _rmse_mm(placed, truth[rows])
     # Measured over the 93 held-out frames: 20.05 mm with the prior, 22.93 mm the paper's
-    # MeshIK (the target is 20 mm; on other seeds of the simulation the prior gives
-    # 19-24 mm, and always less than the paper's MeshIK).
+    # MeshIK (the target is 20 mm). Over walk seeds 0-2 and hop seeds 0-1 of the
+    # simulation the prior gave 20.0-22.8 mm, each time below the paper's MeshIK.
     assert rmse < 0.95 * paper_rmse
     assert rmse < 21.0
 
