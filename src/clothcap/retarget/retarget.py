@@ -512,8 +512,8 @@ def _rmse_by_height(err: np.ndarray, height: np.ndarray) -> dict:
 def _rmse_by_panel(err: np.ndarray, capture) -> dict:
     """RMSE (mm) per pattern panel, each vertex in the panel of a triangle using it; empty
     when the mesh's vertices are not the garment's."""
-    garment = getattr(capture.pattern, "garment", None)
-    if garment is None or garment.n_vertices != err.shape[1]:
+    garment = capture.pattern.garment
+    if garment.n_vertices != err.shape[1]:
         return {}
     panel = np.full(garment.n_vertices, -1)
     panel[garment.faces.ravel()] = np.repeat(garment.face_panel, 3)
