@@ -372,6 +372,14 @@ class MeshIKSystem:
         self._factor.solve(b, y)
         return y, rhs - self._g_free @ y
 
+    def _normal_products(self, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For columns h of rhs (2m, r): G_f^T h and A^-1 G_f^T h, each (free vertices, r)."""
+        b = np.ascontiguousarray(self._g_free.T @ rhs)
+        y = np.zeros_like(b)
+        if self._factor is not None:
+            self._factor.solve(b, y)
+        return b, y
+
     def solve(
         self,
         constraint_positions: np.ndarray,
@@ -432,15 +440,20 @@ class MeshIKSystem:
                 raise ValueError(f"weights0 must be finite ({k},), got {weights.shape}")
         for _ in range(max_iterations if optimise_weights else 0):
             rows, jac = ik._blend_rows(weights, True)
-            _, resid = self._project_out(np.concatenate([rows - fixed_part, jac], axis=1))
-            r_h, r_j = resid[:, :3], resid[:, 3:].reshape(-1, k)
-            energy = float(np.sum(r_h**2) + penalty @ (weights - target) ** 2)
+            offset = rows - fixed_part  # (2m, 3)
             # Gauss-Newton on the weights with the vertices eliminated (Schur complement of
-            # the joint linearised system [G_f, -J] over vertices and weights).
-            jac = jac.reshape(-1, k)
-            jtj = jac.T @ r_j
+            # the joint linearised system [G_f, -J] over vertices and weights): with
+            # P = I - G_f A^-1 G_f^T, the energy is h'Ph and the normal equations need J'PJ
+            # and J'Ph, each x'Py = x'y - (G_f'x)' A^-1 (G_f'y): one solve of the n-row
+            # products, never P applied to the 2m-row columns.
+            g_x, a_inv_g_x = self._normal_products(np.concatenate([offset, jac], axis=1))
+            g_h, g_j = g_x[:, :3].ravel(), g_x[:, 3:].reshape(-1, k)
+            y_h, y_j = a_inv_g_x[:, :3].ravel(), a_inv_g_x[:, 3:].reshape(-1, k)
+            h, jac = offset.ravel(), jac.reshape(-1, k)  # rows (j, c, coordinate)
+            energy = float(h @ h - g_h @ y_h + penalty @ (weights - target) ** 2)
+            jtj = jac.T @ jac - g_j.T @ y_j
             jtj = 0.5 * (jtj + jtj.T) + np.diag(penalty)
-            jtr = jac.T @ r_h.ravel() + penalty * (weights - target)
+            jtr = jac.T @ h - g_j.T @ y_h + penalty * (weights - target)
             damping = 1e-10 * max(float(np.trace(jtj)), 1e-300)
             step = -np.linalg.solve(jtj + damping * np.eye(k), jtr)
             # Backtracking keeps every accepted step an energy decrease.
