@@ -365,11 +365,7 @@ class MeshIKSystem:
 
     def _project_out(self, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """For columns h of rhs (2m, r): free positions y = A^-1 G_f^T h and residual h - G_f y."""
-        if self._factor is None:
-            return np.zeros((0, rhs.shape[1])), rhs
-        b = np.ascontiguousarray(self._g_free.T @ rhs)
-        y = np.zeros_like(b)
-        self._factor.solve(b, y)
+        _, y = self._normal_products(rhs)
         return y, rhs - self._g_free @ y
 
     def _normal_products(self, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
