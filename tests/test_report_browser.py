@@ -173,12 +173,20 @@ def test_report_viewer_renders_and_plays_in_headless_chromium(report, driver):
     driver.find_element("id", "viewer-play").click()
     assert driver.find_element("id", "viewer-play").text == "Pause"
     assert _wait(lambda: not counter().startswith("frame 0 "), timeout=10), counter()
-    time.sleep(0.6)
+
+    # The compositor may hand back its previous frame for a moment on a loaded machine (CI once
+    # saw an unchanged canvas just after the counter moved), so poll while the sheet plays.
+    fractions = []
+
+    def canvas_changed() -> bool:
+        after = _canvas(driver)
+        fractions.append((np.abs(after.astype(int) - before.astype(int)).max(axis=2) > 30).mean())
+        return fractions[-1] > 0.005
+
+    changed = _wait(canvas_changed, timeout=10, step=0.3)
     viewer.screenshot(str(SCREENS / f"viewer-playing-{dtype}.png"))
-    after = _canvas(driver)
     driver.find_element("id", "viewer-play").click()
-    changed = np.abs(after.astype(int) - before.astype(int)).max(axis=2) > 30
-    assert changed.mean() > 0.005, f"playing changed only {changed.mean():.2%} of the canvas"
+    assert changed, f"10 s of playing changed at most {max(fractions):.2%} of the canvas"
 
     # A click on a camera image enlarges it in the lightbox.
     img = driver.find_element("css selector", "#section-overlays img.zoom")
