@@ -22,6 +22,7 @@ from clothcap.pattern import new_pattern
 from clothcap.pattern.garment import face_neighbours
 from clothcap.retarget.basis import (
     Basis,
+    cover_poses,
     farthest_poses,
     from_root_frame,
     load_basis,
@@ -239,7 +240,15 @@ def test_basis_picks_the_typical_pose_first_then_the_extremes_despite_rigid_moti
         )
     )
     basis = select_basis(
-        meshes, g.faces, joints, JOINTS, PARENTS, rotations, 3, frames=np.arange(100, 113)
+        meshes,
+        g.faces,
+        joints,
+        JOINTS,
+        PARENTS,
+        rotations,
+        3,
+        frames=np.arange(100, 113),
+        selection="extreme",
     )
     assert basis.frames[0] == 106  # 60 degrees: nearest the mean shape
     assert set(basis.frames[1:]) == {100, 112}  # 0 and 120 degrees
@@ -249,8 +258,52 @@ def test_basis_picks_the_typical_pose_first_then_the_extremes_despite_rigid_moti
     # Frames with holes are never picked.
     holed = meshes.copy()
     holed[[0, 12], 5] = np.nan
-    b2 = select_basis(holed, g.faces, joints, JOINTS, PARENTS, rotations, 3)
-    assert not {0, 12} & set(b2.frames)
+    for selection in ("extreme", "cover"):
+        b2 = select_basis(
+            holed, g.faces, joints, JOINTS, PARENTS, rotations, 3, selection=selection
+        )
+        assert not {0, 12} & set(b2.frames)
+    with pytest.raises(ValueError, match="selection"):
+        select_basis(meshes, g.faces, joints, JOINTS, PARENTS, rotations, 3, selection="best")
+
+
+def test_cover_basis_leaves_no_frame_as_far_from_a_basis_pose_as_the_extremes_do(leg):
+    """Most frames bend 0-60 degrees, two 115-120: the extremes spend poses on those two, the
+    cover keeps every frame near a basis pose (the paper's figure 12 against k-medoids)."""
+    g, pose, _, _ = leg
+    angles = np.concatenate([np.linspace(0.0, 60.0, 25), [115.0, 120.0]])
+    rotations, translations = _random_roots(len(angles), seed=5)
+    meshes, joints = (
+        np.array(a)
+        for a in zip(
+            *[pose(a, r, t) for a, r, t in zip(angles, rotations, translations, strict=True)],
+            strict=True,
+        )
+    )
+    gap, picks = {}, {}
+    for selection in ("extreme", "cover"):
+        basis = select_basis(
+            meshes, g.faces, joints, JOINTS, PARENTS, rotations, 4, selection=selection
+        )
+        picks[selection] = picked = angles[basis.frames]
+        gap[selection] = np.abs(angles[:, None] - picked[None]).min(axis=1)
+    assert 120.0 in picks["extreme"]
+    # Measured: mean gap 5.1 against 7.0 degrees, at most 10 against 17.5 over 0-60 degrees.
+    assert gap["cover"].mean() < 0.8 * gap["extreme"].mean()
+    assert gap["cover"][:25].max() < 0.7 * gap["extreme"][:25].max()
+
+
+def test_cover_poses_weighs_each_feature_block_alike_whatever_its_units():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(60, 4)), rng.normal(size=(60, 3))
+    picked = cover_poses([a, b], 7, seed=0)
+    assert picked.shape == (7,) and len(set(picked.tolist())) == 7
+    np.testing.assert_array_equal(cover_poses([1000.0 * a, 0.001 * b], 7, seed=0), picked)
+    np.testing.assert_array_equal(cover_poses([a], 60), np.arange(60))
+    # One block alone picks differently: both blocks count.
+    assert not np.array_equal(cover_poses([a], 7, seed=0), picked)
+    with pytest.raises(ValueError, match="k"):
+        cover_poses([a], 61)
 
 
 def test_farthest_point_sampling_picks_the_farthest_each_time():
@@ -319,37 +372,56 @@ def pants():
 
 
 @pytest.mark.slow
-def test_pose_prior_retargets_the_studio_motion_closer_than_the_paper_meshik(pants):
+def test_pose_prior_and_cover_basis_retarget_the_studio_motion_closer_than_the_paper(pants):
+    """Held-out frames of the studio's walk: this basis and prior against the paper's method
+    (extreme poses, MeshIK alone), and against the paper's extreme poses with the prior."""
+    from clothcap.retarget.basis import LEG_PARENTS
+    from clothcap.retarget.bvh import REQUIRED_JOINTS
+
     pattern, truth, skeleton, basis = pants
-    solve = ~np.isin(np.arange(len(truth)), basis.frames)
-    rows = np.flatnonzero(solve)
-    # The basis frames' poses only give the motion before the held-out frames.
-    result, paper = (
-        retarget(
-            basis,
+    extreme = select_basis(
+        truth,
+        pattern.garment.faces,
+        skeleton.positions[:, :7],
+        REQUIRED_JOINTS,
+        LEG_PARENTS,
+        skeleton.root_rotation,
+        27,
+        selection="extreme",
+    )
+
+    def held_out_rmse(b, pose_prior):
+        # The basis frames' poses only give the motion before the held-out frames.
+        solve = ~np.isin(np.arange(len(truth)), b.frames)
+        result = retarget(
+            b,
             skeleton.positions[:, :7],
             skeleton.root_rotation,
             fps=24,
             solve_frames=solve,
-            retargeter=Retargeter(basis, pose_prior=p),
+            retargeter=Retargeter(b, pose_prior=pose_prior),
         )
-        for p in (POSE_PRIOR, 0.0)
-    )
-    rmse, paper_rmse = _rmse_mm(result.vertices, truth[rows]), _rmse_mm(paper.vertices, truth[rows])
+        return result, _rmse_mm(result.vertices, truth[solve])
+
+    paper, paper_rmse = held_out_rmse(extreme, 0.0)
+    _, extreme_rmse = held_out_rmse(extreme, POSE_PRIOR)
+    _, rmse = held_out_rmse(basis, POSE_PRIOR)
     # Without MeshIK: each frame's nearest basis pose (by joints), placed by the root.
+    rows = np.flatnonzero(~np.isin(np.arange(len(truth)), extreme.frames))
     local = to_root_frame(
         skeleton.positions[rows, :7], skeleton.positions[rows, 0], skeleton.root_rotation[rows]
     )
-    near = np.argmin(np.linalg.norm(local[:, None] - basis.joints[None], axis=3).sum(axis=2), 1)
+    near = np.argmin(np.linalg.norm(local[:, None] - extreme.joints[None], axis=3).sum(axis=2), 1)
     placed = from_root_frame(
-        basis.meshes[near], skeleton.positions[rows, 0], skeleton.root_rotation[rows]
+        extreme.meshes[near], skeleton.positions[rows, 0], skeleton.root_rotation[rows]
     )
     assert paper_rmse < 0.5 * _rmse_mm(placed, truth[rows])
-    # Measured over the 93 held-out frames: 20.05 mm with the prior, 22.93 mm the paper's
-    # MeshIK (the issue's target is 20 mm). Over walk seeds 0-2 and hop seeds 0-1 of the
-    # simulation the prior gave 20.0-22.8 mm, each time below the paper's MeshIK.
-    assert rmse < 0.95 * paper_rmse
-    assert rmse < 21.0
+    # Measured here: 14.98 mm (cover basis, prior), 20.60 mm (extreme poses, prior), 22.93 mm
+    # (the paper's). Over walk seeds 0-2 and hop seeds 0-1 of the simulation: 12.4-18.1 mm
+    # against 21.6-28.4 mm for the paper's (issue 5's notes); the issue's target is 20 mm.
+    assert rmse < 0.8 * paper_rmse
+    assert rmse < 0.9 * extreme_rmse
+    assert rmse < 18.0
 
 
 @pytest.mark.slow
@@ -408,10 +480,19 @@ def test_retarget_commands_write_a_basis_and_an_animated_sequence(pants, tmp_pat
     )
     np.savez(cap / "truth" / "markers.npz", vertices=v, frames=np.arange(t))
     runner = CliRunner()
-    res = runner.invoke(main, ["retarget", "basis", str(cap), "--poses", "8"])
-    assert res.exit_code == 0, res.output
-    basis = load_basis(cap / "retarget" / "basis.npz")
-    assert basis.n_poses == 8 and len(set(basis.frames)) == 8
+    picked = {}
+    for selection in ("extreme", "cover"):  # the default last: the basis the rest uses
+        res = runner.invoke(
+            main, ["retarget", "basis", str(cap), "--poses", "8", "--selection", selection]
+        )
+        assert res.exit_code == 0, res.output
+        assert f"8 poses ({selection})" in res.output
+        basis = load_basis(cap / "retarget" / "basis.npz")
+        assert basis.n_poses == 8 and len(set(basis.frames)) == 8
+        picked[selection] = set(basis.frames.tolist())
+    assert picked["cover"] != picked["extreme"]
+    res = runner.invoke(main, ["retarget", "basis", str(cap), "--selection", "best"])
+    assert res.exit_code == 2 and "best" in res.output
     # A clip of another subject, in centimetres (CMU 10_03, DAZ joint names).
     clip = Path("/work/shared/data/cmu-mocap/10_03.bvh")
     res = runner.invoke(

@@ -928,7 +928,7 @@ def retarget_group() -> None:
     """Animate a captured garment with motion capture (paper 6.2).
 
     \b
-    clothcap retarget basis CAPTURE --poses 27     pick the extreme poses
+    clothcap retarget basis CAPTURE --poses 27     pick the basis poses
     clothcap retarget CAPTURE --bvh FILE --out DIR  (= retarget run) animate them
     clothcap retarget evaluate CAPTURE             score against a synthetic truth
     """
@@ -956,17 +956,30 @@ def retarget_group() -> None:
 @click.option(
     "--offset", type=int, default=0, show_default=True, help="BVH frame at the first capture frame."
 )
-def retarget_basis(capture: Path, poses: int, min_observed: float, skeleton, unit, offset) -> None:
-    """Pick CAPTURE's extreme poses from mesh/meshes.npz into retarget/basis.npz."""
+@click.option(
+    "--selection",
+    type=click.Choice(["cover", "extreme"]),
+    default="cover",
+    show_default=True,
+    help="cover: k-medoids over the cloth's deformation and the skeleton's motion; extreme: "
+    "the paper's farthest-point sampling of the deformation.",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the k-medoids.")
+def retarget_basis(
+    capture: Path, poses: int, min_observed: float, skeleton, unit, offset, selection, seed
+) -> None:
+    """Pick CAPTURE's basis poses from mesh/meshes.npz into retarget/basis.npz."""
     from clothcap.io.capture import open_capture
     from clothcap.retarget.basis import basis_path, capture_basis, capture_skeleton, save_basis
 
     cap = open_capture(capture, check_footage=False)
     motion = capture_skeleton(cap, skeleton, unit=unit, offset=offset)
-    basis = capture_basis(cap, poses, skeleton=motion, min_observed=min_observed)
+    basis = capture_basis(
+        cap, poses, skeleton=motion, min_observed=min_observed, selection=selection, seed=seed
+    )
     path = save_basis(basis, basis_path(cap.root))
     frames = ", ".join(str(f) for f in basis.frames)
-    click.echo(f"{path}: {basis.n_poses} poses, frames {frames}")
+    click.echo(f"{path}: {basis.n_poses} poses ({selection}), frames {frames}")
 
 
 @retarget_group.command("run")

@@ -1,13 +1,24 @@
-"""The basis of extreme poses (paper sections 5.2 and 6.2, figure 12), and skeleton files.
+"""The basis of example poses (paper sections 5.2 and 6.2, figure 12), and skeleton files.
 
 The paper captures 27 extreme poses of the pants "covering the major modes of deformation"
 and uses them both to fill holes and to retarget motion capture. Here they are picked from a
 captured, hole-filled mesh sequence: each frame is taken into its skeleton's root frame
-(pelvis at the origin, pelvis rotation removed), described by its triangles' rotation
+(pelvis at the origin, pelvis rotation removed) and described by its triangles' rotation
 logarithms relative to the most typical frame (weighted by sqrt(area), so the feature distance
-is an area integral), and farthest-point sampling in that space picks poses that are as far
-from each other as possible, starting from the typical one (the basis's first pose, used as
-MeshIK's rest mesh).
+is an area integral). Two selections (``select_basis(selection=)``):
+
+- ``"extreme"``, the paper's: farthest-point sampling in that space, poses as far from each
+  other as possible, starting from the typical one;
+- ``"cover"`` (default): k-medoids (FasterPAM, ``kmedoids``) over the cloth's deformation and
+  the skeleton's motion features (``motion_features``: the joints and their recent
+  velocities), each scaled to unit total variance. Every frame then has a basis pose near it
+  in the cloth's shape and in the motion the retargeter's pose prior compares, instead of
+  the basis spending poses on outliers (the cloth settling in the first frames of a take).
+  Studio pants, held-out retarget RMSE with the pose prior, mean of five simulations:
+  15.6 mm against 21.3 mm for the extreme poses (issue 5's notes).
+
+Either way the first pose is the typical one of those picked (MeshIK's rest mesh) and the rest
+follow in farthest-point order.
 
 Files: ``CAPTURE/retarget/basis.npz`` (``save_basis``) and the skeleton of a synthetic
 capture, ``CAPTURE/truth/skeleton.npz`` (``save_skeleton``); both in docs/formats.md.
@@ -30,6 +41,8 @@ from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion
 __all__ = [
     "HISTORY_S",
     "LEG_PARENTS",
+    "MOTION_TIME_S",
+    "SELECTIONS",
     "Basis",
     "basis_path",
     "capture_basis",
@@ -39,6 +52,7 @@ __all__ = [
     "from_root_frame",
     "load_basis",
     "load_skeleton",
+    "motion_features",
     "save_basis",
     "save_skeleton",
     "select_basis",
@@ -55,6 +69,11 @@ LEG_PARENTS = (-1, 0, 1, 2, 0, 4, 5)
 #: Seconds before each basis pose at which the skeleton is kept too (``Basis.joint_history``):
 #: the cloth's state depends on the recent motion, not only the pose.
 HISTORY_S = (1 / 12, 1 / 6, 1 / 3)
+#: Seconds that scale the joints' velocities in the motion features (metres per second times
+#: this are metres, comparable with the positions).
+MOTION_TIME_S = 1 / 12
+#: ``select_basis`` selections: the paper's extreme poses, or poses that cover the sequence.
+SELECTIONS = ("cover", "extreme")
 
 
 @dataclass(frozen=True)
@@ -165,6 +184,52 @@ def farthest_poses(features: np.ndarray, k: int, first: int) -> np.ndarray:
     return np.array(picked, dtype=np.int64)
 
 
+def cover_poses(features: list[np.ndarray], k: int, seed: int = 0) -> np.ndarray:
+    """k rows that cover the others: the medoids of a k-medoids clustering (FasterPAM from a
+    BUILD start, Schubert and Rousseeuw 2021, via ``kmedoids``) under Euclidean distance.
+
+    features : list of (T, D_b) float blocks, each scaled to unit total variance first so
+        that every block counts alike
+    k : int, 1 <= k <= T
+    seed : int, FasterPAM's seed (its processing order)
+    returns : (k,) int, row indices, ascending
+    see also : farthest_poses (the paper's extreme poses)
+    """
+    import kmedoids
+    from scipy.spatial.distance import cdist
+
+    blocks = [np.asarray(f, dtype=np.float64) for f in features]
+    t_count = len(blocks[0]) if blocks else 0
+    if not blocks or any(b.ndim != 2 or len(b) != t_count for b in blocks):
+        raise ValueError("features must be (T, D) blocks with the same T")
+    if not 1 <= int(k) <= t_count:
+        raise ValueError(f"need 1 <= k <= {t_count}, got k = {k}")
+    scaled = np.hstack([b / max(float(np.sqrt(b.var(axis=0).sum())), 1e-300) for b in blocks])
+    if int(k) == t_count:
+        return np.arange(t_count)
+    distances = cdist(scaled, scaled)
+    result = kmedoids.fasterpam(
+        distances, int(k), max_iter=100, init="build", random_state=int(seed), n_cpu=1
+    )
+    return np.sort(np.asarray(result.medoids, dtype=np.int64))
+
+
+def motion_features(now: np.ndarray, before: np.ndarray, lags_s: np.ndarray) -> np.ndarray:
+    """Skeleton motion features: joint positions and their mean velocities over each lag.
+
+    now : (N, P, 3) float, metres, joints in the root frame
+    before : (N, L, P, 3) float, metres, the same joints lags_s before, each in its own root
+        frame
+    lags_s : (L,) float, seconds
+    returns : (N, P 3 (L + 1)) float, metres: positions, then per lag the velocity times
+        ``MOTION_TIME_S``
+    """
+    velocity = (now[:, None] - before) / np.asarray(lags_s, float)[None, :, None, None]
+    return np.concatenate(
+        [now.reshape(len(now), -1), MOTION_TIME_S * velocity.reshape(len(now), -1)], axis=1
+    )
+
+
 def select_basis(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -178,8 +243,10 @@ def select_basis(
     fps: float = 24.0,
     candidates: np.ndarray | None = None,
     history_s: tuple[float, ...] = HISTORY_S,
+    selection: str = "cover",
+    seed: int = 0,
 ) -> Basis:
-    """Pick k extreme poses of a mesh sequence (farthest-point sampling, module docstring).
+    """Pick k example poses of a mesh sequence (module docstring).
 
     vertices : (T, V, 3) float, metres, world; frames with NaN are never picked
     faces : (M, 3) int
@@ -191,8 +258,13 @@ def select_basis(
     fps : float, frames per second
     candidates : (T,) bool, frames allowed (default: every complete frame)
     history_s : seconds before each pose at which to keep the skeleton (``Basis.joint_history``;
-        the rows of the sequence are taken as consecutive frames at ``fps``)
-    returns : Basis, poses in the order picked
+        the rows of the sequence are taken as consecutive frames at ``fps``); the ``"cover"``
+        selection's motion features use the same lags
+    selection : ``"cover"`` (k-medoids over deformation and motion) or ``"extreme"`` (the
+        paper's farthest-point sampling)
+    seed : int, the k-medoids seed (``cover_poses``)
+    returns : Basis, the typical pose of those picked first, the others in farthest-point order
+    see also : capture_basis, cover_poses, farthest_poses
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     joints = np.asarray(joints, dtype=np.float64)
@@ -209,6 +281,8 @@ def select_basis(
         raise ValueError(f"root_rotation must be ({t_count}, 3, 3), got {root_rotation.shape}")
     if not all(np.isfinite(h) and h > 0 for h in history_s):
         raise ValueError(f"history_s must be positive seconds, got {history_s}")
+    if selection not in SELECTIONS:
+        raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
     frames = np.arange(t_count) if frames is None else np.asarray(frames, dtype=np.int64)
     ok = np.isfinite(vertices).all(axis=(1, 2)) & np.isfinite(joints).all(axis=(1, 2))
     if candidates is not None:
@@ -222,14 +296,20 @@ def select_basis(
     root = int(np.flatnonzero(parents == -1)[0]) if (parents == -1).sum() == 1 else -1
     if root < 0:
         raise ValueError("joint_parents must name exactly one root (-1)")
+    lags = np.unique([max(1, int(round(s * fps))) for s in history_s]).astype(np.int64)
+    root_local = to_root_frame(joints, joints[:, root], root_rotation)
+    if selection == "cover":
+        before = root_local[np.maximum(pool[:, None] - lags[None], 0)]  # (T, L, J, 3)
+        motion = motion_features(root_local[pool, 1:], before[:, :, 1:], lags / float(fps))
+        pool_local = to_root_frame(vertices[pool], joints[pool, root], root_rotation[pool])
+        deformation = deformation_features(pool_local, np.asarray(faces), _typical(pool_local))
+        pool = pool[cover_poses([deformation, motion], int(k), seed=seed)]
     origin = joints[pool, root]
     local = to_root_frame(vertices[pool], origin, root_rotation[pool])
-    # The most typical frame: nearest the mean shape in the root frame.
-    typical = int(np.argmin(np.sum((local - local.mean(axis=0)) ** 2, axis=(1, 2))))
+    typical = _typical(local)
     features = deformation_features(local, np.asarray(faces), typical)
     order = farthest_poses(features, int(k), typical)
     chosen = pool[order]
-    lags = np.unique([max(1, int(round(s * fps))) for s in history_s]).astype(np.int64)
     before = np.maximum(chosen[:, None] - lags[None], 0)  # (k, L) rows
     history = to_root_frame(
         joints[before.ravel()], joints[before.ravel(), root], root_rotation[before.ravel()]
@@ -247,6 +327,11 @@ def select_basis(
         history_lags=lags,
         joint_history=history,
     )
+
+
+def _typical(local: np.ndarray) -> int:
+    """The most typical of (T, V, 3) root-frame meshes: nearest their mean shape."""
+    return int(np.argmin(np.sum((local - local.mean(axis=0)) ** 2, axis=(1, 2))))
 
 
 # --------------------------------------------------------------------------- files
@@ -414,13 +499,16 @@ def capture_basis(
     skeleton: Motion | None = None,
     min_observed: float = 0.0,
     mesh_file: str | os.PathLike | None = None,
+    selection: str = "cover",
+    seed: int = 0,
 ) -> Basis:
-    """Pick ``k`` extreme poses of a capture's mesh sequence (``mesh/meshes.npz``).
+    """Pick ``k`` example poses of a capture's mesh sequence (``mesh/meshes.npz``).
 
     capture : Capture
     skeleton : Motion with one pose per capture frame (default ``capture_skeleton(capture)``)
     min_observed : float in [0, 1], the least fraction of observed vertices a frame needs
     mesh_file : the mesh sequence (default ``CAPTURE/mesh/meshes.npz``)
+    selection, seed : as ``select_basis``'s (``"extreme"``: the paper's)
     returns : Basis of the ``REQUIRED_JOINTS`` skeleton
     """
     from clothcap.mesh import load_mesh_sequence
@@ -451,6 +539,8 @@ def capture_basis(
         frames=np.asarray(list(info.frames)),
         fps=info.fps,
         candidates=seq.observed.mean(axis=1) >= float(min_observed),
+        selection=selection,
+        seed=seed,
     )
 
 

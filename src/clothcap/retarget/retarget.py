@@ -6,8 +6,9 @@ skeleton's joints (``clothcap.retarget.proxies``). For each frame of a clip:
 1. the root transform (the pelvis's position and orientation) is taken from the skeleton;
 2. the joints are expressed in the root frame and, by default, conformed to the basis
    skeleton's bone lengths (the clip's joint angles, the captured subject's proportions);
-3. MeshIK places the whole mesh with the proxies as its only constraints, warm-started from
-   the previous frame's example weights;
+3. MeshIK places the whole mesh with the proxies as its only constraints, its Gauss-Newton
+   started from the pose prior's weights (below), or without the prior, as the paper's
+   MeshIK, warm-started from the previous frame's;
 4. the root transform takes the mesh back to the world, so the garment's global position
    and orientation follow the skeleton's root.
 
@@ -30,7 +31,13 @@ from pathlib import Path
 import numpy as np
 
 from clothcap.errors import ClothcapError
-from clothcap.retarget.basis import Basis, from_root_frame, to_root_frame
+from clothcap.retarget.basis import (
+    MOTION_TIME_S,
+    Basis,
+    from_root_frame,
+    motion_features,
+    to_root_frame,
+)
 from clothcap.retarget.bvh import Motion
 from clothcap.retarget.proxies import Proxies, attach_proxies, with_proxies
 
@@ -52,10 +59,9 @@ __all__ = [
 #: Default weight of the pose-space prior (``Retargeter``), relative to the mesh's area.
 POSE_PRIOR = 0.03
 #: Default kernel width of the prior, in median nearest-neighbour distances of the basis poses.
-PRIOR_WIDTH = 1.0
-#: Seconds that scale the proxies' velocities in the skeleton features (metres per second
-#: times this are metres, comparable with the positions).
-MOTION_TIME_S = 1 / 12
+#: Studio pants, "cover" basis, mean held-out RMSE over five simulations: 0.35 and 0.5 gave
+#: 15.6 mm, 0.25 16.1 mm, 0.7 18.0 mm, 1.0 20.5 mm (issue 5's notes).
+PRIOR_WIDTH = 0.5
 
 
 @dataclass(frozen=True)
@@ -127,10 +133,11 @@ class Retargeter:
     extended rest mesh's, ``history_s`` (L,) seconds of the basis's joint history (None
     without one) and ``prior_sigma`` metres, the prior's kernel width.
 
-    ``solve_local`` is ``MeshIKSystem.solve`` (Gauss-Newton on the weights, warm-started from
-    the previous frame) stopping when an iteration lowers the energy by less than
-    ``tolerance`` (relative): tighter convergence does not bring the garment closer to the
-    truth (the energy, not the iteration, limits it).
+    ``solve_local`` is ``MeshIKSystem.solve`` (Gauss-Newton on the weights from the given
+    start: ``retarget`` gives the prior's weights, or the previous frame's without it),
+    stopping when an iteration lowers the energy by less than ``tolerance`` (relative):
+    tighter convergence does not bring the garment closer to the truth (the energy, not the
+    iteration, limits it).
     """
 
     def __init__(
@@ -202,7 +209,7 @@ class Retargeter:
                 parents,
                 self.bone_lengths,
             )[:, self.proxy_index].reshape(k, n_lags, len(self.proxy_index), 3)
-            self._basis_features = _motion_features(now, before, self.history_s)
+            self._basis_features = motion_features(now, before, self.history_s)
             gaps = np.linalg.norm(
                 self._basis_features[:, None] - self._basis_features[None], axis=2
             )
@@ -222,7 +229,7 @@ class Retargeter:
         pos = np.asarray(proxy_positions, dtype=np.float64)
         lags = np.maximum(1, np.round(self.history_s * float(fps)).astype(np.int64))
         rows = np.maximum(np.arange(len(pos))[:, None] - lags[None], 0)  # (T, L)
-        return _motion_features(pos, pos[rows], lags / float(fps))
+        return motion_features(pos, pos[rows], lags / float(fps))
 
     def prior_weights(self, features: np.ndarray) -> np.ndarray:
         """The pose prior's weights t (k,) for a frame's features (F,): a Gaussian kernel over
@@ -280,15 +287,6 @@ class Retargeter:
         return vertices[: self.proxies.n_cloth_vertices], weights
 
 
-def _motion_features(now: np.ndarray, before: np.ndarray, lags_s: np.ndarray) -> np.ndarray:
-    """Features (N, P 3 (L + 1)), metres: proxies ``now`` (N, P, 3) and, per lag, their mean
-    velocity since ``before`` (N, L, P, 3) times ``MOTION_TIME_S``; lags_s (L,) seconds."""
-    velocity = (now[:, None] - before) / np.asarray(lags_s, float)[None, :, None, None]
-    return np.concatenate(
-        [now.reshape(len(now), -1), MOTION_TIME_S * velocity.reshape(len(now), -1)], axis=1
-    )
-
-
 def retarget(
     basis: Basis,
     joints: np.ndarray,
@@ -340,10 +338,15 @@ def retarget(
     weights = np.empty((t_count, basis.n_poses))
     seconds = np.empty(t_count)
     w = None
-    for t, row in enumerate(rows):  # each frame warm-starts from the one before
+    for t, row in enumerate(rows):
         start = time.perf_counter()
         prior = None if features is None else rt.prior_weights(features[row])
-        out[t], w = rt.solve_local(targets[row], w, prior=prior, max_iterations=max_iterations)
+        # A warm start from the frame before can stay in its local minimum after the prior has
+        # moved on (studio pants, "cover" basis: 17.6 mm from warm starts, 16.7 mm from the
+        # prior, over seven draws); without the prior, the paper's warm start.
+        out[t], w = rt.solve_local(
+            targets[row], w if prior is None else prior, prior=prior, max_iterations=max_iterations
+        )
         seconds[t] = time.perf_counter() - start
         weights[t] = w
         if progress:
