@@ -12,6 +12,7 @@ import dataclasses
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -490,6 +491,13 @@ def test_retarget_commands_write_a_basis_and_an_animated_sequence(pants, tmp_pat
         basis = load_basis(cap / "retarget" / "basis.npz")
         assert basis.n_poses == 8 and len(set(basis.frames)) == 8
         picked[selection] = set(basis.frames.tolist())
+        # The poses drawn (the paper's figure 12): a sheet of shaded garments on white.
+        sheet = cv2.imread(str(cap / "retarget" / "basis.png"))
+        assert sheet is not None and sheet.shape[1] > 4 * sheet.shape[0] / 2
+        drawn = sheet.min(axis=2) < 200
+        assert 0.03 < drawn.mean() < 0.6
+        # Every one of the 8 panels (one row) holds a garment.
+        assert all(c.mean() > 0.01 for c in np.array_split(drawn, 8, axis=1))
     assert picked["cover"] != picked["extreme"]
     res = runner.invoke(main, ["retarget", "basis", str(cap), "--selection", "best"])
     assert res.exit_code == 2 and "best" in res.output

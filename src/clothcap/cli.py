@@ -968,7 +968,12 @@ def retarget_group() -> None:
 def retarget_basis(
     capture: Path, poses: int, min_observed: float, skeleton, unit, offset, selection, seed
 ) -> None:
-    """Pick CAPTURE's basis poses from mesh/meshes.npz into retarget/basis.npz."""
+    """Pick CAPTURE's basis poses from mesh/meshes.npz into retarget/basis.npz.
+
+    Also draws them with their skeletons in retarget/basis.png (the paper's figure 12).
+    """
+    from clothcap.analysis.plots import plot_basis_poses
+    from clothcap.io.atomic import write_bytes_atomic
     from clothcap.io.capture import open_capture
     from clothcap.retarget.basis import basis_path, capture_basis, capture_skeleton, save_basis
 
@@ -980,6 +985,16 @@ def retarget_basis(
     path = save_basis(basis, basis_path(cap.root))
     frames = ", ".join(str(f) for f in basis.frames)
     click.echo(f"{path}: {basis.n_poses} poses ({selection}), frames {frames}")
+    garment = cap.pattern.garment
+    png = plot_basis_poses(
+        basis.meshes,
+        basis.faces,
+        basis.joints,
+        basis.joint_parents,
+        basis.frames,
+        garment.face_panel if len(garment.faces) == len(basis.faces) else None,
+    )
+    click.echo(f"{write_bytes_atomic(path.with_suffix('.png'), png)}: the poses drawn")
 
 
 @retarget_group.command("run")

@@ -194,3 +194,93 @@ def plot_stage_seconds(stage_seconds: Mapping[str, float]) -> str:
     ax.set_xlim(right=max(float(secs.max()), 1e-9) * 1.18)
     ax.set_xlabel(f"seconds (total {secs.sum():.1f} s)")
     return _svg(fig)
+
+
+def plot_basis_poses(
+    meshes: np.ndarray,
+    faces: np.ndarray,
+    joints: np.ndarray,
+    joint_parents: Sequence[int] | np.ndarray,
+    frames: Sequence[int] | np.ndarray,
+    face_groups: np.ndarray | None = None,
+    columns: int = 9,
+) -> bytes:
+    """A contact sheet of basis poses with their skeletons (the paper's figure 12), as PNG.
+
+    meshes : (k, V, 3) float, metres, each pose in its skeleton's root frame
+    faces : (M, 3) int
+    joints : (k, J, 3) float, metres, root frame; joint_parents : (J,) int, -1 for the root
+    frames : (k,) int, the capture frame of each pose (the panels' titles)
+    face_groups : (M,) int, optional, e.g. the pattern panel of each triangle (one colour each)
+    columns : int, panels per row
+    returns : PNG bytes. Every pose is seen from the same three-quarter view (the typical
+        pose's principal axes: the longest one up) and at the same scale, the triangles
+        shaded by their normals and drawn back to front.
+    see also : clothcap.retarget.basis.select_basis
+    """
+    from matplotlib.collections import LineCollection, PolyCollection
+
+    meshes = np.asarray(meshes, dtype=np.float64)
+    faces = np.asarray(faces)
+    joints = np.asarray(joints, dtype=np.float64)
+    parents = np.asarray(joint_parents)
+    k = len(meshes)
+    if meshes.ndim != 3 or meshes.shape[2] != 3 or k == 0 or not np.isfinite(meshes).all():
+        raise ValueError(f"meshes must be finite (k, V, 3) with k > 0, got {meshes.shape}")
+    if joints.shape[:1] != (k,) or joints.shape[2:] != (3,) or len(frames) != k:
+        raise ValueError("joints must be (k, J, 3) and frames (k,), one per mesh")
+    groups = np.zeros(len(faces), np.int64) if face_groups is None else np.asarray(face_groups)
+    # A three-quarter view: the typical pose's longest axis up, turned 35 degrees about it.
+    centred = meshes[0] - meshes[0].mean(axis=0)
+    axes = np.linalg.svd(centred, full_matrices=False)[2]  # rows: principal axes
+    up, side, depth = axes[0], axes[1], axes[2]
+    if up @ (joints[0, np.flatnonzero(parents >= 0)].mean(axis=0) - joints[0, 0]) > 0:
+        up = -up  # the legs hang down from the root
+    turn = np.radians(35.0)
+    right = np.cos(turn) * side + np.sin(turn) * depth
+    toward = -np.sin(turn) * side + np.cos(turn) * depth
+    light = toward + 0.5 * up
+    light /= np.linalg.norm(light)
+    palette = np.array([[0.30, 0.50, 0.80], [0.30, 0.65, 0.40], [0.75, 0.60, 0.35], [0.6] * 3])
+    base = palette[groups % len(palette)]
+    project = np.stack([right, up], axis=1)  # (3, 2)
+    lo = np.min([m @ project for m in meshes], axis=(0, 1))
+    hi = np.max([m @ project for m in meshes], axis=(0, 1))
+    pad = 0.05 * float(np.max(hi - lo))
+    rows = int(np.ceil(k / columns))
+    cols = min(columns, k)
+    aspect = (hi[1] - lo[1] + 2 * pad) / (hi[0] - lo[0] + 2 * pad)
+    with matplotlib.rc_context(_RC):
+        fig = Figure(figsize=(1.4 * cols, rows * (1.4 * aspect + 0.15)))
+        grid = fig.subplots(rows, cols, squeeze=False)
+        for ax in grid.ravel():
+            ax.set_axis_off()
+        for i in range(k):
+            ax = grid.ravel()[i]
+            tri = meshes[i][faces]  # (M, 3, 3)
+            normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+            shade = 0.35 + 0.65 * np.abs(normal @ light)
+            order = np.argsort(tri.mean(axis=1) @ toward)  # far first (toward the viewer last)
+            colours = np.clip(base[order] * shade[order, None], 0, 1)
+            ax.add_collection(  # edges in the face colour close the hairlines between faces
+                PolyCollection(
+                    (tri @ project)[order], facecolors=colours, edgecolors=colours, linewidths=0.3
+                )
+            )
+            bones = [
+                (joints[i, p] @ project, joints[i, j] @ project)
+                for j, p in enumerate(parents)
+                if p >= 0
+            ]
+            ax.add_collection(LineCollection(bones, colors="#222222", linewidths=0.8))
+            ax.plot(*(joints[i] @ project).T, "o", color="#c8423b", ms=1.5)
+            ax.set_xlim(lo[0] - pad, hi[0] + pad)
+            ax.set_ylim(lo[1] - pad, hi[1] + pad)
+            ax.set_aspect("equal")
+            ax.set_title(f"frame {int(frames[i])}", fontsize=7, pad=1)
+        fig.subplots_adjust(left=0.01, right=0.99, bottom=0.01, top=0.97, wspace=0.02, hspace=0.1)
+        FigureCanvasAgg(fig)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    return buf.getvalue()
