@@ -535,6 +535,11 @@ def test_retarget_commands_write_a_basis_and_an_animated_sequence(pants, tmp_pat
     assert sorted(scores["frames"]) == sorted(set(range(t)) - set(basis.frames.tolist()))
     per_frame = np.asarray(scores["retarget_frame_rmse_mm"])
     assert abs(np.sqrt(np.mean(per_frame**2)) - scores["retarget_rmse_mm"]) < 1e-6
+    # The frames with the whole 1/3 s (8 frames) of motion before them, scored apart too.
+    late = np.asarray(scores["frames"]) >= 8
+    assert scores["frames_with_history"] == late.sum() < scores["frames_scored"]
+    with_history = np.sqrt(np.mean(per_frame[late] ** 2))
+    assert abs(with_history - scores["retarget_rmse_mm_with_history"]) < 1e-6
     assert list(scores["retarget_rmse_mm_by_height"]) == ["top", "upper", "lower", "bottom"]
     assert set(scores["retarget_rmse_mm_by_panel"]) == {"leg_left", "leg_right", "waist"}
     assert (cap / "retarget" / "evaluation.svg").read_text().lstrip().startswith("<?xml")

@@ -442,7 +442,9 @@ def evaluate_retarget(
     returns : dict of ``retarget_rmse_mm`` (over all scored vertices and frames),
         ``retarget_frame_rmse_mm_median`` and ``_max``, ``basis_rmse_mm`` (the basis meshes
         against the truth at their own frames: the capture's error), ``frames_scored``,
-        ``basis_poses``, ``ms_per_frame_median``, ``pose_prior``; where the error lies:
+        ``basis_poses``, ``ms_per_frame_median``, ``pose_prior``;
+        ``retarget_rmse_mm_with_history`` over the ``frames_with_history`` (those with the
+        basis's whole motion history, 1/3 s, inside the capture); where the error lies:
         ``retarget_rmse_mm_by_height`` (the vertices in quarters by their mean height over the
         scored frames, ``top`` to ``bottom``: on pants the hems swing most) and
         ``retarget_rmse_mm_by_panel`` (the pattern's panels, when the mesh is the garment's);
@@ -484,12 +486,20 @@ def evaluate_retarget(
     basis_rows = np.searchsorted(frames, basis.frames)
     basis_err = np.sum((basis.world_meshes() - truth[basis_rows]) ** 2, axis=2)
     per_frame = 1000 * np.sqrt(err.mean(axis=1))
+    lags = basis.history_lags
+    with_history = rows >= (int(np.max(lags)) if lags is not None and len(lags) else 0)
     return {
         "retarget_rmse_mm": 1000 * float(np.sqrt(err.mean())),
         "retarget_frame_rmse_mm_median": float(np.median(per_frame)),
         "retarget_frame_rmse_mm_max": float(per_frame.max()),
         "basis_rmse_mm": 1000 * float(np.sqrt(basis_err.mean())),
         "frames_scored": int(len(rows)),
+        # The first frames of a take have no motion history for the prior (clamped at the
+        # first frame) and, on the studio's pants, cloth still settling from its rest shape.
+        "retarget_rmse_mm_with_history": 1000 * float(np.sqrt(err[with_history].mean()))
+        if with_history.any()
+        else float("nan"),
+        "frames_with_history": int(with_history.sum()),
         "basis_poses": basis.n_poses,
         "ms_per_frame_median": 1000 * float(np.median(result.seconds)),
         "pose_prior": float(pose_prior),
