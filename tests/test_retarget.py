@@ -355,41 +355,35 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def pants():
     """The studio's simulated pants (120 frames, cached) and a 27-pose basis of them."""
-    from clothcap.retarget.basis import LEG_PARENTS
-    from clothcap.retarget.bvh import REQUIRED_JOINTS
     from clothcap.synth.pants import simulated_pants
 
     pattern, cloth, skeleton = simulated_pants(ROOT / ".cache" / "pants")
-    basis = select_basis(
-        cloth.vertices,
+    return pattern, cloth.vertices, skeleton, _studio_basis(pattern, cloth.vertices, skeleton)
+
+
+def _studio_basis(pattern, vertices, skeleton, selection="cover"):
+    """27 basis poses of the studio's simulated pants."""
+    from clothcap.retarget.basis import LEG_PARENTS
+    from clothcap.retarget.bvh import REQUIRED_JOINTS
+
+    return select_basis(
+        vertices,
         pattern.garment.faces,
         skeleton.positions[:, :7],
         REQUIRED_JOINTS,
         LEG_PARENTS,
         skeleton.root_rotation,
         27,
+        selection=selection,
     )
-    return pattern, cloth.vertices, skeleton, basis
 
 
 @pytest.mark.slow
 def test_pose_prior_and_cover_basis_retarget_the_studio_motion_closer_than_the_paper(pants):
     """Held-out frames of the studio's walk: this basis and prior against the paper's method
     (extreme poses, MeshIK alone), and against the paper's extreme poses with the prior."""
-    from clothcap.retarget.basis import LEG_PARENTS
-    from clothcap.retarget.bvh import REQUIRED_JOINTS
-
     pattern, truth, skeleton, basis = pants
-    extreme = select_basis(
-        truth,
-        pattern.garment.faces,
-        skeleton.positions[:, :7],
-        REQUIRED_JOINTS,
-        LEG_PARENTS,
-        skeleton.root_rotation,
-        27,
-        selection="extreme",
-    )
+    extreme = _studio_basis(pattern, truth, skeleton, "extreme")
 
     def held_out_rmse(b, pose_prior):
         # The basis frames' poses only give the motion before the held-out frames.
