@@ -411,8 +411,8 @@ def test_pose_prior_and_cover_basis_retarget_the_studio_motion_closer_than_the_p
         extreme.meshes[near], skeleton.positions[rows, 0], skeleton.root_rotation[rows]
     )
     assert paper_rmse < 0.5 * _rmse_mm(placed, truth[rows])
-    # Measured here: 14.98 mm (cover basis, prior), 20.60 mm (extreme poses, prior), 22.93 mm
-    # (the paper's). Over walk seeds 0-2 and hop seeds 0-1 of the simulation: 12.4-18.1 mm
+    # Measured here: 15.03 mm (cover basis, prior), 20.63 mm (extreme poses, prior), 22.93 mm
+    # (the paper's). Over walk seeds 0-2 and hop seeds 0-1 of the simulation: 12.5-18.1 mm
     # against 21.6-28.4 mm for the paper's (issue 5's notes); the issue's target is 20 mm.
     assert rmse < 0.8 * paper_rmse
     assert rmse < 0.9 * extreme_rmse

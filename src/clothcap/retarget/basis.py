@@ -15,7 +15,7 @@ is an area integral). Two selections (``select_basis(selection=)``):
   in the cloth's shape and in the motion the retargeter's pose prior compares, instead of
   the basis spending poses on outliers (the cloth settling in the first frames of a take).
   Studio pants, held-out retarget RMSE with the pose prior, mean of five simulations:
-  15.6 mm against 21.3 mm for the extreme poses (issue 5's notes).
+  15.5 mm against 21.3 mm for the extreme poses (issue 5's notes).
 
 Either way the first pose is the typical one of those picked (MeshIK's rest mesh) and the rest
 follow in farthest-point order.

@@ -137,7 +137,9 @@ class Retargeter:
     start: ``retarget`` gives the prior's weights, or the previous frame's without it),
     stopping when an iteration lowers the energy by less than ``tolerance`` (relative):
     tighter convergence does not bring the garment closer to the truth (the energy, not the
-    iteration, limits it).
+    iteration, limits it). Studio pants with the prior, eight draws: tolerance 1e-3 (at most
+    20 iterations), 1e-2 (10) or the default 2e-2 (5) gave the same RMSE to 0.1 mm, with
+    4.3-5.2, 3.5-4.2 and 3.1-3.7 iterations per frame.
     """
 
     def __init__(
@@ -253,8 +255,8 @@ class Retargeter:
         weights0: np.ndarray | None = None,
         *,
         prior: np.ndarray | None = None,
-        max_iterations: int = 10,
-        tolerance: float = 1e-2,
+        max_iterations: int | None = None,
+        tolerance: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The garment for one skeleton pose, in the root frame.
 
@@ -262,8 +264,10 @@ class Retargeter:
         weights0 : (k,) float, starting weights (None: the best single basis pose)
         prior : (k,) float, the pose prior's weights (``prior_weights``); None or
             ``pose_prior`` 0: none
-        max_iterations : int, Gauss-Newton iterations at most
+        max_iterations : int, Gauss-Newton iterations at most (None: 5 with the prior, 10
+            without)
         tolerance : float, stop when an iteration lowers the energy by less than this fraction
+            (None: 2e-2 with the prior, 1e-2 without)
         returns : vertices (V, 3) float, metres, root frame; weights (k,) float
         """
         pos = np.asarray(proxy_positions, dtype=np.float64)
@@ -271,7 +275,11 @@ class Retargeter:
         if pos.shape != (n_proxies, 3) or not np.isfinite(pos).all():
             raise ValueError(f"proxy_positions must be finite ({n_proxies}, 3)")
         penalty, target = self.weight_penalty(pos), None
-        if prior is not None and self.pose_prior > 0:
+        with_prior = prior is not None and self.pose_prior > 0
+        # The paper's MeshIK, warm-started, keeps the tighter stop: at 2e-2 it lost 0.4 mm.
+        max_iterations = (5 if with_prior else 10) if max_iterations is None else max_iterations
+        tolerance = (2e-2 if with_prior else 1e-2) if tolerance is None else tolerance
+        if with_prior:
             # Two quadratics in w: p (w - 0)^2 + q (w - t)^2 = (p + q) (w - q t / (p + q))^2 + c.
             q = self.pose_prior * self.area
             target = q * np.asarray(prior, dtype=np.float64) / (penalty + q)
@@ -295,7 +303,7 @@ def retarget(
     fps: float,
     conform: bool = True,
     retargeter: Retargeter | None = None,
-    max_iterations: int = 10,
+    max_iterations: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     solve_frames: np.ndarray | None = None,
 ) -> RetargetResult:
@@ -307,7 +315,8 @@ def retarget(
     fps : float, frames per second
     conform : bool, give the skeleton the basis skeleton's bone lengths first
     retargeter : a Retargeter of ``basis`` to reuse (built if None)
-    max_iterations : int, MeshIK Gauss-Newton iterations per frame at most
+    max_iterations : int, MeshIK Gauss-Newton iterations per frame at most (None: as
+        ``Retargeter.solve_local``)
     progress : called as ``progress(done, total)`` after each frame
     solve_frames : (T,) bool, the frames to solve (default all); the others only give the
         motion before the solved ones (the pose prior's features)
@@ -342,8 +351,8 @@ def retarget(
         start = time.perf_counter()
         prior = None if features is None else rt.prior_weights(features[row])
         # A warm start from the frame before can stay in its local minimum after the prior has
-        # moved on (studio pants, "cover" basis: 17.6 mm from warm starts, 16.7 mm from the
-        # prior, over seven draws); without the prior, the paper's warm start.
+        # moved on (studio pants, "cover" basis, mean of seven draws: 17.6 mm from warm starts,
+        # 16.7 mm from the prior's weights); without the prior, the paper's warm start.
         out[t], w = rt.solve_local(
             targets[row], w if prior is None else prior, prior=prior, max_iterations=max_iterations
         )
