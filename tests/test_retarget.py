@@ -21,6 +21,7 @@ from _mesh_shapes import bend_tube
 from clothcap.errors import ClothcapError
 from clothcap.pattern import new_pattern
 from clothcap.pattern.garment import face_neighbours
+from clothcap.retarget import basis as basis_module
 from clothcap.retarget.basis import (
     Basis,
     cover_poses,
@@ -289,6 +290,11 @@ def test_cover_basis_leaves_no_frame_as_far_from_a_basis_pose_as_the_extremes_do
         picks[selection] = picked = angles[basis.frames]
         gap[selection] = np.abs(angles[:, None] - picked[None]).min(axis=1)
     assert 120.0 in picks["extreme"]
+    # Long takes are clustered on an even subsample of their frames.
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(basis_module, "COVER_FRAMES", 9)
+        sub = select_basis(meshes, g.faces, joints, JOINTS, PARENTS, rotations, 4)
+    assert np.all(sub.frames % 3 == 0)
     # Measured: mean gap 5.1 against 7.0 degrees, at most 10 against 17.5 over 0-60 degrees.
     assert gap["cover"].mean() < 0.8 * gap["extreme"].mean()
     assert gap["cover"][:25].max() < 0.7 * gap["extreme"][:25].max()

@@ -13,7 +13,7 @@ is an area integral). Two selections (``select_basis(selection=)``):
   the skeleton's motion features (``motion_features``: the joints and their recent
   velocities), each scaled to unit total variance. Every frame then has a basis pose near it
   in the cloth's shape and in the motion the retargeter's pose prior compares, instead of
-  the basis spending poses on outliers (the cloth settling in the first frames of a take).
+  the basis spending poses on a few outlying frames.
   Studio pants, held-out retarget RMSE with the pose prior, mean of five simulations:
   15.5 mm against 21.3 mm for the extreme poses (issue 5's notes).
 
@@ -47,6 +47,7 @@ __all__ = [
     "basis_path",
     "capture_basis",
     "capture_skeleton",
+    "cover_poses",
     "deformation_features",
     "farthest_poses",
     "from_root_frame",
@@ -74,6 +75,8 @@ HISTORY_S = (1 / 12, 1 / 6, 1 / 3)
 MOTION_TIME_S = 1 / 12
 #: ``select_basis`` selections: the paper's extreme poses, or poses that cover the sequence.
 SELECTIONS = ("cover", "extreme")
+#: The most frames the ``"cover"`` selection clusters (its distance matrix: 128 MB of float64).
+COVER_FRAMES = 4000
 
 
 @dataclass(frozen=True)
@@ -260,8 +263,9 @@ def select_basis(
     history_s : seconds before each pose at which to keep the skeleton (``Basis.joint_history``;
         the rows of the sequence are taken as consecutive frames at ``fps``); the ``"cover"``
         selection's motion features use the same lags
-    selection : ``"cover"`` (k-medoids over deformation and motion) or ``"extreme"`` (the
-        paper's farthest-point sampling)
+    selection : ``"cover"`` (k-medoids over deformation and motion; of more than
+        ``COVER_FRAMES`` usable frames, an even subsample) or ``"extreme"`` (the paper's
+        farthest-point sampling)
     seed : int, the k-medoids seed (``cover_poses``)
     returns : Basis, the typical pose of those picked first, the others in farthest-point order
     see also : capture_basis, cover_poses, farthest_poses
@@ -299,6 +303,11 @@ def select_basis(
     lags = np.unique([max(1, int(round(s * fps))) for s in history_s]).astype(np.int64)
     root_local = to_root_frame(joints, joints[:, root], root_rotation)
     if selection == "cover":
+        # k-medoids needs all pairwise distances: beyond COVER_FRAMES frames, every s-th one
+        # (neighbouring frames of a take are near-duplicates).
+        pool = pool[:: -(-len(pool) // COVER_FRAMES)] if len(pool) > COVER_FRAMES else pool
+        if len(pool) < int(k):
+            raise ClothcapError(f"cannot pick {k} basis poses from {len(pool)} frames")
         before = root_local[np.maximum(pool[:, None] - lags[None], 0)]  # (T, L, J, 3)
         motion = motion_features(root_local[pool, 1:], before[:, :, 1:], lags / float(fps))
         pool_local = to_root_frame(vertices[pool], joints[pool, root], root_rotation[pool])
