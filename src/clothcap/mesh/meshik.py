@@ -285,8 +285,18 @@ class MeshIK:
         stacked = np.concatenate([logs, stretch_cols.transpose(0, 1, 3, 2)], axis=3)
         return stretch_cols, np.ascontiguousarray(stacked.transpose(1, 2, 3, 0).reshape(-1, 6, k))
 
+    def _blend_state(self, weights: np.ndarray) -> tuple[np.ndarray, ...]:
+        """What ``_blend_rows`` needs of the weights: phi (m, 3), R (m, 3, 3), the blended
+        stretch columns (m, 3, 2) and the feature rows (2m, 3)."""
+        stretch_cols, _ = self._blend_operands
+        phi = np.tensordot(weights, self.rotation_logs, axes=1)  # (m, 3)
+        rot = Rotation.from_rotvec(phi).as_matrix()
+        cols = np.tensordot(weights, stretch_cols, axes=1)  # (m, 3, 2)
+        rows = np.matmul(rot, cols).transpose(0, 2, 1).reshape(-1, 3)
+        return phi, rot, cols, rows
+
     def _blend_rows(
-        self, weights: np.ndarray, jacobian: bool
+        self, weights: np.ndarray, jacobian: bool, state: tuple | None = None
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """Feature rows of the blend (``_targets(blend(weights)[0])``, (2m, 3)) and their
         derivative by the weights (2m, 3k), columns (coordinate d, example i) at d k + i.
@@ -294,14 +304,12 @@ class MeshIK:
         With T_j = R_j S_j and v_ij = J_r(phi_j) log R_ij = M_j log R_ij, row (j, c) moves by
         R_j (v_ij x c_jc + S_ij q_c sqrt(a_j)); v x c = -[c]x v, so one (3, 6) matrix per row,
         [-R_j [c_jc]x M_j | R_j], maps every example's stacked operand at once.
+        ``state``: ``_blend_state(weights)`` when the caller has it already.
         """
-        stretch_cols, operand = self._blend_operands
-        phi = np.tensordot(weights, self.rotation_logs, axes=1)  # (m, 3)
-        rot = Rotation.from_rotvec(phi).as_matrix()
-        cols = np.tensordot(weights, stretch_cols, axes=1)  # (m, 3, 2)
-        rows = np.matmul(rot, cols).transpose(0, 2, 1).reshape(-1, 3)
+        phi, rot, cols, rows = self._blend_state(weights) if state is None else state
         if not jacobian:
             return rows, None
+        operand = self._blend_operands[1]
         theta = np.linalg.norm(phi, axis=1)
         small = theta < 1e-4
         t = np.where(small, 1.0, theta)
@@ -309,7 +317,8 @@ class MeshIK:
         b = np.where(small, 1 / 6 - theta**2 / 120, (t - np.sin(t)) / t**3)
         px = _skew(phi)
         right_jac = np.eye(3) - a[:, None, None] * px + b[:, None, None] * (px @ px)  # M_j
-        turn = -(rot[:, None] @ _skew(cols.transpose(0, 2, 1))) @ right_jac[:, None]
+        # R [c]x = [R c]x R, and R c is the row itself: -R [c]x M = -[row]x (R M).
+        turn = -_skew(rows.reshape(-1, 2, 3)) @ (rot @ right_jac)[:, None]
         m = len(self.faces)
         lhs = np.concatenate([turn, np.broadcast_to(rot[:, None], (m, 2, 3, 3))], axis=3)
         jac = np.matmul(lhs.reshape(-1, 3, 6), operand)  # (2m, 3, k)
@@ -434,8 +443,9 @@ class MeshIKSystem:
             weights = np.asarray(weights0, dtype=np.float64)
             if weights.shape != (k,) or not np.isfinite(weights).all():
                 raise ValueError(f"weights0 must be finite ({k},), got {weights.shape}")
+        state, free_pos = ik._blend_state(weights), None  # free_pos: of the accepted weights
         for _ in range(max_iterations if optimise_weights else 0):
-            rows, jac = ik._blend_rows(weights, True)
+            rows, jac = ik._blend_rows(weights, True, state)
             offset = rows - fixed_part  # (2m, 3)
             # Gauss-Newton on the weights with the vertices eliminated (Schur complement of
             # the joint linearised system [G_f, -J] over vertices and weights): with
@@ -456,18 +466,20 @@ class MeshIKSystem:
             accepted = False
             for _ in range(8):
                 trial_w = weights + step
-                trial = energy_of(ik._blend_rows(trial_w, False)[0] - fixed_part)[0]
-                trial += float(penalty @ (trial_w - target) ** 2)
+                trial_state = ik._blend_state(trial_w)
+                trial_pos, resid = self._project_out(trial_state[3] - fixed_part)
+                trial = float(np.sum(resid**2) + penalty @ (trial_w - target) ** 2)
                 if trial < energy:
                     accepted = True
                     break
                 step = 0.5 * step
             if not accepted:
                 break
-            weights = weights + step
+            weights, state, free_pos = trial_w, trial_state, trial_pos
             if energy - trial <= tolerance * max(energy, 1e-300):
                 break
-        free_pos, _ = self._project_out(ik._blend_rows(weights, False)[0] - fixed_part)
+        if free_pos is None:
+            free_pos, _ = self._project_out(state[3] - fixed_part)
         vertices = np.empty((ik.n_vertices, 3))
         vertices[self.constraint_ids] = pos
         vertices[self.free_ids] = free_pos
