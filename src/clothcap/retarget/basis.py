@@ -301,20 +301,22 @@ def select_basis(
     if root < 0:
         raise ValueError("joint_parents must name exactly one root (-1)")
     lags = np.unique([max(1, int(round(s * fps))) for s in history_s]).astype(np.int64)
-    root_local = to_root_frame(joints, joints[:, root], root_rotation)
     if selection == "cover":
         # k-medoids needs all pairwise distances: beyond COVER_FRAMES frames, every s-th one
         # (neighbouring frames of a take are near-duplicates).
         pool = pool[:: -(-len(pool) // COVER_FRAMES)] if len(pool) > COVER_FRAMES else pool
         if len(pool) < int(k):
             raise ClothcapError(f"cannot pick {k} basis poses from {len(pool)} frames")
-        before = root_local[np.maximum(pool[:, None] - lags[None], 0)]  # (T, L, J, 3)
-        motion = motion_features(root_local[pool, 1:], before[:, :, 1:], lags / float(fps))
-        pool_local = to_root_frame(vertices[pool], joints[pool, root], root_rotation[pool])
-        deformation = deformation_features(pool_local, np.asarray(faces), _typical(pool_local))
-        pool = pool[cover_poses([deformation, motion], int(k), seed=seed)]
+    local = to_root_frame(vertices[pool], joints[pool, root], root_rotation[pool])
+    if selection == "cover":
+        # Each frame's joints in its own root frame (the root itself stays at the origin).
+        skeleton = to_root_frame(joints, joints[:, root], root_rotation)
+        before = skeleton[np.maximum(pool[:, None] - lags[None], 0)]  # (T, L, J, 3)
+        motion = motion_features(skeleton[pool], before, lags / float(fps))
+        deformation = deformation_features(local, np.asarray(faces), _typical(local))
+        keep = cover_poses([deformation, motion], int(k), seed=seed)
+        pool, local = pool[keep], local[keep]
     origin = joints[pool, root]
-    local = to_root_frame(vertices[pool], origin, root_rotation[pool])
     typical = _typical(local)
     features = deformation_features(local, np.asarray(faces), typical)
     order = farthest_poses(features, int(k), typical)
