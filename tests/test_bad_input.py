@@ -3,7 +3,6 @@ docs/reliability.md): every broken input gives one line ``clothcap: error: ...``
 file and leaves the outputs as they were, or is reported and its view or frame skipped;
 never a traceback."""
 
-import hashlib
 import json
 import re
 import shutil
@@ -13,12 +12,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from _cli_checks import _cli, _no_traceback, _one_line_error, _outputs, _reported
 from _tiny_capture import copy_capture, tiny_capture
-from clothcap.cli import main
 from clothcap.correspond.iterate import load_frame_result
 from clothcap.io.capture import open_capture
 from clothcap.pattern import new_pattern
@@ -56,45 +54,6 @@ def cap(acquired, tmp_path):
 def scratch(acquired, tmp_path_factory):
     """One copy for the fuzzing tests, which restore every file they corrupt."""
     return Path(shutil.copytree(acquired, tmp_path_factory.mktemp("fuzz") / "cap"))
-
-
-def _cli(*args):
-    return CliRunner().invoke(main, [str(a) for a in args])
-
-
-def _outputs(root: Path) -> dict:
-    """Digest of every stage output file."""
-    out = {}
-    for stage in ("detect", "correspond", "mesh", "export"):
-        for p in sorted((root / stage).rglob("*")):
-            if p.is_file():
-                out[str(p.relative_to(root))] = hashlib.sha256(p.read_bytes()).hexdigest()
-    return out
-
-
-def _no_traceback(result) -> None:
-    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
-    assert "Traceback" not in result.output + result.stderr
-
-
-def _one_line_error(result, *names) -> str:
-    _no_traceback(result)
-    assert result.exit_code == 2, (result.exit_code, result.output, result.stderr)
-    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("clothcap: error: "), lines
-    for name in names:
-        assert str(name) in lines[0], (name, lines[0])
-    return lines[0]
-
-
-def _reported(result, frame: int, *words) -> str:
-    _no_traceback(result)
-    assert result.exit_code == 0, (result.output, result.stderr)
-    lines = [ln for ln in result.stderr.splitlines() if ln.startswith(f"clothcap: frame {frame}:")]
-    assert lines, result.stderr
-    for w in words:
-        assert any(str(w) in ln for ln in lines), (w, lines)
-    return lines[0]
 
 
 def _image(root: Path, cam_index: int, frame: int) -> Path:
