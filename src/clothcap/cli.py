@@ -544,6 +544,12 @@ _POSE_PRIOR_OPTION = click.option(
 _EXPORT_FORMAT = click.Choice(
     ["usd", "abc", "alembic", "pc2", "mdd", "obj", "ply", "glb", "gltf"], case_sensitive=False
 )
+#: ``--name`` of export and run: any text; files get a safe form of it (docs/formats.md).
+_EXPORT_NAME_OPTION = click.option(
+    "--name",
+    default=None,
+    help="Name of the exported mesh and files [default: the capture's name].",
+)
 
 
 @main.command("export")
@@ -561,15 +567,23 @@ _EXPORT_FORMAT = click.Choice(
     "-o",
     type=click.Path(path_type=Path),
     default=None,
-    help="File (folder for obj/ply) to write [default: CAPTURE/export/NAME.FORMAT].",
+    help="File (folder for obj/ply) to write "
+    "[default: CAPTURE/export/NAME.FORMAT, CAPTURE/export/NAME_obj/, CAPTURE/export/NAME_ply/].",
 )
-def export(capture: Path, fmt: str, out) -> None:
-    """Write CAPTURE's mesh sequence for Blender, Maya, Houdini, USD and glTF viewers."""
+@_EXPORT_NAME_OPTION
+def export(capture: Path, fmt: str, out, name) -> None:
+    """Write CAPTURE's mesh sequence for Blender, Maya, Houdini, USD and glTF viewers.
+
+    USD, Alembic, OBJ and glTF carry the pattern's UVs; USD, OBJ and glTF also write the
+    printed pattern as the texture (USD: NAME_print.png beside the file; glTF: inside it).
+    """
     from clothcap.io.capture import open_capture
+    from clothcap.io.export import check_export_options
     from clothcap.pipeline import export_capture
 
     cap = open_capture(capture, check_footage=False)
-    click.echo(f"{export_capture(cap, fmt, out)}: {fmt} mesh sequence")
+    check_export_options(fmt, cap.info.name if name is None else name, out)
+    click.echo(f"{export_capture(cap, fmt, out, name=name)}: {fmt} mesh sequence")
 
 
 # --------------------------------------------------------------------------- run
@@ -597,9 +611,10 @@ def export(capture: Path, fmt: str, out) -> None:
     help="Frames per mesh-processing window; 0: the whole sequence at once.",
 )
 @click.option("--format", "fmt", default="usd", show_default=True, help="Export format.")
+@_EXPORT_NAME_OPTION
 @click.option("--force", is_flag=True, help="Recompute every stage.")
 def run_cmd(
-    capture: Path, workers: int, scheduler, mesh_window: int, fmt: str, force: bool
+    capture: Path, workers: int, scheduler, mesh_window: int, fmt: str, name, force: bool
 ) -> None:
     """The main job: measure, acquire, mesh, export and report CAPTURE.
 
@@ -616,6 +631,7 @@ def run_cmd(
         export_format=fmt,
         mesh_window=mesh_window or None,
         force=force,
+        export_name=name,
     )
     for line in lines:
         click.echo(line)

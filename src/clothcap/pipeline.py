@@ -8,7 +8,7 @@ skips what is already complete, so an interrupted run resumes where it stopped.
     acquire   footage/               -> detect/CAM/NNNNNN.npz, correspond/NNNNNN.npz,
                                         correspond/summary.json
     mesh      correspond/            -> mesh/meshes.npz (via mesh/parts/, one per window)
-    export    mesh/meshes.npz        -> export/NAME.EXT (USD, Alembic, PC2, MDD, OBJ, PLY, glTF)
+    export    mesh/meshes.npz        -> export/NAME.EXT, export/NAME_obj/, export/NAME_ply/
     report    all of the above       -> report.html
     run       all stages in order; acquire and mesh recompute only what their recorded
               input fingerprints show out of date; stage wall times in timings.json
@@ -797,30 +797,60 @@ def export_flags(seq) -> np.ndarray:
 
 
 def export_capture(
-    capture: Capture, fmt: str = "usd", out: str | os.PathLike | None = None
+    capture: Capture,
+    fmt: str = "usd",
+    out: str | os.PathLike | None = None,
+    *,
+    name: str | None = None,
 ) -> Path:
     """Write the capture's mesh sequence for other tools; returns the path written.
 
+    Parameters
+    ----------
+    capture : Capture with ``mesh/meshes.npz``
     fmt : a key of ``clothcap.io.export.FORMATS`` (usd, abc, pc2, mdd, obj, ply, glb)
-    out : file (or folder, for obj/ply) to write; ``export/<name>.<fmt>`` by default
-    """
-    from clothcap.io.export import _ALIASES, FORMATS, export_mesh_sequence
-    from clothcap.mesh import load_mesh_sequence
+    out : file (or folder, for obj/ply) to write; by default
+        ``clothcap.io.export.default_export_path(export/, fmt, name)``: ``export/STEM.EXT``,
+        and ``export/STEM_obj/``, ``export/STEM_ply/`` for the sequences
+    name : the export's name (any text); the capture's name by default
 
+    Returns
+    -------
+    Path written. The formats that carry UVs get the pattern's flat layout as the UV map, and
+    those that carry a texture get the printed pattern (``clothcap.pattern.texture``).
+    """
+    from clothcap.io.export import (
+        TEXTURE_FORMATS,
+        UV_FORMATS,
+        check_export_options,
+        default_export_path,
+        export_mesh_sequence,
+    )
+    from clothcap.mesh import load_mesh_sequence
+    from clothcap.pattern.texture import pattern_texture
+
+    name = capture.info.name if name is None else name
+    key, name = check_export_options(fmt, name, out)
     path = mesh_path(capture.root)
     if not path.exists():
         raise ClothcapError(f"{path}: no mesh sequence; run 'clothcap mesh {capture.root}' first")
     seq = load_mesh_sequence(path)
-    key = _ALIASES.get(fmt.lower(), fmt.lower())
-    if key not in FORMATS:
-        raise ClothcapError(f"unknown export format {fmt!r}; choose from {sorted(FORMATS)}")
     if out is None:
-        suffix = "" if key in ("obj", "ply") else f".{key}"
-        out = capture.root / "export" / f"{capture.info.name}{suffix}"
+        out = default_export_path(capture.root / "export", key, name)
     vertices = seq.vertices
     if np.isnan(vertices).any():
         # Skipped frames have no shape: hold the previous complete frame (documented).
         vertices = _hold_previous(vertices)
+    uvs = texture = None
+    if key in UV_FORMATS:
+        if not np.array_equal(seq.faces, capture.pattern.garment.faces):
+            raise ClothcapError(
+                f"{path}: the mesh's faces are not the pattern's garment faces; "
+                f"run 'clothcap mesh {capture.root} --force'"
+            )
+        tex = pattern_texture(capture.pattern)
+        uvs = tex.face_uvs
+        texture = tex.image if key in TEXTURE_FORMATS else None
     return export_mesh_sequence(
         out,
         key,
@@ -828,8 +858,10 @@ def export_capture(
         seq.faces,
         capture.info.fps,
         export_flags(seq),
-        name=capture.info.name,
+        name=name,
         start_frame=capture.info.first_frame,
+        uvs=uvs,
+        texture=texture,
     )
 
 
@@ -969,6 +1001,7 @@ def run_capture(
     mesh_window: int | None = MESH_WINDOW_FRAMES,
     force: bool = False,
     progress: bool = True,
+    export_name: str | None = None,
 ):
     """The main job: measure (if needed), acquire, mesh, export and report.
 
@@ -976,10 +1009,14 @@ def run_capture(
     out of date (frame by frame, window by window), so an interrupted run resumes.
     workers, scheduler : as ``acquire_capture``; mesh_window : as ``mesh_capture``'s
     ``window_frames``. Yields one line per stage; stage wall times are merged into
-    ``timings.json``.
+    ``timings.json``. export_format, export_name : as ``export_capture``'s ``fmt`` and
+    ``name``, checked before any stage runs.
     """
     from tqdm import tqdm
 
+    from clothcap.io.export import check_export_options
+
+    check_export_options(export_format, capture.info.name if export_name is None else export_name)
     root = capture.root
     timings = _load_json(root / "timings.json")
     # One display across the stages; each stage's own bar (frames, windows) runs below it.
@@ -998,14 +1035,33 @@ def run_capture(
 
     try:
         yield from _run_stages(
-            capture, timed, overall, workers, scheduler, export_format, mesh_window, force, progress
+            capture,
+            timed,
+            overall,
+            workers,
+            scheduler,
+            export_format,
+            mesh_window,
+            force,
+            progress,
+            export_name=export_name,
         )
     finally:
         overall.close()
 
 
 def _run_stages(
-    capture, timed, overall, workers, scheduler, export_format, mesh_window, force, progress
+    capture,
+    timed,
+    overall,
+    workers,
+    scheduler,
+    export_format,
+    mesh_window,
+    force,
+    progress,
+    *,
+    export_name=None,
 ):
     root = capture.root
     if capture.pattern.colour_sigma is None or force:
@@ -1041,7 +1097,7 @@ def _run_stages(
         yield "mesh: up to date"
     else:
         yield f"mesh: {seq.n_frames} frames meshed and filled"
-    out = timed("export", lambda: export_capture(capture, export_format))
+    out = timed("export", lambda: export_capture(capture, export_format, name=export_name))
     yield f"export: {out}"
     report = timed("report", lambda: report_capture(capture))
     yield f"report: {report}"
