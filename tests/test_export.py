@@ -1,5 +1,6 @@
 """Mesh sequence exports read back by each format's own library, vertex for vertex."""
 
+import io
 import struct
 
 import numpy as np
@@ -283,3 +284,128 @@ def test_cli_offers_every_export_format_and_only_known_names():
     from clothcap.io.export import _ALIASES, FORMATS
 
     assert set(FORMATS) <= set(_EXPORT_FORMAT.choices) <= set(FORMATS) | set(_ALIASES)
+
+
+@pytest.fixture(scope="module")
+def seamed():
+    """3 frames of the pants pattern (seams: vertices with two UVs), its UVs and texture."""
+    from clothcap.pattern.texture import pattern_texture
+
+    pattern = new_pattern("pants", seed=0)
+    tex = pattern_texture(pattern, dpi=10)
+    rest = pattern.garment.rest_vertices
+    v = np.stack([rest + [0.0, 0.0, 0.01 * t] for t in range(3)])
+    flags = np.random.default_rng(5).integers(0, 4, v.shape[:2]).astype(np.uint8)
+    return v, pattern.garment.faces, flags, tex
+
+
+@pytest.mark.parametrize("fmt", sorted(ex.UV_FORMATS))
+def test_uvs_round_trip_per_face_corner_across_seams(seamed, tmp_path, fmt):
+    v, faces, flags, tex = seamed
+    n_uv = len(np.unique(np.c_[faces.reshape(-1, 1), tex.face_uvs.reshape(-1, 2)], axis=0))
+    assert n_uv > v.shape[1]  # the pants have seams: some vertices have two UVs
+    out = tmp_path / ("seq" if fmt in ex.SEQUENCE_FORMATS else f"c.{fmt}")
+    path = ex.export_mesh_sequence(
+        out, fmt, v, faces, FPS, flags, name="take 1", uvs=tex.face_uvs, texture=tex.image
+    )
+    seq = ex.read_mesh_sequence(path, fmt)
+    assert np.array_equal(seq.faces, faces)
+    tol = np.spacing(np.float32(np.abs(v).max())) if fmt == "glb" else 0.0
+    assert np.abs(seq.vertices - v.astype(np.float32)).max() <= tol
+    uv_tol = np.spacing(np.float32(1)) if fmt == "glb" else 0.0  # glTF stores 1 - v
+    assert np.abs(seq.uvs - tex.face_uvs.astype(np.float32)).max() <= uv_tol
+    if fmt in ex.FLAG_FORMATS:
+        assert np.array_equal(seq.flags, flags)
+
+
+def test_gltf_splits_seam_vertices_and_embeds_the_texture(seamed, tmp_path):
+    import pygltflib
+    from PIL import Image
+
+    v, faces, flags, tex = seamed
+    path = ex.export_gltf(tmp_path / "c.glb", v, faces, FPS, uvs=tex.face_uvs, texture=tex.image)
+    gltf = pygltflib.GLTF2().load_binary(str(path))
+    prim = gltf.meshes[0].primitives[0]
+    n_uv = len(np.unique(np.c_[faces.reshape(-1, 1), tex.face_uvs.reshape(-1, 2)], axis=0))
+    assert gltf.accessors[prim.attributes.POSITION].count == n_uv
+    assert all(gltf.accessors[t["POSITION"]].count == n_uv for t in prim.targets)
+    material = gltf.materials[prim.material]
+    assert material.doubleSided and material.pbrMetallicRoughness.baseColorTexture.index == 0
+    image = gltf.images[gltf.textures[0].source]
+    view = gltf.bufferViews[image.bufferView]
+    data = gltf.binary_blob()[view.byteOffset : view.byteOffset + view.byteLength]
+    assert np.array_equal(np.asarray(Image.open(io.BytesIO(data))), tex.image)
+
+
+def test_usd_binds_a_preview_surface_reading_the_texture_beside_it(seamed, tmp_path):
+    from PIL import Image
+    from pxr import Usd, UsdGeom, UsdShade
+
+    v, faces, _, tex = seamed
+    path = ex.export_usd(
+        tmp_path / "take 1.usda", v, faces, FPS, name="take 1", uvs=tex.face_uvs, texture=tex.image
+    )
+    assert np.array_equal(np.asarray(Image.open(tmp_path / "take 1_print.png")), tex.image)
+    stage = Usd.Stage.Open(str(path))
+    prim = stage.GetDefaultPrim()
+    assert prim.GetName() == "take_1" and prim.GetDisplayName() == "take 1"
+    st = UsdGeom.PrimvarsAPI(UsdGeom.Mesh(prim)).GetPrimvar("st")
+    assert st.GetInterpolation() == UsdGeom.Tokens.faceVarying and st.IsIndexed()
+    material, _ = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()
+    shader = material.ComputeSurfaceSource()[0]
+    assert shader.GetIdAttr().Get() == "UsdPreviewSurface"
+    image = shader.GetInput("diffuseColor").GetConnectedSources()[0][0].source
+    assert UsdShade.Shader(image).GetInput("file").Get().path == "./take 1_print.png"
+
+
+def test_obj_sequence_writes_vt_a_material_and_its_texture(seamed, tmp_path):
+    v, faces, _, tex = seamed
+    folder = ex.export_obj_sequence(
+        tmp_path / "seq", v, faces, FPS, name="take 1", uvs=tex.face_uvs, texture=tex.image
+    )
+    names = sorted(p.name for p in folder.iterdir())
+    assert names == ["take 1.mtl"] + [f"take 1_{i:06d}.obj" for i in range(3)] + [
+        "take 1_print.png"
+    ]
+    text = (folder / "take 1_000000.obj").read_text()
+    assert "mtllib take 1.mtl\n" in text and "usemtl print\n" in text and "o take 1\n" in text
+    assert "map_Kd take 1_print.png" in (folder / "take 1.mtl").read_text()
+    # a re-export over its own folder (texture and material included) is allowed
+    ex.export_obj_sequence(folder, v, faces, FPS, name="take 1", uvs=tex.face_uvs)
+
+
+@pytest.mark.parametrize(
+    ("name", "ident", "stem"),
+    [
+        ("take 1", "take_1", "take 1"),
+        ("2024-05-01_take1", "_2024_05_01_take1", "2024-05-01_take1"),
+        ("../../escaped", "______escaped", "___.._escaped"),
+        ("prise été", "prise__t_", "prise été"),
+    ],
+)
+def test_names_become_identifiers_and_file_stems_inside_the_folder(tmp_path, name, ident, stem):
+    assert ex.export_identifier(name) == ident
+    assert ex.export_file_stem(name) == stem
+    for fmt in ex.FORMATS:
+        path = ex.default_export_path(tmp_path, fmt, name)
+        assert path.parent == tmp_path and path.name.startswith(stem)
+    assert ex.default_export_path(tmp_path, "obj", name).name == f"{stem}_obj"
+    assert ex.default_export_path(tmp_path, "ply", name).name == f"{stem}_ply"
+
+
+def test_check_export_options_refuses_bad_options_up_front(tmp_path):
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "dir.usd").mkdir()
+    cases = [
+        (("fbx", "a"), "unknown export format"),
+        (("usd", ""), "non-empty"),
+        (("usd", "a\tb"), "control"),
+        (("usd", "a", tmp_path / "a.obj"), "must end in"),
+        (("usd", "a", tmp_path / "dir.usd"), "is a folder"),
+        (("obj", "a", tmp_path / "file"), "not a folder"),
+        (("abc", "a", tmp_path / "file" / "a.abc"), "is not a folder"),
+    ]
+    for args, message in cases:
+        with pytest.raises(ClothcapError, match=message):
+            ex.check_export_options(*args)
+    assert ex.check_export_options("Alembic", "take 1", tmp_path / "x.abc") == ("abc", "take 1")

@@ -64,6 +64,10 @@ UV_FORMATS = frozenset({"usd", "abc", "obj", "glb"})
 TEXTURE_FORMATS = frozenset({"usd", "obj", "glb"})
 _ALIASES = {"alembic": "abc", "gltf": "glb", "usda": "usd", "usdc": "usd"}
 
+#: Alembic's ``flags_rgb`` colour of each flag (Blender reads colour params only): black
+#: unknown, red observed, green filled by linear interpolation, blue filled by MeshIK.
+_FLAG_RGB = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float32)
+
 #: Default frame limit of the glTF export: one morph target per frame.
 GLTF_MAX_FRAMES = 300
 
@@ -540,7 +544,9 @@ def export_alembic(
     vertices : (T, V, 3) float, metres, clothcap world (written y-up, see below)
     faces : (F, 3) int, counter-clockwise
     fps : float; uniform time sampling, ``1 / fps`` seconds per sample
-    flags : (T, V) uint8 or None, the vertex-scope arbitrary geometry param ``flags``
+    flags : (T, V) uint8 or None, the vertex-scope arbitrary geometry param ``flags`` (uchar),
+        and ``flags_rgb`` (C3f, one sample per frame: ``_FLAG_RGB``, which Blender imports as
+        the colour attribute ``flags_rgb``)
     name : str, the object names (``/`` becomes ``_``; spaces and the like are kept)
     start_frame : int; the first sample is at ``start_frame / fps`` seconds
     uvs : (F, 3, 2) float or None, per face corner (v up): the schema's indexed, face-varying
@@ -577,20 +583,22 @@ def _write_alembic(tmp: Path, v_yup, faces_cw, fps, flags, name, start, uvs_cw) 
     xform.getSchema().set(geom.XformSample())
     mesh = geom.OPolyMesh(xform, f"{name}Shape", ts_index)
     schema = mesh.getSchema()
-    param = None
+    param = colour = None
     if flags is not None:
-        param = geom.OUcharGeomParam(
-            schema.getArbGeomParams(), "flags", False, geom.GeometryScope.kVertexScope, 1
-        )
+        arb, scope = schema.getArbGeomParams(), geom.GeometryScope.kVertexScope
+        param = geom.OUcharGeomParam(arb, "flags", False, scope, 1)
         param.setTimeSampling(ts_index)
+        colour = geom.OC3fGeomParam(arb, "flags_rgb", False, scope, 1)
+        colour.setTimeSampling(ts_index)
     # imath's *FromBuffer reinterprets bytes, so the dtypes must match exactly.
     indices = imath.IntArrayFromBuffer(np.ascontiguousarray(faces_cw, dtype=np.int32).ravel())
     counts = imath.IntArrayFromBuffer(np.full(len(faces_cw), 3, np.int32))
     uv_sample = None
     if uvs_cw is not None:
         values, corner_ids = _indexed_uvs(uvs_cw)
-        uv_ids = imath.UnsignedIntArray(len(corner_ids))
-        np.asarray(uv_ids)[:] = corner_ids
+        uv_ids = imath.UnsignedIntArray(len(corner_ids))  # np.asarray of it is a copy
+        for k, index in enumerate(corner_ids.tolist()):
+            uv_ids[k] = index
         uv_sample = geom.OV2fGeomParamSample(
             imath.V2fArrayFromBuffer(values), uv_ids, geom.GeometryScope.kFacevaryingScope
         )
@@ -605,6 +613,12 @@ def _write_alembic(tmp: Path, v_yup, faces_cw, fps, flags, name, start, uvs_cw) 
             values = imath.UnsignedCharArray(flags.shape[1])
             np.asarray(values)[:] = flags[i]
             param.set(geom.OUcharGeomParamSample(values, geom.GeometryScope.kVertexScope))
+            rgb = imath.C3fArray(flags.shape[1])  # np.asarray of it is a copy: set by mask
+            for code, c in enumerate(_FLAG_RGB[1:], start=1):
+                rgb[imath.IntArrayFromBuffer((flags[i] == code).astype(np.int32))] = imath.Color3f(
+                    *c.tolist()
+                )
+            colour.set(geom.OC3fGeomParamSample(rgb, geom.GeometryScope.kVertexScope))
 
 
 def read_alembic(path: str | os.PathLike) -> MeshSequence:
