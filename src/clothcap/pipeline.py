@@ -827,7 +827,8 @@ def export_capture(
         export_mesh_sequence,
     )
     from clothcap.mesh import load_mesh_sequence
-    from clothcap.pattern.texture import pattern_texture
+    from clothcap.pattern.printing import layout_pattern
+    from clothcap.pattern.texture import DEFAULT_TEXTURE_DPI, pattern_texture, texture_uvs
 
     name = capture.info.name if name is None else name
     key, name = check_export_options(fmt, name, out)
@@ -848,9 +849,11 @@ def export_capture(
                 f"{path}: the mesh's faces are not the pattern's garment faces; "
                 f"run 'clothcap mesh {capture.root} --force'"
             )
-        tex = pattern_texture(capture.pattern)
-        uvs = tex.face_uvs
-        texture = tex.image if key in TEXTURE_FORMATS else None
+        if key in TEXTURE_FORMATS:
+            tex = pattern_texture(capture.pattern)
+            uvs, texture = tex.face_uvs, tex.image
+        else:  # the UVs alone: no need to render the print
+            uvs = texture_uvs(layout_pattern(capture.pattern), DEFAULT_TEXTURE_DPI)
     return export_mesh_sequence(
         out,
         key,
