@@ -53,7 +53,7 @@ IMPORTERS = {
 
 
 def find_bpy_python(explicit: str | None = None) -> Path | None:
-    """The interpreter with ``bpy``: explicit, ``$CLOTHCAP_BPY_PYTHON``, or .venv-blender.
+    """The interpreter with ``bpy``: explicit, ``$CLOTHCAP_BPY_PYTHON``, or a .venv-blender.
 
     Parameters
     ----------
@@ -64,7 +64,9 @@ def find_bpy_python(explicit: str | None = None) -> Path | None:
     Path of an existing interpreter, or None
     """
     candidates = [explicit, os.environ.get("CLOTHCAP_BPY_PYTHON")]
-    candidates += [str(REPO / ".venv-blender/bin/python"), "/work/main/.venv-blender/bin/python"]
+    # beside the repository's .venv, and beside the running interpreter's venv
+    candidates += [str(REPO / ".venv-blender/bin/python")]
+    candidates += [str(Path(sys.prefix).parent / ".venv-blender/bin/python")]
     for c in candidates:
         if c and Path(c).is_file():
             return Path(c)
