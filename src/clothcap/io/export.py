@@ -186,6 +186,14 @@ def export_identifier(name: str) -> str:
 
     Every other character becomes ``_``; a leading digit gets a ``_`` prefix
     (``take 1`` -> ``take_1``, ``2024-05-01_take1`` -> ``_2024_05_01_take1``).
+
+    Parameters
+    ----------
+    name : str, an export name (``check_export_name``)
+
+    Returns
+    -------
+    str
     """
     ident = re.sub(r"[^A-Za-z0-9_]", "_", check_export_name(name))
     return "_" + ident if ident[0].isdigit() else ident
@@ -195,7 +203,15 @@ def export_file_stem(name: str) -> str:
     """``name`` as one file name component: no path separators, no leading dots.
 
     Letters (any script), digits, spaces, ``_``, ``-`` and ``.`` are kept; anything else
-    becomes ``_``, so ``../../escaped`` -> ``_.._escaped`` names a file inside the folder.
+    becomes ``_``, so ``../../escaped`` -> ``___.._escaped`` names a file inside the folder.
+
+    Parameters
+    ----------
+    name : str, an export name (``check_export_name``)
+
+    Returns
+    -------
+    str, non-empty, without path separators
     """
     stem = re.sub(r"[^\w .-]", "_", check_export_name(name)).strip(" ")
     stem = re.sub(r"^\.+", lambda m: "_" * len(m.group()), stem)
@@ -208,7 +224,16 @@ def _object_name(name: str) -> str:
 
 
 def format_key(fmt) -> str:
-    """The ``FORMATS`` key of ``fmt`` (a key or an alias such as ``alembic``, ``gltf``)."""
+    """The ``FORMATS`` key of ``fmt`` (a key or an alias such as ``alembic``, ``gltf``).
+
+    Parameters
+    ----------
+    fmt : str, a format name, any case
+
+    Returns
+    -------
+    str, a key of ``FORMATS``
+    """
     key = _ALIASES.get(str(fmt).lower(), str(fmt).lower())
     if key not in FORMATS:
         raise ClothcapError(f"unknown export format {fmt!r}; choose from {sorted(FORMATS)}")
@@ -221,6 +246,16 @@ def default_export_path(folder: str | os.PathLike, fmt: str, name: str) -> Path:
     Files: ``FOLDER/STEM.EXT`` (``STEM = export_file_stem(name)``); the obj and ply
     sequences each get their own folder, ``FOLDER/STEM_obj/`` and ``FOLDER/STEM_ply/``, so
     both can be exported side by side. The path is always directly inside ``folder``.
+
+    Parameters
+    ----------
+    folder : the export folder (``CAPTURE/export``)
+    fmt : the format
+    name : the export's name
+
+    Returns
+    -------
+    Path
     """
     key, stem = format_key(fmt), export_file_stem(name)
     path = Path(folder) / (f"{stem}_{key}" if key in SEQUENCE_FORMATS else f"{stem}.{key}")
@@ -438,7 +473,16 @@ def export_usd(
 
 
 def texture_file(path: str | os.PathLike) -> Path:
-    """The texture written beside a USD export ``path``: ``STEM_print.png`` in its folder."""
+    """The texture written beside a USD export ``path``: ``STEM_print.png`` in its folder.
+
+    Parameters
+    ----------
+    path : the USD file
+
+    Returns
+    -------
+    Path
+    """
     path = Path(path)
     return path.with_name(f"{path.stem}_print.png")
 
