@@ -214,8 +214,50 @@ def test_truncated_file_is_refused(tmp_path):
         read_bvh(mid_line)
     garbage = tmp_path / "garbage.bvh"
     garbage.write_text(text.replace("OFFSET 2.49329", "OFFSET x2.49329"))
-    with pytest.raises(ClothcapError, match=r"garbage\.bvh: not a readable BVH file"):
+    with pytest.raises(ClothcapError, match=r"garbage\.bvh: line 16: OFFSET value 1 is 'x2"):
         read_bvh(garbage)
+
+
+def _corrupt_value(tmp_path: Path, line: int, value: str, blank_at: int | None = None) -> Path:
+    """131_01 with its 4th value on file line ``line`` replaced (and a blank line inserted
+    before line ``blank_at``: line numbers count blank lines too)."""
+    lines = (DATA / "131_01.bvh").read_text().splitlines()
+    tok = lines[line - 1].split()
+    tok[3] = value
+    lines[line - 1] = " ".join(tok)
+    if blank_at is not None:
+        lines.insert(blank_at - 1, "")
+    out = tmp_path / f"bad_{line}.bvh"
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
+@pytest.mark.parametrize(
+    "value, unit, what",
+    [
+        ("nan", "auto", "'nan', not a finite value"),
+        ("nan", "cm", "'nan', not a finite value"),
+        ("-inf", "auto", "'-inf', not a finite value"),
+        ("1.2.3", "cmu", "'1.2.3', not a number"),
+    ],
+)
+def test_bad_keyframe_value_is_refused_at_its_line(tmp_path, value, unit, what):
+    motion = (DATA / "131_01.bvh").read_text().splitlines().index("MOTION") + 1
+    line = motion + 50  # keyframe 47 of the file
+    path = _corrupt_value(tmp_path, line, value, blank_at=line - 10)
+    with pytest.raises(ClothcapError) as err:
+        read_bvh(path, unit=unit)
+    assert str(err.value) == f"{path}: line {line + 1}: frame 47 value 4 is {what}"
+
+
+def test_bad_offset_and_frame_time_are_refused_at_their_line(tmp_path):
+    path = _corrupt_value(tmp_path, 16, "inf")  # OFFSET 2.49329 -6.85026 0.00000
+    with pytest.raises(ClothcapError, match=r"bad_16\.bvh: line 16: OFFSET value 3 is 'inf'"):
+        read_bvh(path)
+    text = (DATA / "131_01.bvh").read_text()
+    path.write_text(text.replace("Frame Time: .0083333", "Frame Time: nan"))
+    with pytest.raises(ClothcapError, match=r"line 187: Frame Time value 1 is 'nan', not a"):
+        read_bvh(path)
 
 
 def test_file_with_knees_renamed_lists_missing_joints(tmp_path):

@@ -360,50 +360,96 @@ _FRAME_TIME = re.compile(r"^\s*Frame\s+Time:\s*(\S+)\s*$")
 
 
 def _check_text(path: Path) -> int:
-    """Check the layout bvhio relies on; return the frame count.
+    """Check the layout bvhio relies on, and every number in it; return the frame count.
 
     bvhio reads past the end of a file forever (its line reader loops on EOF), so a file
     truncated in the hierarchy, or with fewer frame lines than it declares, must be caught here.
+    Its own line numbers skip blank lines and count keyframes from the first, so every number
+    (OFFSET, Frame Time, keyframe values) is checked here too, naming its line in the file;
+    NaN and infinity are refused (a pose cannot hold them).
     """
     try:
-        lines = [ln for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip()]
+        text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise ClothcapError(f"{path}: cannot read: {e}") from None
-    if not lines or lines[0].strip() != "HIERARCHY":
+    # (line number in the file, text) of the non-blank lines
+    lines = [(i, ln) for i, ln in enumerate(text.splitlines(), start=1) if ln.strip()]
+    if not lines or lines[0][1].strip() != "HIERARCHY":
         raise ClothcapError(f"{path}: not a BVH file (does not start with HIERARCHY)")
-    motion = next((i for i, ln in enumerate(lines) if ln.strip() == "MOTION"), None)
+    motion = next((k for k, (_, ln) in enumerate(lines) if ln.strip() == "MOTION"), None)
     if motion is None:
         raise ClothcapError(f"{path}: no MOTION section (truncated in the hierarchy?)")
     header = lines[1:motion]
-    opened = sum(ln.split().count("{") for ln in header)
-    closed = sum(ln.split().count("}") for ln in header)
+    opened = sum(ln.split().count("{") for _, ln in header)
+    closed = sum(ln.split().count("}") for _, ln in header)
     if opened != closed:
         raise ClothcapError(f"{path}: hierarchy has {opened} '{{' but {closed} '}}'")
     n_channels = 0
-    for ln in header:
+    for lineno, ln in header:
         tok = ln.split()
         if tok[0] == "CHANNELS":
             if len(tok) < 2 or not tok[1].isdigit():
-                raise ClothcapError(f"{path}: bad CHANNELS line {ln.strip()!r}")
+                raise ClothcapError(f"{path}: line {lineno}: bad CHANNELS line {ln.strip()!r}")
             n_channels += int(tok[1])
-    m_frames = _FRAMES.match(lines[motion + 1]) if motion + 1 < len(lines) else None
-    m_time = _FRAME_TIME.match(lines[motion + 2]) if motion + 2 < len(lines) else None
+        elif tok[0] == "OFFSET":
+            if len(tok) != 4:
+                raise ClothcapError(
+                    f"{path}: line {lineno}: OFFSET needs 3 numbers, got {len(tok) - 1}"
+                )
+            _numbers(path, lineno, tok[1:], "OFFSET")
+    m_frames = _FRAMES.match(lines[motion + 1][1]) if motion + 1 < len(lines) else None
+    m_time = _FRAME_TIME.match(lines[motion + 2][1]) if motion + 2 < len(lines) else None
     if not (m_frames and m_time and m_frames[1].isdigit()):
         raise ClothcapError(f"{path}: MOTION must be followed by 'Frames: N' and 'Frame Time: S'")
+    time_line = lines[motion + 2][0]
+    frame_time = _numbers(path, time_line, [m_time[1]], "Frame Time")[0]
+    if frame_time <= 0:
+        raise ClothcapError(
+            f"{path}: line {time_line}: Frame Time must be positive, got {m_time[1]}"
+        )
     n_frames = int(m_frames[1])
     data = lines[motion + 3 :]
     if n_frames == 0:
         raise ClothcapError(f"{path}: the clip has no frames")
     if len(data) < n_frames:
         raise ClothcapError(f"{path}: ends after {len(data)} of its {n_frames} frames (truncated?)")
-    counts = np.array([len(ln.split()) for ln in data[:n_frames]])
+    data = data[:n_frames]
+    rows = [ln.split() for _, ln in data]
+    counts = np.array([len(r) for r in rows])
     bad = np.flatnonzero(counts != n_channels)
     if bad.size:
         raise ClothcapError(
-            f"{path}: frame {bad[0]} has {counts[bad[0]]} values, the hierarchy has "
-            f"{n_channels} channels"
+            f"{path}: line {data[bad[0]][0]}: frame {bad[0]} has {counts[bad[0]]} values, the "
+            f"hierarchy has {n_channels} channels"
         )
+    try:  # all frames at once; the loop below only runs to find a bad value's line
+        values = np.array([float(v) for r in rows for v in r]).reshape(n_frames, n_channels)
+    except ValueError:
+        for f, ((lineno, _), r) in enumerate(zip(data, rows, strict=True)):
+            _numbers(path, lineno, r, f"frame {f}")
+        raise  # not reached: some row has a non-number
+    bad_rows = np.flatnonzero(~np.all(np.isfinite(values), axis=1))
+    if bad_rows.size:
+        f = int(bad_rows[0])
+        _numbers(path, data[f][0], rows[f], f"frame {f}")
     return n_frames
+
+
+def _numbers(path: Path, lineno: int, tokens: list[str], what: str) -> list[float]:
+    """The tokens as finite numbers, or a ClothcapError naming the file, line and token."""
+    out = []
+    for k, tok in enumerate(tokens):
+        try:
+            v = float(tok)
+        except ValueError:
+            v = None
+        if v is None or not math.isfinite(v):
+            kind = "not a number" if v is None else "not a finite value"
+            raise ClothcapError(
+                f"{path}: line {lineno}: {what} value {k + 1} is {tok[:20]!r}, {kind}"
+            )
+        out.append(v)
+    return out
 
 
 def _parse_message(e: Exception) -> str:
