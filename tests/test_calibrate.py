@@ -161,9 +161,15 @@ def test_charuco_corners_keep_their_ids_when_the_board_is_partly_out_of_view():
     assert err.max() < 0.5 and np.sqrt(np.mean(err**2)) < 0.2
 
 
-def test_bundle_projection_is_opencvs_projection():
+# OpenCV's 14 coefficients: k1 k2 p1 p2 k3, k4 k5 k6 (rational), s1..s4 (thin prism), tau.
+LENS = [-0.2, 0.08, 0.001, -0.002, 0.01, 0.03, -0.01, 0.004, 0.002, -0.001, 0.0015, 0.0007]
+LENS += [0.01, -0.02]
+
+
+@pytest.mark.parametrize("n", [4, 5, 8, 12, 14])
+def test_bundle_projection_is_opencvs_projection(n):
     rng = np.random.default_rng(0)
-    intr = np.array([[700, 690, 330, 250, -0.2, 0.08, 0.001, -0.002, 0.01]])
+    intr = np.array([[700, 690, 330, 250, *LENS[:n]]])
     cam_r, cam_t = rng.normal(0, 0.3, (1, 3)), np.array([[0.1, -0.05, 1.2]])
     brd_r, brd_t = rng.normal(0, 0.3, (2, 3)), rng.normal(0, 0.1, (2, 3))
     pts = BOARD.object_points[:20]

@@ -1,6 +1,8 @@
 """Calibration formats: camera-group TOML, OpenCV FileStorage YAML/XML and COLMAP text models
 hold the same rig, follow their tools' conventions, and bad files are named."""
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -199,3 +201,107 @@ def test_convert_command_chains_all_three_formats(tmp_path):
         main, ["calibration", "convert", str(tmp_path / "a.toml"), str(tmp_path / "e.txt")]
     )
     assert res.exit_code == 2 and "unknown calibration format" in res.output
+
+
+# --------------------------------------------------------------------------- OpenCV's lens models
+# k1 k2 p1 p2 k3 | k4 k5 k6 (rational) | s1..s4 (thin prism) | tau_x tau_y (tilted sensor)
+LENS = [-0.21, 0.06, 0.0011, -0.0006, 0.05, 0.03, -0.01, 0.004]
+LENS += [0.002, -0.001, 0.0015, 0.0007, 0.01, -0.02]
+
+
+def _lens_rig(n: int) -> CameraGroup:
+    return CameraGroup(
+        tuple(
+            dataclasses.replace(c, distortions=np.array(LENS[:n]) * (1 + 0.1 * i))
+            for i, c in enumerate(_rig())
+        )
+    )
+
+
+@pytest.mark.parametrize("name", ["rig.toml", "rig.yaml", "rig.yml", "rig.xml", "colmap"])
+def test_rational_lens_of_8_coefficients_round_trips_through_every_format(tmp_path, name):
+    rig = _lens_rig(8)
+    back = read_calibration(write_calibration(rig, tmp_path / name))
+    for p, q in zip(rig, back, strict=True):
+        assert q.distortions.shape == (8,)
+        np.testing.assert_allclose(q.distortions, p.distortions, rtol=0, atol=1e-15)
+    assert _max_pixel_difference(rig, back) < 1e-9
+    if name == "colmap":
+        rows = (tmp_path / name / "cameras.txt").read_text().splitlines()
+        assert [r.split()[1] for r in rows if not r.startswith("#")] == ["FULL_OPENCV"] * 3
+
+
+@pytest.mark.parametrize("n", [12, 14])
+@pytest.mark.parametrize("name", ["rig.toml", "rig.yaml", "rig.xml"])
+def test_thin_prism_and_tilted_lenses_round_trip_through_toml_and_opencv(tmp_path, name, n):
+    rig = _lens_rig(n)
+    back = read_calibration(write_calibration(rig, tmp_path / name))
+    for p, q in zip(rig, back, strict=True):
+        np.testing.assert_allclose(q.distortions, p.distortions, rtol=0, atol=1e-15)
+    assert _max_pixel_difference(rig, back) < 1e-9
+
+
+@pytest.mark.parametrize("n", [12, 14])
+def test_colmap_refuses_a_lens_it_cannot_hold_and_writes_nothing(tmp_path, n):
+    with pytest.raises(ClothcapError) as info:
+        save_colmap(_lens_rig(n), tmp_path / "model")
+    msg = str(info.value)
+    assert msg.startswith(f"{tmp_path / 'model'}: camera 'cam0' has distortion terms s1, s2")
+    assert ("tau_x, tau_y" in msg) == (n == 14) and "no COLMAP camera model holds" in msg
+    assert not (tmp_path / "model").exists()
+    # Terms that are all zero are the same lens in a shorter model: that COLMAP can hold.
+    rig = CameraGroup(
+        tuple(dataclasses.replace(c, distortions=[*LENS[:8], *[0.0] * (n - 8)]) for c in _rig())
+    )
+    back = load_colmap(save_colmap(rig, tmp_path / "zeros"))
+    assert _max_pixel_difference(rig, back) < 1e-9
+
+
+def test_colmap_projects_a_rational_lens_where_we_do(tmp_path):
+    pycolmap = pytest.importorskip("pycolmap")
+    rig = _lens_rig(8)
+    rec = pycolmap.Reconstruction(str(save_colmap(rig, tmp_path / "model")))
+    for image in rec.images.values():
+        cam = rig[image.name.split("/")[0]]
+        pose = image.cam_from_world()
+        px = np.array([rec.cameras[image.camera_id].img_from_cam(pose * p) for p in POINTS])
+        assert np.allclose(px - 0.5, cam.project(POINTS), atol=1e-9)
+
+
+@pytest.mark.parametrize("fmt", ["yaml", "sample"])
+def test_opencv_file_with_a_count_opencv_has_no_model_for_is_refused(tmp_path, fmt):
+    path = tmp_path / "rig.yaml"
+    if fmt == "yaml":
+        save_opencv(_rig(), path)
+        head, rest = path.read_text().split("cam_1:")
+        d = rest.split("   D: ")[1].split("   R: ")[0]
+        # The matrix's size and its data disagree: a one-line error too.
+        path.write_text(head + "cam_1:" + rest.replace(d, d.replace("cols: 5", "cols: 3")))
+        with pytest.raises(ClothcapError, match=r"rig.yaml: cam_1 D is not a readable matrix"):
+            read_calibration(path)
+        three = d.replace("cols: 5", "cols: 3").split("data:")[0] + "data: [ 0.1, 0, 0 ]\n"
+        path.write_text(head + "cam_1:" + rest.replace(d, three))
+        where = "cam_1 (camera 'cam1')"
+    else:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+        fs.write("image_width", 640)
+        fs.write("image_height", 480)
+        fs.write("camera_matrix", np.array([[530.0, 0, 320], [0, 531.0, 241], [0, 0, 1]]))
+        fs.write("distortion_coefficients", np.array([[-0.28, 0.07, 0.001]]))
+        fs.release()
+        where = "camera_matrix (camera 'rig')"
+    with pytest.raises(ClothcapError) as info:
+        read_calibration(path)
+    assert str(info.value).startswith(f"{path}: {where} has 3 distortion coefficients;")
+
+
+def test_negative_focal_length_in_opencv_and_colmap_files_is_named(tmp_path):
+    rig = _rig()
+    bad = CameraGroup(
+        (rig[0], dataclasses.replace(rig[1], matrix=rig[1].matrix * [[-1], [1], [1]]), rig[2])
+    )
+    for name, where in (("rig.yaml", "cam_1 (camera 'cam1')"), ("colmap", "image 2")):
+        path = write_calibration(bad, tmp_path / name)
+        with pytest.raises(ClothcapError, match="focal length must be positive, got fx = -") as e:
+            read_calibration(path)
+        assert str(e.value).startswith(str(path)) and where in str(e.value)

@@ -5,7 +5,7 @@ aniposelib, Pose2Sim and Caliscope (documented in docs/formats.md).
     name = "cam0"
     size = [640, 480]                  # width, height in pixels
     matrix = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]
-    distortions = [k1, k2, p1, p2, k3]
+    distortions = [k1, k2, p1, p2, k3]  # or 4, 8, 12 or 14 of OpenCV's coefficients
     rotation = [rx, ry, rz]            # Rodrigues vector, world -> camera
     translation = [tx, ty, tz]         # metres, world -> camera
     [metadata]
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from clothcap.camera.model import Camera, CameraGroup
+from clothcap.camera.model import Camera, CameraGroup, distortion_count_problem
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import write_text_atomic
 
@@ -99,11 +99,18 @@ def load_calibration(path: str | os.PathLike) -> CameraGroup:
                     f"size must be [width, height], a positive image size in pixels, "
                     f"got {size!r:.40}"
                 )
+            name = str(t.get("name", key))
+            distortions = np.asarray(t.get("distortions", [0.0] * 5), dtype=np.float64)
+            if distortions.ndim == 1 and distortion_count_problem(distortions.size):
+                raise ClothcapError(
+                    f"{path}: [{key}] (camera {name!r}) has "
+                    f"{distortion_count_problem(distortions.size)}"
+                )
             cam = Camera(
-                name=str(t.get("name", key)),
+                name=name,
                 size=(size[0], size[1]),
                 matrix=np.asarray(t["matrix"], dtype=np.float64),
-                distortions=np.asarray(t.get("distortions", [0.0] * 5), dtype=np.float64),
+                distortions=distortions,
                 rotation=np.asarray(t["rotation"], dtype=np.float64).ravel(),
                 translation=np.asarray(t["translation"], dtype=np.float64).ravel(),
             )
@@ -128,6 +135,30 @@ def _validate_camera(path: Path, key: str, cam: Camera) -> None:
     R = cam.R
     if not np.all(np.isfinite(R)) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
         raise ClothcapError(f"{path}: [{key}] rotation is not a valid Rodrigues vector")
-    K = cam.matrix
-    if abs(np.linalg.det(K)) < 1e-9 or K[0, 0] <= 0 or K[1, 1] <= 0 or abs(K[2, 2] - 1) > 1e-9:
-        raise ClothcapError(f"{path}: [{key}] matrix is not a valid intrinsic matrix (singular?)")
+    problem = intrinsics_problem(cam.matrix)
+    if problem:
+        raise ClothcapError(f"{path}: [{key}] (camera {cam.name!r}) matrix {problem}")
+
+
+def intrinsics_problem(K: np.ndarray) -> str | None:
+    """What is wrong with an intrinsic matrix, or None.
+
+    Parameters
+    ----------
+    K : (3, 3) float
+        ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``, pixels.
+
+    Returns
+    -------
+    str or None
+        A message fragment (``"is not a valid intrinsic matrix: ..."``) to follow the file
+        and camera.
+    """
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        return (
+            "is not a valid intrinsic matrix: the focal length must be positive, got "
+            f"fx = {K[0, 0]:g}, fy = {K[1, 1]:g} pixels"
+        )
+    if np.any(np.abs(K[2] - [0.0, 0.0, 1.0]) > 1e-9) or K[1, 0] != 0:
+        return "is not a valid intrinsic matrix: it must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]]"
+    return None

@@ -36,7 +36,7 @@ from clothcap.camera.board import (
     detect_board,
     rotation_matrices,
 )
-from clothcap.camera.model import Camera, CameraGroup
+from clothcap.camera.model import Camera, CameraGroup, distortion_count_problem
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path, write_text_atomic
 
@@ -97,7 +97,7 @@ class Intrinsics:
     """One camera calibrated on its own (``cv2.calibrateCamera``).
 
     matrix : (3, 3) float, K, pixels
-    distortions : (5,) float, [k1, k2, p1, p2, k3]
+    distortions : (5,) float, [k1, k2, p1, p2, k3] (OpenCV's default model, which this fits)
     rms : float, reprojection RMS, pixels
     views : (k,) int, the views used
     view_rms : (k,) float, pixels
@@ -417,7 +417,7 @@ def calibrate_intrinsics(
     )
     return Intrinsics(
         matrix=np.asarray(K, float),
-        distortions=np.asarray(dist, float).ravel()[:5],
+        distortions=np.asarray(dist, float).ravel(),  # no flags: OpenCV's 5 coefficients
         rms=float(rms),
         views=views,
         view_rms=np.asarray(per_view, float).ravel(),
@@ -561,24 +561,63 @@ def project_board(
 ) -> np.ndarray:
     """Pixels of board points, vectorised over observations (OpenCV's distortion model).
 
-    intr : (C, 9) fx, fy, cx, cy, k1, k2, p1, p2, k3
-    cam_r, cam_t : (C, 3) world to camera; brd_r, brd_t : (V, 3) board to world
-    points : (n, 3) board-frame points, metres; camera, view : (n,) int
-    returns : (n, 2) pixels
+    Parameters
+    ----------
+    intr : (C, 4 + n) float
+        fx, fy, cx, cy and each camera's n OpenCV distortion coefficients, n one of
+        ``DISTORTION_COUNTS`` (k1, k2, p1, p2[, k3[, k4..k6[, s1..s4[, tau_x, tau_y]]]]);
+        the bundle adjustment fits n = 5.
+    cam_r, cam_t : (C, 3) float
+        World to camera.
+    brd_r, brd_t : (V, 3) float
+        Board to world.
+    points : (n, 3) float
+        Board-frame points, metres.
+    camera, view : (n,) int
+
+    Returns
+    -------
+    (n, 2) float
+        Pixels.
     """
     # Written out rather than calling cv2.projectPoints once per (camera, view) pair so that one
-    # call serves all observations; it is the same model (checked against OpenCV in the tests).
+    # call serves all observations; it is the same model (checked against OpenCV in the tests,
+    # for every coefficient count).
+    intr = np.asarray(intr, dtype=np.float64)
+    problem = distortion_count_problem(intr.shape[1] - 4)
+    if problem:
+        raise ValueError(f"project_board: {problem}")
+    k = np.zeros((len(intr), 14))
+    k[:, : intr.shape[1] - 4] = intr[:, 4:]
     Rb = rotation_matrices(brd_r)[view]
     Rc = rotation_matrices(cam_r)[camera]
     Xw = np.einsum("nij,nj->ni", Rb, points) + brd_t[view]
     Xc = np.einsum("nij,nj->ni", Rc, Xw) + cam_t[camera]
     x, y = Xc[:, 0] / Xc[:, 2], Xc[:, 1] / Xc[:, 2]
-    fx, fy, cx, cy, k1, k2, p1, p2, k3 = intr[camera].T
+    fx, fy, cx, cy = intr[camera, :4].T
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = k[camera, :12].T
     r2 = x * x + y * y
-    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    r4 = r2 * r2
+    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r4
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r4
+    if np.any(k[:, 12:]):  # a tilted sensor: OpenCV's computeTiltProjectionMatrix
+        tilt = _tilt_matrices(k[:, 12], k[:, 13])[camera]
+        v = np.einsum("nij,nj->ni", tilt, np.stack([xd, yd, np.ones_like(xd)], axis=1))
+        xd, yd = v[:, 0] / v[:, 2], v[:, 1] / v[:, 2]
     return np.stack([fx * xd + cx, fy * yd + cy], axis=1)
+
+
+def _tilt_matrices(tau_x: np.ndarray, tau_y: np.ndarray) -> np.ndarray:
+    """(C, 3, 3) OpenCV's sensor-tilt projection ``proj_z(R_y R_x) R_y R_x`` per camera."""
+    cx, sx, cy, sy = np.cos(tau_x), np.sin(tau_x), np.cos(tau_y), np.sin(tau_y)
+    one, zero = np.ones_like(cx), np.zeros_like(cx)
+    rot_x = np.stack([one, zero, zero, zero, cx, sx, zero, -sx, cx], -1).reshape(-1, 3, 3)
+    rot_y = np.stack([cy, zero, -sy, zero, one, zero, sy, zero, cy], -1).reshape(-1, 3, 3)
+    rot = rot_y @ rot_x
+    r22, r02, r12 = rot[:, 2, 2], rot[:, 0, 2], rot[:, 1, 2]
+    proj = np.stack([r22, zero, -r02, zero, r22, -r12, zero, zero, one], -1).reshape(-1, 3, 3)
+    return proj @ rot
 
 
 def bundle_adjust(
@@ -851,7 +890,7 @@ def _report(
 ) -> CalibrationReport:
     intr = np.array(
         [
-            [c.matrix[0, 0], c.matrix[1, 1], c.matrix[0, 2], c.matrix[1, 2], *c.distortions]
+            [c.matrix[0, 0], c.matrix[1, 1], c.matrix[0, 2], c.matrix[1, 2], *c.full_distortions]
             for c in group
         ]
     )

@@ -2,15 +2,18 @@
 
 All three formats (with the camera-group TOML of calibfile.py) hold the same cameras:
 world-to-camera poses, Rodrigues vectors (OpenCV) or unit quaternions (COLMAP), metres, and
-OpenCV's distortion [k1, k2, p1, p2, k3]. Only the TOML keeps the rig's metadata.
+OpenCV's distortion coefficients. The TOML and OpenCV files keep every OpenCV model (4, 5, 8,
+12 or 14 coefficients) as given; COLMAP's models hold up to 8 (k1 k2 p1 p2 k3 k4 k5 k6), so
+a lens with thin-prism or tilt terms is refused there. Only the TOML keeps the rig's metadata.
 
 OpenCV FileStorage (``.yaml``, ``.yml``, ``.xml``)::
 
     camera_count: 2
     camera_names: ["cam0", "cam1"]
-    cam_0: {name, image_size: [w, h], K: 3x3, D: 1x5, R: 3x3 rotation matrix, T: 3x1 metres}
+    cam_0: {name, image_size: [w, h], K: 3x3, D: 1xN, R: 3x3 rotation matrix, T: 3x1 metres}
 
-COLMAP text model (a folder): ``cameras.txt`` (model OPENCV, or FULL_OPENCV when k3 is not 0),
+COLMAP text model (a folder): ``cameras.txt`` (model OPENCV, or FULL_OPENCV when k3..k6 are
+not all 0; read back as 5 coefficients, or 8 when k4..k6 are not all 0),
 ``images.txt`` (one image per camera, ``CAM/000000.png``), ``rigs.txt`` (one rig, the first
 camera its reference sensor), ``frames.txt`` (one frame) and an empty ``points3D.txt``.
 COLMAP puts pixel (0, 0) at the top-left pixel's corner, OpenCV at its centre: COLMAP's
@@ -26,8 +29,13 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from clothcap.camera.calibfile import load_calibration, save_calibration
-from clothcap.camera.model import Camera, CameraGroup
+from clothcap.camera.calibfile import intrinsics_problem, load_calibration, save_calibration
+from clothcap.camera.model import (
+    DISTORTION_TERMS,
+    Camera,
+    CameraGroup,
+    distortion_count_problem,
+)
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path, write_text_atomic
 
@@ -83,7 +91,7 @@ def save_opencv(group: CameraGroup, path: str | os.PathLike) -> Path:
                 fs.write("name", cam.name)
                 fs.write("image_size", np.array(cam.size, np.int32).reshape(1, 2))
                 fs.write("K", cam.matrix)
-                fs.write("D", cam.distortions.reshape(1, 5))
+                fs.write("D", cam.distortions.reshape(1, -1))
                 fs.write("R", cam.R)
                 fs.write("T", cam.translation.reshape(3, 1))
                 fs.endWriteStruct()
@@ -133,7 +141,10 @@ def _opencv_camera(path: Path, fs: cv2.FileStorage, i: int) -> Camera:
 
     def mat(key: str, shape: tuple[int, ...]) -> np.ndarray:
         m = node.getNode(key)
-        value = None if m.empty() else m.mat()
+        try:
+            value = None if m.empty() else m.mat()
+        except cv2.error:  # e.g. rows x cols not the number of data values
+            raise ClothcapError(f"{path}: cam_{i} {key} is not a readable matrix") from None
         if value is None:
             raise ClothcapError(f"{path}: cam_{i} has no matrix {key!r}")
         value = np.asarray(value, np.float64)
@@ -151,7 +162,7 @@ def _opencv_camera(path: Path, fs: cv2.FileStorage, i: int) -> Camera:
         name,
         mat("image_size", (2,)),
         mat("K", (3, 3)),
-        mat("D", (-1,)) if not node.getNode("D").empty() else np.zeros(5),
+        mat("D", (-1,)) if not node.getNode("D").empty() else np.zeros(5),  # no D: no lens
         cv2.Rodrigues(R)[0].ravel(),
         mat("T", (3,)),
     )
@@ -176,13 +187,11 @@ def _sample_camera(path: Path, fs: cv2.FileStorage) -> Camera:
 
 def _camera(path, where, name, size, K, D, rvec, t) -> Camera:
     D = np.asarray(D, float).ravel()
-    if len(D) > 5 and np.any(D[5:] != 0):
-        raise ClothcapError(
-            f"{path}: {where} uses distortion terms beyond k3 (rational or thin-prism model); "
-            "clothcap's cameras have [k1, k2, p1, p2, k3]"
-        )
+    problem = distortion_count_problem(len(D))
+    if problem:
+        raise ClothcapError(f"{path}: {where} (camera {str(name)!r}) has {problem}")
     try:
-        cam = Camera(str(name), tuple(int(v) for v in np.ravel(size)), K, D[:5], rvec, t)
+        cam = Camera(str(name), tuple(int(v) for v in np.ravel(size)), K, D, rvec, t)
     except (TypeError, ValueError) as exc:
         raise ClothcapError(f"{path}: {where} is malformed ({exc})") from None
     arrays = (cam.matrix, cam.distortions, cam.rotation, cam.translation)
@@ -190,8 +199,9 @@ def _camera(path, where, name, size, K, D, rvec, t) -> Camera:
         raise ClothcapError(f"{path}: {where} holds NaN or infinite values")
     if min(cam.size) <= 0:
         raise ClothcapError(f"{path}: {where} image size {list(cam.size)} is not positive")
-    if cam.matrix[0, 0] <= 0 or cam.matrix[1, 1] <= 0 or abs(cam.matrix[2, 2] - 1) > 1e-9:
-        raise ClothcapError(f"{path}: {where} K is not a valid intrinsic matrix")
+    problem = intrinsics_problem(cam.matrix)
+    if problem:
+        raise ClothcapError(f"{path}: {where} (camera {cam.name!r}) K {problem}")
     return cam
 
 
@@ -203,16 +213,25 @@ def save_colmap(group: CameraGroup, folder: str | os.PathLike) -> Path:
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise ClothcapError(f"{folder}: exists and is not a folder")
+    for cam in group:  # all checked before anything is written
+        d = cam.full_distortions
+        if np.any(d[8:]):
+            terms = [n for n, v in zip(DISTORTION_TERMS[8:], d[8:], strict=True) if v]
+            raise ClothcapError(
+                f"{folder}: camera {cam.name!r} has distortion terms {', '.join(terms)} "
+                "(thin prism or tilted sensor), which no COLMAP camera model holds; write the "
+                "rig as .toml or .yaml instead"
+            )
     folder.mkdir(parents=True, exist_ok=True)
     cams, imgs, sensors, data = [], [], [], []
     ref = group[0]
     for i, cam in enumerate(group, start=1):
-        K, d = cam.matrix, cam.distortions
+        K, d = cam.matrix, cam.full_distortions
         f_c = [K[0, 0], K[1, 1], K[0, 2] + 0.5, K[1, 2] + 0.5]
-        if d[4] == 0:
+        if not np.any(d[4:8]):
             model, params = "OPENCV", [*f_c, *d[:4]]
         else:
-            model, params = "FULL_OPENCV", [*f_c, *d, 0.0, 0.0, 0.0]
+            model, params = "FULL_OPENCV", [*f_c, *d[:8]]
         cams.append(f"{i} {model} {cam.size[0]} {cam.size[1]} " + _nums(params))
         q, t = _colmap_pose(cam.R, cam.translation)
         imgs += [f"{i} {_nums(q)} {_nums(t)} {i} {cam.name}/000000.png", ""]
@@ -293,7 +312,9 @@ def load_colmap(folder: str | os.PathLike) -> CameraGroup:
     return CameraGroup(tuple(cams))
 
 
-# COLMAP model -> number of parameters, and how they map onto fx, fy, cx, cy, k1, k2, p1, p2, k3.
+# COLMAP model -> number of parameters; they map onto fx, fy, cx, cy and OpenCV's k1 k2 p1 p2
+# k3 (5 coefficients, k3 = 0 if the model has none), or k1..k6 (8) for FULL_OPENCV with any of
+# k4..k6 not 0. Fisheye and thin-prism-fisheye models are another projection: refused.
 _COLMAP_MODELS = {
     "SIMPLE_PINHOLE": 3,
     "PINHOLE": 4,
@@ -323,7 +344,7 @@ def _read_colmap_cameras(path: Path) -> dict[int, tuple]:
             )
         if len(p) != _COLMAP_MODELS[model]:
             raise ClothcapError(f"{path}:{lineno}: {model} takes {_COLMAP_MODELS[model]} params")
-        D = np.zeros(5)
+        D = np.zeros(8)
         if model == "SIMPLE_PINHOLE" or model.startswith("SIMPLE_RADIAL"):
             fx = fy = p[0]
             cx, cy = p[1], p[2]
@@ -337,12 +358,9 @@ def _read_colmap_cameras(path: Path) -> dict[int, tuple]:
             fx, fy, cx, cy = p[:4]
             D[:4] = p[4:8]
             if model == "FULL_OPENCV":
-                D[4] = p[8]
-                if any(p[9:12]):
-                    raise ClothcapError(
-                        f"{path}:{lineno}: FULL_OPENCV with k4..k6 is not 0; clothcap's cameras "
-                        "have [k1, k2, p1, p2, k3]"
-                    )
+                D[4:8] = p[8:12]
+        if not np.any(D[5:]):
+            D = D[:5]
         K = np.array([[fx, 0, cx - 0.5], [0, fy, cy - 0.5], [0, 0, 1]])
         out[cid] = ((w, h), K, D)
     if not out:

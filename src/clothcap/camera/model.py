@@ -3,7 +3,10 @@
 Conventions (the OpenCV and aniposelib ones): a camera maps world points X (metres) to camera
 coordinates ``R X + t`` with ``R = Rodrigues(rotation)``; +z looks forward, +x right, +y down;
 pixel coordinates have their origin at the centre of the top-left pixel. Distortion is
-OpenCV's ``[k1, k2, p1, p2, k3]``.
+OpenCV's full model, kept at the length it was given: 4 coefficients ``[k1, k2, p1, p2]``,
+5 (``+ k3``, OpenCV's default), 8 (``+ k4, k5, k6``, the rational model), 12 (``+ s1..s4``,
+thin prism) or 14 (``+ tau_x, tau_y``, tilted sensor). Projection (``cv2.projectPoints``)
+and undistortion (``cv2.undistortPoints``) use every coefficient; any other count is refused.
 """
 
 from __future__ import annotations
@@ -13,6 +16,34 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+#: The lengths of OpenCV's distortion models, and the names of their coefficients.
+DISTORTION_COUNTS = (4, 5, 8, 12, 14)
+DISTORTION_TERMS = (
+    "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4", "tau_x", "tau_y",
+)  # fmt: skip
+
+
+def distortion_count_problem(count: int) -> str | None:
+    """What is wrong with ``count`` distortion coefficients, or None if OpenCV has that model.
+
+    Parameters
+    ----------
+    count : int
+        Number of coefficients in a calibration.
+
+    Returns
+    -------
+    str or None
+        A message fragment such as ``"3 distortion coefficients; OpenCV's models have 4, 5,
+        8, 12 or 14 (...)"``, for the caller to prefix with the file and camera.
+    """
+    if count in DISTORTION_COUNTS:
+        return None
+    return (
+        f"{count} distortion coefficients; OpenCV's models have 4, 5, 8, 12 or 14 "
+        "(k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4 [tau_x tau_y]]]])"
+    )
+
 
 @dataclass(frozen=True)
 class Camera:
@@ -21,7 +52,8 @@ class Camera:
     name : str
     size : (width, height) int, pixels
     matrix : (3, 3) float, intrinsics K, pixels
-    distortions : (5,) float, OpenCV [k1, k2, p1, p2, k3]
+    distortions : (n,) float, OpenCV's coefficients, n in ``DISTORTION_COUNTS``
+        ([k1, k2, p1, p2, k3] for n = 5; see the module docstring)
     rotation : (3,) float, Rodrigues vector, world to camera
     translation : (3,) float, metres, world to camera
     """
@@ -35,15 +67,19 @@ class Camera:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "size", (int(self.size[0]), int(self.size[1])))
+        d = np.asarray(self.distortions, dtype=np.float64)
+        problem = distortion_count_problem(d.size)
+        if d.ndim != 1:
+            problem = "distortions must be a flat list of numbers"
+        if problem:
+            raise ValueError(f"camera {self.name!r}: {problem}")
         for field, shape in (
             ("matrix", (3, 3)),
-            ("distortions", (5,)),
+            ("distortions", d.shape),
             ("rotation", (3,)),
             ("translation", (3,)),
         ):
             arr = np.asarray(getattr(self, field), dtype=np.float64)
-            if field == "distortions" and arr.shape != (5,):
-                arr = np.concatenate([arr.ravel(), np.zeros(5)])[:5]
             if arr.shape != shape:
                 raise ValueError(f"camera {self.name!r}: {field} must have shape {shape}")
             arr.setflags(write=False)
@@ -53,6 +89,11 @@ class Camera:
     def R(self) -> np.ndarray:
         """(3, 3) world-to-camera rotation matrix."""
         return cv2.Rodrigues(self.rotation)[0]
+
+    @property
+    def full_distortions(self) -> np.ndarray:
+        """(14,) OpenCV's coefficients padded with zeros: the same lens in the longest model."""
+        return np.concatenate([self.distortions, np.zeros(14 - len(self.distortions))])
 
     @property
     def centre(self) -> np.ndarray:
