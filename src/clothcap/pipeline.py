@@ -33,7 +33,7 @@ import numpy as np
 
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import write_text_atomic
-from clothcap.io.capture import Capture, open_capture
+from clothcap.io.capture import GREYSCALE, Capture, open_capture
 
 
 # --------------------------------------------------------------------------- measure
@@ -300,7 +300,7 @@ def _acquire_frame(
     returns : frame, problems, seconds, markers identified, most markers detected in a view
     """
     from clothcap.correspond.iterate import correspond_frame, save_frame_result
-    from clothcap.detect import detect_frame, detections_path, save_detections
+    from clothcap.detect import detect_frame, detections_path, is_greyscale, save_detections
 
     t0 = time.perf_counter()
     capture, rest = _job_context(job)
@@ -328,7 +328,10 @@ def _acquire_frame(
         if det is None:
             det = detect_frame(image, job.detect_params)
             save_detections(path, det, inputs=dfp)
-        if len(det.centres) == 0:
+        if len(det.centres) == 0 and image is not None and is_greyscale(image):
+            where = capture.frame_path(cam.name, frame) or capture.video_path(cam.name)
+            problems.append(f"{where}: {GREYSCALE} (camera {cam.name} frame {frame})")
+        elif len(det.centres) == 0:
             problems.append(f"camera {cam.name} frame {frame}: no markers detected (blank image?)")
         markers.append(det)
         images.append(image if guided else None)

@@ -32,6 +32,7 @@ __all__ = [
     "detect_markers",
     "detections_path",
     "image_neighbours",
+    "is_greyscale",
     "load_detections",
     "save_detections",
 ]
@@ -50,6 +51,27 @@ def detect_frame(image_rgb: np.ndarray, params: DetectParams = DEFAULT_PARAMS) -
     plane = colour_plane(image_rgb)
     markers = _detect(plane, params)
     return replace(markers, links=_links(markers, params, plane))
+
+
+def is_greyscale(image_rgb: np.ndarray) -> bool:
+    """Whether an image holds no colour although it has content: a greyscale picture.
+
+    Parameters
+    ----------
+    image_rgb : (h, w, 3) uint8
+        sRGB, e.g. a greyscale file that the reader expanded to three equal channels.
+
+    Returns
+    -------
+    bool
+        True when red, green and blue are equal at every pixel and the image is not one flat
+        grey (a black or blank frame is blank, not greyscale).
+    """
+    image_rgb = np.asarray(image_rgb)
+    if image_rgb.ndim == 2 or (image_rgb.ndim == 3 and image_rgb.shape[2] == 1):
+        return True
+    r, g, b = image_rgb[..., 0], image_rgb[..., 1], image_rgb[..., 2]
+    return bool(np.array_equal(r, g) and np.array_equal(g, b) and r.min() != r.max())
 
 
 def detections_path(capture_root: str | os.PathLike, camera: str, frame: int) -> Path:

@@ -235,6 +235,10 @@ def colour_plane(image_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     (a quarter of its time on a 640x480 image).
     """
     image_rgb = np.asarray(image_rgb)
+    if image_rgb.ndim == 2 or (image_rgb.ndim == 3 and image_rgb.shape[2] == 1):
+        raise ValueError(
+            f"image is greyscale ({image_rgb.shape}); detection needs colour, (h, w, 3) uint8 RGB"
+        )
     if image_rgb.ndim != 3 or image_rgb.shape[2] != 3 or image_rgb.dtype != np.uint8:
         raise ValueError(
             f"image must be (h, w, 3) uint8 RGB, got {image_rgb.shape} {image_rgb.dtype}"

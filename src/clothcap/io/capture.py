@@ -36,6 +36,10 @@ FORMAT = "clothcap.capture"
 VERSION = 1
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 VIDEO_EXTS = (".mp4", ".avi", ".mkv", ".mov")
+#: What is wrong with a greyscale image (after its file name).
+GREYSCALE = "image is greyscale; clothcap needs colour images (the markers differ only in colour)"
+# Pillow's single-channel and grey-plus-alpha modes.
+_GREY_MODES = {"1", "L", "LA", "La", "I", "I;16", "I;16B", "I;16L", "I;16N", "F"}
 
 
 @dataclass(frozen=True)
@@ -194,10 +198,12 @@ class Capture:
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
-    """Read an image file as RGB uint8 (h, w, 3); ClothcapError if unreadable."""
+    """Read an image file as RGB uint8 (h, w, 3); ClothcapError if unreadable or greyscale."""
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
         raise ClothcapError(f"{path}: unreadable or corrupt image")
+    if _image_header(Path(path))[1] in _GREY_MODES:  # imread made it RGB: the header tells
+        raise ClothcapError(f"{path}: {GREYSCALE}")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
@@ -230,13 +236,14 @@ def _video_shape(path: Path) -> tuple[int, int, int]:
         cap.release()
 
 
-def _image_size(path: Path) -> tuple[int, int]:
+def _image_header(path: Path) -> tuple[tuple[int, int], str]:
+    """(width, height) and Pillow's mode (``RGB``, ``L``, ...) of an image file."""
     # Reading the header is enough: Pillow opens lazily.
     from PIL import Image, UnidentifiedImageError
 
     try:
         with Image.open(path) as im:
-            return im.size
+            return im.size, im.mode
     except (OSError, UnidentifiedImageError):
         raise ClothcapError(f"{path}: unreadable or corrupt image") from None
 
@@ -296,7 +303,9 @@ def _check_footage(capture: Capture) -> None:
                 "all cameras must have the same frames"
             )
         if frames:
-            size = _image_size(frames[0])
+            size, mode = _image_header(frames[0])
+            if mode in _GREY_MODES:
+                raise ClothcapError(f"{frames[0]}: {GREYSCALE}")
             if size != cam.size:
                 raise ClothcapError(
                     f"{frames[0]}: image is {size[0]}x{size[1]}, the calibration of "
