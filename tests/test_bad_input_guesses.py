@@ -188,3 +188,23 @@ def test_bad_bvh_value_is_named_at_its_line(cap, tmp_path, value, unit, words):
     msg = _one_line_error(_cli(*args), bad, f"line {line}: {words}")
     assert "unit" not in msg
     assert _outputs(cap) == before
+
+
+# --------------------------------------------------------------------------- short clips
+def test_clip_too_short_to_smooth_is_meshed_unsmoothed_and_says_so(cap):
+    info = (cap / "capture.toml").read_text()
+    (cap / "capture.toml").write_text(info.replace("n_frames = 12", "n_frames = 6"))
+    before = {k: v for k, v in _outputs(cap).items() if not k.startswith("mesh")}
+    result = _cli("mesh", cap, "--window", "4")
+    _no_traceback(result)
+    assert result.exit_code == 0, result.stderr
+    lines = [ln for ln in result.output.splitlines() if "smoothing skipped" in ln]
+    assert len(lines) == 1, result.output
+    assert "smoothing skipped on 6 frame(s) (0-5): runs of fewer than 11 frames" in lines[0]
+    assert lines[0].startswith(str(cap / "mesh" / "meshes.npz"))
+    after = {k: v for k, v in _outputs(cap).items() if not k.startswith("mesh")}
+    assert after == before
+    # The whole 12 frames are smoothed, and nothing is said.
+    (cap / "capture.toml").write_text(info)
+    result = _cli("mesh", cap, "--window", "4")
+    assert result.exit_code == 0 and "smoothing skipped" not in result.output

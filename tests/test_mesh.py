@@ -27,6 +27,8 @@ from clothcap.mesh.meshing import (
     fully_recovered_vertices,
     vertices_from_centres_sequence,
 )
+from clothcap.mesh.sequence import smoothing_note
+from clothcap.mesh.smooth import non_rigidity, smoothing_window, unsmoothed_frames
 from clothcap.pattern import new_pattern
 
 
@@ -269,20 +271,106 @@ def test_smoothing_lowers_rigid_jitter_twice_without_growing_flexible_error(shee
     )
 
 
-def test_sequence_shorter_than_the_window_is_smoothed_with_the_window_it_has(sheet):
-    truth, _, _ = _rigid_and_waving_sheet(sheet, 3)
-    truth = truth[:, ::1]  # three frames of near-rigid motion
+def test_clip_shorter_than_the_smoothing_window_is_left_as_it_is(sheet):
+    truth, _, _ = _rigid_and_waving_sheet(sheet, 3)  # three frames of near-rigid motion
     rest = sheet.garment.rest_vertices
     left = rest[:, 0] < 0.0
     noisy = truth + np.random.default_rng(1).normal(0.0, 0.001, truth.shape)
     nbr = neighbourhoods(sheet.garment.faces, rest)
-    smoothed = flexibility_preserving_smooth(noisy, nbr, sigma_frames=3.0)
+    assert smoothing_window(3.0) == 19 and smoothing_window(1.5) == 11
+    np.testing.assert_array_equal(flexibility_preserving_smooth(noisy, nbr), noisy)
+    # Asked to, it smooths them with the window they have.
+    smoothed = flexibility_preserving_smooth(noisy, nbr, sigma_frames=3.0, min_run_frames=2)
     assert np.isfinite(smoothed).all()
     assert _rmse_mm(smoothed[:, left], truth[:, left]) < 0.8 * _rmse_mm(
         noisy[:, left], truth[:, left]
     )
-    one = flexibility_preserving_smooth(noisy[:1], nbr)
+    one = flexibility_preserving_smooth(noisy[:1], nbr, min_run_frames=1)
     np.testing.assert_array_equal(one, noisy[:1])
+    # Runs are judged apart: a short run between skipped frames is left, a long one smoothed.
+    long, _, _ = _rigid_and_waving_sheet(sheet, 30)
+    noisy = long + np.random.default_rng(2).normal(0.0, 0.001, long.shape)
+    valid = np.ones(30, bool)
+    valid[[5, 6]] = False
+    out = flexibility_preserving_smooth(noisy, nbr, valid=valid)
+    np.testing.assert_array_equal(out[:7], noisy[:7])
+    assert np.abs(out[7:] - noisy[7:]).max() > 1e-4
+    assert unsmoothed_frames(valid, 11).tolist() == [0, 1, 2, 3, 4]
+
+
+# The mesh stage's smoothing settings (MeshParams).
+_STAGE = {"sigma_frames": MeshParams.sigma_frames, "rigidity_scale_m": MeshParams.rigidity_scale_m}
+
+
+def _waving_sheet(sheet, frames: int, amplitude_m: float) -> np.ndarray:
+    """A sheet turning and drifting, all of it waving a little (period 6 frames): cloth
+    flexing everywhere at about 0.8 mm per frame, as in the folds of the studio drop."""
+    rest = sheet.garment.rest_vertices
+    out = []
+    for k in range(frames):
+        rot = Rotation.from_rotvec([0.0, 0.01 * k, 0.02 * k]).as_matrix()
+        wave = amplitude_m * np.sin(2 * np.pi * (k / 6.0 - rest[:, 0] / 0.3))
+        out.append(rest @ rot.T + [0.005 * k, 0.0, 0.002 * k] + wave[:, None] * rot[:, 2])
+    return np.stack(out)
+
+
+def _rigid_jitter_mm(v, truth, nbr) -> float:
+    """RMS second-difference error (mm per frame^2) over the most rigid half of the
+    vertex-frames (as ``clothcap evaluate`` measures it)."""
+    rigidity = non_rigidity(truth, nbr)[1:-1]
+    rigid = rigidity <= np.quantile(rigidity, 0.5)
+    err = np.linalg.norm(np.diff(v, 2, axis=0) - np.diff(truth, 2, axis=0), axis=2)[rigid]
+    return 1000 * float(np.sqrt(np.mean(err**2)))
+
+
+def test_smoothing_never_adds_rigid_jitter_on_a_short_clip(sheet):
+    nbr = neighbourhoods(sheet.garment.faces, sheet.garment.rest_vertices)
+    truth = _waving_sheet(sheet, 6, 0.004)
+    noisy = truth + np.random.default_rng(0).normal(0.0, 7e-5, truth.shape)
+    before = _rigid_jitter_mm(noisy, truth, nbr)
+    after = _rigid_jitter_mm(flexibility_preserving_smooth(noisy, nbr, **_STAGE), truth, nbr)
+    assert after <= before, (before, after)
+    # Smoothed all the same, six frames of it gain jitter (measured: 0.30 -> 0.48 mm per
+    # frame^2, 0.64 before a frame took the narrowest width on its way to a neighbour).
+    forced = flexibility_preserving_smooth(noisy, nbr, min_run_frames=2, **_STAGE)
+    assert _rigid_jitter_mm(forced, truth, nbr) > before
+
+
+def test_rigid_frames_next_to_a_fold_keep_their_shape(sheet):
+    """A sheet falling rigidly for three frames, then folding: smoothing the rigid frames
+    must not pull the fold's shape into them (each frame once gathered its neighbours with
+    its own, wide, width: frame 1's error went from 0.12 to 0.22 mm)."""
+    rest = sheet.garment.rest_vertices
+    nbr = neighbourhoods(sheet.garment.faces, rest)
+    truth = np.stack(
+        [
+            rest
+            + [0.0, 0.0, 1.0 - 0.5 * 9.81 * (k / 24) ** 2]
+            + np.outer(0.004 * max(k - 2, 0) * np.sin(rest[:, 0] / 0.05), [0.0, 0.0, 1.0])
+            for k in range(6)
+        ]
+    )
+    noisy = truth + np.random.default_rng(0).normal(0.0, 7e-5, truth.shape)
+    smoothed = flexibility_preserving_smooth(noisy, nbr, min_run_frames=2, **_STAGE)
+    for k in (0, 1):  # measured: 0.12 -> 0.12 and 0.12 -> 0.074 mm
+        assert _rmse_mm(smoothed[k], truth[k]) <= _rmse_mm(noisy[k], truth[k]), k
+
+
+def test_mesh_sequence_lists_the_frames_it_left_unsmoothed(sheet):
+    truth, _, _ = _rigid_and_waving_sheet(sheet, 4)
+    g = sheet.garment
+    centres = truth[:, g.faces].mean(axis=2)
+    ids = [np.arange(len(g.faces))] * 4
+    seq = process_sequence(sheet, ids, list(centres))
+    assert seq.unsmoothed_frames.tolist() == [0, 1, 2, 3]
+    note = smoothing_note(seq, first_frame=10)
+    assert note.startswith("smoothing skipped on 4 frame(s) (10-13): runs of fewer than 11")
+    assert (
+        smoothing_note(
+            process_sequence(sheet, ids, list(centres), params=MeshParams(min_smooth_frames=2))
+        )
+        is None
+    )
 
 
 def test_neighbourhoods_are_the_25_nearest_points_over_the_mesh(sheet):

@@ -175,6 +175,19 @@ def test_smoothing_halves_rigid_jitter_without_blurring_flexible_cloth_on_studio
     assert s["rmse_flexible_after_mm"] <= s["rmse_flexible_before_mm"], s
 
 
+def test_smoothing_never_adds_rigid_jitter_on_short_clips_of_studio_drop(drop):
+    # On the seed-0 drop's first 6 frames (2 falling, 4 folding) smoothing once raised
+    # rigid-region jitter 0.33 -> 0.61 mm per frame^2; clips shorter than the Gaussian's
+    # window (11 frames) are now left unsmoothed and listed, longer ones still gain.
+    results = load_results(drop)
+    frames = sorted(results)
+    for a, b in ((0, 6), (6, 12), (0, 11), (1, 12)):
+        s = evaluate_mesh(drop, {f: results[f] for f in frames[a:b]})
+        assert s["jitter_rigid_after"] <= s["jitter_rigid_before"], (a, b, s)
+        if b - a >= 11:  # measured: 0.522 -> 0.103 and 0.505 -> 0.099
+            assert s["jitter_rigid_after"] <= 0.5 * s["jitter_rigid_before"], (a, b, s)
+
+
 @pytest.fixture(scope="module")
 def sleeve_scores(sleeve):
     return evaluate_mesh(sleeve, load_results(sleeve))

@@ -85,7 +85,7 @@ def test_windowed_smoothing_is_the_whole_sequence_smoothing_to_rounding(tube):
     # smoothing moved the vertices (so the comparison means something) ...
     unsmoothed = process_sequence(tube, ids, pts, params=MeshParams(smooth=False))
     assert np.abs(unsmoothed.vertices - whole.vertices).max() > 2e-4
-    # ... and the windows, each with 9 frames of reach either side, agree to rounding
+    # ... and the windows, each with 6 frames of reach either side, agree to rounding
     assert np.abs(windowed.vertices - whole.vertices).max() < 1e-9
 
 
@@ -104,3 +104,21 @@ def test_windows_fill_a_region_hidden_longer_than_a_window_as_well_as_the_whole_
     # the two passes differ by 0.22 mm RMS in the holes and 0.03 mm elsewhere (measured)
     assert _rms_mm(windowed.vertices[holes] - whole.vertices[holes]) < 0.5
     assert _rms_mm(windowed.vertices[~holes] - whole.vertices[~holes]) < 0.1
+
+
+def test_a_clip_too_short_to_smooth_is_left_unsmoothed_by_windows_as_by_the_whole_pass(tube):
+    _, ids, pts = _sleeve(tube, _random_discs)
+    ids, pts = ids[:8], pts[:8]  # shorter than the smoothing window (11 frames)
+    whole = process_sequence(tube, ids, pts)
+    windowed = _windows(tube, ids, pts, window_frames=3, margin_frames=2)
+    unsmoothed = process_sequence(tube, ids, pts, params=MeshParams(smooth=False))
+    assert whole.unsmoothed_frames.tolist() == windowed.unsmoothed_frames.tolist() == list(range(8))
+    assert np.array_equal(whole.vertices, unsmoothed.vertices)
+    # Each window sees 3 frames and the reach of 5: judged by the whole run, not the window.
+    _, ids, pts = _sleeve(tube, _random_discs)
+    windowed = _windows(tube, ids[:14], pts[:14], window_frames=3, margin_frames=2)
+    assert len(windowed.unsmoothed_frames) == 0
+    raw = _windows(
+        tube, ids[:14], pts[:14], window_frames=3, margin_frames=2, params=MeshParams(smooth=False)
+    )
+    assert np.abs(windowed.vertices - raw.vertices).max() > 1e-4  # smoothed

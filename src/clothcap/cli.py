@@ -520,6 +520,7 @@ def mesh(capture: Path, window: int, force: bool) -> None:
     without blurring folds (5.3).
     """
     from clothcap.io.capture import open_capture
+    from clothcap.mesh.sequence import smoothing_note
     from clothcap.pipeline import mesh_capture, mesh_path
 
     cap = open_capture(capture, check_footage=False)
@@ -529,6 +530,9 @@ def mesh(capture: Path, window: int, force: bool) -> None:
         f"{mesh_path(cap.root)}: {seq.n_frames} frames, {seq.vertices.shape[1]} vertices, "
         f"{100 * filled:.1f}% of vertex positions filled, {len(seq.skipped_frames)} skipped"
     )
+    note = smoothing_note(seq, first_frame=cap.info.first_frame)
+    if note:
+        click.echo(f"{mesh_path(cap.root)}: {note}")
 
 
 # --------------------------------------------------------------------------- export

@@ -40,6 +40,7 @@ def save_mesh_sequence(
             observed=sequence.observed.astype(bool),
             filled_by=sequence.filled_by.astype(np.uint8),
             skipped_frames=sequence.skipped_frames.astype(np.int64),
+            unsmoothed_frames=np.asarray(sequence.unsmoothed_frames, np.int64),
         )
     return path
 
@@ -58,6 +59,8 @@ def load_mesh_sequence(path: str | os.PathLike) -> MeshSequence:
         observed = arrays["observed"].astype(bool)
         filled_by = arrays["filled_by"].astype(np.uint8)
         skipped = arrays["skipped_frames"].astype(np.int64)
+        # (files from before it was recorded have no unsmoothed_frames: none known)
+        unsmoothed = arrays.get("unsmoothed_frames", np.zeros(0, np.int64)).astype(np.int64)
     except KeyError as exc:
         raise ClothcapError(f"{path}: malformed mesh file (missing {exc})") from None
     except (TypeError, ValueError) as exc:
@@ -79,6 +82,10 @@ def load_mesh_sequence(path: str | os.PathLike) -> MeshSequence:
         problems.append(f"filled_by codes must be 0..{FILL_MESHIK}")
     if skipped.ndim != 1 or (skipped.size and (skipped.min() < 0 or skipped.max() >= t_count)):
         problems.append(f"skipped_frames must be frame indices in [0, {t_count})")
+    if unsmoothed.ndim != 1 or (
+        unsmoothed.size and (unsmoothed.min() < 0 or unsmoothed.max() >= t_count)
+    ):
+        problems.append(f"unsmoothed_frames must be frame indices in [0, {t_count})")
     if problems:
         raise ClothcapError(f"{path}: malformed mesh file ({'; '.join(problems)})")
-    return MeshSequence(faces, vertices, observed, filled_by, skipped)
+    return MeshSequence(faces, vertices, observed, filled_by, skipped, unsmoothed)

@@ -7,17 +7,22 @@ garment's static connectivity; ``clothcap mesh`` calls it on the acquisition's o
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from clothcap.errors import ClothcapError
 from clothcap.mesh.holes import FILL_NONE, fill_sequence
 from clothcap.mesh.meshing import fully_recovered_vertices, vertices_from_centres_sequence
-from clothcap.mesh.smooth import flexibility_preserving_smooth, neighbourhoods
+from clothcap.mesh.smooth import (
+    flexibility_preserving_smooth,
+    neighbourhoods,
+    smoothing_window,
+    unsmoothed_frames,
+)
 from clothcap.pattern.design import Pattern
 
-__all__ = ["MeshParams", "MeshSequence", "process_sequence"]
+__all__ = ["MeshParams", "MeshSequence", "process_sequence", "smoothing_note"]
 
 
 @dataclass(frozen=True)
@@ -35,6 +40,9 @@ class MeshParams:
     sigma_frames : float, temporal Gaussian width on rigid regions, frames
     rigidity_scale_m : float, metres per frame; non-rigid motion that halves the width
     noise_floor_m : float or None, metres per frame; None estimates it from the sequence
+    min_smooth_frames : int or None, runs of valid frames shorter than this are left
+        unsmoothed (``MeshSequence.unsmoothed_frames``); None: the Gaussian's whole window,
+        ``2 ceil(3 sigma_frames) + 1`` (11 frames); see ``flexibility_preserving_smooth``
 
     The smoothing defaults (1.5 frames, 1 mm per frame) were chosen on the studio's 48-frame
     drop (``clothcap evaluate``): rigid-region jitter 0.378 -> 0.156 mm per frame^2 with the
@@ -56,6 +64,14 @@ class MeshParams:
     sigma_frames: float = 1.5
     rigidity_scale_m: float = 0.001
     noise_floor_m: float | None = None
+    min_smooth_frames: int | None = None
+
+    @property
+    def smooth_min_run(self) -> int:
+        """The least run of valid frames that is smoothed, frames."""
+        if self.min_smooth_frames is not None:
+            return int(self.min_smooth_frames)
+        return smoothing_window(self.sigma_frames)
 
 
 @dataclass(frozen=True)
@@ -68,6 +84,8 @@ class MeshSequence:
     filled_by : (T, V) uint8, ``FILL_NONE`` (observed, or skipped), ``FILL_LINEAR``,
         ``FILL_MESHIK``
     skipped_frames : (S,) int, frames with no recovered marker and nothing to fill them from
+    unsmoothed_frames : (U,) int, frames left unsmoothed although smoothing was on: their
+        run of valid frames is shorter than ``MeshParams.smooth_min_run`` (a short clip)
     """
 
     faces: np.ndarray
@@ -75,6 +93,7 @@ class MeshSequence:
     observed: np.ndarray
     filled_by: np.ndarray
     skipped_frames: np.ndarray
+    unsmoothed_frames: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     @property
     def n_frames(self) -> int:
@@ -143,8 +162,10 @@ def process_sequence(
         progress=progress,
         frame_times=frame_times,
     )
+    unsmoothed = np.zeros(0, np.int64)
     if params.smooth:
         valid = np.isfinite(filled).all(axis=(1, 2))
+        unsmoothed = unsmoothed_frames(valid, params.smooth_min_run)
         nbr = neighbourhoods(garment.faces, garment.rest_vertices, params.neighbourhood_size)
         filled = flexibility_preserving_smooth(
             filled,
@@ -156,8 +177,39 @@ def process_sequence(
             measured=fully_recovered_vertices(
                 garment.faces, garment.n_vertices, ids_per_frame, pts_per_frame
             ),
+            min_run_frames=params.smooth_min_run,
         )
         if progress:
             progress("smoothing", t_count, t_count)
     filled_by[observed] = FILL_NONE
-    return MeshSequence(garment.faces.copy(), filled, observed, filled_by, skipped)
+    return MeshSequence(garment.faces.copy(), filled, observed, filled_by, skipped, unsmoothed)
+
+
+def smoothing_note(
+    sequence: MeshSequence, params: MeshParams = MeshParams(), first_frame: int = 0
+) -> str | None:
+    """What the mesh stage says about frames it left unsmoothed, or None if there are none.
+
+    Parameters
+    ----------
+    sequence : MeshSequence
+    params : MeshParams
+        The settings it was made with.
+    first_frame : int
+        The capture's first frame number (``unsmoothed_frames`` are indices from 0).
+
+    Returns
+    -------
+    str or None
+        e.g. ``"smoothing skipped on 6 frame(s) (0-5): runs of fewer than 11 frames are too
+        short to smooth without adding jitter"``.
+    """
+    frames = np.asarray(sequence.unsmoothed_frames, np.int64) + int(first_frame)
+    if not len(frames):
+        return None
+    cuts = np.flatnonzero(np.diff(frames) != 1) + 1
+    spans = [f"{r[0]}-{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in np.split(frames, cuts)]
+    return (
+        f"smoothing skipped on {len(frames)} frame(s) ({', '.join(spans)}): runs of fewer "
+        f"than {params.smooth_min_run} frames are too short to smooth without adding jitter"
+    )

@@ -14,7 +14,53 @@ import scipy.sparse as sp
 
 from clothcap.mesh.meshing import vertex_adjacency
 
-__all__ = ["flexibility_preserving_smooth", "neighbourhoods", "non_rigidity"]
+__all__ = [
+    "flexibility_preserving_smooth",
+    "neighbourhoods",
+    "non_rigidity",
+    "smoothing_window",
+    "unsmoothed_frames",
+]
+
+
+def smoothing_window(sigma_frames: float) -> int:
+    """Frames of the temporal Gaussian's whole window, ``2 ceil(3 sigma) + 1``.
+
+    Parameters
+    ----------
+    sigma_frames : float
+        The Gaussian's width on rigid regions, frames.
+
+    Returns
+    -------
+    int
+        The least length of a run of frames that ``flexibility_preserving_smooth`` smooths
+        by default (11 at the default 1.5 frames).
+    """
+    return 2 * int(np.ceil(3 * sigma_frames)) + 1
+
+
+def unsmoothed_frames(valid: np.ndarray, min_run_frames: int) -> np.ndarray:
+    """The valid frames that smoothing leaves as they are: those in runs of valid frames
+    shorter than ``min_run_frames``.
+
+    Parameters
+    ----------
+    valid : (T,) bool
+        Frames that can be smoothed (not skipped).
+    min_run_frames : int
+        Least run length that is smoothed.
+
+    Returns
+    -------
+    (k,) int
+        Frame indices, increasing.
+    """
+    valid = np.asarray(valid, dtype=bool)
+    edges = np.flatnonzero(np.diff(np.r_[0, valid.astype(np.int8), 0]))
+    short = [np.arange(a, b) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+    short = [r for r in short if len(r) < min_run_frames]
+    return np.concatenate(short).astype(np.int64) if short else np.zeros(0, np.int64)
 
 
 def neighbourhoods(faces: np.ndarray, rest_vertices: np.ndarray, size: int = 25) -> np.ndarray:
@@ -156,6 +202,7 @@ def flexibility_preserving_smooth(
     valid: np.ndarray | None = None,
     measured: np.ndarray | None = None,
     min_measured: float = 0.5,
+    min_run_frames: int | None = None,
 ) -> np.ndarray:
     """Temporally smooth a mesh sequence, rigid motion heavily and non-rigid motion little.
 
@@ -179,12 +226,20 @@ def flexibility_preserving_smooth(
         that has enough: aligned on a few points or on fills, the alignment's own jitter
         would be carried back into the result (on the studio sleeve, whose underside is
         never seen, that left rigid-region jitter at 2.3 of 2.4 mm per frame^2)
+    min_run_frames : int, runs of valid frames shorter than this are left as they are
+        (``unsmoothed_frames`` lists them); default ``smoothing_window(sigma_frames)``, the
+        Gaussian's whole window (11 frames at 1.5). On a clip that short no frame has its
+        whole window and little of the cloth moves rigidly for long: whether smoothing helps
+        cannot be told from the data. Measured (rigid-region jitter, mm per frame^2, at the
+        stage's settings): the seed-0 studio drop's first 6 frames (2 falling, 4 folding)
+        0.33 -> 0.37 and frames 1..5 0.38 -> 0.58, but 6 frames of the seed-1 drop
+        0.56 -> 0.16; 11 and 12 frames of the seed-1 drop 0.52 -> 0.10
     returns : (T, n, 3) float, metres
 
     Each vertex's region is aligned to the previous and next frames; the aligned frames of a
     window are reached by chaining these transforms, so each vertex's positions are carried
     into one moving reference frame, filtered there with its own width per frame, and carried
-    back. A sequence shorter than the Gaussian's window is smoothed with the frames it has.
+    back; near a run's ends the window is cut to the frames the run has.
     """
     x = np.asarray(vertices, dtype=np.float64)
     nbr = np.asarray(nbr)
@@ -197,6 +252,8 @@ def flexibility_preserving_smooth(
         raise ValueError("sigma_frames and rigidity_scale_m must be > 0")
     if not 0.0 < min_measured <= 1.0:
         raise ValueError("min_measured must be in (0, 1]")
+    if min_run_frames is None:
+        min_run_frames = smoothing_window(sigma_frames)
     valid = np.ones(t_count, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
     if valid.shape != (t_count,):
         raise ValueError(f"valid must be ({t_count},)")
@@ -207,12 +264,14 @@ def flexibility_preserving_smooth(
     runs = [(a, b) for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a > 1]
     aligned = {a: _consecutive(x[a:b], nbr, measured[a:b], min_measured) for a, b in runs}
     motion = {a: _per_frame(r[2]) for a, r in aligned.items()}
-    if noise_floor_m is None:
+    if noise_floor_m is None:  # from every run, smoothed or not (as mesh.windows pools it)
         pooled = np.concatenate([m.ravel() for m in motion.values()] or [np.zeros(1)])
         pooled = pooled[np.isfinite(pooled)]
         noise_floor_m = float(np.percentile(pooled, 10)) if pooled.size else 0.0
     out = x.copy()
     for a, b in runs:
+        if b - a < min_run_frames:
+            continue  # too short to smooth (see min_run_frames)
         rot, trans, _ = aligned[a]
         out[a:b] = _smooth_run(
             x[a:b], rot, trans, motion[a], sigma_frames, rigidity_scale_m, noise_floor_m
@@ -238,12 +297,22 @@ def _smooth_run(x, rot, trans, motion, sigma_frames, scale, floor):
     half = min(int(np.ceil(3 * sigma_frames)), t_count - 1)
     total = z.copy()
     weight = np.ones((t_count, n))
+    # Frame t gathers t + off (and t - off) with the narrowest width of the frames from t to
+    # there: a rigid frame next to a fold must not pull the fold's shape in (the chained
+    # alignment removes rigid motion only). With frame t's own width alone, the first two
+    # (rigid, falling) frames of the studio drop gathered the next frames' folding: their
+    # position error grew from 0.15 to 0.43 mm and rigid-region jitter over the 6-frame clip
+    # from 0.33 to 0.61 mm per frame^2 (0.37 with this).
+    ahead = sigma.copy()  # ahead[t] = min(sigma[t .. t + off])
+    behind = sigma.copy()  # behind[t] = min(sigma[t - off .. t])
     for off in range(1, half + 1):
-        g = np.exp(-0.5 * off**2 / sigma**2)  # (T, n)
-        # Frame t gathers t + off and t - off, each with frame t's width.
-        total[:-off] += g[:-off, :, None] * z[off:]
-        weight[:-off] += g[:-off]
-        total[off:] += g[off:, :, None] * z[:-off]
-        weight[off:] += g[off:]
+        ahead = np.minimum(ahead[:-1], sigma[off:])
+        behind = np.minimum(behind[1:], sigma[:-off])
+        g = np.exp(-0.5 * off**2 / ahead**2)  # (T - off, n)
+        total[:-off] += g[..., None] * z[off:]
+        weight[:-off] += g
+        g = np.exp(-0.5 * off**2 / behind**2)
+        total[off:] += g[..., None] * z[:-off]
+        weight[off:] += g
     smoothed = total / weight[..., None]
     return np.einsum("tnji,tnj->tni", acc_r, smoothed - acc_t)

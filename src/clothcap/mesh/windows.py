@@ -12,9 +12,10 @@ three steps window by window and stores each window's result as a *part*:
    a region hidden throughout the window, in the library; the core is kept.
 2. noise floor: the smoothing's noise floor (10th percentile of the non-rigid motion over
    the sequence, ``flexibility_preserving_smooth``) from the filled cores, exactly.
-3. smooth: each core is smoothed with the filled frames of ``ceil(3 sigma)`` frames either
-   side, the reach of the temporal Gaussian, which gives the whole-sequence smoothing of
-   the filled frames exactly (up to rounding).
+3. smooth: each core is smoothed with the filled frames of ``ceil(3 sigma) + 1`` frames
+   either side, the reach of the temporal Gaussian and of the widths it uses, which gives
+   the whole-sequence smoothing of the filled frames exactly (up to rounding); runs of
+   valid frames too short to smooth are judged by their length in the whole sequence.
 
 So only step 1 differs from the whole-sequence pass: examples come from the window, its
 margins and the library instead of the whole sequence. With one window covering the
@@ -36,7 +37,12 @@ import numpy as np
 from clothcap.errors import ClothcapError
 from clothcap.mesh.meshing import fully_recovered_vertices
 from clothcap.mesh.sequence import MeshParams, MeshSequence, process_sequence
-from clothcap.mesh.smooth import flexibility_preserving_smooth, neighbourhoods, non_rigidity
+from clothcap.mesh.smooth import (
+    flexibility_preserving_smooth,
+    neighbourhoods,
+    non_rigidity,
+    unsmoothed_frames,
+)
 from clothcap.pattern.design import Pattern
 
 __all__ = [
@@ -91,8 +97,13 @@ class MemoryStore:
 
 
 def smoothing_radius(params: MeshParams) -> int:
-    """Frames either side the temporal Gaussian reaches: ``ceil(3 sigma_frames)``."""
-    return int(math.ceil(3 * params.sigma_frames))
+    """Frames either side that smoothing a frame depends on: ``ceil(3 sigma_frames) + 1``.
+
+    The temporal Gaussian reaches ``ceil(3 sigma)`` frames, each gathered with the narrowest
+    width on the way to it, and a frame's width comes from its motion to its previous and
+    next frames: one frame more.
+    """
+    return int(math.ceil(3 * params.sigma_frames)) + 1
 
 
 def plan_windows(
@@ -204,6 +215,14 @@ def process_windows(
         return _assemble(g.faces, parts, parts, t_count), _digest(base, fill_inputs)
 
     nbr = neighbourhoods(g.faces, g.rest_vertices, params.neighbourhood_size)
+    # Runs of valid frames too short to smooth, by their length in the whole sequence (a
+    # window sees a long run cut at its ends): left out of every window's smoothing.
+    valid_all = np.ones(t_count, dtype=bool)
+    for k, w in enumerate(windows):
+        valid_all[np.asarray(store.get(f"fill-{w.name}", fill_inputs[k])["skipped"], int)] = False
+    unsmoothed = unsmoothed_frames(valid_all, params.smooth_min_run)
+    smoothable = valid_all.copy()
+    smoothable[unsmoothed] = False
     floor = params.noise_floor_m
     if floor is None:
         floor = _noise_floor(windows, filled, nbr, progress, g, load_frames)
@@ -220,8 +239,9 @@ def process_windows(
                 sigma_frames=params.sigma_frames,
                 rigidity_scale_m=params.rigidity_scale_m,
                 noise_floor_m=floor,
-                valid=valid,
+                valid=valid & smoothable[w.smooth[0] : w.smooth[1]],
                 measured=_fully_recovered(g, load_frames, *w.smooth),
+                min_run_frames=2,  # the short runs are out already
             )
             a, b = w.core[0] - w.smooth[0], w.core[1] - w.smooth[0]
             store.put(f"smooth-{w.name}", inputs, {"vertices": out[a:b]})
@@ -229,7 +249,8 @@ def process_windows(
             progress("smoothing", k + 1, len(windows))
     fills = [store.get(f"fill-{w.name}", fill_inputs[k]) for k, w in enumerate(windows)]
     smooth = [store.get(f"smooth-{w.name}", smooth_inputs[k]) for k, w in enumerate(windows)]
-    return _assemble(g.faces, fills, smooth, t_count), _digest(base, smooth_inputs)
+    seq = replace(_assemble(g.faces, fills, smooth, t_count), unsmoothed_frames=unsmoothed)
+    return seq, _digest(base, smooth_inputs)
 
 
 def _example_library(pattern, load_frames, windows, params: MeshParams, size: int):
