@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
+from _tiny_capture import copy_capture, tiny_capture
 from clothcap.analysis import report as report_mod
 from clothcap.analysis.overlay import (
     IDENTIFIED_RGB,
@@ -22,8 +23,19 @@ from clothcap.analysis.overlay import (
     overlay_png,
 )
 from clothcap.analysis.plots import budget_rows, plot_information_budget
-from clothcap.analysis.report import MESH_BYTES_LIMIT, build_report
+from clothcap.analysis.report import (
+    MESH_BYTES_LIMIT,
+    TEXTURE_DPI,
+    TEXTURE_PIXELS_LIMIT,
+    VIEW_DIR,
+    VIEW_TILT_DEG,
+    build_report,
+)
 from clothcap.camera.model import CameraGroup, look_at
+from clothcap.io.capture import open_capture
+from clothcap.pattern.design import new_pattern
+from clothcap.pattern.texture import pattern_texture
+from clothcap.pipeline import run_capture
 
 PANTS = {"total_markers": 3060, "recovered": 2405.0, "colour_bits": 5.1, "strain_bits": 9.4}
 FIGURE_6 = [  # the paper's figure 6 columns: 1st, 2nd and 4th iteration
@@ -300,6 +312,117 @@ def test_frusta_start_at_camera_centres_and_reach_the_image_corners(tmp_path):
     assert data["cameras"] == cams.names
 
 
+def _png(uri: str) -> np.ndarray:
+    assert uri.startswith("data:image/png;base64,")
+    img = cv2.imdecode(np.frombuffer(base64.b64decode(uri.split(",", 1)[1]), np.uint8), 1)
+    return img[..., ::-1]
+
+
+def _sheet_mesh(t: int = 3) -> tuple[dict, object, object]:
+    """The sheet pattern's garment over ``t`` frames with its print and UVs; the pattern and
+    its texture."""
+    pattern = new_pattern("sheet", seed=0)
+    g = pattern.garment
+    verts = np.repeat(g.rest_vertices[None], t, axis=0).astype(np.float32)
+    tex = pattern_texture(pattern, TEXTURE_DPI)
+    mesh = {
+        "vertices": verts,
+        "faces": g.faces,
+        "flags": np.ones(verts.shape[:2], np.uint8),
+        "fps": 24.0,
+        "texture": tex.image,
+        "face_uvs": tex.face_uvs,
+    }
+    return mesh, tex, pattern
+
+
+def test_texture_and_per_corner_uvs_are_embedded_in_face_order(tmp_path):
+    mesh, tex, pattern = _sheet_mesh()
+    page = build_report(tmp_path / "r.html", title="t", mesh=mesh).read_text()
+    data = _viewer_data(page)
+    faces = _decode(data["faces_b64"], "<u4").reshape(-1, 3)
+    uvs = _decode(data["uvs_b64"], "<f4").reshape(-1, 2)
+    assert len(uvs) == 3 * len(faces) == 3 * len(mesh["faces"])
+    np.testing.assert_array_equal(uvs.reshape(-1, 3, 2), tex.face_uvs.astype(np.float32))
+    image = _png(data["texture"])
+    assert image.shape == tex.image.shape
+    np.testing.assert_array_equal(image, tex.image)  # the print, losslessly
+    # Face m's UVs enclose marker m's printed colour in the embedded image (v up: row (1 - v) h).
+    h, w = image.shape[:2]
+    centroid = uvs.reshape(-1, 3, 2).mean(axis=1)
+    sampled = image[((1 - centroid[:, 1]) * h).astype(int), (centroid[:, 0] * w).astype(int)]
+    printed = np.round(pattern.printed_rgb * 255)
+    assert np.abs(sampled.astype(int) - printed).max() <= 2
+    assert 'id="viewer-colour"' in page and 'id="viewer-fit"' in page
+
+
+def test_large_texture_is_scaled_down_and_untextured_meshes_have_no_uvs(tmp_path):
+    mesh, tex, _ = _sheet_mesh(2)
+    mesh["texture"] = cv2.resize(tex.image, None, fx=3, fy=3, interpolation=cv2.INTER_NEAREST)
+    data = _viewer_data(build_report(tmp_path / "r.html", title="t", mesh=mesh).read_text())
+    image = _png(data["texture"])
+    assert image.shape[0] * image.shape[1] <= TEXTURE_PIXELS_LIMIT
+    ratio = mesh["texture"].shape[1] / mesh["texture"].shape[0]
+    assert image.shape[1] / image.shape[0] == pytest.approx(ratio, rel=0.01)
+    plain = _viewer_data(
+        build_report(tmp_path / "p.html", title="t", mesh=_mesh(2, 10)).read_text()
+    )
+    assert "texture" not in plain and "uvs_b64" not in plain
+
+
+def test_first_view_faces_the_cloth_from_the_default_side(tmp_path):
+    tilt = np.cos(np.deg2rad(VIEW_TILT_DEG))
+    mesh, _, _ = _sheet_mesh(2)  # the sheet's rest shape lies in the x-y plane
+    flat = _viewer_data(build_report(tmp_path / "f.html", title="t", mesh=mesh).read_text())
+    view = np.asarray(flat["bounds"]["view_dir"])
+    assert view @ [0, 0, 1] == pytest.approx(tilt) and np.linalg.norm(view) == pytest.approx(1)
+    assert view[:2] @ np.asarray(VIEW_DIR[:2]) > 0  # leaning towards VIEW_DIR
+    hung = dict(mesh, vertices=mesh["vertices"][..., [0, 2, 1]])  # in the x-z plane
+    data = _viewer_data(build_report(tmp_path / "h.html", title="t", mesh=hung).read_text())
+    view = np.asarray(data["bounds"]["view_dir"])
+    assert view @ [0, -1, 0] == pytest.approx(tilt)  # from VIEW_DIR's side (-y)
+    lo, hi = np.asarray(data["bounds"]["lo"]), np.asarray(data["bounds"]["hi"])
+    np.testing.assert_allclose(lo, hung["vertices"].reshape(-1, 3).min(0), atol=1e-6)
+    np.testing.assert_allclose(hi, hung["vertices"].reshape(-1, 3).max(0), atol=1e-6)
+
+
+def test_the_picture_leads_the_page_beside_the_summary(tmp_path):
+    page = _full_report(tmp_path / "r.html").read_text()
+    order = re.findall(r'<section id="section-([a-z-]+)"', page)
+    assert order[:3] == ["viewer", "summary", "cameras"]
+    lead = re.search(
+        r'<div class="lead">\s*<section id="section-(\w+)".*?</section>\s*'
+        r'<section id="section-(\w+)"',
+        page,
+        re.S,
+    )
+    assert lead.groups() == ("viewer", "summary")
+    png = overlay_png(np.zeros((8, 8, 3), np.uint8), [[4.0, 4.0]])
+    kw = {"summary": PANTS, "reprojection_px": np.array([0.1, 0.2])}
+    page = build_report(tmp_path / "o.html", title="t", overlays=[("c", png)], **kw).read_text()
+    order = re.findall(r'<section id="section-([a-z-]+)"', page)
+    assert order == ["overlays", "summary", "reprojection"] and '<div class="lead">' in page
+    page = build_report(tmp_path / "s.html", title="t", **kw).read_text()
+    assert '<div class="lead">' not in page
+
+
+def test_studio_capture_report_wears_the_print_with_the_pattern_uvs(tmp_path):
+    root = copy_capture(tiny_capture(12), tmp_path / "cap")
+    for _ in run_capture(open_capture(root), progress=False):
+        pass
+    cap = open_capture(root)
+    page = (root / "report.html").read_text()
+    data = _viewer_data(page)
+    tex = pattern_texture(cap.pattern, TEXTURE_DPI)
+    faces = _decode(data["faces_b64"], "<u4").reshape(-1, 3)
+    np.testing.assert_array_equal(faces, cap.pattern.garment.faces)
+    uvs = _decode(data["uvs_b64"], "<f4")
+    assert uvs.size == 3 * len(faces) * 2
+    np.testing.assert_array_equal(uvs.reshape(-1, 3, 2), tex.face_uvs.astype(np.float32))
+    assert _png(data["texture"]).shape == tex.image.shape
+    assert page.index('id="section-viewer"') < page.index('id="summary-table"')
+
+
 def test_bad_mesh_and_overlay_inputs_are_rejected(tmp_path):
     bad = _mesh(3, 10)
     bad["flags"] = bad["flags"][:2]
@@ -315,6 +438,18 @@ def test_bad_mesh_and_overlay_inputs_are_rejected(tmp_path):
         build_report(tmp_path / "r.html", title="t", mesh=bad)
     with pytest.raises(ValueError, match="PNG"):
         build_report(tmp_path / "r.html", title="t", overlays=[("x", b"GIF89a")])
+    good, _, _ = _sheet_mesh(2)
+    for change, match in (
+        ({"face_uvs": good["face_uvs"][:-1]}, "face_uvs"),
+        ({"texture": good["texture"][..., 0]}, "texture"),
+        ({"texture": good["texture"].astype(np.float32)}, "texture"),
+        ({"face_uvs": np.where(True, np.nan, good["face_uvs"])}, "finite"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            build_report(tmp_path / "r.html", title="t", mesh=dict(good, **change))
+    alone = {k: v for k, v in good.items() if k != "face_uvs"}
+    with pytest.raises(ValueError, match="both"):
+        build_report(tmp_path / "r.html", title="t", mesh=alone)
     assert not (tmp_path / "r.html").exists()
 
 

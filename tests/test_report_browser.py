@@ -17,9 +17,10 @@ import pytest
 
 from clothcap.analysis import report as report_mod
 from clothcap.analysis.overlay import overlay_png
-from clothcap.analysis.report import FLAG_LEGEND, build_report
+from clothcap.analysis.report import FLAG_LEGEND, TEXTURE_DPI, build_report
 from clothcap.camera.model import CameraGroup, look_at
 from clothcap.pattern.design import new_pattern
+from clothcap.pattern.texture import pattern_texture
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 DRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
@@ -45,8 +46,10 @@ if not (Path(CHROMIUM).exists() and Path(DRIVER).exists()):
 
 
 def _waving_sheet(n_frames: int = 40, fps: float = 20.0) -> dict:
-    """A sheet hung in the x-z plane with a travelling wave; flags change over time."""
-    g = new_pattern("sheet", seed=0).garment
+    """A sheet hung in the x-z plane with a travelling wave, wearing its print; flags change
+    over time."""
+    pattern = new_pattern("sheet", seed=0)
+    g = pattern.garment
     rest = g.rest_vertices
     t = np.arange(n_frames)[:, None] / n_frames
     x, y = rest[:, 0][None], rest[:, 1][None]
@@ -59,7 +62,15 @@ def _waving_sheet(n_frames: int = 40, fps: float = 20.0) -> dict:
     hole = (x - 0.25 * np.cos(2 * np.pi * t)) ** 2 + y**2 < 0.12**2
     flags[hole] = 3
     flags[rng.random(flags.shape) < 0.05] = 2
-    return {"vertices": verts.astype(np.float32), "faces": g.faces, "flags": flags, "fps": fps}
+    tex = pattern_texture(pattern, TEXTURE_DPI)
+    return {
+        "vertices": verts.astype(np.float32),
+        "faces": g.faces,
+        "flags": flags,
+        "fps": fps,
+        "texture": tex.image,
+        "face_uvs": tex.face_uvs,
+    }
 
 
 def _rig() -> CameraGroup:
@@ -80,6 +91,19 @@ def _canvas(driver) -> np.ndarray:
 
 def _near(img: np.ndarray, rgb) -> np.ndarray:
     return np.abs(img.astype(int) - np.asarray(rgb)).max(axis=2) < 60
+
+
+def _cloth(img: np.ndarray) -> np.ndarray:
+    """Pixels of the cloth: coloured (HSV saturation over 0.15), where the background, the
+    floor grid and the camera frusta are grey."""
+    return cv2.cvtColor(img, cv2.COLOR_RGB2HSV)[..., 1] > 0.15 * 255
+
+
+def _hues(img: np.ndarray) -> int:
+    """How many of 36 ten-degree hue bins hold at least 1% of the cloth's pixels."""
+    hue = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)[..., 0][_cloth(img)].astype(int)  # 0..179
+    counts = np.bincount(hue // 5, minlength=36)
+    return int((counts >= 0.01 * max(len(hue), 1)).sum())
 
 
 @pytest.fixture(scope="module", params=["float32", "int16"])
@@ -163,12 +187,39 @@ def test_report_viewer_renders_and_plays_in_headless_chromium(report, driver):
     viewer.screenshot(str(SCREENS / f"viewer-frame0-{dtype}.png"))
     before = _canvas(driver)
 
-    # Not blank: much of the canvas differs from the clear colour and shows observed vertices.
+    # Framed on the cloth, not the rig: the sheet covers much of the canvas (34% here; the old
+    # framing, a sphere 2.2 times the cloth's seen from the rig's side, drew it on 3%), and
+    # wears its print: every hue (36 bins here), where the flag colouring fills 7.
     drawn = ~_near(before, BACKGROUND)
-    observed = _near(before, np.array(FLAG_LEGEND[1][2]) * 255)
-    assert drawn.mean() > 0.02, f"only {drawn.mean():.1%} of the canvas is drawn"
-    assert observed.mean() > 0.01, f"observed-colour pixels cover {observed.mean():.2%}"
+    cloth = _cloth(before)
+    assert drawn.mean() > 0.25, f"only {drawn.mean():.1%} of the canvas is drawn"
+    assert cloth.mean() > 0.2, f"the cloth covers only {cloth.mean():.1%} of the canvas"
+    assert _hues(before) >= 18, f"the cloth shows {_hues(before)} hues: no print"
     assert before.std() > 10
+
+    # The reconstruction colouring: the observed vertices' colour, and the legend.
+    colour = driver.find_element("id", "viewer-colour")
+    assert not driver.find_element("id", "viewer-legend").is_displayed()
+    colour.find_element("css selector", "option[value=flags]").click()
+    assert _wait(lambda: driver.find_element("id", "viewer-legend").is_displayed(), timeout=5)
+    time.sleep(0.5)
+    flagged = _canvas(driver)
+    viewer.screenshot(str(SCREENS / f"viewer-flags-{dtype}.png"))
+    observed = _near(flagged, np.array(FLAG_LEGEND[1][2]) * 255)
+    assert observed.mean() > 0.15, f"observed-colour pixels cover {observed.mean():.2%}"
+    assert _hues(flagged) < 18, _hues(flagged)
+    colour.find_element("css selector", "option[value=print]").click()
+
+    # Zoomed out, the cloth shrinks; "Frame the cloth" brings the first view back.
+    driver.execute_script(
+        "arguments[0].dispatchEvent(new WheelEvent('wheel', {deltaY: 2000, bubbles: true,"
+        " cancelable: true, clientX: 300, clientY: 200}));",
+        driver.find_element("id", "viewer-canvas"),
+    )
+    assert _wait(lambda: _cloth(_canvas(driver)).mean() < 0.5 * cloth.mean(), timeout=5, step=0.3)
+    driver.find_element("id", "viewer-fit").click()
+    refit = lambda: np.abs(_cloth(_canvas(driver)).mean() - cloth.mean()) < 0.01  # noqa: E731
+    assert _wait(refit, timeout=5, step=0.3), _cloth(_canvas(driver)).mean()
 
     driver.find_element("id", "viewer-play").click()
     assert driver.find_element("id", "viewer-play").text == "Pause"
@@ -202,3 +253,37 @@ def test_report_viewer_renders_and_plays_in_headless_chromium(report, driver):
     page_errors = driver.execute_script("return window.__errors;")
     console = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
     assert page_errors == [] and console == [], (page_errors, console)
+
+
+def test_report_first_screen_at_1280x800_shows_the_framed_cloth_beside_the_summary(report, driver):
+    path, dtype = report
+    SCREENS.mkdir(parents=True, exist_ok=True)
+    metrics = {"width": 1280, "height": 800, "deviceScaleFactor": 1, "mobile": False}
+    driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", metrics)
+    try:
+        driver.get(path.as_uri())
+        counter = lambda: driver.find_element("id", "viewer-frame").text  # noqa: E731
+        assert _wait(lambda: counter().startswith("frame 0 ")), counter()
+        time.sleep(0.5)
+        assert driver.execute_script("return [innerWidth, innerHeight, scrollY]") == [1280, 800, 0]
+        rect = (
+            "const r = arguments[0].getBoundingClientRect(); return [r.x, r.y, r.right, r.bottom];"
+        )
+        canvas = driver.execute_script(rect, driver.find_element("id", "viewer-canvas"))
+        table = driver.execute_script(rect, driver.find_element("id", "summary-table"))
+        png = driver.get_screenshot_as_png()
+        (SCREENS / f"first-screen-{dtype}.png").write_bytes(png)
+    finally:
+        driver.execute_cdp_cmd("Emulation.clearDeviceMetricsOverride", {})
+    # The whole viewer canvas, a good part of the screen, is on the first screen; the summary
+    # table starts beside it.
+    left, top, right, bottom = canvas
+    assert 0 <= top and bottom <= 800 and (right - left) * (bottom - top) > 0.25 * 1280 * 800, (
+        canvas
+    )
+    assert table[0] >= right and table[1] < 400, (table, canvas)
+    shot = cv2.cvtColor(
+        cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB
+    )
+    on_screen = shot[int(top) + 2 : int(bottom) - 2, int(left) + 2 : int(right) - 2]
+    assert _cloth(on_screen).mean() > 0.2 and _hues(on_screen) >= 18

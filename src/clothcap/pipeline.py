@@ -851,9 +851,10 @@ def report_capture(
     import cv2
 
     from clothcap.analysis.overlay import draw_overlay
-    from clothcap.analysis.report import build_report
+    from clothcap.analysis.report import TEXTURE_DPI, build_report
     from clothcap.detect import detections_path, load_detections
     from clothcap.mesh import load_mesh_sequence
+    from clothcap.pattern.texture import pattern_texture
 
     root = capture.root
     out = Path(out) if out is not None else root / "report.html"
@@ -895,6 +896,10 @@ def report_capture(
             "flags": export_flags(seq),
             "fps": capture.info.fps,
         }
+        if np.array_equal(seq.faces, capture.pattern.garment.faces):
+            # The print on the cloth, with the exports' UVs (the panels' flat layout).
+            texture = pattern_texture(capture.pattern, TEXTURE_DPI)
+            mesh.update(texture=texture.image, face_uvs=texture.face_uvs)
     per_camera: dict = {}
     for cam in capture.cameras:
         counts = []

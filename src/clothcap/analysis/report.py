@@ -3,8 +3,10 @@
 Sections (each omitted when its data is absent): the summary table of paper section 6.1 and
 figure 3 with ground-truth errors, the cameras, per-frame plots, detections per camera, the
 reprojection-error histogram, the information budget per iteration (figure 6), time per
-stage, camera images with detections drawn on, and a three.js viewer of the mesh sequence.
-three.js (vendored in ``viewer/``, see ``viewer/VERSION``) and every image are inlined.
+stage, camera images with detections drawn on, and a three.js viewer of the mesh sequence
+wearing the printed pattern as its texture. The first screen shows a picture beside the
+summary: the viewer, or the camera images when there is no mesh. three.js (vendored in
+``viewer/``, see ``viewer/VERSION``), the texture and every image are inlined.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from datetime import UTC, datetime
 from importlib import resources
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from clothcap.analysis import plots
@@ -31,6 +34,16 @@ MESH_BYTES_LIMIT = 12_000_000
 """Most bytes of mesh data (vertices, flags, faces) embedded; longer sequences lose frames."""
 FLOAT32_BYTES_LIMIT = 4_000_000
 """Vertex data up to this size embeds as float32; larger is quantised to int16 per axis."""
+TEXTURE_DPI = 20.0
+"""Resolution of the printed pattern the report's viewer wears: a 2 cm marker edge is 16 px."""
+TEXTURE_PIXELS_LIMIT = 1_000_000
+"""Most pixels of the embedded texture (PNG, lossless: the sheet's print at TEXTURE_DPI is
+0.28 MP, 160 kB; the pants' 1.3 MP, scaled down); larger prints are scaled down, the UVs
+(fractions of the image) unchanged."""
+VIEW_DIR = (1.0, -1.6, 0.9)
+"""Default direction from the cloth towards the viewer's camera, world (z up)."""
+VIEW_TILT_DEG = 30.0
+"""The first view looks this far off the cloth's normal, leaning towards VIEW_DIR."""
 FLAG_LEGEND = (
     (0, "not reconstructed", (0.62, 0.62, 0.62)),
     (1, "observed", (0.16, 0.45, 0.85)),
@@ -87,7 +100,10 @@ def build_report(
     overlays : (caption, PNG bytes) camera images with detections (see analysis.overlay)
     mesh : ``vertices`` (T, V, 3) float metres (z up), ``faces`` (F, 3) int, ``flags`` (T, V)
         uint8 (see FLAG_LEGEND), ``fps`` float; embedded as float32 up to FLOAT32_BYTES_LIMIT,
-        else int16, and every k-th frame only beyond MESH_BYTES_LIMIT (noted in the report)
+        else int16, and every k-th frame only beyond MESH_BYTES_LIMIT (noted in the report);
+        optionally ``texture`` (h, w, 3) uint8 sRGB (row 0 the top) with ``face_uvs`` (F, 3, 2)
+        per face corner, v up (``clothcap.pattern.texture.pattern_texture``): the viewer then
+        shows the print on the cloth (embedded as PNG of at most TEXTURE_PIXELS_LIMIT pixels)
     cameras : the rig; drawn as frusta in the viewer and listed in a table
     returns : the written path
     """
@@ -150,11 +166,22 @@ def build_report(
         sections.append(("viewer", "3D viewer", _viewer_html(viewer)))
         scripts = _viewer_scripts(viewer)
 
-    page = _page(title, sections, scripts)
+    page = _page(title, _lead_first(sections), scripts)
     return write_text_atomic(out_html, page)
 
 
 # --------------------------------------------------------------------------- sections
+
+
+def _lead_first(sections: list[tuple[str, str, str]]) -> list[tuple[str, str, str]]:
+    """The sections with the picture (the viewer, else the camera images) moved to the front,
+    so the first screen shows it; beside the summary when there is one (see ``_page``)."""
+    ids = [sid for sid, _, _ in sections]
+    picture = next((p for p in ("viewer", "overlays") if p in ids), None)
+    if picture is None:
+        return sections
+    lead = [s for s in sections if s[0] == picture] + [s for s in sections if s[0] == "summary"]
+    return lead + [s for s in sections if s[0] not in (picture, "summary")]
 
 
 def _fmt(value, fmt: str | None) -> str:
@@ -322,6 +349,56 @@ def _frusta(cameras: CameraGroup, centre: np.ndarray) -> np.ndarray:
     return np.concatenate(segs).astype(np.float32)
 
 
+def _texture_png(image: np.ndarray) -> bytes:
+    """The texture as PNG, scaled down to at most TEXTURE_PIXELS_LIMIT pixels."""
+    h, w = image.shape[:2]
+    if h * w > TEXTURE_PIXELS_LIMIT:
+        k = math.sqrt(TEXTURE_PIXELS_LIMIT / (h * w))
+        size = (max(1, int(w * k)), max(1, int(h * k)))
+        image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    ok, png = cv2.imencode(
+        ".png", np.ascontiguousarray(image[..., ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 9]
+    )
+    if not ok:
+        raise ValueError("the mesh texture could not be encoded as PNG")
+    return png.tobytes()
+
+
+def _texture_data(mesh: Mapping, n_faces: int) -> dict:
+    """``texture`` (PNG data URI) and ``uvs_b64`` ((3F, 2) float32 per face corner, v up)."""
+    image = np.asarray(mesh["texture"])
+    uvs = np.asarray(mesh["face_uvs"], dtype=np.float64)
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8 or 0 in image.shape:
+        raise ValueError(f"mesh texture must be (h, w, 3) uint8, got {image.shape} {image.dtype}")
+    if uvs.shape != (n_faces, 3, 2):
+        raise ValueError(f"mesh face_uvs must be ({n_faces}, 3, 2), got {uvs.shape}")
+    if not np.all(np.isfinite(uvs)):
+        raise ValueError("mesh face_uvs must be finite")
+    return {
+        "texture": _data_uri("image/png", _texture_png(image)),
+        "uvs_b64": _b64(uvs.astype("<f4")),
+    }
+
+
+def _view_direction(verts: np.ndarray) -> np.ndarray:
+    """Unit direction, world, from the cloth to the first view's camera: VIEW_TILT_DEG off the
+    cloth's mean normal (the least principal axis of its shape, frame by frame) towards
+    VIEW_DIR, on VIEW_DIR's side, so the cloth faces the viewer whichever way it hangs."""
+    d0 = np.asarray(VIEW_DIR, np.float64) / np.linalg.norm(VIEW_DIR)
+    frames = verts[:: max(1, len(verts) // 16)].astype(np.float64)
+    centred = frames - frames.mean(axis=1, keepdims=True)
+    cov = np.einsum("tvi,tvj->ij", centred, centred)
+    evals, evecs = np.linalg.eigh(cov)
+    if not evals[1] > 1e-9 * max(evals[2], 1e-30):
+        return d0  # a point or a line: no plane to face
+    normal = evecs[:, 0] * (1.0 if evecs[:, 0] @ d0 >= 0 else -1.0)
+    side = d0 - (d0 @ normal) * normal
+    if np.linalg.norm(side) < 1e-6:
+        return normal
+    tilt = np.deg2rad(VIEW_TILT_DEG)
+    return normal * np.cos(tilt) + side / np.linalg.norm(side) * np.sin(tilt)
+
+
 def _viewer_data(mesh: Mapping, cameras: CameraGroup | None) -> dict:
     for key in ("vertices", "faces", "flags"):
         if key not in mesh:
@@ -341,10 +418,13 @@ def _viewer_data(mesh: Mapping, cameras: CameraGroup | None) -> dict:
         raise ValueError("mesh vertices must be finite (fill holes before reporting)")
     if not fps > 0:
         raise ValueError("mesh fps must be positive")
+    if ("texture" in mesh) != ("face_uvs" in mesh):
+        raise ValueError("mesh needs both 'texture' and 'face_uvs', or neither")
+    textured = _texture_data(mesh, len(faces)) if "texture" in mesh else {}
 
     float32 = t * v * 12 <= FLOAT32_BYTES_LIMIT
     per_frame_bytes = v * (12 if float32 else 6) + v
-    room = MESH_BYTES_LIMIT - faces.size * 4
+    room = MESH_BYTES_LIMIT - faces.size * 4 - faces.size * 8 * bool(textured)
     if room < per_frame_bytes:
         raise ValueError(f"one frame of this mesh exceeds the report's {MESH_BYTES_LIMIT} B limit")
     stride = max(1, math.ceil(t * per_frame_bytes / room))
@@ -379,6 +459,7 @@ def _viewer_data(mesh: Mapping, cameras: CameraGroup | None) -> dict:
         "flags_b64": _b64(np.clip(flags[keep], 0, 255).astype(np.uint8)),
         "palette": [list(rgb) for _, _, rgb in FLAG_LEGEND],
         "cameras": [],
+        **textured,
     }
     if cameras is not None and len(cameras):
         data["frusta_b64"] = _b64(_frusta(cameras, centre).astype("<f4"))
@@ -389,13 +470,15 @@ def _viewer_data(mesh: Mapping, cameras: CameraGroup | None) -> dict:
     half = math.ceil(scene_radius / cell)
     data["bounds"] = {
         "centre": centre.tolist(),
-        # The first view fits the cloth with room around it, not the whole rig.
-        "radius": min(scene_radius, 2.2 * mesh_radius),
+        # The first view fits the cloth's box over all frames (lo, hi), not the whole rig.
+        "lo": lo.astype(np.float64).tolist(),
+        "hi": hi.astype(np.float64).tolist(),
+        "radius": mesh_radius,
         "scene_radius": scene_radius,
         "floor_z": float(lo[2]),
         "grid_size": 2 * half * cell,
         "grid_divisions": 2 * half,
-        "view_dir": [1.0, -1.6, 0.9],
+        "view_dir": _view_direction(verts).tolist(),
     }
     return data
 
@@ -415,14 +498,27 @@ def _viewer_html(data: dict) -> str:
             f"keep the mesh data under {MESH_BYTES_LIMIT / 1e6:.0f} MB.</p>"
         )
     cams = f", {len(data['cameras'])} camera frusta" if data["cameras"] else ""
+    textured = "texture" in data
+    options = ""
+    if textured:
+        options += (
+            '<label>colour <select id="viewer-colour"><option value="print" selected>printed '
+            'pattern</option><option value="flags">reconstruction</option></select></label>'
+        )
+    if data["cameras"]:
+        options += '<label><input id="viewer-frusta" type="checkbox" checked> cameras</label>'
+    options += '<button id="viewer-fit" type="button">Frame the cloth</button>'
+    shown = "print: the printed pattern" if textured else "colour: reconstruction flags"
     return (
-        f'<p class="note">{data["n_vertices"]} vertices, {data["n_frames_total"]} frames at '
-        f"{data['fps']:g} fps{cams}. Drag to orbit, wheel to zoom, right-drag to pan.</p>{note}"
         '<div id="viewer"><canvas id="viewer-canvas" tabindex="0"></canvas>'
         '<div class="controls"><button id="viewer-play" type="button">Play</button>'
         f'<input id="viewer-timeline" type="range" min="0" max="{data["n_frames"] - 1}" '
         'value="0" step="1"><span id="viewer-frame">frame 0</span></div>'
-        f'<div class="legend">{legend}</div></div>'
+        f'<div class="controls options">{options}</div>'
+        f'<div class="legend" id="viewer-legend"{" hidden" if textured else ""}>{legend}</div>'
+        f'</div><p class="note">{data["n_vertices"]} vertices, {data["n_frames_total"]} frames '
+        f"at {data['fps']:g} fps{cams}; {shown}. Drag to orbit, wheel to zoom, right-drag to "
+        f"pan.</p>{note}"
     )
 
 
@@ -492,11 +588,17 @@ _LIGHTBOX_JS = """
 
 
 def _page(title: str, sections: list[tuple[str, str, str]], scripts: str) -> str:
+    """The page; a leading picture section (viewer or camera images) followed by the summary
+    share the first screen side by side (``div.lead``)."""
     nav = " ".join(f'<a href="#section-{sid}">{html.escape(head)}</a>' for sid, head, _ in sections)
-    body = "\n".join(
+    blocks = [
         f'<section id="section-{sid}"><h2>{html.escape(head)}</h2>\n{content}\n</section>'
         for sid, head, content in sections
-    )
+    ]
+    ids = [sid for sid, _, _ in sections]
+    if ids[:1] in (["viewer"], ["overlays"]) and ids[1:2] == ["summary"]:
+        blocks[:2] = ['<div class="lead">\n' + "\n".join(blocks[:2]) + "\n</div>"]
+    body = "\n".join(blocks)
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     return (
         '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
