@@ -99,6 +99,15 @@ def _cloth(img: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_RGB2HSV)[..., 1] > 0.15 * 255
 
 
+def _hue_near(img: np.ndarray, rgb, degrees: float = 10.0) -> np.ndarray:
+    """Cloth pixels within ``degrees`` of the hue of ``rgb`` (sRGB in [0, 1]): shading changes
+    a colour's value, not its hue."""
+    hue = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)[..., 0].astype(int)
+    ref = cv2.cvtColor(np.uint8([[np.round(np.asarray(rgb) * 255)]]), cv2.COLOR_RGB2HSV)[0, 0, 0]
+    diff = np.abs(hue - int(ref))
+    return _cloth(img) & (np.minimum(diff, 180 - diff) <= degrees / 2)
+
+
 def _hues(img: np.ndarray) -> int:
     """How many of 36 ten-degree hue bins hold at least 1% of the cloth's pixels."""
     hue = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)[..., 0][_cloth(img)].astype(int)  # 0..179
@@ -187,7 +196,7 @@ def test_report_viewer_renders_and_plays_in_headless_chromium(report, driver):
     viewer.screenshot(str(SCREENS / f"viewer-frame0-{dtype}.png"))
     before = _canvas(driver)
 
-    # Framed on the cloth, not the rig: the sheet covers much of the canvas (34% here; the old
+    # Framed on the cloth, not the rig: the sheet covers much of the canvas (39% here; the old
     # framing, a sphere 2.2 times the cloth's seen from the rig's side, drew it on 3%), and
     # wears its print: every hue (36 bins here), where the flag colouring fills 7.
     drawn = ~_near(before, BACKGROUND)
@@ -205,7 +214,7 @@ def test_report_viewer_renders_and_plays_in_headless_chromium(report, driver):
     time.sleep(0.5)
     flagged = _canvas(driver)
     viewer.screenshot(str(SCREENS / f"viewer-flags-{dtype}.png"))
-    observed = _near(flagged, np.array(FLAG_LEGEND[1][2]) * 255)
+    observed = _hue_near(flagged, FLAG_LEGEND[1][2])
     assert observed.mean() > 0.15, f"observed-colour pixels cover {observed.mean():.2%}"
     assert _hues(flagged) < 18, _hues(flagged)
     colour.find_element("css selector", "option[value=print]").click()

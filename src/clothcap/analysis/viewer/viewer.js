@@ -48,7 +48,7 @@
 
   const scene = new THREE.Scene();
   scene.background = new THREE.Color(0xf4f4f4);
-  scene.add(new THREE.HemisphereLight(0xffffff, 0x666666, 2.0));
+  scene.add(new THREE.HemisphereLight(0xffffff, 0x666666, 1.0));
   const world = new THREE.Group();
   world.rotation.x = -Math.PI / 2; // z-up world -> y-up three.js
   scene.add(world);
@@ -115,8 +115,8 @@
 
   const FOV = 45;
   const view = new THREE.PerspectiveCamera(FOV, 1, b.radius * 0.01, b.scene_radius * 20);
-  const sun = new THREE.DirectionalLight(0xffffff, 1.5);
-  sun.position.set(1, 2, 3);
+  const sun = new THREE.DirectionalLight(0xffffff, 2.0); // oblique, so folds cast relief
+  sun.position.set(-1.5, 2, 1.5);
   view.add(sun);
   scene.add(view);
   const controls = new window.ClothcapOrbitControls(view, canvas);
