@@ -36,10 +36,10 @@ FLOAT32_BYTES_LIMIT = 4_000_000
 """Vertex data up to this size embeds as float32; larger is quantised to int16 per axis."""
 TEXTURE_DPI = 20.0
 """Resolution of the printed pattern the report's viewer wears: a 2 cm marker edge is 16 px."""
-TEXTURE_PIXELS_LIMIT = 1_000_000
-"""Most pixels of the embedded texture (PNG, lossless: the sheet's print at TEXTURE_DPI is
-0.28 MP, 160 kB; the pants' 1.3 MP, scaled down); larger prints are scaled down, the UVs
-(fractions of the image) unchanged."""
+TEXTURE_PIXELS_LIMIT = 500_000
+"""Most pixels of the embedded texture (PNG, lossless), several times what the viewer shows
+of it: the sheet's print at TEXTURE_DPI is 0.28 MP (160 kB); larger prints, such as the
+pants' (1.3 MP), are scaled down, the UVs (fractions of the image) unchanged."""
 VIEW_DIR = (1.0, -1.6, 0.9)
 """Default direction from the cloth towards the viewer's camera, world (z up)."""
 VIEW_TILT_DEG = 30.0
@@ -508,7 +508,7 @@ def _viewer_html(data: dict) -> str:
     if data["cameras"]:
         options += '<label><input id="viewer-frusta" type="checkbox" checked> cameras</label>'
     options += '<button id="viewer-fit" type="button">Frame the cloth</button>'
-    shown = "print: the printed pattern" if textured else "colour: reconstruction flags"
+    shown = "coloured by the printed pattern" if textured else "coloured by reconstruction flag"
     return (
         '<div id="viewer"><canvas id="viewer-canvas" tabindex="0"></canvas>'
         '<div class="controls"><button id="viewer-play" type="button">Play</button>'
