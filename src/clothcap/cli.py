@@ -6,6 +6,8 @@ traceback. Each stage reads and writes the capture folder (docs/formats.md).
 
 from __future__ import annotations
 
+import os
+import re
 import sys
 from pathlib import Path
 
@@ -14,9 +16,19 @@ import click
 from clothcap import __version__
 from clothcap.errors import ClothcapError
 
+#: What a command prints when Ctrl-C stops it (exit status 130, as a shell reports SIGINT).
+INTERRUPTED = "clothcap: interrupted; rerun the same command to resume"
+
+#: ``.NAME.tmp-XXXX[.SUFFIX]``, the temporary name ``clothcap.io.atomic`` writes NAME under.
+_TEMPORARY = re.compile(r"^\.(?P<name>.+)\.tmp-[^/]*$")
+
 
 class _Group(click.Group):
-    """A click group that turns ClothcapError into a one-line message and exit code 2."""
+    """A click group that turns user errors into one line and exit code 2, and Ctrl-C into 130.
+
+    ClothcapError prints as it is; an OSError reaching here is a write that failed (readers
+    turn read problems into ClothcapError), printed as ``cannot write PATH: CAUSE``.
+    """
 
     def invoke(self, ctx: click.Context):
         try:
@@ -24,6 +36,45 @@ class _Group(click.Group):
         except ClothcapError as exc:
             click.echo(f"clothcap: error: {exc}", err=True)
             ctx.exit(2)
+        except OSError as exc:
+            click.echo(f"clothcap: error: {_write_error(exc)}", err=True)
+            ctx.exit(2)
+        except KeyboardInterrupt:
+            click.echo(f"\n{INTERRUPTED}", err=True)
+            ctx.exit(130)
+
+
+def _write_error(exc: OSError) -> str:
+    """``cannot write PATH: CAUSE`` of a failed write (PATH the target, not a temporary)."""
+    name = exc.filename2 if exc.filename2 is not None else exc.filename
+    cause = exc.strerror or str(exc) or type(exc).__name__
+    if name is None:
+        return f"cannot write: {cause}"
+    path = Path(os.fsdecode(name))
+    tmp = _TEMPORARY.match(path.name)
+    if tmp is not None:
+        # ".meshes.npz.tmp-ab12.npz" -> "meshes.npz"
+        path = path.with_name(tmp["name"])
+    return f"cannot write {path}: {cause}"
+
+
+def _check_writable(path: Path, option: str) -> None:
+    """Refuse, before any work, an output path that cannot be written.
+
+    The nearest existing folder on the way to ``path`` must be a folder this process may
+    write into (a regular file in the way, a read-only file system or a missing permission
+    fail here instead of after the computation).
+    """
+    path = Path(path)
+    probe = path if path.is_dir() else path.parent
+    while not probe.exists():
+        if probe == probe.parent:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise ClothcapError(f"{option} {path}: cannot write: {probe} is not a folder")
+    if not os.access(probe, os.W_OK):
+        raise ClothcapError(f"{option} {path}: cannot write: {probe} is not writable")
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
@@ -78,6 +129,7 @@ def pattern_new(template, out, seed, marker_edge, min_distance, sizes) -> None:
     """Make a garment pattern from TEMPLATE with random marker colours."""
     from clothcap.pattern import new_pattern, save_pattern
 
+    _check_writable(out, "--out")
     kwargs = {}
     for item in sizes:
         name, _, value = item.partition("=")
@@ -158,6 +210,7 @@ def pattern_print(pattern_file, out, dpi, gap_mm, page, overlap_mm, landscape, s
     )
 
     kind = print_format(out)
+    _check_writable(out, "--out")
     gap_m = None if gap_mm is None else gap_mm * 1e-3
     layout = layout_pattern(load_pattern(pattern_file), gap_m=gap_m)
     progress = functools.partial(tqdm, leave=False, disable=None)
@@ -392,6 +445,9 @@ def synth(
     size = None if width is None else (width, height)
     if scene != "pants" and (bvh is not None or sim_cache is not None or unit != "auto"):
         raise ClothcapError(f"--bvh, --unit and --sim-cache are for the pants scene, not {scene}")
+    _check_writable(out, "--out")
+    if sim_cache is not None:
+        _check_writable(sim_cache, "--sim-cache")
     start = time.perf_counter()
     path = make_scene(
         scene,
@@ -477,7 +533,9 @@ def acquire(
     """
     from clothcap.io.capture import open_capture
     from clothcap.pipeline import acquire_capture, acquire_params, parse_frames
+    from clothcap.scaleout import scheduler_address
 
+    scheduler_address(scheduler)  # a malformed address fails before any work
     cap = open_capture(capture)
     chosen = parse_frames(frames, cap)
     detect_params, correspond_params = acquire_params(method)
@@ -596,7 +654,9 @@ def export(capture: Path, fmt: str, out) -> None:
     show_default=True,
     help="Frames per mesh-processing window; 0: the whole sequence at once.",
 )
-@click.option("--format", "fmt", default="usd", show_default=True, help="Export format.")
+@click.option(
+    "--format", "fmt", default="usd", show_default=True, type=_EXPORT_FORMAT, help="Export format."
+)
 @click.option("--force", is_flag=True, help="Recompute every stage.")
 def run_cmd(
     capture: Path, workers: int, scheduler, mesh_window: int, fmt: str, force: bool
@@ -607,8 +667,12 @@ def run_cmd(
     """
     from clothcap.io.capture import open_capture
     from clothcap.pipeline import run_capture
+    from clothcap.scaleout import scheduler_address
 
+    # Every option is checked before the first stage starts.
+    scheduler_address(scheduler)
     cap = open_capture(capture)
+    _check_writable(cap.root, "CAPTURE")
     lines = run_capture(
         cap,
         workers=workers,
@@ -636,6 +700,8 @@ def report(capture: Path, out) -> None:
     from clothcap.io.capture import open_capture
     from clothcap.pipeline import report_capture
 
+    if out is not None:
+        _check_writable(out, "--out")
     click.echo(f"{report_capture(open_capture(capture, check_footage=False), out)}: report")
 
 
@@ -649,9 +715,10 @@ def evaluate(capture: Path, as_json: bool) -> None:
 
     from clothcap.analysis.evaluate import evaluate_acquisition
     from clothcap.io.capture import open_capture
-    from clothcap.pipeline import load_results
+    from clothcap.pipeline import check_results_current, load_results
 
     cap = open_capture(capture, check_footage=False)
+    check_results_current(cap)  # (the mesh scores remesh these results themselves)
     results = load_results(cap)
     scores = evaluate_acquisition(cap, results)
     if (cap.root / "mesh").exists():
@@ -869,6 +936,9 @@ def calibrate(source, board, out, world, report_dir, step, min_views) -> None:
     from clothcap.camera.formats import write_calibration
 
     brd = parse_board(board)
+    for path, option in ((out, "--out"), (report_dir, "--report")):
+        if path is not None:
+            _check_writable(path, option)
     footage = read_board_footage(source, step=step)
     with tqdm(total=footage.n_images, desc="finding the board", unit="image") as bar:
         obs = observe_board(brd, footage.cameras, footage.views, footage.images(), bar.update)
@@ -897,6 +967,7 @@ def calibration_convert(src, dst) -> None:
     or folder (COLMAP text model)."""
     from clothcap.camera.formats import read_calibration, write_calibration
 
+    _check_writable(dst, "DST")
     group = read_calibration(src)
     write_calibration(group, dst)
     click.echo(f"{dst}: {len(group)} cameras ({', '.join(group.names)})")
@@ -975,9 +1046,11 @@ def retarget_basis(
     from clothcap.analysis.plots import plot_basis_poses
     from clothcap.io.atomic import write_bytes_atomic
     from clothcap.io.capture import open_capture
+    from clothcap.pipeline import check_mesh_current
     from clothcap.retarget.basis import basis_path, capture_basis, capture_skeleton, save_basis
 
     cap = open_capture(capture, check_footage=False)
+    check_mesh_current(cap)  # the basis poses come from mesh/meshes.npz
     motion = capture_skeleton(cap, skeleton, unit=unit, offset=offset)
     basis = capture_basis(
         cap, poses, skeleton=motion, min_observed=min_observed, selection=selection, seed=seed
@@ -1048,6 +1121,7 @@ def retarget_run(
     from clothcap.io.capture import open_capture
     from clothcap.retarget.retarget import retarget_capture
 
+    _check_writable(out, "--out")
     cap = open_capture(capture, check_footage=False)
     with tqdm(desc="retarget", unit="frame", disable=None, leave=False) as bar:
 
@@ -1153,9 +1227,9 @@ def bench_retarget_cmd(capture, frames: int, poses: int, cache: Path, pose_prior
 
 
 def run() -> None:
-    """Entry point that also maps Ctrl-C to a clean exit."""
+    """Entry point that also maps a Ctrl-C outside a command (while parsing) to exit 130."""
     try:
         main()
     except KeyboardInterrupt:
-        click.echo("clothcap: interrupted", err=True)
+        click.echo(INTERRUPTED, err=True)
         sys.exit(130)

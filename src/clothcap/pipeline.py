@@ -35,6 +35,131 @@ from clothcap.errors import ClothcapError
 from clothcap.io.atomic import write_text_atomic
 from clothcap.io.capture import Capture, open_capture
 
+# --------------------------------------------------------------------------- progress
+#: Progress in a log (stderr not a terminal): a line every PROGRESS_SECONDS at most apart,
+#: at every PROGRESS_STEP of the total and at the end.
+PROGRESS_SECONDS = 10.0
+PROGRESS_STEP = 0.1
+
+
+class PlainProgress:
+    """A tqdm stand-in for logs: plain lines like ``acquire: 24/120 frames (20%), 0.9
+    s/frame, ETA 1m26s`` on stderr (``update``, ``n``, ``refresh``, ``write``, ``close``).
+
+    Parameters
+    ----------
+    total : int or None
+        Units of work; None if unknown.
+    desc, unit : str
+        What is counted, e.g. "acquire" and "frame".
+    silent : bool
+        Print nothing but ``write`` (progress turned off).
+    """
+
+    def __init__(self, total: int | None, desc: str, unit: str, *, silent: bool = False):
+        self.total, self.desc, self.unit, self.n = total, desc, unit, 0
+        self.silent = silent
+        self._start = self._last = time.monotonic()
+        self._step, self._shown = 0, 0
+
+    def update(self, n: int = 1) -> None:
+        """Count ``n`` more units done."""
+        self.n += n
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Print a line if one is due (after ``n`` was set directly)."""
+        if self.silent or self.n <= self._shown:
+            return
+        now = time.monotonic()
+        step = int(self.n / (self.total * PROGRESS_STEP)) if self.total else 0
+        if step > self._step or now - self._last >= PROGRESS_SECONDS or self.n == self.total:
+            self._step, self._last, self._shown = step, now, self.n
+            self.write(self.line(now - self._start))
+
+    def line(self, elapsed: float) -> str:
+        """The progress line after ``elapsed`` seconds."""
+        unit = self.unit if (self.total or self.n) == 1 else f"{self.unit}s"
+        if self.total:
+            done = f"{self.n}/{self.total} {unit} ({100 * self.n // self.total}%)"
+        else:
+            done = f"{self.n} {unit}"
+        rate = elapsed / self.n
+        text = f"{self.desc}: {done}, {rate:.{2 if rate < 1 else 1}f} s/{self.unit}"
+        if self.total and self.n < self.total:
+            text += f", ETA {_duration(rate * (self.total - self.n))}"
+        return text
+
+    def set_description(self, desc: str) -> None:
+        """Name what is counted from now on."""
+        self.desc = desc
+
+    def write(self, message: str, file=None) -> None:
+        """Print ``message`` on its own line (stderr by default)."""
+        print(message, file=file or sys.stderr, flush=True)
+
+    def close(self) -> None:
+        """Print the final count if not shown yet."""
+        if not self.silent and self.n > self._shown:
+            self._shown = self.n
+            self.write(self.line(time.monotonic() - self._start))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _duration(seconds: float) -> str:
+    """``1m26s``, ``45s``, ``2h03m``."""
+    s = int(round(seconds))
+    if s < 60:
+        return f"{s}s"
+    if s < 3600:
+        return f"{s // 60}m{s % 60:02d}s"
+    return f"{s // 3600}h{s % 3600 // 60:02d}m"
+
+
+def progress_bar(
+    total: int | None,
+    desc: str,
+    unit: str,
+    *,
+    enabled: bool = True,
+    in_logs: bool = True,
+    **tqdm_options,
+):
+    """A progress display: a tqdm bar on a terminal, plain lines (``PlainProgress``) in a log.
+
+    Parameters
+    ----------
+    total : int or None
+        Units of work.
+    desc, unit : str
+        What is counted.
+    enabled : bool
+        False: show nothing.
+    in_logs : bool
+        False: show nothing when stderr is not a terminal (for a display that only
+        summarises other ones).
+    **tqdm_options
+        Passed to tqdm on a terminal (e.g. ``position``).
+
+    Returns
+    -------
+    tqdm or PlainProgress
+    """
+    try:
+        tty = sys.stderr.isatty()
+    except (AttributeError, ValueError):
+        tty = False
+    if enabled and tty:
+        from tqdm import tqdm  # heavy-ish import, only for a terminal
+
+        return tqdm(total=total, desc=desc, unit=unit, **tqdm_options)
+    return PlainProgress(total, desc, unit, silent=not enabled or not in_logs)
+
 
 # --------------------------------------------------------------------------- measure
 @dataclass(frozen=True)
@@ -60,8 +185,14 @@ def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measureme
     capture cameras). The flat images only show camera noise; the worn cloth adds shading,
     inter-reflection and tilt, so sigma is then estimated from the matches of a few
     capture frames, corresponded with a generous sigma (the paper's "variance computed
-    empirically for each recording set-up"). Updates ``pattern.json`` atomically.
+    empirically for each recording set-up"). Updates ``pattern.json`` atomically, holding
+    the capture lock (so it never rewrites the pattern under a running stage).
     """
+    with capture_lock(capture.root):
+        return _measure(capture, bootstrap_frames)
+
+
+def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
     from clothcap.correspond.iterate import correspond_frame
     from clothcap.correspond.reference import measure_reference_colours
     from clothcap.detect import detect_frame
@@ -200,9 +331,20 @@ def acquire_inputs(
     detection and correspondence parameters and the clothcap version: a frame result
     recorded with another fingerprint is recomputed.
     """
-    from clothcap import __version__
     from clothcap.correspond.iterate import CorrespondParams
     from clothcap.detect import DetectParams
+
+    return _acquire_inputs(
+        capture,
+        float(sigma),
+        repr(detect_params or DetectParams()),
+        repr(correspond_params or CorrespondParams()),
+    )
+
+
+def _acquire_inputs(capture: Capture, sigma: float, detect: str, correspond: str) -> str:
+    """``acquire_inputs`` from the parameters' reprs (as a frame result records them)."""
+    from clothcap import __version__
 
     p, g = capture.pattern, capture.pattern.garment
     cameras = [
@@ -211,15 +353,7 @@ def acquire_inputs(
     ]
     pattern = (g.faces, g.face_uv, g.face_panel, g.panel_period_m, g.rest_vertices)
     pattern += (float(g.marker_edge_m), p.neighbours, p.reference_plane, p.printed_rgb)
-    return _digest(
-        "acquire",
-        __version__,
-        cameras,
-        pattern,
-        float(sigma),
-        repr(detect_params or DetectParams()),
-        repr(correspond_params or CorrespondParams()),
-    )
+    return _digest("acquire", __version__, cameras, pattern, float(sigma), detect, correspond)
 
 
 def _footage_stamp(capture: Capture, camera: str, frame: int):
@@ -344,14 +478,30 @@ def _acquire_frame(
         images=images if guided else None,
     )
     secs = time.perf_counter() - t0
-    run = {"inputs": inputs, "views": views, "problems": problems, "seconds": round(secs, 4)}
+    run = {
+        "inputs": inputs,
+        "settings": _settings(job),
+        "views": views,
+        "problems": problems,
+        "seconds": round(secs, 4),
+    }
     save_frame_result(result, frame_result_path(capture.root, frame), run=run)
     detected = max((len(m.centres) for m in markers if m is not None), default=0)
     return frame, problems, secs, len(result.marker_ids), detected
 
 
-def _frame_complete(root: Path, frame: int, inputs: str) -> bool:
-    """The frame's result loads, was made from ``inputs`` and its detection files exist."""
+def _settings(job: _AcquireJob) -> dict:
+    """What a frame result records of its run's settings, to recompute its fingerprint."""
+    return {
+        "sigma": job.sigma,
+        "detect": repr(job.detect_params),
+        "correspond": repr(job.correspond_params),
+    }
+
+
+def _frame_complete(root: Path, frame: int, inputs: str, settings: dict) -> bool:
+    """The frame's result loads and was made from ``inputs`` (with ``settings`` recorded),
+    and its detection files load and were made from that frame's images."""
     from clothcap.correspond.iterate import load_frame_meta, load_frame_result
     from clothcap.detect import detections_path
 
@@ -365,7 +515,20 @@ def _frame_complete(root: Path, frame: int, inputs: str) -> bool:
         return False
     if not isinstance(run, dict) or run.get("inputs") != inputs:
         return False
-    return all(detections_path(root, c, frame).exists() for c in run.get("views", ()))
+    if run.get("settings") != settings:
+        return False
+    # A detection file that does not load is not complete either (the report reads them).
+    return all(_detections_load(detections_path(root, c, frame)) for c in run.get("views", ()))
+
+
+def _detections_load(path: Path) -> bool:
+    from clothcap.detect import load_detections
+
+    try:
+        load_detections(path)
+    except ClothcapError:
+        return False
+    return True
 
 
 @contextlib.contextmanager
@@ -459,8 +622,6 @@ def acquire_capture(
     (``acquire_inputs`` and its images' names, sizes and times); detections whose images
     and parameters did not change are reused.
     """
-    from tqdm import tqdm
-
     from clothcap.correspond.iterate import CorrespondParams
     from clothcap.detect import DetectParams
     from clothcap.scaleout import run_frames, scheduler_address
@@ -493,9 +654,10 @@ def acquire_capture(
     with capture_lock(root):
         remove_stale_temporaries(root / "correspond", root / "detect")
         plans = {f: _plan_frame(capture, job, f) for f in frames}
-        todo = [f for f in frames if force or not _frame_complete(root, f, plans[f][0])]
+        settings = _settings(job)
+        todo = [f for f in frames if force or not _frame_complete(root, f, plans[f][0], settings)]
         summary = AcquireSummary(frames, todo)
-        bar = tqdm(total=len(todo), desc="acquire", unit="frame", disable=not progress or None)
+        bar = progress_bar(len(todo), "acquire", "frame", enabled=progress)
 
         counts = []
 
@@ -623,6 +785,129 @@ def load_results(capture: Capture, frames: Iterable[int] | None = None) -> dict:
     return out
 
 
+def _result_inputs(capture: Capture, frame: int, run: dict, cache: dict) -> str | None:
+    """The fingerprint a frame result would carry if made now with its recorded settings."""
+    settings = run.get("settings")
+    if not isinstance(settings, dict):
+        return None
+    try:
+        key = (float(settings["sigma"]), str(settings["detect"]), str(settings["correspond"]))
+    except (KeyError, TypeError, ValueError):
+        return None
+    if key not in cache:
+        cache[key] = _acquire_inputs(capture, *key)
+    stamps = [_footage_stamp(capture, c, frame) for c in capture.cameras]
+    return _digest(cache[key], int(frame), stamps)
+
+
+def check_results_current(capture: Capture, frames: Iterable[int] | None = None) -> list[int]:
+    """Refuse acquisition results that do not derive from the capture's current inputs.
+
+    Every frame result in ``correspond/`` records the fingerprint of what it was made from
+    (calibration, pattern, sigma, parameters, its images; see ``acquire_inputs``) and the
+    settings it was made with; a result whose fingerprint is not what those settings give
+    now is stale: its calibration, pattern or footage changed since.
+
+    Parameters
+    ----------
+    capture : Capture
+    frames : iterable of int, optional
+        Frames to check (all of the capture's by default).
+
+    Returns
+    -------
+    list of int
+        The frames that have a result (all current).
+
+    Raises
+    ------
+    ClothcapError
+        Naming the unreadable result, or the stale frames and the stage to rerun.
+    """
+    from clothcap.correspond.iterate import load_frame_meta
+
+    root = capture.root
+    frames = capture.info.frames if frames is None else frames
+    present, stale, cache = [], [], {}
+    for f in frames:
+        path = frame_result_path(root, f)
+        if not path.exists():
+            continue
+        try:
+            run = load_frame_meta(path).get("run") or {}
+        except ClothcapError as exc:
+            raise ClothcapError(f"{exc}; run 'clothcap acquire {root}' to recompute it") from None
+        present.append(f)
+        if not isinstance(run, dict) or run.get("inputs") != _result_inputs(capture, f, run, cache):
+            stale.append(f)
+    if stale:
+        shown = ", ".join(str(f) for f in stale[:8]) + (" ..." if len(stale) > 8 else "")
+        raise ClothcapError(
+            f"{root / 'correspond'}: the results of {len(stale)} frame(s) ({shown}) were made "
+            "from another calibration, pattern or footage than the capture's now; run "
+            f"'clothcap acquire {root}' again"
+        )
+    return present
+
+
+def _mesh_inputs(capture: Capture, keys: list[str], settings: str) -> str:
+    """The mesh file's fingerprint: ``FRAMES.PATTERN.SETTINGS`` digests.
+
+    A reader checks the first two (what the mesh derives from); the settings part (mesh
+    parameters, windows) only decides whether ``mesh`` must rerun.
+    """
+    g = capture.pattern.garment
+    garment = (g.faces, g.rest_vertices, g.face_panel, g.seam_vertices, g.panel_period_m)
+    return ".".join((_digest("mesh-frames", keys), _digest("mesh-pattern", garment), settings))
+
+
+def _frame_keys(capture: Capture) -> list[str]:
+    """Each frame's ``_frame_key`` from its current result (``check_results_current``)."""
+    from clothcap.correspond.iterate import load_frame_result
+
+    check_results_current(capture)
+    keys = []
+    for f in capture.info.frames:
+        path = frame_result_path(capture.root, f)
+        keys.append(_frame_key(load_frame_result(path) if path.exists() else None))
+    return keys
+
+
+def check_mesh_current(capture: Capture) -> Path:
+    """Refuse a mesh file that does not derive from the current acquisition results.
+
+    ``mesh/meshes.npz`` records the fingerprint of the frame results (marker ids and
+    points) and the pattern it was made from; a reader (export, report, retarget) calls
+    this first.
+
+    Parameters
+    ----------
+    capture : Capture
+
+    Returns
+    -------
+    Path
+        The mesh file (present and current).
+
+    Raises
+    ------
+    ClothcapError
+        When it is missing, stale (naming the stage to rerun), or its results are stale.
+    """
+    root = capture.root
+    path = mesh_path(root)
+    if not path.exists():
+        raise ClothcapError(f"{path}: no mesh sequence; run 'clothcap mesh {root}' first")
+    stored = (_stored_inputs(path) or "").split(".")
+    current = _mesh_inputs(capture, _frame_keys(capture), "").split(".")
+    if stored[:2] != current[:2]:
+        raise ClothcapError(
+            f"{path}: made from other acquisition results or another pattern than the "
+            f"capture's now; run 'clothcap mesh {root}' again"
+        )
+    return path
+
+
 # --------------------------------------------------------------------------- mesh
 def mesh_path(root: str | os.PathLike) -> Path:
     """``CAPTURE/mesh/meshes.npz``, the mesh sequence of a capture."""
@@ -696,8 +981,6 @@ def mesh_capture(
     settings are those the existing mesh file was made from (unless ``force``).
     returns : the MeshSequence
     """
-    from tqdm import tqdm
-
     from clothcap.correspond.iterate import load_frame_result
     from clothcap.mesh import MeshParams, load_mesh_sequence, save_mesh_sequence
     from clothcap.mesh.windows import process_windows
@@ -707,6 +990,7 @@ def mesh_capture(
     frames = list(capture.info.frames)
     with capture_lock(root):
         remove_stale_temporaries(root / "mesh")
+        check_results_current(capture)
         keys, found = [], 0
         for f in frames:
             path = frame_result_path(root, f)
@@ -718,7 +1002,8 @@ def mesh_capture(
                 f"{root / 'correspond'}: no acquisition results; run "
                 f"'clothcap acquire {root}' first"
             )
-        seq_inputs = _digest("mesh", keys, repr(params), window_frames, margin_frames)
+        settings = _digest("mesh", repr(params), window_frames, margin_frames)
+        seq_inputs = _mesh_inputs(capture, keys, settings)
         out = mesh_path(root)
         if not force and _stored_inputs(out) == seq_inputs:
             with contextlib.suppress(ClothcapError):
@@ -746,7 +1031,7 @@ def mesh_capture(
                 if bar[1] is not None:
                     bar[1].close()
                 bar[0] = stage
-                bar[1] = tqdm(total=total, desc=f"mesh: {stage}", unit="window", disable=None)
+                bar[1] = progress_bar(total, f"mesh: {stage}", "window")
             bar[1].n = done
             bar[1].refresh()
 
@@ -807,9 +1092,7 @@ def export_capture(
     from clothcap.io.export import _ALIASES, FORMATS, export_mesh_sequence
     from clothcap.mesh import load_mesh_sequence
 
-    path = mesh_path(capture.root)
-    if not path.exists():
-        raise ClothcapError(f"{path}: no mesh sequence; run 'clothcap mesh {capture.root}' first")
+    path = check_mesh_current(capture)
     seq = load_mesh_sequence(path)
     key = _ALIASES.get(fmt.lower(), fmt.lower())
     if key not in FORMATS:
@@ -852,11 +1135,15 @@ def report_capture(
 
     from clothcap.analysis.overlay import draw_overlay
     from clothcap.analysis.report import build_report
-    from clothcap.detect import detections_path, load_detections
+    from clothcap.detect import detections_path
     from clothcap.mesh import load_mesh_sequence
 
     root = capture.root
     out = Path(out) if out is not None else root / "report.html"
+    # Only results that derive from the current inputs are reported.
+    check_results_current(capture)
+    if mesh_path(root).exists():
+        check_mesh_current(capture)
     results = load_results(capture)
     frames = sorted(results)
     m = capture.pattern.n_markers
@@ -900,7 +1187,7 @@ def report_capture(
         counts = []
         for f in frames:
             p = detections_path(root, cam, f)
-            counts.append(len(load_detections(p).centres) if p.exists() else 0)
+            counts.append(len(_detections(p, root).centres) if p.exists() else 0)
         if counts:
             per_camera[cam] = np.array(counts)
     overlays = []
@@ -910,7 +1197,7 @@ def report_capture(
             p = detections_path(root, cam, f)
             if not p.exists():
                 continue
-            det = load_detections(p)
+            det = _detections(p, root)
             labels = results[f].labels[c] if c < len(results[f].labels) else None
             guided = results[f].guided[c] if c < len(results[f].guided) else np.zeros((0, 2))
             image = capture.read_frame(cam, f)
@@ -949,6 +1236,16 @@ def report_capture(
     )
 
 
+def _detections(path: Path, root: Path):
+    """The detections in ``path``; a file that does not load names the stage to rerun."""
+    from clothcap.detect import load_detections
+
+    try:
+        return load_detections(path)
+    except ClothcapError as exc:
+        raise ClothcapError(f"{exc}; run 'clothcap acquire {root}' to recompute it") from None
+
+
 def _load_json(path: Path) -> dict:
     try:
         return json.loads(path.read_text())
@@ -978,13 +1275,11 @@ def run_capture(
     ``window_frames``. Yields one line per stage; stage wall times are merged into
     ``timings.json``.
     """
-    from tqdm import tqdm
-
     root = capture.root
     timings = _load_json(root / "timings.json")
     # One display across the stages; each stage's own bar (frames, windows) runs below it.
-    overall = tqdm(
-        total=len(RUN_STAGES), desc="run", unit="stage", position=0, disable=not progress or None
+    overall = progress_bar(
+        len(RUN_STAGES), "run", "stage", enabled=progress, in_logs=False, position=0
     )
 
     def timed(stage: str, fn):
@@ -1084,6 +1379,10 @@ __all__ = [
     "AcquireSummary",
     "acquire_inputs",
     "capture_lock",
+    "check_mesh_current",
+    "check_results_current",
+    "PlainProgress",
+    "progress_bar",
     "remove_stale_temporaries",
     "Measurement",
     "acquire_capture",

@@ -22,9 +22,13 @@ def atomic_path(target: str | os.PathLike, suffix: str | None = None) -> Iterato
     ``.frame.png.tmp-abc.png``. On an exception the temporary file is removed.
     """
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
     suffix = target.suffix if suffix is None else suffix
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.tmp-", suffix=suffix, dir=target.parent)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.tmp-", suffix=suffix, dir=target.parent)
+    except OSError as exc:
+        _name_target(exc, target)
+        raise
     os.close(fd)
     tmp_path = Path(tmp)
     # mkstemp creates 0600; give the file the mode a plain open() would (0666 less umask).
@@ -34,10 +38,18 @@ def atomic_path(target: str | os.PathLike, suffix: str | None = None) -> Iterato
     try:
         yield tmp_path
         os.replace(tmp_path, target)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
+        if isinstance(exc, OSError) and exc.filename in (None, str(tmp_path), tmp):
+            # A full disk or a failed rename: name the file being written, not its temporary.
+            _name_target(exc, target)
         raise
+
+
+def _name_target(exc: OSError, target: Path) -> None:
+    """Make ``exc`` name ``target`` (what the user asked to write) as its file."""
+    exc.filename, exc.filename2 = str(target), None
 
 
 def write_bytes_atomic(target: str | os.PathLike, data: bytes) -> Path:

@@ -76,6 +76,23 @@ def load_pattern(path: str | os.PathLike) -> Pattern:
         ) from None
 
 
+def _check_marker_ids(ids: np.ndarray, m: int) -> None:
+    """Marker ids are the row numbers 0..m-1: refuse a duplicate, a gap or another order.
+
+    Every other array is indexed by row, so an id that disagrees would silently mean
+    another marker (and leave the stage fingerprints unchanged).
+    """
+    values, counts = np.unique(ids, return_counts=True)
+    if np.any(counts > 1):
+        dup = values[counts > 1]
+        raise ValueError(
+            f"marker id {int(dup[0])} appears {int(counts[counts > 1][0])} times"
+            + (f" (and {len(dup) - 1} more duplicate ids)" if len(dup) > 1 else "")
+        )
+    if len(ids) != m or not np.array_equal(ids, np.arange(m)):
+        raise ValueError(f"marker ids must be 0..{m - 1} in order, one per marker")
+
+
 def _pattern_from_dict(data: dict) -> Pattern:
     if not isinstance(data, dict):
         raise TypeError("the file must hold a JSON object")
@@ -86,6 +103,8 @@ def _pattern_from_dict(data: dict) -> Pattern:
     mk, vx = data["markers"], data["vertices"]
     faces = np.asarray(mk["vertices"], dtype=np.int64).reshape(-1, 3)
     m = len(faces)
+    if "id" in mk:
+        _check_marker_ids(np.asarray(mk["id"], dtype=np.int64).reshape(-1), m)
     rest = np.asarray(vx["rest_m"], dtype=np.float64).reshape(-1, 3)
     if m == 0 or faces.min() < 0 or faces.max() >= len(rest):
         raise ValueError("marker vertex indices out of range")

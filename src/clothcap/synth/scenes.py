@@ -35,6 +35,7 @@ from clothcap.io.atomic import atomic_path
 from clothcap.io.capture import CaptureInfo, save_capture_info
 from clothcap.pattern.design import Pattern, new_pattern
 from clothcap.pattern.patternfile import save_pattern
+from clothcap.pipeline import capture_lock
 from clothcap.synth.pants import PANTS_MARKER_EDGE_M, PANTS_SCENE, PANTS_SIZE_M
 from clothcap.synth.render import (
     PointLight,
@@ -386,12 +387,36 @@ def _prepare_out_dir(out: Path, force: bool) -> Path:
                 raise ClothcapError(
                     f"{out}: holds a real (non-synthetic) capture; use --force to overwrite it"
                 )
-            # An earlier synthetic capture: drop what this writer made, so no stale frame,
-            # camera or truth file survives.
-            for sub in ("footage", "truth", "flat"):
-                shutil.rmtree(out / sub, ignore_errors=True)
-    out.mkdir(parents=True, exist_ok=True)
+            # An earlier capture being replaced: drop what this writer made and everything
+            # derived from it, so no stale frame, camera, truth file or stage result
+            # survives to be presented as this capture's. Not while a stage writes it.
+            with capture_lock(out):
+                for sub in _WRITTEN + _DERIVED:
+                    path = out / sub
+                    if path.is_dir() and not path.is_symlink():
+                        shutil.rmtree(path)
+                    elif path.exists() or path.is_symlink():
+                        path.unlink()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ClothcapError(f"cannot write {out}: {exc.strerror}") from None
     return out
+
+
+#: What ``write_capture`` writes besides the three capture files it overwrites.
+_WRITTEN = ("footage", "truth", "flat")
+#: What the pipeline stages derive from a capture (docs/formats.md).
+_DERIVED = (
+    "detect",
+    "correspond",
+    "mesh",
+    "export",
+    "retarget",
+    "report.html",
+    "timings.json",
+    "evaluation.json",
+)
 
 
 def _bar(progress: bool, total: int, desc: str):
