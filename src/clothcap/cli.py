@@ -6,6 +6,7 @@ traceback. Each stage reads and writes the capture folder (docs/formats.md).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import sys
@@ -72,9 +73,13 @@ def _check_writable(path: Path, option: str) -> None:
             break
         probe = probe.parent
     if probe.exists() and not probe.is_dir():
-        raise ClothcapError(f"{option} {path}: cannot write: {probe} is not a folder")
+        raise ClothcapError(f"cannot write {path} ({option}): {probe} is a file, not a folder")
     if not os.access(probe, os.W_OK):
-        raise ClothcapError(f"{option} {path}: cannot write: {probe} is not writable")
+        cause = "Permission denied"
+        with contextlib.suppress(OSError):
+            if os.statvfs(probe).f_flag & os.ST_RDONLY:
+                cause = "Read-only file system"
+        raise ClothcapError(f"cannot write {path} ({option}): {cause} ({probe})")
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})

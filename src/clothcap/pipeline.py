@@ -842,9 +842,10 @@ def check_results_current(capture: Capture, frames: Iterable[int] | None = None)
             stale.append(f)
     if stale:
         shown = ", ".join(str(f) for f in stale[:8]) + (" ..." if len(stale) > 8 else "")
+        where = frame_result_path(root, stale[0]) if len(stale) == 1 else root / "correspond"
         raise ClothcapError(
-            f"{root / 'correspond'}: the results of {len(stale)} frame(s) ({shown}) were made "
-            "from another calibration, pattern or footage than the capture's now; run "
+            f"{where}: the results of {len(stale)} frame(s) ({shown}) were made from another "
+            "calibration, pattern or footage than the capture's now; run "
             f"'clothcap acquire {root}' again"
         )
     return present
