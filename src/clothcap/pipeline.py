@@ -899,7 +899,12 @@ def check_mesh_current(capture: Capture) -> Path:
     path = mesh_path(root)
     if not path.exists():
         raise ClothcapError(f"{path}: no mesh sequence; run 'clothcap mesh {root}' first")
-    stored = (_stored_inputs(path) or "").split(".")
+    stored = _stored_inputs(path)
+    if stored is None:
+        from clothcap.mesh import load_mesh_sequence
+
+        load_mesh_sequence(path)  # a file that does not load says so
+    stored = (stored or "").split(".")
     current = _mesh_inputs(capture, _frame_keys(capture), "").split(".")
     if stored[:2] != current[:2]:
         raise ClothcapError(

@@ -48,8 +48,12 @@ def atomic_path(target: str | os.PathLike, suffix: str | None = None) -> Iterato
 
 
 def _name_target(exc: OSError, target: Path) -> None:
-    """Make ``exc`` name ``target`` (what the user asked to write) as its file."""
-    exc.filename, exc.filename2 = str(target), None
+    """Make ``exc`` name ``target`` (what the user asked to write) as its file.
+
+    Only an error with an errno: for one without, a file name would replace its message.
+    """
+    if exc.errno is not None:
+        exc.filename, exc.filename2 = str(target), None
 
 
 def write_bytes_atomic(target: str | os.PathLike, data: bytes) -> Path:
