@@ -290,7 +290,8 @@ def parse_frames(spec: str | None, capture: Capture) -> list[int]:
     outside = [f for f in chosen if f not in frames]
     if not chosen or outside:
         raise ClothcapError(
-            f"--frames {spec!r}: the capture has frames {frames.start}..{frames.stop - 1}"
+            f"--frames {spec!r}: the capture {capture.root} has frames "
+            f"{frames.start}..{frames.stop - 1}"
         )
     return chosen
 
@@ -499,9 +500,26 @@ def _settings(job: _AcquireJob) -> dict:
     }
 
 
-def _frame_complete(root: Path, frame: int, inputs: str, settings: dict) -> bool:
-    """The frame's result loads and was made from ``inputs`` (with ``settings`` recorded),
-    and its detection files load and were made from that frame's images."""
+def _default_settings(capture: Capture) -> dict | None:
+    """The settings of a plain ``acquire`` (what a result made before they were recorded
+    is taken to have been made with)."""
+    from clothcap.correspond.iterate import CorrespondParams
+    from clothcap.detect import DetectParams
+
+    if capture.pattern.colour_sigma is None:
+        return None
+    return {
+        "sigma": float(capture.pattern.colour_sigma),
+        "detect": repr(DetectParams()),
+        "correspond": repr(CorrespondParams()),
+    }
+
+
+def _frame_complete(
+    root: Path, frame: int, inputs: str, settings: dict, default: dict | None = None
+) -> bool:
+    """The frame's result loads and was made from ``inputs`` with ``settings`` (recorded, or
+    ``default`` if it records none), and its detection files load."""
     from clothcap.correspond.iterate import load_frame_meta, load_frame_result
     from clothcap.detect import detections_path
 
@@ -515,7 +533,7 @@ def _frame_complete(root: Path, frame: int, inputs: str, settings: dict) -> bool
         return False
     if not isinstance(run, dict) or run.get("inputs") != inputs:
         return False
-    if run.get("settings") != settings:
+    if run.get("settings", default) != settings:
         return False
     # A detection file that does not load is not complete either (the report reads them).
     return all(_detections_load(detections_path(root, c, frame)) for c in run.get("views", ()))
@@ -655,7 +673,12 @@ def acquire_capture(
         remove_stale_temporaries(root / "correspond", root / "detect")
         plans = {f: _plan_frame(capture, job, f) for f in frames}
         settings = _settings(job)
-        todo = [f for f in frames if force or not _frame_complete(root, f, plans[f][0], settings)]
+        default = _default_settings(capture)
+        todo = [
+            f
+            for f in frames
+            if force or not _frame_complete(root, f, plans[f][0], settings, default)
+        ]
         summary = AcquireSummary(frames, todo)
         bar = progress_bar(len(todo), "acquire", "frame", enabled=progress)
 
@@ -787,7 +810,7 @@ def load_results(capture: Capture, frames: Iterable[int] | None = None) -> dict:
 
 def _result_inputs(capture: Capture, frame: int, run: dict, cache: dict) -> str | None:
     """The fingerprint a frame result would carry if made now with its recorded settings."""
-    settings = run.get("settings")
+    settings = run.get("settings") or _default_settings(capture)
     if not isinstance(settings, dict):
         return None
     try:

@@ -105,8 +105,8 @@ def load_capture_info(root: str | os.PathLike) -> CaptureInfo:
         info = CaptureInfo(
             name=str(cap["name"]),
             fps=float(cap["fps"]),
-            first_frame=int(cap["first_frame"]),
-            n_frames=int(cap["n_frames"]),
+            first_frame=_integer(cap["first_frame"], "first_frame"),
+            n_frames=_integer(cap["n_frames"], "n_frames"),
             cameras=tuple(str(c) for c in cap["cameras"]),
             footage=str(cap.get("footage", "images")),
             extra={k: v for k, v in doc.items() if k != "capture"},
@@ -115,9 +115,16 @@ def load_capture_info(root: str | os.PathLike) -> CaptureInfo:
         raise ClothcapError(f"{path}: malformed capture description ({exc})") from None
     if info.footage not in ("images", "video"):
         raise ClothcapError(f"{path}: footage must be 'images' or 'video', not {info.footage!r}")
-    if not (info.fps > 0 and info.n_frames >= 0 and info.cameras):
-        raise ClothcapError(f"{path}: needs fps > 0, n_frames >= 0 and at least one camera")
+    if not (info.fps > 0 and info.n_frames >= 1 and info.cameras):
+        raise ClothcapError(f"{path}: needs fps > 0, n_frames >= 1 and at least one camera")
     return info
+
+
+def _integer(value, name: str) -> int:
+    """A TOML integer (not a boolean, not a fraction) as int; ValueError otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    return value
 
 
 @dataclass(frozen=True)
