@@ -829,7 +829,8 @@ def check_results_current(capture: Capture, frames: Iterable[int] | None = None)
     Every frame result in ``correspond/`` records the fingerprint of what it was made from
     (calibration, pattern, sigma, parameters, its images; see ``acquire_inputs``) and the
     settings it was made with; a result whose fingerprint is not what those settings give
-    now is stale: its calibration, pattern or footage changed since.
+    now is stale: its calibration, pattern or footage changed since. A result without a
+    run record (not written by the acquire stage) is taken as it is.
 
     Parameters
     ----------
@@ -857,10 +858,12 @@ def check_results_current(capture: Capture, frames: Iterable[int] | None = None)
         if not path.exists():
             continue
         try:
-            run = load_frame_meta(path).get("run") or {}
+            run = load_frame_meta(path).get("run")
         except ClothcapError as exc:
             raise ClothcapError(f"{exc}; run 'clothcap acquire {root}' to recompute it") from None
         present.append(f)
+        if run is None:
+            continue  # not made by the acquire stage (written through the API): no record
         if not isinstance(run, dict) or run.get("inputs") != _result_inputs(capture, f, run, cache):
             stale.append(f)
     if stale:
@@ -902,7 +905,8 @@ def check_mesh_current(capture: Capture) -> Path:
 
     ``mesh/meshes.npz`` records the fingerprint of the frame results (marker ids and
     points) and the pattern it was made from; a reader (export, report, retarget) calls
-    this first.
+    this first. A mesh file without a fingerprint (not written by the mesh stage, e.g. an
+    imported one) is taken as it is.
 
     Parameters
     ----------
@@ -927,7 +931,8 @@ def check_mesh_current(capture: Capture) -> Path:
         from clothcap.mesh import load_mesh_sequence
 
         load_mesh_sequence(path)  # a file that does not load says so
-    stored = (stored or "").split(".")
+        return path  # one not made by the mesh stage (written through the API): no record
+    stored = stored.split(".")
     current = _mesh_inputs(capture, _frame_keys(capture), "").split(".")
     if stored[:2] != current[:2]:
         raise ClothcapError(
@@ -1170,9 +1175,10 @@ def report_capture(
     root = capture.root
     out = Path(out) if out is not None else root / "report.html"
     # Only results that derive from the current inputs are reported.
-    check_results_current(capture)
     if mesh_path(root).exists():
-        check_mesh_current(capture)
+        check_mesh_current(capture)  # (its results too)
+    else:
+        check_results_current(capture)
     results = load_results(capture)
     frames = sorted(results)
     m = capture.pattern.n_markers
