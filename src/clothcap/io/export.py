@@ -290,7 +290,7 @@ def check_export_options(fmt, name, out: str | os.PathLike | None = None) -> tup
         for parent in out.parents:
             if parent.exists():
                 if not parent.is_dir():
-                    raise ClothcapError(f"{out}: {parent} is not a folder")
+                    raise ClothcapError(f"cannot write {out}: {parent} is not a folder")
                 break
     return key, name
 
