@@ -314,7 +314,7 @@ class BoardFootage:
         for ci, src in enumerate(self.sources):
             if isinstance(src, dict):
                 for view, path in src.items():
-                    yield ci, index[view], read_image(path)
+                    yield ci, index[view], read_image(path, require_colour=False)
                 continue
             cap = cv2.VideoCapture(str(src))
             try:

@@ -204,12 +204,25 @@ class Capture:
         return [read_image(p) for p in self.flat_paths(camera)]
 
 
-def read_image(path: str | os.PathLike) -> np.ndarray:
-    """Read an image file as RGB uint8 (h, w, 3); ClothcapError if unreadable or greyscale."""
+def read_image(path: str | os.PathLike, *, require_colour: bool = True) -> np.ndarray:
+    """Read an image file as RGB uint8 (h, w, 3).
+
+    Parameters
+    ----------
+    path : image file
+    require_colour : bool, refuse a greyscale file (capture footage and flat shots: markers
+        differ only in colour); False for calibration boards, which may be filmed in grey
+
+    Returns
+    -------
+    (h, w, 3) uint8 RGB; ClothcapError if unreadable (or greyscale when colour is required)
+    """
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
         raise ClothcapError(f"{path}: unreadable or corrupt image")
-    if _image_header(Path(path))[1] in _GREY_MODES:  # imread made it RGB: the header tells
+    if (
+        require_colour and _image_header(Path(path))[1] in _GREY_MODES
+    ):  # imread made it RGB: the header tells
         raise ClothcapError(f"{path}: {GREYSCALE}")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
