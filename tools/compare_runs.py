@@ -7,12 +7,16 @@ Both folders are ``clothcap run`` outputs of the same inputs (made by two versio
 code). Every file under the stage folders (``detect/``, ``correspond/``, ``mesh/``,
 ``export/``, ``retarget/``) and the top-level results is compared:
 
-- ``.npz``: every array, exactly (NaN equal to NaN), and the same array names;
+- ``.npz``: every array, exactly (NaN equal to NaN), and the same array names; JSON strings
+  stored in them (``meta``) as documents, like ``.json`` files;
 - ``.json`` / ``.toml``: the parsed documents, ignoring keys that hold wall-clock times
-  (``*seconds*``, ``*time*``, ``written``, ``elapsed``, ...);
+  (``*seconds*``, ``*time*``, ``written``, ``elapsed``, ...) and ``timings.json`` as a whole;
+- input fingerprints (``inputs``) are left out: they hash the footage files' modification
+  times, which a copy changes. Check them separately: the new code rerun on BEFORE itself
+  (``clothcap run BEFORE``) must find every stage up to date;
 - export files: read back with ``clothcap.io.export.read_mesh_sequence`` and compared as
   arrays (their bytes may hold a creation date);
-- ``report.html``: the lines outside timings and dates;
+- ``report.html``: the 3D viewer's data (``viewer-data``: meshes, UVs, texture, flags);
 - anything else: bytes.
 
 Exit status 0 when everything is identical, 1 otherwise (each difference is listed).
@@ -30,8 +34,8 @@ from pathlib import Path
 import numpy as np
 
 STAGES = ("detect", "correspond", "mesh", "export", "retarget")
-TOP = ("report.html", "evaluation.json", "timings.json", "pattern.json")
-_CLOCK_KEY = re.compile(r"second|time|written|elapsed|date|duration|cpu|wall|per_s|fps_meas")
+TOP = ("report.html", "evaluation.json", "pattern.json")
+_CLOCK_KEY = re.compile(r"second|time|written|elapsed|date|duration|cpu|wall|per_s|^inputs$")
 _EXPORT_SUFFIX = {".usd": "usd", ".usda": "usd", ".usdc": "usd", ".abc": "abc", ".glb": "glb"}
 _EXPORT_SUFFIX |= {".gltf": "gltf", ".pc2": "pc2", ".mdd": "mdd"}
 
@@ -53,15 +57,25 @@ def _same_arrays(a, b) -> bool:
     return bool(np.array_equal(a, b))
 
 
+def _documents(a: np.ndarray, b: np.ndarray):
+    """Two arrays, or the clock-free documents when both are JSON strings."""
+    if a.dtype.kind == "U" and b.dtype.kind == "U" and a.ndim == 0:
+        try:
+            return np.array(json.dumps(_strip_clock(json.loads(str(a))), sort_keys=True)), np.array(
+                json.dumps(_strip_clock(json.loads(str(b))), sort_keys=True)
+            )
+        except ValueError:
+            pass
+    return a, b
+
+
 def _compare_npz(a: Path, b: Path) -> list[str]:
     with np.load(a, allow_pickle=False) as za, np.load(b, allow_pickle=False) as zb:
         names_a, names_b = set(za.files), set(zb.files)
         problems = [f"arrays only in one: {sorted(names_a ^ names_b)}"] if names_a ^ names_b else []
-        problems += [
-            f"array {n!r} differs"
-            for n in sorted(names_a & names_b)
-            if not _same_arrays(za[n], zb[n])
-        ]
+        for n in sorted((names_a & names_b) - {"inputs"}):
+            if not _same_arrays(*_documents(za[n], zb[n])):
+                problems.append(f"array {n!r} differs")
     return problems
 
 
@@ -78,14 +92,11 @@ def _compare_export(a: Path, b: Path, fmt: str) -> list[str]:
 
 
 def _compare_html(a: Path, b: Path) -> list[str]:
-    def lines(p):
-        text = p.read_text(encoding="utf-8")
-        text = re.sub(r"written [^<]*UTC", "written", text)
-        return [ln for ln in text.splitlines() if not re.search(r"\d+(\.\d+)? ?(s|ms)\b", ln)]
+    def viewer_data(p):
+        m = re.search(r'<script[^>]*id="viewer-data"[^>]*>(.*?)</script>', p.read_text(), re.S)
+        return None if m is None else m.group(1)
 
-    la, lb = lines(a), lines(b)
-    n = sum(x != y for x, y in zip(la, lb, strict=False)) + abs(len(la) - len(lb))
-    return [f"{n} line(s) differ outside timings"] if n else []
+    return [] if viewer_data(a) == viewer_data(b) else ["the 3D viewer's data differs"]
 
 
 def compare_file(a: Path, b: Path) -> list[str]:
