@@ -12,7 +12,7 @@ import pytest
 
 from _cli_checks import _cli, _one_line_error, _outputs
 from _tiny_capture import copy_capture, tiny_capture
-from clothcap.io import export as ex
+from clothcap import export as ex
 from clothcap.io.capture import open_capture
 from clothcap.mesh import load_mesh_sequence
 from clothcap.pattern.texture import pattern_texture

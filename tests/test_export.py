@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from clothcap import ClothcapError
-from clothcap.io import export as ex
+from clothcap import export as ex
 from clothcap.pattern import new_pattern
 
 T, FPS, START = 5, 30.0, 10
@@ -281,9 +281,9 @@ def test_sequence_folder_is_replaced_whole_and_foreign_files_are_kept(clip, tmp_
 
 def test_cli_offers_every_export_format_and_only_known_names():
     from clothcap.cli import _EXPORT_FORMAT
-    from clothcap.io.export import _ALIASES, FORMATS
+    from clothcap.export import FORMAT_ALIASES, FORMATS
 
-    assert set(FORMATS) <= set(_EXPORT_FORMAT.choices) <= set(FORMATS) | set(_ALIASES)
+    assert set(FORMATS) <= set(_EXPORT_FORMAT.choices) <= set(FORMATS) | set(FORMAT_ALIASES)
 
 
 @pytest.fixture(scope="module")

@@ -76,8 +76,8 @@ def find_bpy_python(explicit: str | None = None) -> Path | None:
 # --------------------------------------------------------------------------- outer (clothcap)
 def export_all(capture_root: Path, out_dir: Path, name: str) -> dict:
     """Export every format into ``out_dir`` and write the reference arrays; returns the job."""
+    from clothcap.export import default_export_path
     from clothcap.io.capture import open_capture
-    from clothcap.io.export import default_export_path
     from clothcap.mesh import load_mesh_sequence
     from clothcap.pattern.texture import pattern_texture
     from clothcap.pipeline import _hold_previous, export_capture, export_flags, mesh_path
