@@ -16,14 +16,14 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import Delaunay, QhullError
 
 from clothcap.errors import ClothcapError
+from clothcap.mesh.facegraph import face_tree
 from clothcap.mesh.meshik import MeshIK, polar_decomposition
 from clothcap.mesh.meshing import vertex_adjacency
-from clothcap.pattern.garment import Garment, face_neighbours
+from clothcap.pattern.garment import Garment
 
 __all__ = [
     "FILL_LINEAR",
@@ -113,23 +113,7 @@ def flat_layout(garment: Garment, face_ids: np.ndarray) -> tuple[np.ndarray, np.
     face_ids = np.asarray(face_ids)
     faces = garment.faces[face_ids]
     uv = garment.face_uv[face_ids]
-    nbr = face_neighbours(faces)
-    f = len(faces)
-    rows = np.repeat(np.arange(f), 3)
-    cols = nbr.ravel()
-    keep = cols >= 0
-    graph = sp.csr_matrix((np.ones(keep.sum()), (rows[keep], cols[keep])), shape=(f, f))
-    n_comp, label = connected_components(graph, directed=False)
-    roots = np.array([np.flatnonzero(label == c)[0] for c in range(n_comp)])
-    depth, parent = dijkstra(
-        graph,
-        directed=False,
-        indices=roots,
-        unweighted=True,
-        min_only=True,
-        return_predecessors=True,
-    )[:2]
-    depth = depth.astype(np.int64)
+    _, depth, parent = face_tree(faces)
     placed = uv.copy()
     for level in range(1, int(depth.max()) + 1):
         at = np.flatnonzero(depth == level)

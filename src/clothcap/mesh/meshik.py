@@ -27,10 +27,9 @@ import functools
 import numpy as np
 import scipy.sparse as sp
 from cholespy import CholeskySolverD, MatrixType
-from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial.transform import Rotation
 
-from clothcap.pattern.garment import face_neighbours
+from clothcap.mesh.facegraph import face_tree
 
 __all__ = ["MeshIK", "MeshIKSystem", "polar_decomposition", "rotation_logs"]
 
@@ -86,24 +85,8 @@ def rotation_logs(rotations: np.ndarray, faces: np.ndarray) -> np.ndarray:
     rotations = np.asarray(rotations, dtype=np.float64)
     k, m = rotations.shape[:2]
     logs = Rotation.from_matrix(rotations.reshape(-1, 3, 3)).as_rotvec().reshape(k, m, 3)
-    nbr = face_neighbours(faces)
-    rows = np.repeat(np.arange(m), 3)
-    cols = nbr.reshape(-1)
-    keep = cols >= 0
-    graph = sp.csr_matrix((np.ones(keep.sum()), (rows[keep], cols[keep])), shape=(m, m))
-    n_comp, label = connected_components(graph, directed=False)
     worst = np.linalg.norm(logs, axis=-1).max(axis=0)
-    order = np.lexsort((worst, label))
-    roots = order[np.r_[0, np.flatnonzero(np.diff(label[order])) + 1]]
-    depth, parent = dijkstra(
-        graph,
-        directed=False,
-        indices=roots,
-        unweighted=True,
-        min_only=True,
-        return_predecessors=True,
-    )[:2]
-    depth = depth.astype(np.int64)
+    roots, depth, parent = face_tree(faces, root_cost=worst)
     # Roots agree across examples: each takes the branch nearest the least-rotated example's.
     angle = np.linalg.norm(logs[:, roots], axis=-1)  # (k, roots)
     ref = logs[np.argmin(angle, axis=0), roots]  # (roots, 3)
