@@ -23,6 +23,7 @@ import numpy as np
 from clothcap.camera.model import Camera, CameraGroup, distortion_count_problem
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import write_text_atomic
+from clothcap.io.textfile import read_toml
 
 
 def save_calibration(group: CameraGroup, path: str | os.PathLike) -> Path:
@@ -70,12 +71,7 @@ def _toml_value(value) -> str:
 def load_calibration(path: str | os.PathLike) -> CameraGroup:
     """Read and validate camera-group TOML; raises ClothcapError naming file and problem."""
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ClothcapError(f"{path}: calibration file not found") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ClothcapError(f"{path}: not a readable TOML calibration ({exc})") from None
+    doc = read_toml(path, "calibration file", unreadable="not a readable TOML calibration")
     keys = sorted(
         (k for k in doc if k.startswith("cam_")),
         key=lambda k: int(k[4:]) if k[4:].isdigit() else 10**9,

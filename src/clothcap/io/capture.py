@@ -29,6 +29,7 @@ from clothcap.camera.calibfile import load_calibration
 from clothcap.camera.model import CameraGroup
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import write_text_atomic
+from clothcap.io.textfile import read_toml
 from clothcap.pattern.design import Pattern
 from clothcap.pattern.patternfile import load_pattern
 
@@ -91,12 +92,12 @@ def save_capture_info(info: CaptureInfo, root: str | os.PathLike) -> Path:
 
 def load_capture_info(root: str | os.PathLike) -> CaptureInfo:
     path = Path(root) / "capture.toml"
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ClothcapError(f"{path}: not found: {root} is not a clothcap capture") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ClothcapError(f"{path}: not readable TOML ({exc})") from None
+    doc = read_toml(
+        path,
+        "capture file",
+        not_found=f"not found: {root} is not a clothcap capture",
+        unreadable="not readable TOML",
+    )
     try:
         cap = doc["capture"]
         if not isinstance(cap, dict):

@@ -13,6 +13,7 @@ import numpy as np
 
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import write_text_atomic
+from clothcap.io.textfile import read_json
 from clothcap.pattern.design import Pattern
 from clothcap.pattern.garment import Garment, face_neighbours
 
@@ -62,12 +63,7 @@ def save_pattern(pattern: Pattern, path: str | os.PathLike) -> Path:
 def load_pattern(path: str | os.PathLike) -> Pattern:
     """Read and validate a pattern file; raises ClothcapError naming the file and problem."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ClothcapError(f"{path}: pattern file not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ClothcapError(f"{path}: not a readable pattern file ({exc})") from None
+    data = read_json(path, "pattern file")
     try:
         return _pattern_from_dict(data)
     except (KeyError, TypeError, ValueError, IndexError, AttributeError, OverflowError) as exc:
