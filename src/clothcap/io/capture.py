@@ -16,119 +16,49 @@ Frame numbers in file names are absolute (``first_frame`` .. ``first_frame + n_f
 
 from __future__ import annotations
 
-import json
 import os
-import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from clothcap.camera.calibfile import load_calibration
 from clothcap.camera.model import CameraGroup
 from clothcap.errors import ClothcapError
-from clothcap.io.atomic import write_text_atomic
+from clothcap.io.captureinfo import (
+    FORMAT,
+    VERSION,
+    CaptureInfo,
+    load_capture_info,
+    save_capture_info,
+)
+from clothcap.io.footage import (
+    GREY_MODES,
+    GREYSCALE,
+    IMAGE_EXTS,
+    VIDEO_EXTS,
+    image_header,
+    read_image,
+    read_video_frame,
+    video_shape,
+)
 from clothcap.pattern.design import Pattern
 from clothcap.pattern.patternfile import load_pattern
 
-FORMAT = "clothcap.capture"
-VERSION = 1
-IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
-VIDEO_EXTS = (".mp4", ".avi", ".mkv", ".mov")
-#: What is wrong with a greyscale image (after its file name).
-GREYSCALE = "image is greyscale; clothcap needs colour images (the markers differ only in colour)"
-# Pillow's single-channel and grey-plus-alpha modes.
-_GREY_MODES = {"1", "L", "LA", "La", "I", "I;16", "I;16B", "I;16L", "I;16N", "F"}
-
-
-@dataclass(frozen=True)
-class CaptureInfo:
-    """capture.toml: what a capture holds.
-
-    name : str
-    fps : float, frames per second
-    first_frame : int, number of the first frame
-    n_frames : int
-    cameras : tuple of str, camera names in calibration order
-    footage : ``images`` or ``video``
-    extra : dict, free-form tables (e.g. ``[synthetic]`` scene parameters)
-    """
-
-    name: str
-    fps: float
-    first_frame: int
-    n_frames: int
-    cameras: tuple[str, ...]
-    footage: str = "images"
-    extra: dict = field(default_factory=dict)
-
-    @property
-    def frames(self) -> range:
-        return range(self.first_frame, self.first_frame + self.n_frames)
-
-
-def save_capture_info(info: CaptureInfo, root: str | os.PathLike) -> Path:
-    """Write ``root/capture.toml`` atomically."""
-    lines = [
-        "[capture]",
-        f'format = "{FORMAT}"',
-        f"version = {VERSION}",
-        f"name = {json.dumps(info.name)}",
-        f"fps = {float(info.fps)!r}",
-        f"first_frame = {int(info.first_frame)}",
-        f"n_frames = {int(info.n_frames)}",
-        f"cameras = {json.dumps(list(info.cameras))}",
-        f'footage = "{info.footage}"',
-    ]
-    for table, values in info.extra.items():
-        lines += ["", f"[{table}]"]
-        lines += [f"{k} = {json.dumps(v)}" for k, v in values.items()]
-    text = "\n".join(lines) + "\n"
-    tomllib.loads(text)
-    return write_text_atomic(Path(root) / "capture.toml", text)
-
-
-def load_capture_info(root: str | os.PathLike) -> CaptureInfo:
-    path = Path(root) / "capture.toml"
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ClothcapError(f"{path}: not found: {root} is not a clothcap capture") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ClothcapError(f"{path}: not readable TOML ({exc})") from None
-    try:
-        cap = doc["capture"]
-        if not isinstance(cap, dict):
-            raise TypeError("[capture] must be a table")
-        cams = cap["cameras"]
-        if not isinstance(cams, list) or not all(isinstance(c, str) and c for c in cams):
-            raise TypeError("cameras must be a list of camera names")
-        if cap.get("format") != FORMAT:
-            raise ValueError(f"format is {cap.get('format')!r}, expected {FORMAT!r}")
-        info = CaptureInfo(
-            name=str(cap["name"]),
-            fps=float(cap["fps"]),
-            first_frame=_integer(cap["first_frame"], "first_frame"),
-            n_frames=_integer(cap["n_frames"], "n_frames"),
-            cameras=tuple(str(c) for c in cap["cameras"]),
-            footage=str(cap.get("footage", "images")),
-            extra={k: v for k, v in doc.items() if k != "capture"},
-        )
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ClothcapError(f"{path}: malformed capture description ({exc})") from None
-    if info.footage not in ("images", "video"):
-        raise ClothcapError(f"{path}: footage must be 'images' or 'video', not {info.footage!r}")
-    if not (info.fps > 0 and info.n_frames >= 1 and info.cameras):
-        raise ClothcapError(f"{path}: needs fps > 0, n_frames >= 1 and at least one camera")
-    return info
-
-
-def _integer(value, name: str) -> int:
-    """A TOML integer (not a boolean, not a fraction) as int; ValueError otherwise."""
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    return value
+__all__ = [
+    "FORMAT",
+    "GREYSCALE",
+    "IMAGE_EXTS",
+    "VERSION",
+    "VIDEO_EXTS",
+    "Capture",
+    "CaptureInfo",
+    "load_capture_info",
+    "open_capture",
+    "read_image",
+    "read_video_frame",
+    "save_capture_info",
+]
 
 
 @dataclass(frozen=True)
@@ -204,57 +134,6 @@ class Capture:
         return [read_image(p) for p in self.flat_paths(camera)]
 
 
-def read_image(path: str | os.PathLike) -> np.ndarray:
-    """Read an image file as RGB uint8 (h, w, 3); ClothcapError if unreadable or greyscale."""
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise ClothcapError(f"{path}: unreadable or corrupt image")
-    if _image_header(Path(path))[1] in _GREY_MODES:  # imread made it RGB: the header tells
-        raise ClothcapError(f"{path}: {GREYSCALE}")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-
-
-def read_video_frame(path: str | os.PathLike, index: int) -> np.ndarray:
-    """Frame ``index`` (0-based) of a video file as RGB uint8; ClothcapError if it fails."""
-    cap = cv2.VideoCapture(str(path))
-    try:
-        if not cap.isOpened():
-            raise ClothcapError(f"{path}: unreadable video")
-        if index > 0:
-            cap.set(cv2.CAP_PROP_POS_FRAMES, index)
-        ok, img = cap.read()
-        if not ok:
-            raise ClothcapError(f"{path}: has no frame {index}")
-        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    finally:
-        cap.release()
-
-
-def _video_shape(path: Path) -> tuple[int, int, int]:
-    cap = cv2.VideoCapture(str(path))
-    try:
-        if not cap.isOpened():
-            raise ClothcapError(f"{path}: unreadable video")
-        w = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH))
-        h = int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
-        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        return w, h, n
-    finally:
-        cap.release()
-
-
-def _image_header(path: Path) -> tuple[tuple[int, int], str]:
-    """(width, height) and Pillow's mode (``RGB``, ``L``, ...) of an image file."""
-    # Reading the header is enough: Pillow opens lazily.
-    from PIL import Image, UnidentifiedImageError
-
-    try:
-        with Image.open(path) as im:
-            return im.size, im.mode
-    except (OSError, UnidentifiedImageError):
-        raise ClothcapError(f"{path}: unreadable or corrupt image") from None
-
-
 def open_capture(root: str | os.PathLike, check_footage: bool = True) -> Capture:
     """Open and validate a capture folder.
 
@@ -289,7 +168,7 @@ def _check_footage(capture: Capture) -> None:
             path = capture.video_path(cam.name)
             if path is None:
                 raise ClothcapError(f"{root / 'footage'}: camera {cam.name!r} has no video")
-            w, h, n = _video_shape(path)
+            w, h, n = video_shape(path)
             if n < info.n_frames:
                 raise ClothcapError(f"{path}: has {n} frames, the capture declares {info.n_frames}")
             if (w, h) != cam.size:
@@ -310,8 +189,8 @@ def _check_footage(capture: Capture) -> None:
                 "all cameras must have the same frames"
             )
         if frames:
-            size, mode = _image_header(frames[0])
-            if mode in _GREY_MODES:
+            size, mode = image_header(frames[0])
+            if mode in GREY_MODES:
                 raise ClothcapError(f"{frames[0]}: {GREYSCALE}")
             if size != cam.size:
                 raise ClothcapError(

@@ -2,9 +2,10 @@
 
 Markers with the same identity in two or more views are triangulated with the textbook
 methods [Hartley and Zisserman 2000]: a linear (DLT) estimate on undistorted normalised image
-coordinates, refined by minimising the reprojection error in the distorted images
-(Levenberg-Marquardt, batched over markers). Points whose reprojection error exceeds 2 pixels
-in a view lose that view; points left with fewer than two views are discarded.
+coordinates (``clothcap.camera.triangulate``, the one linear triangulation), refined by
+minimising the reprojection error in the distorted images (Levenberg-Marquardt, batched over
+markers). Points whose reprojection error exceeds 2 pixels in a view lose that view; points
+left with fewer than two views are discarded.
 """
 
 from __future__ import annotations
@@ -15,6 +16,22 @@ import cv2
 import numpy as np
 
 from clothcap.camera.model import CameraGroup
+from clothcap.camera.triangulate import (
+    check_pixels,
+    normalised_coordinates,
+    triangulate_linear,
+    triangulate_normalised,
+)
+
+__all__ = [
+    "Reconstruction",
+    "project",
+    "reconstruct",
+    "refine",
+    "reprojection_errors",
+    "triangulate",
+    "triangulate_linear",
+]
 
 
 @dataclass(frozen=True)
@@ -43,13 +60,6 @@ class Reconstruction:
         return np.where(n > 0, total / np.maximum(n, 1), np.nan)
 
 
-def _check_pixels(cameras: CameraGroup, pixels: np.ndarray) -> np.ndarray:
-    pixels = np.asarray(pixels, dtype=np.float64)
-    if pixels.ndim != 3 or pixels.shape[1:] != (len(cameras), 2):
-        raise ValueError(f"pixels must be (r, {len(cameras)}, 2), got {pixels.shape}")
-    return pixels
-
-
 def project(cameras: CameraGroup, points: np.ndarray) -> np.ndarray:
     """Distorted pixel positions of points in every camera.
 
@@ -73,7 +83,7 @@ def reprojection_errors(cameras: CameraGroup, points: np.ndarray, pixels: np.nda
     pixels : (r, C, 2) float, observed distorted pixels, NaN where not observed
     returns : (r, C) float, pixels; NaN where not observed, inf where behind the camera
     """
-    pixels = _check_pixels(cameras, pixels)
+    pixels = check_pixels(cameras, pixels)
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     return _view_errors(cameras, points, pixels, np.all(np.isfinite(pixels), axis=2))
 
@@ -93,52 +103,6 @@ def _view_errors(cameras, points, pixels, views) -> np.ndarray:
         e = np.full(len(sel), np.inf)
         e[ok] = np.linalg.norm(cam.project(pts[ok]) - pixels[sel[ok], c], axis=1)
         out[sel, c] = np.where(np.isfinite(e), e, np.inf)
-    return out
-
-
-def triangulate_linear(cameras: CameraGroup, pixels: np.ndarray) -> np.ndarray:
-    """DLT triangulation on undistorted normalised coordinates.
-
-    pixels : (r, C, 2) float, distorted pixels, NaN where not observed
-    returns : (r, 3) float, metres; NaN for rows with fewer than two views
-    """
-    pixels = _check_pixels(cameras, pixels)
-    return _dlt(cameras, _normalised(cameras, pixels))
-
-
-def _normalised(cameras: CameraGroup, pixels: np.ndarray) -> np.ndarray:
-    """(r, C, 2) undistorted normalised image coordinates of distorted pixels (NaN kept)."""
-    out = np.full(pixels.shape, np.nan)
-    seen = np.all(np.isfinite(pixels), axis=2)
-    for c, cam in enumerate(cameras):
-        rows = np.flatnonzero(seen[:, c])
-        if len(rows):
-            out[rows, c] = cam.undistort(pixels[rows, c])
-    return out
-
-
-def _dlt(cameras: CameraGroup, normalised: np.ndarray) -> np.ndarray:
-    """DLT triangulation of (r, C, 2) normalised coordinates (NaN where not observed)."""
-    r = len(normalised)
-    seen = np.all(np.isfinite(normalised), axis=2)
-    ata = np.zeros((r, 4, 4))
-    for c, cam in enumerate(cameras):
-        rows = np.flatnonzero(seen[:, c])
-        if len(rows) == 0:
-            continue
-        xy = normalised[rows, c]
-        p = np.hstack([cam.R, cam.translation[:, None]])
-        # Rows of the DLT system: x P3 - P1 and y P3 - P2; normal equations accumulate A^T A.
-        a1 = xy[:, 0:1] * p[2] - p[0]
-        a2 = xy[:, 1:2] * p[2] - p[1]
-        ata[rows] += a1[:, :, None] * a1[:, None, :] + a2[:, :, None] * a2[:, None, :]
-    out = np.full((r, 3), np.nan)
-    ok = seen.sum(axis=1) >= 2
-    if ok.any():
-        _, vec = np.linalg.eigh(ata[ok])
-        h = vec[:, :, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            out[ok] = h[:, :3] / h[:, 3:4]
     return out
 
 
@@ -169,7 +133,7 @@ def refine(
     pixels : (r, C, 2) float, distorted pixels, NaN where not observed
     returns : (r, 3) float, metres
     """
-    pixels = _check_pixels(cameras, pixels)
+    pixels = check_pixels(cameras, pixels)
     points = np.array(points, dtype=np.float64)
     seen = np.all(np.isfinite(pixels), axis=2) & np.all(np.isfinite(points), axis=1)[:, None]
     live = np.flatnonzero(seen.sum(axis=1) >= 2)
@@ -237,7 +201,7 @@ def reconstruct(
     pixels : (r, C, 2) float, distorted pixels, NaN where not observed
     returns : Reconstruction
     """
-    pixels = _check_pixels(cameras, pixels)
+    pixels = check_pixels(cameras, pixels)
     if min_views < 2:
         raise ValueError("min_views must be at least 2")
     used = np.all(np.isfinite(pixels), axis=2)
@@ -245,13 +209,13 @@ def reconstruct(
     points = np.full((len(pixels), 3), np.nan)
     err = np.full(used.shape, np.nan)
     todo = np.flatnonzero(used.any(axis=1))
-    normalised = _normalised(cameras, np.where(used[:, :, None], pixels, np.nan))
+    normalised = normalised_coordinates(cameras, np.where(used[:, :, None], pixels, np.nan))
     for _ in range(len(cameras)):
         if len(todo) == 0:
             break
         pix = np.where(used[todo, :, None], pixels[todo], np.nan)
         xy = np.where(used[todo, :, None], normalised[todo], np.nan)
-        points[todo] = refine(cameras, _dlt(cameras, xy), pix)
+        points[todo] = refine(cameras, triangulate_normalised(cameras, xy), pix)
         err[todo] = _view_errors(cameras, points[todo], pix, used[todo])
         e = np.where(used[todo], err[todo], -1.0)
         worst = np.argmax(e, axis=1)
@@ -262,7 +226,7 @@ def reconstruct(
             rest[np.arange(len(many)), worst[many]] = np.nan
             one = np.zeros((len(many), len(cameras)), dtype=bool)
             one[np.arange(len(many)), worst[many]] = True
-            d = _view_errors(cameras, _dlt(cameras, rest), pix[many], one)
+            d = _view_errors(cameras, triangulate_normalised(cameras, rest), pix[many], one)
             d = d[np.arange(len(many)), worst[many]]
             crit[many] = np.maximum(crit[many], np.where(np.isfinite(d), d, np.inf))
         bad = crit > max_reprojection_px

@@ -1,0 +1,135 @@
+"""capture.toml: what a capture folder holds (its layout is in ``clothcap.io.capture``).
+
+A capture's name, frame rate, frame range, camera names and kind of footage, plus free-form
+tables (e.g. ``[synthetic]`` scene parameters). This module depends on nothing else of
+clothcap's but the errors and atomic writes, so that calibration (``clothcap.camera``) can
+read a capture's camera list below the capture folder itself.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from clothcap.errors import ClothcapError
+from clothcap.io.atomic import write_text_atomic
+
+FORMAT = "clothcap.capture"
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class CaptureInfo:
+    """capture.toml: what a capture holds.
+
+    name : str
+    fps : float, frames per second
+    first_frame : int, number of the first frame
+    n_frames : int
+    cameras : tuple of str, camera names in calibration order
+    footage : ``images`` or ``video``
+    extra : dict, free-form tables (e.g. ``[synthetic]`` scene parameters)
+    """
+
+    name: str
+    fps: float
+    first_frame: int
+    n_frames: int
+    cameras: tuple[str, ...]
+    footage: str = "images"
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def frames(self) -> range:
+        return range(self.first_frame, self.first_frame + self.n_frames)
+
+
+def save_capture_info(info: CaptureInfo, root: str | os.PathLike) -> Path:
+    """Write ``root/capture.toml`` atomically.
+
+    Parameters
+    ----------
+    info : CaptureInfo
+        What the capture holds.
+    root : str or os.PathLike
+        The capture folder.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    lines = [
+        "[capture]",
+        f'format = "{FORMAT}"',
+        f"version = {VERSION}",
+        f"name = {json.dumps(info.name)}",
+        f"fps = {float(info.fps)!r}",
+        f"first_frame = {int(info.first_frame)}",
+        f"n_frames = {int(info.n_frames)}",
+        f"cameras = {json.dumps(list(info.cameras))}",
+        f'footage = "{info.footage}"',
+    ]
+    for table, values in info.extra.items():
+        lines += ["", f"[{table}]"]
+        lines += [f"{k} = {json.dumps(v)}" for k, v in values.items()]
+    text = "\n".join(lines) + "\n"
+    tomllib.loads(text)
+    return write_text_atomic(Path(root) / "capture.toml", text)
+
+
+def load_capture_info(root: str | os.PathLike) -> CaptureInfo:
+    """Read and check ``root/capture.toml``.
+
+    Parameters
+    ----------
+    root : str or os.PathLike
+        The capture folder.
+
+    Returns
+    -------
+    CaptureInfo
+        ClothcapError naming the file if it is missing, not TOML or malformed.
+    """
+    path = Path(root) / "capture.toml"
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ClothcapError(f"{path}: not found: {root} is not a clothcap capture") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ClothcapError(f"{path}: not readable TOML ({exc})") from None
+    try:
+        cap = doc["capture"]
+        if not isinstance(cap, dict):
+            raise TypeError("[capture] must be a table")
+        cams = cap["cameras"]
+        if not isinstance(cams, list) or not all(isinstance(c, str) and c for c in cams):
+            raise TypeError("cameras must be a list of camera names")
+        if cap.get("format") != FORMAT:
+            raise ValueError(f"format is {cap.get('format')!r}, expected {FORMAT!r}")
+        info = CaptureInfo(
+            name=str(cap["name"]),
+            fps=float(cap["fps"]),
+            first_frame=_integer(cap["first_frame"], "first_frame"),
+            n_frames=_integer(cap["n_frames"], "n_frames"),
+            cameras=tuple(str(c) for c in cap["cameras"]),
+            footage=str(cap.get("footage", "images")),
+            extra={k: v for k, v in doc.items() if k != "capture"},
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ClothcapError(f"{path}: malformed capture description ({exc})") from None
+    if info.footage not in ("images", "video"):
+        raise ClothcapError(f"{path}: footage must be 'images' or 'video', not {info.footage!r}")
+    if not (info.fps > 0 and info.n_frames >= 1 and info.cameras):
+        raise ClothcapError(f"{path}: needs fps > 0, n_frames >= 1 and at least one camera")
+    return info
+
+
+def _integer(value, name: str) -> int:
+    """A TOML integer (not a boolean, not a fraction) as int; ValueError otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    return value
