@@ -164,7 +164,8 @@ class BoardFootage:
         for ci, src in enumerate(self.sources):
             if isinstance(src, dict):
                 for view, path in src.items():
-                    yield ci, index[view], read_image(path)
+                    # A board is black and white: greyscale images are fine here.
+                    yield ci, index[view], read_image(path, colour=False)
                 continue
             for vi, image in read_video_frames(src, self.step, len(self.views)):
                 yield ci, vi, image
