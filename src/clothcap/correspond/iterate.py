@@ -10,21 +10,11 @@ from the points reconstructed so far, supplies the missing bits.
 
 from __future__ import annotations
 
-import json
-import os
-import zipfile
-import zlib
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from clothcap.analysis.budget import (
-    bits_needed,
-    information_budget,
-    structural_ambiguity_bits,
-)
 from clothcap.camera.model import CameraGroup
 from clothcap.correspond.affinity import (
     affinities,
@@ -32,8 +22,11 @@ from clothcap.correspond.affinity import (
     neighbour_factors,
     unique_matches,
 )
+from clothcap.correspond.budget import bits_needed, information_budget, structural_ambiguity_bits
 from clothcap.correspond.colour_model import colour_bits, colour_candidates, estimate_sigma
+from clothcap.correspond.framefile import load_frame_meta, load_frame_result, save_frame_result
 from clothcap.correspond.guided import GuidedParams, blend_affinity, guided_markers
+from clothcap.correspond.results import FrameBudget, FrameResult, IterationStats
 from clothcap.correspond.strain import (
     RestDistances,
     back_facing,
@@ -46,14 +39,23 @@ from clothcap.correspond.strain import (
     strain_prune,
     surviving_fraction,
 )
-from clothcap.errors import ClothcapError
-from clothcap.io.atomic import atomic_path
-from clothcap.io.npzfile import read_npz
 from clothcap.pattern.design import Pattern
 from clothcap.reconstruct.triangulate import Reconstruction, reconstruct
 
-FORMAT = "clothcap.correspond"
-VERSION = 1
+# The result types (clothcap.correspond.results) and the frame file
+# (clothcap.correspond.framefile) are re-exported for pipeline.py and the tests until the
+# import sweep points them at their homes.
+__all__ = [
+    "TRIANGLE_ROTATIONS",
+    "CorrespondParams",
+    "FrameBudget",
+    "FrameResult",
+    "IterationStats",
+    "correspond_frame",
+    "load_frame_meta",
+    "load_frame_result",
+    "save_frame_result",
+]
 
 #: Rotations of a triangle marker's neighbourhood: the structural ambiguity A = log2 3 bits
 #: whenever neighbours are used (appendix B).
@@ -153,102 +155,6 @@ class CorrespondParams:
 
 
 @dataclass(frozen=True)
-class IterationStats:
-    """What one iteration of the loop did.
-
-    n_neighbours : N
-    threshold : ``threshold_base ** (N + 1)``
-    candidates : candidate pairs above the threshold before the strain test
-    strain_excluded : of those, pairs the ray-distance test excluded
-    facing_excluded : of the rest, pairs whose eye ray would see the marker's unprinted back
-    matched : image markers newly labelled
-    pruned_reprojection : labels dropped because their view reprojected too far
-    pruned_strain : 3D points discarded by strain pruning
-    pruned_visibility : labels dropped because their view would see the marker's back or a
-        known marker in front hides it
-    reconstructed : 3D points after the iteration
-    labelled : labelled image markers after the iteration (all cameras)
-    strain_bits : S, ``-log2`` of the fraction of identities strain leaves (0 before any point
-        is known)
-    information_bits : I = (N + 1) C + S - A
-    proximity : True for the proximity pass (candidates from predicted 3D positions)
-    guided : image markers added by guided detection (all cameras)
-    """
-
-    n_neighbours: int
-    threshold: float
-    candidates: int
-    strain_excluded: int
-    facing_excluded: int
-    matched: int
-    pruned_reprojection: int
-    pruned_strain: int
-    pruned_visibility: int
-    reconstructed: int
-    labelled: int
-    strain_bits: float
-    information_bits: float
-    proximity: bool = False
-    guided: int = 0
-
-
-@dataclass(frozen=True)
-class FrameBudget:
-    """The information budget of a frame, as the paper measures it (section 6.1 table).
-
-    n_markers : M
-    bits_needed : log2 M
-    sigma : the colour model's sigma the frame was matched with
-    sigma_measured : sigma estimated from this frame's final matches (NaN if too few)
-    colour_bits : C under the Gaussian model with ``sigma_measured`` (``sigma`` if NaN)
-    strain_bits : S of the last iteration
-    recovered : reconstructed markers
-    recovered_fraction : recovered / M
-    """
-
-    n_markers: int
-    bits_needed: float
-    sigma: float
-    sigma_measured: float
-    colour_bits: float
-    strain_bits: float
-    recovered: int
-    recovered_fraction: float
-
-
-@dataclass(frozen=True)
-class FrameResult:
-    """Correspondence and reconstruction of one frame.
-
-    frame : int, absolute frame number (-1 if not given)
-    camera_names : tuple of C str
-    marker_ids : (r,) int, identities of the recovered markers, increasing
-    points : (r, 3) float, metres
-    reprojection_px : (r,) float, pixels, mean over the point's views
-    observations : (r, C) int, the image marker of each view used, -1 where unused
-    labels : tuple of C arrays (n_c + g_c,) int, identity of every image marker (-1 none):
-        the n_c detected, then the g_c found by guided detection; only labels of
-        reconstructed markers are kept
-    iterations : tuple of IterationStats
-    budget : FrameBudget
-    guided : tuple of C arrays (g_c, 2) float, pixels; centres of the image markers guided
-        detection added (image markers n_c, n_c + 1, ... of ``labels`` and ``observations``);
-        empty tuple when it did not run
-    """
-
-    frame: int
-    camera_names: tuple[str, ...]
-    marker_ids: np.ndarray
-    points: np.ndarray
-    reprojection_px: np.ndarray
-    observations: np.ndarray
-    labels: tuple[np.ndarray, ...]
-    iterations: tuple[IterationStats, ...] = field(default_factory=tuple)
-    budget: FrameBudget | None = None
-    guided: tuple[np.ndarray, ...] = field(default_factory=tuple)
-
-
-@dataclass(frozen=True)
 class _View:
     """Per-camera data that stays fixed through the iterations."""
 
@@ -278,6 +184,60 @@ def _check_markers(markers, c: int, name: str) -> tuple[np.ndarray, np.ndarray, 
     return centres, colours, links
 
 
+@dataclass
+class _Frame:
+    """What the passes over one frame share: the inputs, and the state they update.
+
+    views, labels : per camera, the image markers and their identities (-1 none); guided
+        detection appends to both
+    n_detected : per camera, the image markers detection found (the rest are guided)
+    points, known : (M, 3) and (M,): the points kept by the last pass
+    previous : the last pass's kept (ids, obs, points, errors), reused where unchanged
+    """
+
+    pattern: Pattern
+    cameras: CameraGroup
+    markers: list
+    images: list | None
+    sigma: float
+    params: CorrespondParams
+    rest: RestDistances
+    use_guided: bool
+    views: list[_View | None]
+    labels: list[np.ndarray]
+    n_detected: list[int]
+    points: np.ndarray
+    known: np.ndarray
+    previous: tuple | None = None
+
+    @property
+    def edge(self) -> float:
+        return self.pattern.garment.marker_edge_m
+
+    @property
+    def tol(self) -> float:
+        return self.params.strain_tolerance_edges * self.edge
+
+
+@dataclass(frozen=True)
+class _Pass:
+    """One pass of the loop: N, its threshold and what the known points give it.
+
+    table : the known markers' rest distances to their nearest neighbours (None if none)
+    normals : (M, 3) marker normals from the known points (None without a table or facing
+        test)
+    predicted : (M, 3) where the proximity pass expects each marker (None otherwise)
+    """
+
+    n_neighbours: int
+    proximity: bool
+    threshold: float
+    table: RestDistances | None
+    normals: np.ndarray | None
+    predicted: np.ndarray | None
+    strain_bits: float
+
+
 def correspond_frame(
     pattern: Pattern,
     cameras: CameraGroup,
@@ -291,36 +251,80 @@ def correspond_frame(
 ) -> FrameResult:
     """Identify and reconstruct the markers of one frame.
 
-    pattern : Pattern, M markers with reference colours and parametric neighbours
-    cameras : CameraGroup, C calibrated cameras
-    markers : list of C ImageMarkers (centres (n, 2) distorted pixels, colours (n, 2)
-        colour-plane points, links (k, 2) image-neighbour links), None for a missing view
-    sigma : float, the colour model's noise sigma, colour-plane units
+    Parameters
+    ----------
+    pattern : Pattern
+        M markers with reference colours and parametric neighbours.
+    cameras : CameraGroup
+        C calibrated cameras.
+    markers : list
+        C ImageMarkers (centres (n, 2) distorted pixels, colours (n, 2) colour-plane points,
+        links (k, 2) image-neighbour links), None for a missing view.
+    sigma : float
+        The colour model's noise sigma, colour-plane units.
     params : CorrespondParams
-    rest : RestDistances of ``pattern`` (computed if None; pass it to reuse across frames)
-    frame : int, frame number recorded in the result
-    images : list of C (h, w, 3) uint8 sRGB images (None for a missing one) for guided
-        detection; None skips it
-    returns : FrameResult
+    rest : RestDistances or None
+        Rest distances of ``pattern`` (computed if None; pass it to reuse across frames).
+    frame : int
+        Frame number recorded in the result.
+    images : list or None
+        C (h, w, 3) uint8 sRGB images (None for a missing one) for guided detection; None
+        skips it.
+
+    Returns
+    -------
+    FrameResult
     """
+    f = _start_frame(pattern, cameras, markers, images, sigma, params, rest)
+    rng = np.random.default_rng(params.seed)
+    stats: list[dict] = []
+    passes = [(n, False) for n in params.schedule]
+    if params.proximity_radius_edges is not None:
+        passes.append((0, True))
+    for n_nb, proximity in passes:
+        p = _start_pass(f, n_nb, proximity, rng)
+        if p is None:
+            break
+        counts = np.zeros(5, dtype=np.int64)  # candidates, excluded, facing, new, guided
+        for c, v in enumerate(f.views):
+            if v is not None:
+                counts += _match_view(f, p, c)
+        n_cand, n_excl, n_face, n_new, n_guided = (int(k) for k in counts)
+        pruned = _reconstruct_pass(f, p, n_guided)
+        stats.append(
+            dict(
+                n_neighbours=n_nb,
+                threshold=p.threshold,
+                candidates=n_cand,
+                strain_excluded=n_excl,
+                facing_excluded=n_face,
+                matched=n_new,
+                **pruned,
+                labelled=int(sum((lab >= 0).sum() for lab in f.labels)),
+                strain_bits=p.strain_bits,
+                proximity=proximity,
+                guided=n_guided,
+            )
+        )
+    return _frame_result(f, stats, frame)
+
+
+def _start_frame(pattern, cameras, markers, images, sigma, params, rest) -> _Frame:
+    """Check the inputs and set up the per-camera views (colour candidates, affinities)."""
     if len(markers) != len(cameras):
         raise ValueError(f"markers has {len(markers)} entries for {len(cameras)} cameras")
     if images is not None and len(images) != len(cameras):
         raise ValueError(f"images has {len(images)} entries for {len(cameras)} cameras")
-    use_guided = images is not None and params.guided is not None
     sigma = float(sigma)
     if not np.isfinite(sigma) or sigma <= 0:
         raise ValueError(f"sigma must be positive, got {sigma}")
     m = pattern.n_markers
-    n_cam = len(cameras)
     edge = pattern.garment.marker_edge_m
-    tol = params.strain_tolerance_edges * edge
     if rest is None:
         rest = rest_distances(pattern, params.strain_radius_edges * edge)
     elif rest.n_markers != m or rest.limit_m < params.prune_radius_edges * edge:
         raise ValueError("rest does not belong to this pattern or its limit is too small")
     tree = cKDTree(pattern.reference_plane)
-
     views: list[_View | None] = []
     for c, (cam, mk) in enumerate(zip(cameras, markers, strict=True)):
         if mk is None:
@@ -336,204 +340,286 @@ def correspond_frame(
         a_n = np.stack([affinities(cand.affinity, factors, n) for n in range(4)], axis=1)
         views.append(_View(centres, colours, origins, directions, cand.rows, cand.cols, a_n))
     labels = [np.full(0 if v is None else len(v.centres), -1, dtype=np.int64) for v in views]
-    n_detected = [len(lab) for lab in labels]
-    points = np.full((m, 3), np.nan)
-    known = np.zeros(m, dtype=bool)
-    rng = np.random.default_rng(params.seed)
-    stats: list[dict] = []
-    previous = None
+    return _Frame(
+        pattern=pattern,
+        cameras=cameras,
+        markers=markers,
+        images=images,
+        sigma=sigma,
+        params=params,
+        rest=rest,
+        use_guided=images is not None and params.guided is not None,
+        views=views,
+        labels=labels,
+        n_detected=[len(lab) for lab in labels],
+        points=np.full((m, 3), np.nan),
+        known=np.zeros(m, dtype=bool),
+    )
 
-    passes = [(n, False) for n in params.schedule]
-    if params.proximity_radius_edges is not None:
-        passes.append((0, True))
-    for n_nb, proximity in passes:
-        threshold = match_threshold(n_nb, params.threshold_base)
-        table = rest.restrict(known).nearest(params.strain_neighbours) if known.any() else None
-        if proximity and table is None:
-            break
-        s_bits = _strain_bits(table, points, views, labels, params, tol, rng)
-        normals = None
-        if table is not None and params.backface_min_cos is not None:
-            normals = marker_normals(pattern, table, points)
-        if proximity:
-            # Known markers stand where they were reconstructed. They are candidates too, so
-            # that the view of a known marker in front is not given to a hidden one behind it,
-            # but they are not labelled: with the widened colour gate a stray blob near a known
-            # point's ray would pass as its view.
-            fit = rest.restrict(known, params.proximity_fit_edges * edge)
-            fit = fit.nearest(params.strain_neighbours)
-            predicted = np.where(known[:, None], points, predicted_centres(pattern, fit, points))
-        n_cand = n_excl = n_face = n_new = n_guided = 0
-        for c, v in enumerate(views):
-            if v is None:
-                continue
-            lab = labels[c]
-            taken = np.zeros(m, dtype=bool)
-            taken[lab[lab >= 0]] = True
-            if proximity and use_guided and images[c] is not None:
-                v, lab = _add_guided(
-                    cameras[c],
-                    v,
-                    lab,
-                    markers[c],
-                    images[c],
-                    np.flatnonzero(~known & ~taken & np.isfinite(predicted[:, 0])),
-                    predicted,
-                    normals,
-                    rest,
-                    known,
-                    pattern,
-                    threshold,
-                    sigma * params.proximity_sigma_scale,
-                    params,
-                )
-                n_guided += len(lab) - len(labels[c])
-                views[c], labels[c] = v, lab
-            if proximity:
-                rows, cols, a = _proximity_candidates(
-                    cameras[c],
-                    v,
-                    np.flatnonzero(lab < 0),
-                    np.flatnonzero(~taken & np.isfinite(predicted[:, 0])),
-                    predicted,
-                    pattern.reference_plane,
-                    params.proximity_radius_edges * edge,
-                    sigma * params.proximity_sigma_scale,
-                )
-                mine = rows >= n_detected[c]  # guided markers: blends with the gap
-                if mine.any():
-                    a[mine] = blend_affinity(
-                        v.colours[rows[mine]],
-                        pattern.reference_plane[cols[mine]],
-                        sigma * params.guided.sigma_scale,
-                        params.guided,
-                    )
-                idx = np.flatnonzero(a > threshold)
-            else:
-                a = v.affinity[:, n_nb]
-                idx = np.flatnonzero((lab[v.rows] < 0) & ~taken[v.cols] & (a > threshold))
-                rows, cols = v.rows, v.cols
-            rows, cols, a = rows[idx], cols[idx], a[idx]
-            n_cand += len(idx)
-            if table is not None and len(idx):
-                excluded = exclude_candidates(
-                    table,
-                    points,
-                    v.origins[rows],
-                    v.directions[rows],
-                    cols,
-                    params.max_strain,
-                    tol,
-                )
-                n_excl += int(excluded.sum())
-                a = np.where(excluded, 0.0, a)
-                if normals is not None:
-                    live = np.flatnonzero(a > 0)
-                    back = back_facing(
-                        normals[cols[live]], v.directions[rows[live]], params.backface_min_cos
-                    )
-                    n_face += int(back.sum())
-                    a[live[back]] = 0.0
-            new = unique_matches(rows, cols, a, threshold, len(lab))
-            # Two image markers of one view cannot be the same marker: drop both.
-            hit = new >= 0
-            dup = np.bincount(new[hit], minlength=m) > 1
-            new[hit & dup[np.maximum(new, 0)]] = -1
-            if proximity:  # known markers only compete (see above); they gain no views
-                new[known[np.maximum(new, 0)]] = -1
-            lab[new >= 0] = new[new >= 0]
-            n_new += int((new >= 0).sum())
 
-        ids, obs = _observation_table(labels, m)
-        if n_guided:
-            # A point needs views of detected blobs besides guided ones (blends picked by
-            # colour where the point was expected); checked again after the visibility test.
-            few = _detected_views(obs, n_detected) < params.guided.min_detected_views
-            _unlabel(labels, obs, few[:, None] & (obs >= 0))
-            obs = np.where(few[:, None], -1, obs)
-        multi = (obs >= 0).sum(axis=1) >= params.min_views
-        ids, obs = ids[multi], obs[multi]
-        rec = _reconstruct_changed(cameras, views, ids, obs, previous, params)
-        dropped = (obs >= 0) & ~rec.used
-        _unlabel(labels, obs, dropped)
-        valid = rec.valid
-        if n_guided:
-            # Guided views were looked for near the prediction: a point they put further
-            # from it than the search allowed was made from a wrong view.
-            guided_view = rec.used & (obs >= np.asarray(n_detected)[None])
-            shift = np.linalg.norm(rec.points - predicted[ids], axis=1)
-            far = valid & guided_view.any(axis=1)
-            far &= ~(shift <= params.guided.max_shift_edges * edge)
-            _unlabel(labels, obs, rec.used & far[:, None])
-            valid = valid & ~far
-        keep = np.zeros(len(ids), dtype=bool)
-        if valid.any():
-            keep[valid] = strain_prune(
-                rest,
-                ids[valid],
-                rec.points[valid],
-                params.prune_radius_edges * edge,
-                params.max_strain,
-                tol,
-            )
-        pruned = valid & ~keep
-        _unlabel(labels, obs, rec.used & pruned[:, None])
-        n_back = 0
-        if keep.any():
-            back = _invisible_views(pattern, cameras, views, rest, ids, obs, rec, keep, params)
-            n_back = int(back.sum())
-            if n_back:
-                _unlabel(labels, obs, back)
-                redo = back.any(axis=1)
-                obs_r = np.where(rec.used[redo] & ~back[redo], obs[redo], -1)
-                sub = reconstruct(
-                    cameras, _pixels(views, obs_r), params.max_reprojection_px, params.min_views
-                )
-                _unlabel(labels, obs_r, (obs_r >= 0) & ~sub.used)
-                rec = _replace_rows(rec, redo, sub)
-                keep[redo] &= sub.valid
-                obs = np.where(back, -1, obs)
-        if n_guided:
-            used = np.where(rec.used, obs, -1)
-            few = keep & (_detected_views(used, n_detected) < params.guided.min_detected_views)
-            _unlabel(labels, used, few[:, None] & (used >= 0))
-            keep &= ~few
-        previous = (
-            ids[keep],
-            np.where(rec.used[keep], obs[keep], -1),
-            rec.points[keep],
-            rec.reprojection_px[keep],
+def _start_pass(f: _Frame, n_nb: int, proximity: bool, rng) -> _Pass | None:
+    """The context of one pass; None for the proximity pass when no point is known."""
+    params, rest, known = f.params, f.rest, f.known
+    threshold = match_threshold(n_nb, params.threshold_base)
+    table = rest.restrict(known).nearest(params.strain_neighbours) if known.any() else None
+    if proximity and table is None:
+        return None
+    s_bits = _strain_bits(table, f.points, f.views, f.labels, params, f.tol, rng)
+    normals = None
+    if table is not None and params.backface_min_cos is not None:
+        normals = marker_normals(f.pattern, table, f.points)
+    predicted = None
+    if proximity:
+        # Known markers stand where they were reconstructed. They are candidates too, so
+        # that the view of a known marker in front is not given to a hidden one behind it,
+        # but they are not labelled: with the widened colour gate a stray blob near a known
+        # point's ray would pass as its view.
+        fit = rest.restrict(known, params.proximity_fit_edges * f.edge)
+        fit = fit.nearest(params.strain_neighbours)
+        predicted = np.where(known[:, None], f.points, predicted_centres(f.pattern, fit, f.points))
+    return _Pass(n_nb, proximity, threshold, table, normals, predicted, s_bits)
+
+
+def _match_view(f: _Frame, p: _Pass, c: int) -> tuple[int, int, int, int, int]:
+    """Label camera ``c``'s image markers in one pass.
+
+    Returns the candidates above the threshold, those strain excluded, those facing
+    excluded, the markers newly labelled and the markers guided detection added.
+    """
+    lab = f.labels[c]
+    taken = np.zeros(f.pattern.n_markers, dtype=bool)
+    taken[lab[lab >= 0]] = True
+    n_guided = 0
+    if p.proximity and f.use_guided and f.images[c] is not None:
+        n_guided = _guide_view(f, p, c, taken)
+        lab = f.labels[c]
+    rows, cols, a = _view_candidates(f, p, c, taken)
+    n_cand = len(rows)
+    n_excl = n_face = 0
+    if p.table is not None and len(rows):
+        a, n_excl, n_face = _exclude_candidates(f, p, f.views[c], rows, cols, a)
+    new = unique_matches(rows, cols, a, p.threshold, len(lab))
+    # Two image markers of one view cannot be the same marker: drop both.
+    hit = new >= 0
+    dup = np.bincount(new[hit], minlength=f.pattern.n_markers) > 1
+    new[hit & dup[np.maximum(new, 0)]] = -1
+    if p.proximity:  # known markers only compete (see _start_pass); they gain no views
+        new[f.known[np.maximum(new, 0)]] = -1
+    lab[new >= 0] = new[new >= 0]
+    return n_cand, n_excl, n_face, int((new >= 0).sum()), n_guided
+
+
+def _guide_view(f: _Frame, p: _Pass, c: int, taken: np.ndarray) -> int:
+    """Append to camera ``c``'s view the markers guided detection finds; how many."""
+    params = f.params
+    lab = f.labels[c]
+    v, lab = _add_guided(
+        f.cameras[c],
+        f.views[c],
+        lab,
+        f.markers[c],
+        f.images[c],
+        np.flatnonzero(~f.known & ~taken & np.isfinite(p.predicted[:, 0])),
+        p.predicted,
+        p.normals,
+        f.rest,
+        f.known,
+        f.pattern,
+        p.threshold,
+        f.sigma * params.proximity_sigma_scale,
+        params,
+    )
+    n_guided = len(lab) - len(f.labels[c])
+    f.views[c], f.labels[c] = v, lab
+    return n_guided
+
+
+def _view_candidates(
+    f: _Frame, p: _Pass, c: int, taken: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Candidate pairs (image marker, identity) of camera ``c`` above the pass's threshold,
+    with their affinities: from the colour and neighbour affinities in the schedule, from
+    the predicted positions in the proximity pass."""
+    params, v, lab = f.params, f.views[c], f.labels[c]
+    if p.proximity:
+        rows, cols, a = _proximity_candidates(
+            f.cameras[c],
+            v,
+            np.flatnonzero(lab < 0),
+            np.flatnonzero(~taken & np.isfinite(p.predicted[:, 0])),
+            p.predicted,
+            f.pattern.reference_plane,
+            params.proximity_radius_edges * f.edge,
+            f.sigma * params.proximity_sigma_scale,
         )
-        known[:] = False
-        points[:] = np.nan
-        known[ids[keep]] = True
-        points[ids[keep]] = rec.points[keep]
-        stats.append(
-            dict(
-                n_neighbours=n_nb,
-                threshold=threshold,
-                candidates=n_cand,
-                strain_excluded=n_excl,
-                facing_excluded=n_face,
-                matched=n_new,
-                pruned_reprojection=int(dropped.sum()),
-                pruned_strain=int(pruned.sum()),
-                pruned_visibility=n_back,
-                reconstructed=int(keep.sum()),
-                labelled=int(sum((lab >= 0).sum() for lab in labels)),
-                strain_bits=s_bits,
-                proximity=proximity,
-                guided=n_guided,
+        mine = rows >= f.n_detected[c]  # guided markers: blends with the gap
+        if mine.any():
+            a[mine] = blend_affinity(
+                v.colours[rows[mine]],
+                f.pattern.reference_plane[cols[mine]],
+                f.sigma * params.guided.sigma_scale,
+                params.guided,
             )
-        )
+        idx = np.flatnonzero(a > p.threshold)
+    else:
+        a = v.affinity[:, p.n_neighbours]
+        idx = np.flatnonzero((lab[v.rows] < 0) & ~taken[v.cols] & (a > p.threshold))
+        rows, cols = v.rows, v.cols
+    return rows[idx], cols[idx], a[idx]
 
-    # Final result: the last iteration's surviving points with the views they were made from.
-    final_ids, final_obs, final_points, final_err = previous
-    final_labels = tuple(np.full(len(lab), -1, dtype=np.int64) for lab in labels)
-    for c in range(n_cam):
+
+def _exclude_candidates(
+    f: _Frame, p: _Pass, v: _View, rows: np.ndarray, cols: np.ndarray, a: np.ndarray
+) -> tuple[np.ndarray, int, int]:
+    """Zero the affinities of candidates strain excludes (ray too far from the known cloth
+    neighbours) and of those whose eye ray would see the marker's unprinted back; the new
+    affinities and the two counts."""
+    params = f.params
+    excluded = exclude_candidates(
+        p.table,
+        f.points,
+        v.origins[rows],
+        v.directions[rows],
+        cols,
+        params.max_strain,
+        f.tol,
+    )
+    n_excl = int(excluded.sum())
+    a = np.where(excluded, 0.0, a)
+    n_face = 0
+    if p.normals is not None:
+        live = np.flatnonzero(a > 0)
+        back = back_facing(p.normals[cols[live]], v.directions[rows[live]], params.backface_min_cos)
+        n_face = int(back.sum())
+        a[live[back]] = 0.0
+    return a, n_excl, n_face
+
+
+def _reconstruct_pass(f: _Frame, p: _Pass, n_guided: int) -> dict:
+    """Triangulate the labelled identities and prune them (reprojection, guided shift,
+    strain, visibility); keep the survivors as the known points. Returns the pass's
+    pruning counts (``IterationStats`` fields)."""
+    params, labels = f.params, f.labels
+    ids, obs = _observation_table(labels, f.pattern.n_markers)
+    if n_guided:
+        # A point needs views of detected blobs besides guided ones (blends picked by
+        # colour where the point was expected); checked again after the visibility test.
+        few = _detected_views(obs, f.n_detected) < params.guided.min_detected_views
+        _unlabel(labels, obs, few[:, None] & (obs >= 0))
+        obs = np.where(few[:, None], -1, obs)
+    multi = (obs >= 0).sum(axis=1) >= params.min_views
+    ids, obs = ids[multi], obs[multi]
+    rec = _reconstruct_changed(f.cameras, f.views, ids, obs, f.previous, params)
+    dropped = (obs >= 0) & ~rec.used
+    _unlabel(labels, obs, dropped)
+    valid = rec.valid
+    if n_guided:
+        # Guided views were looked for near the prediction: a point they put further
+        # from it than the search allowed was made from a wrong view.
+        guided_view = rec.used & (obs >= np.asarray(f.n_detected)[None])
+        shift = np.linalg.norm(rec.points - p.predicted[ids], axis=1)
+        far = valid & guided_view.any(axis=1)
+        far &= ~(shift <= params.guided.max_shift_edges * f.edge)
+        _unlabel(labels, obs, rec.used & far[:, None])
+        valid = valid & ~far
+    keep = np.zeros(len(ids), dtype=bool)
+    if valid.any():
+        keep[valid] = strain_prune(
+            f.rest,
+            ids[valid],
+            rec.points[valid],
+            params.prune_radius_edges * f.edge,
+            params.max_strain,
+            f.tol,
+        )
+    pruned = valid & ~keep
+    _unlabel(labels, obs, rec.used & pruned[:, None])
+    n_back = 0
+    if keep.any():
+        rec, keep, obs, n_back = _drop_invisible_views(f, ids, obs, rec, keep)
+    if n_guided:
+        used = np.where(rec.used, obs, -1)
+        few = keep & (_detected_views(used, f.n_detected) < params.guided.min_detected_views)
+        _unlabel(labels, used, few[:, None] & (used >= 0))
+        keep &= ~few
+    f.previous = (
+        ids[keep],
+        np.where(rec.used[keep], obs[keep], -1),
+        rec.points[keep],
+        rec.reprojection_px[keep],
+    )
+    f.known[:] = False
+    f.points[:] = np.nan
+    f.known[ids[keep]] = True
+    f.points[ids[keep]] = rec.points[keep]
+    return dict(
+        pruned_reprojection=int(dropped.sum()),
+        pruned_strain=int(pruned.sum()),
+        pruned_visibility=n_back,
+        reconstructed=int(keep.sum()),
+    )
+
+
+def _drop_invisible_views(
+    f: _Frame, ids: np.ndarray, obs: np.ndarray, rec: Reconstruction, keep: np.ndarray
+) -> tuple[Reconstruction, np.ndarray, np.ndarray, int]:
+    """Unlabel the views of kept points that would see their back or that a known marker
+    hides, and reconstruct those points from their other views; the new (rec, keep, obs)
+    and the number of views dropped."""
+    params, labels = f.params, f.labels
+    back = _invisible_views(f.pattern, f.cameras, f.views, f.rest, ids, obs, rec, keep, params)
+    n_back = int(back.sum())
+    if n_back:
+        _unlabel(labels, obs, back)
+        redo = back.any(axis=1)
+        obs_r = np.where(rec.used[redo] & ~back[redo], obs[redo], -1)
+        sub = reconstruct(
+            f.cameras, _pixels(f.views, obs_r), params.max_reprojection_px, params.min_views
+        )
+        _unlabel(labels, obs_r, (obs_r >= 0) & ~sub.used)
+        rec = _replace_rows(rec, redo, sub)
+        keep[redo] &= sub.valid
+        obs = np.where(back, -1, obs)
+    return rec, keep, obs, n_back
+
+
+def _frame_result(f: _Frame, stats: list[dict], frame: int) -> FrameResult:
+    """The last pass's surviving points with the views they were made from, the labels
+    they give, and the frame's information budget."""
+    final_ids, final_obs, final_points, final_err = f.previous
+    final_labels = tuple(np.full(len(lab), -1, dtype=np.int64) for lab in f.labels)
+    for c in range(len(f.cameras)):
         sel = final_obs[:, c] >= 0
         final_labels[c][final_obs[sel, c]] = final_ids[sel]
+    iterations, budget = _frame_budget(f, stats, final_labels, len(final_ids))
+    return FrameResult(
+        frame=int(frame),
+        camera_names=tuple(f.cameras.names),
+        marker_ids=final_ids,
+        points=final_points,
+        reprojection_px=Reconstruction(
+            final_points, final_err, final_obs >= 0
+        ).mean_reprojection_px,
+        observations=final_obs,
+        labels=final_labels,
+        iterations=iterations,
+        budget=budget,
+        guided=tuple(
+            np.zeros((0, 2)) if v is None else v.centres[f.n_detected[c] :]
+            for c, v in enumerate(f.views)
+        )
+        if f.use_guided
+        else (),
+    )
 
+
+def _frame_budget(
+    f: _Frame, stats: list[dict], final_labels: tuple[np.ndarray, ...], recovered: int
+) -> tuple[tuple[IterationStats, ...], FrameBudget]:
+    """Each pass's statistics with its information bits, and the frame's budget (colour
+    bits from the sigma its final matches measure)."""
+    pattern, views, n_detected, sigma, params = f.pattern, f.views, f.n_detected, f.sigma, f.params
+    m = pattern.n_markers
     # The colour model is measured on detected markers only (guided ones are blends).
     detected = [lab[: n_detected[c]] for c, lab in enumerate(final_labels)]
     observed = np.concatenate(
@@ -574,28 +660,10 @@ def correspond_frame(
         sigma_measured=sigma_measured,
         colour_bits=c_bits,
         strain_bits=iterations[-1].strain_bits,
-        recovered=len(final_ids),
-        recovered_fraction=len(final_ids) / m,
+        recovered=recovered,
+        recovered_fraction=recovered / m,
     )
-    return FrameResult(
-        frame=int(frame),
-        camera_names=tuple(cameras.names),
-        marker_ids=final_ids,
-        points=final_points,
-        reprojection_px=Reconstruction(
-            final_points, final_err, final_obs >= 0
-        ).mean_reprojection_px,
-        observations=final_obs,
-        labels=final_labels,
-        iterations=iterations,
-        budget=budget,
-        guided=tuple(
-            np.zeros((0, 2)) if v is None else v.centres[n_detected[c] :]
-            for c, v in enumerate(views)
-        )
-        if use_guided
-        else (),
-    )
+    return iterations, budget
 
 
 def _add_guided(
@@ -831,141 +899,3 @@ def _strain_bits(table, points, views, labels, params, tol, rng) -> float:
         table, points, origins[pick], directions[pick], params.max_strain, tol
     ).mean()
     return float(-np.log2(max(frac, 1.0 / table.n_markers)))
-
-
-# --------------------------------------------------------------------------- result file
-
-
-def save_frame_result(
-    result: FrameResult, path: str | os.PathLike, *, run: dict | None = None
-) -> Path:
-    """Write a FrameResult as one ``.npz`` (arrays plus a JSON ``meta`` entry), atomically.
-
-    run : JSON-ready dict stored as ``meta["run"]`` (the stage runner's input fingerprint,
-        problems and timing; read back with ``load_frame_meta``)
-    """
-    path = Path(path)
-    if path.suffix != ".npz":
-        raise ClothcapError(f"{path}: a frame result is an .npz file")
-    offsets = np.concatenate([[0], np.cumsum([len(lab) for lab in result.labels])])
-    meta = {
-        "format": FORMAT,
-        "version": VERSION,
-        "frame": result.frame,
-        "camera_names": list(result.camera_names),
-        "iterations": [asdict(s) for s in result.iterations],
-        "budget": None if result.budget is None else asdict(result.budget),
-    }
-    if run is not None:
-        meta["run"] = run
-    guided = {}
-    if result.guided:
-        guided = {
-            "guided_px": np.concatenate(result.guided).astype(np.float64).reshape(-1, 2),
-            "guided_offsets": np.concatenate(
-                [[0], np.cumsum([len(g) for g in result.guided])]
-            ).astype(np.int64),
-        }
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(
-            fh,
-            marker_ids=np.asarray(result.marker_ids, dtype=np.int64),
-            points_m=np.asarray(result.points, dtype=np.float64),
-            reprojection_px=np.asarray(result.reprojection_px, dtype=np.float64),
-            observations=np.asarray(result.observations, dtype=np.int64),
-            labels=np.concatenate(result.labels).astype(np.int64)
-            if result.labels
-            else np.zeros(0, np.int64),
-            labels_offsets=offsets.astype(np.int64),
-            meta=np.array(json.dumps(meta, allow_nan=True)),
-            **guided,
-        )
-    return path
-
-
-def load_frame_result(path: str | os.PathLike) -> FrameResult:
-    """Read a FrameResult written by ``save_frame_result``; ClothcapError if malformed."""
-    path = Path(path)
-    data = read_npz(path, ".npz frame result")
-    need = (
-        "marker_ids",
-        "points_m",
-        "reprojection_px",
-        "observations",
-        "labels",
-        "labels_offsets",
-        "meta",
-    )
-    missing = [k for k in need if k not in data]
-    if missing:
-        raise ClothcapError(f"{path}: frame result lacks {', '.join(missing)}")
-    try:
-        meta = json.loads(str(data["meta"]))
-        if meta.get("format") != FORMAT:
-            raise ValueError(f"format is {meta.get('format')!r}, expected {FORMAT!r}")
-        names = tuple(str(n) for n in meta["camera_names"])
-        ids = data["marker_ids"].astype(np.int64)
-        r, n_cam = len(ids), len(names)
-        pts, rep, obs = data["points_m"], data["reprojection_px"], data["observations"]
-        off = data["labels_offsets"].astype(np.int64)
-        if pts.shape != (r, 3) or rep.shape != (r,) or obs.shape != (r, n_cam):
-            raise ValueError(
-                f"{r} markers but points {pts.shape}, reprojection {rep.shape}, "
-                f"observations {obs.shape} for {n_cam} cameras"
-            )
-        if (
-            off.shape != (n_cam + 1,)
-            or off[0] != 0
-            or off[-1] != len(data["labels"])
-            or np.any(np.diff(off) < 0)
-        ):
-            raise ValueError("labels_offsets do not split labels into one run per camera")
-        labels = tuple(data["labels"][off[c] : off[c + 1]].astype(np.int64) for c in range(n_cam))
-        iterations = tuple(IterationStats(**s) for s in meta["iterations"])
-        budget = None if meta.get("budget") is None else FrameBudget(**meta["budget"])
-        guided = ()
-        if "guided_px" in data:
-            g_px, g_off = data["guided_px"], data["guided_offsets"].astype(np.int64)
-            if (
-                g_off.shape != (n_cam + 1,)
-                or g_off[0] != 0
-                or g_off[-1] != len(g_px)
-                or np.any(np.diff(g_off) < 0)
-                or g_px.shape[1:] != (2,)
-            ):
-                raise ValueError("guided_offsets do not split guided_px into one run per camera")
-            guided = tuple(g_px[g_off[c] : g_off[c + 1]].astype(np.float64) for c in range(n_cam))
-    except (KeyError, TypeError, AttributeError, ValueError, json.JSONDecodeError) as exc:
-        raise ClothcapError(f"{path}: malformed frame result ({exc})") from None
-    return FrameResult(
-        frame=int(meta.get("frame", -1)),
-        camera_names=names,
-        marker_ids=ids,
-        points=pts.astype(np.float64),
-        reprojection_px=rep.astype(np.float64),
-        observations=obs.astype(np.int64),
-        labels=labels,
-        iterations=iterations,
-        budget=budget,
-        guided=guided,
-    )
-
-
-def load_frame_meta(path: str | os.PathLike) -> dict:
-    """The JSON ``meta`` entry of a frame result alone (cheap); ClothcapError if unreadable."""
-    path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return json.loads(str(z["meta"]))
-    except FileNotFoundError:
-        raise ClothcapError(f"{path}: frame result not found") from None
-    except (
-        OSError,
-        ValueError,
-        KeyError,
-        EOFError,
-        zipfile.BadZipFile,
-        zlib.error,
-        json.JSONDecodeError,
-    ) as exc:
-        raise ClothcapError(f"{path}: not a readable .npz frame result ({exc})") from None
