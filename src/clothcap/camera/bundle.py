@@ -147,11 +147,25 @@ def bundle_adjust(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Refine all intrinsics, camera poses and board poses by minimising reprojection error.
 
-    intr : (C, 9) fx, fy, cx, cy, k1, k2, p1, p2, k3; cam_r, cam_t : (C, 3) root to camera
-    brd_r, brd_t : (V, 3) board to root (NaN rows: views nobody saw)
-    fixed : the camera whose pose stays put (the gauge)
-    f_scale_px : residual size, pixels, beyond which the soft-L1 loss stops trusting a corner
-    returns : the refined (intr, cam_r, cam_t, brd_r, brd_t)
+    Parameters
+    ----------
+    board : Board
+    observations : BoardObservations
+    intr : (C, 9) float ndarray
+        fx, fy, cx, cy, k1, k2, p1, p2, k3 per camera.
+    cam_r, cam_t : (C, 3) float ndarray
+        Root frame to camera (Rodrigues; metres).
+    brd_r, brd_t : (V, 3) float ndarray
+        Board to root frame (NaN rows: views nobody saw).
+    fixed : int
+        The camera whose pose stays put (the gauge).
+    f_scale_px : float
+        Residual size, pixels, beyond which the soft-L1 loss stops trusting a corner.
+
+    Returns
+    -------
+    tuple of ndarray
+        The refined (intr, cam_r, cam_t, brd_r, brd_t); NaN rows of ``brd_r`` stay NaN.
     """
     obs = observations
     views = np.flatnonzero(np.all(np.isfinite(brd_r), axis=1))

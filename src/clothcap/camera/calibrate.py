@@ -101,8 +101,19 @@ def calibrate_intrinsics(
 ) -> Intrinsics:
     """Calibrate one camera alone from the views in which it saw the board.
 
-    camera : index into ``observations.cameras``
-    min_views : fewer usable views is an error naming the camera
+    Parameters
+    ----------
+    board : Board
+    observations : BoardObservations
+    camera : int
+        Index into ``observations.cameras``.
+    min_views : int
+        Fewer usable views is an error naming the camera.
+
+    Returns
+    -------
+    Intrinsics
+        OpenCV's 5-coefficient model, with the board's pose in each view used.
     """
     obs = observations
     name = obs.cameras[camera]
@@ -143,8 +154,21 @@ def chain_extrinsics(
 
     Pairwise relative poses (averaged over shared views) are chained along the spanning tree of
     cameras that maximises the number of shared views.
-    returns : rotations (C, 3) Rodrigues, translations (C, 3), root frame to each camera
-    raises : ClothcapError naming the cameras not linked to the others by shared views
+
+    Parameters
+    ----------
+    intrinsics : sequence of Intrinsics
+        One per camera, with the board poses it saw.
+    cameras : sequence of str
+        Camera names (for the error).
+    root : int
+        The camera whose frame the poses are in.
+
+    Returns
+    -------
+    (C, 3) float ndarray, (C, 3) float ndarray
+        Rotations (Rodrigues) and translations, root frame to each camera. ClothcapError
+        naming the cameras not linked to the others by shared views.
     """
     C = len(intrinsics)
     poses = [
@@ -222,11 +246,22 @@ def calibrate_rig(
 ) -> RigCalibration:
     """Calibrate every camera and the rig from board observations.
 
-    world : ``floor`` (the board in the first view lies on the floor),
-        ``floor:VIEW`` (the view with that label), or ``camera:NAME``
-    min_views : the least number of views a camera must see the board in
-    drop_bad_views : refit without the views flagged as bad (they stay in the report)
-    returns : RigCalibration (cameras in the order of ``observations.cameras``)
+    Parameters
+    ----------
+    board : Board
+    observations : BoardObservations
+    world : str
+        ``floor`` (the board in the first view lies on the floor), ``floor:VIEW`` (the view
+        with that label), or ``camera:NAME``.
+    min_views : int
+        The least number of views a camera must see the board in.
+    drop_bad_views : bool
+        Refit without the views flagged as bad (they stay in the report).
+
+    Returns
+    -------
+    RigCalibration
+        Cameras in the order of ``observations.cameras``.
     """
     obs = observations
     C = len(obs.cameras)

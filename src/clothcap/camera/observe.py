@@ -79,9 +79,23 @@ def observe_board(
 ) -> BoardObservations:
     """Find the board in every image of a synchronized sequence.
 
-    images : (camera index, view index, (h, w[, 3]) uint8 image) triples, any order
-    progress : optional callable told after each image (e.g. a tqdm ``update``)
-    returns : the corners found; images without a board are listed in ``skipped``
+    Parameters
+    ----------
+    board : Board
+    cameras : sequence of str
+        Camera names.
+    views : sequence of str
+        View labels (frame numbers or image names).
+    images : iterable of (int, int, ndarray)
+        (camera index, view index, (h, w[, 3]) uint8 image) triples, in any order.
+    progress : callable or None
+        Told after each image (e.g. a tqdm ``update``).
+
+    Returns
+    -------
+    BoardObservations
+        The corners found; images without a board are listed in ``skipped``. ClothcapError
+        if a camera's images differ in size or a camera has none.
     """
     cameras, views = tuple(cameras), tuple(str(v) for v in views)
     sizes: list[tuple[int, int] | None] = [None] * len(cameras)
@@ -117,7 +131,27 @@ def observations_from_detections(
     detections: Iterable[tuple[int, int, BoardDetection]],
     skipped: Sequence[str] = (),
 ) -> BoardObservations:
-    """Flatten per-image detections (camera index, view index, detection) into observations."""
+    """Flatten per-image board detections into observations.
+
+    Parameters
+    ----------
+    board : Board
+    cameras : sequence of str
+        Camera names.
+    sizes : sequence of (int, int)
+        Each camera's image (width, height), pixels.
+    views : sequence of str
+        View labels.
+    detections : iterable of (int, int, BoardDetection)
+        (camera index, view index, detection).
+    skipped : sequence of str
+        Images (``CAM/VIEW``) in which no board was found.
+
+    Returns
+    -------
+    BoardObservations
+        ClothcapError if there are no detections at all.
+    """
     cam, view, corner, pixels = [], [], [], []
     for ci, vi, det in detections:
         k = len(det.ids)
@@ -177,6 +211,19 @@ def read_board_footage(root: str | os.PathLike, step: int = 1) -> BoardFootage:
     A capture (``capture.toml``) uses ``footage/`` and its cameras; otherwise ``root/footage``
     or ``root`` itself holds one sub-folder of images per camera (synchronized by file name)
     or one video per camera (``CAM.mp4``, synchronized by frame number).
+
+    Parameters
+    ----------
+    root : str or os.PathLike
+        The folder.
+    step : int
+        Every step-th video frame is a view.
+
+    Returns
+    -------
+    BoardFootage
+        ClothcapError naming the folder if there is no footage, a camera of the capture has
+        none, image folders and videos are mixed, or a video is unreadable.
     """
     root = Path(root)
     if not root.is_dir():

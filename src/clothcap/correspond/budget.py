@@ -14,7 +14,23 @@ import numpy as np
 
 
 def bits_needed(n_markers: int) -> float:
-    """log2 M: the bits that identify one of ``n_markers`` markers."""
+    """log2 M: the bits that identify one of ``n_markers`` markers.
+
+    Parameters
+    ----------
+    n_markers : int
+        M, at least 1.
+
+    Returns
+    -------
+    float
+        Bits.
+
+    Examples
+    --------
+    >>> bits_needed(1024)
+    10.0
+    """
     if n_markers < 1:
         raise ValueError(f"n_markers must be positive, got {n_markers}")
     return float(np.log2(n_markers))
@@ -25,10 +41,26 @@ def information_budget(
 ) -> float:
     """I = (N + 1) C + S - A, bits (paper section 3.1).
 
-    n_neighbours : N, observed neighbours used per match
-    colour_bits : C, bits per marker observation
-    strain_bits : S, bits from strain constraints
-    ambiguity_bits : A, bits lost to structural ambiguity
+    Parameters
+    ----------
+    n_neighbours : int
+        N, observed neighbours used per match.
+    colour_bits : float
+        C, bits per marker observation.
+    strain_bits : float
+        S, bits from strain constraints.
+    ambiguity_bits : float
+        A, bits lost to structural ambiguity.
+
+    Returns
+    -------
+    float
+        I, bits.
+
+    Examples
+    --------
+    >>> information_budget(3, 2.5, 1.0, 1.5)
+    9.5
     """
     if n_neighbours < 0:
         raise ValueError(f"n_neighbours must be >= 0, got {n_neighbours}")
@@ -40,6 +72,18 @@ def structural_ambiguity_bits(n_orientations: int, extra_bits: float = 0.0) -> f
 
     A triangle mesh has 3 rotations (A = 1.59 bits); Scholz et al.'s grid has 4 directions and
     one more bit for oblique views (A = 3 bits, appendix B).
+
+    Parameters
+    ----------
+    n_orientations : int
+        Orientations a neighbourhood can be seen in, at least 1.
+    extra_bits : float
+        Further bits lost.
+
+    Returns
+    -------
+    float
+        A, bits.
     """
     if n_orientations < 1:
         raise ValueError(f"n_orientations must be positive, got {n_orientations}")
@@ -50,8 +94,24 @@ def discrete_colour_bits(n_colours: int, error_rate: float) -> float:
     """C of a pattern with ``n_colours`` printed colours recognised with ``error_rate``.
 
     C = log2 k - H, H the entropy of the observed colour given the printed one when the error
-    spreads equally over the other k - 1 colours (appendix B, for Scholz et al. 2005:
-    k = 5, e = 0.05 gives 1.93 bits).
+    spreads equally over the other k - 1 colours (appendix B, for Scholz et al. 2005).
+
+    Parameters
+    ----------
+    n_colours : int
+        k, at least 2.
+    error_rate : float
+        e, in [0, (k - 1) / k].
+
+    Returns
+    -------
+    float
+        C, bits per marker.
+
+    Examples
+    --------
+    >>> round(discrete_colour_bits(5, 0.05), 4)  # the paper quotes 1.93, truncated
+    1.9355
     """
     k = int(n_colours)
     e = float(error_rate)
@@ -63,7 +123,23 @@ def discrete_colour_bits(n_colours: int, error_rate: float) -> float:
 
 
 def strain_bits(fraction_excluded: float) -> float:
-    """S = -log2 (1 - fraction of candidates strain excludes); 87.5% excluded is 3 bits."""
+    """S = -log2 (1 - fraction of candidates strain excludes).
+
+    Parameters
+    ----------
+    fraction_excluded : float
+        In [0, 1).
+
+    Returns
+    -------
+    float
+        S, bits.
+
+    Examples
+    --------
+    >>> strain_bits(0.875)
+    3.0
+    """
     f = float(fraction_excluded)
     if not 0 <= f < 1:
         raise ValueError(f"fraction_excluded must be in [0, 1), got {f}")
@@ -71,7 +147,18 @@ def strain_bits(fraction_excluded: float) -> float:
 
 
 def megapixels(image_sizes: Sequence[tuple[int, int]]) -> float:
-    """Total megapixels of a rig: sum of width x height over its cameras / 1e6."""
+    """Total megapixels of a rig: sum of width x height over its cameras / 1e6.
+
+    Parameters
+    ----------
+    image_sizes : sequence of (int, int)
+        (width, height) of every camera, pixels, all positive.
+
+    Returns
+    -------
+    float
+        Megapixels.
+    """
     sizes = np.asarray(image_sizes, dtype=np.float64).reshape(-1, 2)
     if len(sizes) == 0 or np.any(sizes <= 0):
         raise ValueError("image_sizes must be positive (width, height) pairs")
@@ -83,8 +170,17 @@ def markers_per_megapixel(
 ) -> float:
     """Recovered 3D markers per megapixel of the whole rig (paper figure 3).
 
-    recovered_markers : float, markers recovered per frame (an average may be fractional)
-    image_sizes : (width, height) of every camera, pixels
+    Parameters
+    ----------
+    recovered_markers : float
+        Markers recovered per frame (an average may be fractional).
+    image_sizes : sequence of (int, int)
+        (width, height) of every camera, pixels.
+
+    Returns
+    -------
+    float
+        Markers per megapixel.
     """
     if recovered_markers < 0:
         raise ValueError("recovered_markers must be >= 0")
@@ -92,7 +188,20 @@ def markers_per_megapixel(
 
 
 def recovered_percentage(recovered_markers: float, total_markers: int) -> float:
-    """Recovered markers as a percentage of all markers on the garment (section 6.1 table)."""
+    """Recovered markers as a percentage of all markers on the garment (section 6.1 table).
+
+    Parameters
+    ----------
+    recovered_markers : float
+        Markers recovered (per frame, or an average).
+    total_markers : int
+        M, at least 1.
+
+    Returns
+    -------
+    float
+        Percent.
+    """
     if total_markers < 1 or recovered_markers < 0:
         raise ValueError("need total_markers >= 1 and recovered_markers >= 0")
     return 100.0 * float(recovered_markers) / total_markers

@@ -32,8 +32,19 @@ def save_frame_result(
 ) -> Path:
     """Write a FrameResult as one ``.npz`` (arrays plus a JSON ``meta`` entry), atomically.
 
-    run : JSON-ready dict stored as ``meta["run"]`` (the stage runner's input fingerprint,
-        problems and timing; read back with ``load_frame_meta``)
+    Parameters
+    ----------
+    result : FrameResult
+    path : str or os.PathLike
+        An ``.npz`` file (``correspond/NNNNNN.npz`` in a capture).
+    run : dict or None
+        JSON-ready, stored as ``meta["run"]`` (the stage runner's input fingerprint, problems
+        and timing; read back with ``load_frame_meta``).
+
+    Returns
+    -------
+    Path
+        ``path``. ClothcapError if it does not end in ``.npz``.
     """
     path = Path(path)
     if path.suffix != ".npz":
@@ -75,7 +86,18 @@ def save_frame_result(
 
 
 def load_frame_result(path: str | os.PathLike) -> FrameResult:
-    """Read a FrameResult written by ``save_frame_result``; ClothcapError if malformed."""
+    """Read a FrameResult written by ``save_frame_result``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.npz`` file.
+
+    Returns
+    -------
+    FrameResult
+        ClothcapError naming the file if it is missing, unreadable or malformed.
+    """
     path = Path(path)
     data = read_npz(path, ".npz frame result")
     need = (
@@ -143,7 +165,19 @@ def load_frame_result(path: str | os.PathLike) -> FrameResult:
 
 
 def load_frame_meta(path: str | os.PathLike) -> dict:
-    """The JSON ``meta`` entry of a frame result alone (cheap); ClothcapError if unreadable."""
+    """The JSON ``meta`` entry of a frame result alone (cheap: the arrays are not read).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.npz`` file.
+
+    Returns
+    -------
+    dict
+        ``format``, ``version``, ``frame``, ``camera_names``, ``iterations``, ``budget`` and
+        ``run`` when written. ClothcapError naming the file if it is missing or unreadable.
+    """
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as z:
