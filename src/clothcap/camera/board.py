@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from clothcap.errors import ClothcapError
 
@@ -295,7 +296,15 @@ def _detect_charuco(board: Board, gray: np.ndarray) -> BoardDetection | None:
 
 
 def rotation_matrices(rvecs: np.ndarray) -> np.ndarray:
-    """(n, 3) Rodrigues vectors -> (n, 3, 3) rotation matrices."""
-    from scipy.spatial.transform import Rotation
+    """Rotation matrices of Rodrigues vectors.
 
+    Parameters
+    ----------
+    rvecs : (n, 3) array_like
+        Rodrigues vectors (axis times angle, radians).
+
+    Returns
+    -------
+    (n, 3, 3) float ndarray
+    """
     return Rotation.from_rotvec(np.asarray(rvecs, float).reshape(-1, 3)).as_matrix()

@@ -266,27 +266,8 @@ def calibrate_rig(
     obs = observations
     C = len(obs.cameras)
     kind, _, arg = world.partition(":")
-    seen = obs.seen()
-    if kind == "camera":
-        if arg not in obs.cameras:
-            raise ClothcapError(
-                f"--world camera:{arg}: no camera {arg!r}; the cameras are {', '.join(obs.cameras)}"
-            )
-        root = obs.cameras.index(arg)
-    elif kind == "floor":
-        root = int(np.argmax(np.bincount(obs.camera, minlength=C)))
-        floor_view = _floor_view(obs, arg, seen)
-    else:
-        raise ClothcapError(f"--world {world!r}: expected floor, floor:VIEW or camera:NAME")
-    short = [n for n, k in zip(obs.cameras, seen.sum(1), strict=True) if k < min_views]
-    if short:
-        counts = ", ".join(
-            f"{n} ({int(k)})" for n, k in zip(obs.cameras, seen.sum(1), strict=True) if n in short
-        )
-        raise ClothcapError(
-            f"camera(s) {counts} found the board in fewer than {min_views} views; "
-            "film the board longer in front of them"
-        )
+    root, floor_view = _world_choice(obs, world)
+    _check_view_counts(obs, min_views)
     intrinsics = [calibrate_intrinsics(board, obs, c, min_views) for c in range(C)]
     cam_r, cam_t = chain_extrinsics(intrinsics, obs.cameras, root)
     brd_r, brd_t = _initial_board_poses(intrinsics, cam_r, cam_t, len(obs.views))
@@ -347,6 +328,35 @@ def calibrate_rig(
         world_text,
     )
     return RigCalibration(rig, poses, report)
+
+
+def _world_choice(obs: BoardObservations, world: str) -> tuple[int, int | None]:
+    """The camera that fixes the gauge and, for a floor world, the floor board's view."""
+    kind, _, arg = world.partition(":")
+    if kind == "camera":
+        if arg not in obs.cameras:
+            raise ClothcapError(
+                f"--world camera:{arg}: no camera {arg!r}; the cameras are {', '.join(obs.cameras)}"
+            )
+        return obs.cameras.index(arg), None
+    if kind == "floor":
+        root = int(np.argmax(np.bincount(obs.camera, minlength=len(obs.cameras))))
+        return root, _floor_view(obs, arg, obs.seen())
+    raise ClothcapError(f"--world {world!r}: expected floor, floor:VIEW or camera:NAME")
+
+
+def _check_view_counts(obs: BoardObservations, min_views: int) -> None:
+    """ClothcapError naming the cameras that found the board in fewer than ``min_views``."""
+    seen = obs.seen()
+    short = [n for n, k in zip(obs.cameras, seen.sum(1), strict=True) if k < min_views]
+    if short:
+        counts = ", ".join(
+            f"{n} ({int(k)})" for n, k in zip(obs.cameras, seen.sum(1), strict=True) if n in short
+        )
+        raise ClothcapError(
+            f"camera(s) {counts} found the board in fewer than {min_views} views; "
+            "film the board longer in front of them"
+        )
 
 
 def _floor_view(obs: BoardObservations, arg: str, seen: np.ndarray) -> int:
