@@ -392,7 +392,7 @@ def _match_view(f: _Frame, p: _Pass, c: int) -> tuple[int, int, int, int, int]:
     n_guided = 0
     if p.proximity and f.use_guided and f.images[c] is not None:
         n_guided = _guide_view(f, p, c, taken)
-        lab = f.labels[c]
+        lab = f.labels[c]  # with the guided markers appended
     rows, cols, a = _view_candidates(f, p, c, taken)
     n_cand = len(rows)
     n_excl = n_face = 0
@@ -410,28 +410,95 @@ def _match_view(f: _Frame, p: _Pass, c: int) -> tuple[int, int, int, int, int]:
 
 
 def _guide_view(f: _Frame, p: _Pass, c: int, taken: np.ndarray) -> int:
-    """Append to camera ``c``'s view the markers guided detection finds; how many."""
-    params = f.params
-    lab = f.labels[c]
-    v, lab = _add_guided(
-        f.cameras[c],
-        f.views[c],
-        lab,
-        f.markers[c],
+    """Append to camera ``c``'s view (unlabelled) the markers guided detection finds for the
+    unknown identities not yet taken in it; how many."""
+    params, camera, view = f.params, f.cameras[c], f.views[c]
+    ids = np.flatnonzero(~f.known & ~taken & np.isfinite(p.predicted[:, 0]))
+    targets = _guided_targets(f, p, c, ids)
+    if targets is None:
+        return 0
+    ids, depth, px = targets
+    radius_m = params.proximity_radius_edges * f.edge
+    detections = f.markers[c]
+    found = guided_markers(
         f.images[c],
-        np.flatnonzero(~f.known & ~taken & np.isfinite(p.predicted[:, 0])),
-        p.predicted,
-        p.normals,
-        f.rest,
-        f.known,
-        f.pattern,
-        p.threshold,
-        f.sigma * params.proximity_sigma_scale,
-        params,
+        px,
+        radius_m * float(camera.matrix[0, 0]) / depth,
+        f.pattern.reference_plane[ids],
+        detections.centres,
+        detections.colours,
+        detections.ellipses,
+        params.guided,
     )
-    n_guided = len(lab) - len(f.labels[c])
-    f.views[c], f.labels[c] = v, lab
-    return n_guided
+    if len(found.centres) == 0:
+        return 0
+    origins, directions = camera.rays(found.centres)
+    f.views[c] = _View(
+        np.concatenate([view.centres, found.centres]),
+        np.concatenate([view.colours, found.colours]),
+        np.concatenate([view.origins, origins]),
+        np.concatenate([view.directions, directions]),
+        view.rows,
+        view.cols,
+        view.affinity,
+    )
+    f.labels[c] = np.concatenate([f.labels[c], np.full(len(found.centres), -1, dtype=np.int64)])
+    return len(found.centres)
+
+
+def _guided_targets(
+    f: _Frame, p: _Pass, c: int, ids: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The identities of ``ids`` guided detection looks for in camera ``c``, their depths and
+    predicted pixels: those no free detected marker matches, in front of the camera, facing
+    it, inside the image and not hidden by a known marker. None if there are none."""
+    params, camera, view, lab = f.params, f.cameras[c], f.views[c], f.labels[c]
+    predicted, edge = p.predicted, f.edge
+    radius_m = params.proximity_radius_edges * edge
+    h, w = camera.size[1], camera.size[0]
+    if len(ids):
+        # Identities some free detected marker already matches (colour and proximity) are
+        # left to the proximity pass.
+        rows, cols, a = _proximity_candidates(
+            camera,
+            view,
+            np.flatnonzero(lab < 0),
+            ids,
+            predicted,
+            f.pattern.reference_plane,
+            radius_m,
+            f.sigma * params.proximity_sigma_scale,
+        )
+        ids = np.setdiff1d(ids, cols[a > p.threshold])
+    if len(ids):
+        depth = camera.depth(predicted[ids])
+        ids, depth = ids[depth > 0], depth[depth > 0]
+    if len(ids) and p.normals is not None:
+        d = predicted[ids] - camera.centre
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        front = ~back_facing(p.normals[ids], d, params.guided.max_facing_cos)
+        ids, depth = ids[front], depth[front]
+    if len(ids) == 0:
+        return None
+    px = camera.project(predicted[ids])
+    inside = (px[:, 0] >= 0) & (px[:, 0] <= w - 1) & (px[:, 1] >= 0) & (px[:, 1] <= h - 1)
+    ids, depth, px = ids[inside], depth[inside], px[inside]
+    if len(ids) and params.occlusion_margin_edges is not None:
+        hidden = occluded(
+            camera,
+            f.rest,
+            ids,
+            predicted[ids],
+            px,
+            np.flatnonzero(f.known),
+            predicted[f.known],
+            edge,
+            params.occlusion_margin_edges * edge,
+        )
+        ids, depth, px = ids[~hidden], depth[~hidden], px[~hidden]
+    if len(ids) == 0:
+        return None
+    return ids, depth, px
 
 
 def _view_candidates(
@@ -664,94 +731,6 @@ def _frame_budget(
         recovered_fraction=recovered / m,
     )
     return iterations, budget
-
-
-def _add_guided(
-    camera,
-    view,
-    lab,
-    detections,
-    image,
-    ids,
-    predicted,
-    normals,
-    rest,
-    known,
-    pattern,
-    threshold,
-    sigma,
-    params,
-) -> tuple[_View, np.ndarray]:
-    """The view and its labels with the markers guided detection finds for identities
-    ``ids`` appended (unlabelled)."""
-    edge = pattern.garment.marker_edge_m
-    radius_m = params.proximity_radius_edges * edge
-    h, w = camera.size[1], camera.size[0]
-    if len(ids):
-        # Identities some free detected marker already matches (colour and proximity) are
-        # left to the proximity pass.
-        rows, cols, a = _proximity_candidates(
-            camera,
-            view,
-            np.flatnonzero(lab < 0),
-            ids,
-            predicted,
-            pattern.reference_plane,
-            radius_m,
-            sigma,
-        )
-        ids = np.setdiff1d(ids, cols[a > threshold])
-    if len(ids):
-        depth = camera.depth(predicted[ids])
-        ids, depth = ids[depth > 0], depth[depth > 0]
-    if len(ids) and normals is not None:
-        d = predicted[ids] - camera.centre
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        front = ~back_facing(normals[ids], d, params.guided.max_facing_cos)
-        ids, depth = ids[front], depth[front]
-    if len(ids) == 0:
-        return view, lab
-    px = camera.project(predicted[ids])
-    inside = (px[:, 0] >= 0) & (px[:, 0] <= w - 1) & (px[:, 1] >= 0) & (px[:, 1] <= h - 1)
-    ids, depth, px = ids[inside], depth[inside], px[inside]
-    if len(ids) and params.occlusion_margin_edges is not None:
-        hidden = occluded(
-            camera,
-            rest,
-            ids,
-            predicted[ids],
-            px,
-            np.flatnonzero(known),
-            predicted[known],
-            edge,
-            params.occlusion_margin_edges * edge,
-        )
-        ids, depth, px = ids[~hidden], depth[~hidden], px[~hidden]
-    if len(ids) == 0:
-        return view, lab
-    found = guided_markers(
-        image,
-        px,
-        radius_m * float(camera.matrix[0, 0]) / depth,
-        pattern.reference_plane[ids],
-        detections.centres,
-        detections.colours,
-        detections.ellipses,
-        params.guided,
-    )
-    if len(found.centres) == 0:
-        return view, lab
-    origins, directions = camera.rays(found.centres)
-    view = _View(
-        np.concatenate([view.centres, found.centres]),
-        np.concatenate([view.colours, found.colours]),
-        np.concatenate([view.origins, origins]),
-        np.concatenate([view.directions, directions]),
-        view.rows,
-        view.cols,
-        view.affinity,
-    )
-    return view, np.concatenate([lab, np.full(len(found.centres), -1, dtype=np.int64)])
 
 
 def _proximity_candidates(
