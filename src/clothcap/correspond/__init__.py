@@ -1,7 +1,8 @@
 """Correspondence: identify image markers with pattern markers (paper sections 3.1, 4, 4.1).
 
-Colour model and affinities, strain constraints, and the N = 3..0 loop that alternates
-matching, 3D reconstruction and pruning for one frame.
+Colour model and affinities, strain constraints, the information budget, and the N = 3..0
+loop that alternates matching, 3D reconstruction and pruning for one frame; its result and
+the file that stores it.
 """
 
 from clothcap.correspond.affinity import (
@@ -17,16 +18,10 @@ from clothcap.correspond.colour_model import (
     colour_candidates,
     estimate_sigma,
 )
+from clothcap.correspond.framefile import load_frame_result, save_frame_result
 from clothcap.correspond.guided import GuidedMarkers, GuidedParams, blend_affinity, guided_markers
-from clothcap.correspond.iterate import (
-    CorrespondParams,
-    FrameBudget,
-    FrameResult,
-    IterationStats,
-    correspond_frame,
-    load_frame_result,
-    save_frame_result,
-)
+from clothcap.correspond.iterate import CorrespondParams, correspond_frame
+from clothcap.correspond.results import FrameBudget, FrameResult, IterationStats
 from clothcap.correspond.strain import (
     RestDistances,
     back_facing,
