@@ -199,7 +199,7 @@ class BoardFootage:
             if isinstance(src, dict):
                 for view, path in src.items():
                     # A board is black and white: greyscale images are fine here.
-                    yield ci, index[view], read_image(path, colour=False)
+                    yield ci, index[view], read_image(path, require_colour=False)
                 continue
             for vi, image in read_video_frames(src, self.step, len(self.views)):
                 yield ci, vi, image

@@ -26,26 +26,28 @@ GREYSCALE = "image is greyscale; clothcap needs colour images (the markers diffe
 GREY_MODES = frozenset({"1", "L", "LA", "La", "I", "I;16", "I;16B", "I;16L", "I;16N", "F"})
 
 
-def read_image(path: str | os.PathLike, colour: bool = True) -> np.ndarray:
+def read_image(path: str | os.PathLike, *, require_colour: bool = True) -> np.ndarray:
     """Read an image file as RGB.
 
     Parameters
     ----------
     path : str or os.PathLike
         An image file (any format OpenCV reads).
-    colour : bool
-        Refuse a greyscale file (capture footage: the markers differ only in colour). False
-        accepts it, as three equal channels (calibration boards are black and white).
+    require_colour : bool
+        Refuse a greyscale file (capture footage and flat shots: the markers differ only in
+        colour). False accepts it, as three equal channels (calibration boards may be
+        filmed in grey).
 
     Returns
     -------
     (h, w, 3) uint8 ndarray
-        RGB. ClothcapError naming the file if it is unreadable, or greyscale with ``colour``.
+        RGB. ClothcapError naming the file if it is unreadable (or greyscale when colour
+        is required).
     """
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
         raise ClothcapError(f"{path}: unreadable or corrupt image")
-    if colour and image_header(Path(path))[1] in GREY_MODES:  # imread made it RGB: the header
+    if require_colour and image_header(Path(path))[1] in GREY_MODES:  # imread made it RGB
         raise ClothcapError(f"{path}: {GREYSCALE}")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
