@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-import clothcap.pipeline as pipeline
+import clothcap.progress as progress
+import clothcap.stages.acquire as acquire_stage
 from _cli_checks import _cli, _no_traceback, _outputs
 from _tiny_capture import copy_capture, tiny_capture
 from clothcap.detect import detections_path
@@ -261,7 +262,7 @@ def test_pattern_with_a_duplicate_marker_id_is_refused_naming_the_file_and_id(ca
 # --------------------------------------------------------------------------- interrupts, locks
 def test_ctrl_c_exits_130_saying_a_rerun_resumes_and_it_does(acquired, tmp_path, monkeypatch):
     cap = copy_capture(acquired, tmp_path / "fresh")  # inputs only: nothing acquired yet
-    real, calls = pipeline._acquire_frame, []
+    real, calls = acquire_stage._acquire_frame, []
 
     def interrupted(*args):
         calls.append(args[1])
@@ -269,7 +270,7 @@ def test_ctrl_c_exits_130_saying_a_rerun_resumes_and_it_does(acquired, tmp_path,
             raise KeyboardInterrupt
         return real(*args)
 
-    monkeypatch.setattr(pipeline, "_acquire_frame", interrupted)
+    monkeypatch.setattr(acquire_stage, "_acquire_frame", interrupted)
     line = _error(_cli("run", cap, "--mesh-window", "4"), code=130)
     assert line == "clothcap: interrupted; rerun the same command to resume"
     monkeypatch.undo()
@@ -301,7 +302,7 @@ def test_acquire_and_run_print_plain_progress_lines_when_not_on_a_terminal(cap):
 
 def test_plain_progress_prints_every_tenth_or_every_ten_seconds(monkeypatch, capsys):
     clock = [0.0]
-    monkeypatch.setattr(pipeline.time, "monotonic", lambda: clock[0])
+    monkeypatch.setattr(progress.time, "monotonic", lambda: clock[0])
     bar = PlainProgress(1000, "acquire", "frame")
     for _ in range(250):  # 0.5 s a frame: a 10 % step (100 frames) takes 50 s
         clock[0] += 0.5

@@ -26,7 +26,6 @@ recomputed, so an interrupted run resumes window by window.
 
 from __future__ import annotations
 
-import hashlib
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -35,6 +34,7 @@ from typing import Protocol
 import numpy as np
 
 from clothcap.errors import ClothcapError
+from clothcap.io.fingerprint import fingerprint
 from clothcap.mesh.meshing import fully_recovered_vertices
 from clothcap.mesh.sequence import MeshParams, MeshSequence, process_sequence
 from clothcap.mesh.smooth import (
@@ -132,11 +132,8 @@ def plan_windows(
 
 
 def _digest(*parts) -> str:
-    h = hashlib.sha256()
-    for p in parts:
-        h.update(repr(p).encode() if not isinstance(p, np.ndarray) else p.tobytes())
-        h.update(b"\0")
-    return h.hexdigest()[:32]
+    """The parts' fingerprint, as stored parts record it (``clothcap.io.fingerprint``)."""
+    return fingerprint(*parts, encoding="flat")
 
 
 def process_windows(

@@ -35,7 +35,7 @@ from clothcap.io.atomic import atomic_path
 from clothcap.io.capture import CaptureInfo, save_capture_info
 from clothcap.pattern.design import Pattern, new_pattern
 from clothcap.pattern.patternfile import save_pattern
-from clothcap.pipeline import capture_lock
+from clothcap.store.lock import capture_lock
 from clothcap.synth.pants import PANTS_MARKER_EDGE_M, PANTS_SCENE, PANTS_SIZE_M
 from clothcap.synth.render import (
     PointLight,

@@ -1,0 +1,154 @@
+"""The report of a capture (``clothcap report``): what every stage left in the capture
+folder, with the ground-truth scores of a synthetic capture, as one self-contained HTML page
+(``clothcap.analysis.report.build_report``).
+
+It reads the store (``clothcap.store``) and the stages' outputs; it sits above the stages.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from clothcap.analysis.evaluate import evaluate_acquisition
+from clothcap.analysis.overlay import draw_overlay
+from clothcap.analysis.report import TEXTURE_DPI, build_report
+from clothcap.errors import ClothcapError
+from clothcap.io.capture import Capture
+from clothcap.mesh import load_mesh_sequence
+from clothcap.pattern.texture import pattern_texture
+from clothcap.stages.export import export_flags, hold_previous
+from clothcap.store.layout import detections_path, mesh_path, report_path, timings_path
+from clothcap.store.results import (
+    check_mesh_current,
+    check_results_current,
+    load_json,
+    load_results,
+    load_stage_detections,
+)
+
+
+def report_capture(
+    capture: Capture, out: str | os.PathLike | None = None, n_overlays: int = 2
+) -> Path:
+    """Write the capture's self-contained HTML report (``report.html`` by default).
+
+    Only results that derive from the capture's current inputs are reported (stale ones
+    are refused, naming the stage to rerun).
+
+    Parameters
+    ----------
+    capture : Capture
+    out : the HTML file to write (``CAPTURE/report.html`` by default)
+    n_overlays : frames whose detections are drawn over the first two cameras' images
+
+    Returns
+    -------
+    Path
+        The report written.
+    """
+    root = capture.root
+    out = Path(out) if out is not None else report_path(root)
+    # Only results that derive from the current inputs are reported.
+    if mesh_path(root).exists():
+        check_mesh_current(capture)  # (its results too)
+    else:
+        check_results_current(capture)
+    results = load_results(capture)
+    frames = sorted(results)
+    m = capture.pattern.n_markers
+    summary: dict = {"total_markers": m, "fps": capture.info.fps}
+    per_frame: dict = {}
+    if results:
+        recovered = np.array([len(results[f].marker_ids) for f in frames], dtype=float)
+        budgets = [results[f].budget for f in frames if results[f].budget is not None]
+        summary["recovered"] = float(recovered.mean())
+        if budgets:
+            summary["colour_bits"] = float(np.mean([b.colour_bits for b in budgets]))
+            summary["strain_bits"] = float(np.mean([b.strain_bits for b in budgets]))
+        per_frame["recovered_percentage"] = 100 * recovered / m
+    try:
+        scores = evaluate_acquisition(capture, results) if results else None
+    except ClothcapError:
+        scores = None
+    if scores is not None:
+        summary["ground_truth"] = {
+            "recovered of visible (%)": 100 * scores["recovered_fraction_of_visible"],
+            "mislabelled (%)": 100 * scores["mislabeled_fraction"],
+            "3D RMSE (mm)": scores["rmse_mm"],
+        }
+    mesh = None
+    if mesh_path(root).exists():
+        seq = load_mesh_sequence(mesh_path(root))
+        per_frame["hole_fraction"] = 1.0 - seq.observed.mean(axis=1)
+        vertices = seq.vertices
+        if np.isnan(vertices).any():
+            vertices = hold_previous(vertices)
+        mesh = {
+            "vertices": vertices.astype(np.float32),
+            "faces": seq.faces,
+            "flags": export_flags(seq),
+            "fps": capture.info.fps,
+        }
+        if np.array_equal(seq.faces, capture.pattern.garment.faces):
+            # The print on the cloth, with the exports' UVs (the panels' flat layout).
+            texture = pattern_texture(capture.pattern, TEXTURE_DPI)
+            mesh.update(texture=texture.image, face_uvs=texture.face_uvs)
+    per_camera: dict = {}
+    for cam in capture.cameras:
+        counts = []
+        for f in frames:
+            p = detections_path(root, cam, f)
+            counts.append(len(load_stage_detections(p, root).centres) if p.exists() else 0)
+        if counts:
+            per_camera[cam] = np.array(counts)
+    overlays = []
+    chosen = frames[:: max(1, len(frames) // max(n_overlays, 1))][:n_overlays] if frames else []
+    for f in chosen:
+        for c, cam in enumerate(capture.cameras[:2]):
+            p = detections_path(root, cam, f)
+            if not p.exists():
+                continue
+            det = load_stage_detections(p, root)
+            labels = results[f].labels[c] if c < len(results[f].labels) else None
+            guided = results[f].guided[c] if c < len(results[f].guided) else np.zeros((0, 2))
+            image = capture.read_frame(cam, f)
+            rgb = draw_overlay(image, np.concatenate([det.centres, guided]), det.links, labels)
+            # JPEG: a noisy camera image compresses ten times better than as PNG.
+            ok, jpg = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 88])
+            overlays.append((f"{cam}, frame {f}: {len(det.centres)} markers", jpg.tobytes()))
+    iterations = []
+    if results:
+        mid = results[frames[len(frames) // 2]]
+        colour = mid.budget.colour_bits if mid.budget is not None else 0.0
+        for it in mid.iterations:
+            iterations.append(
+                {
+                    "n_neighbours": it.n_neighbours,
+                    "colour_bits": colour,
+                    "strain_bits": it.strain_bits,
+                    "information_bits": it.information_bits,
+                    "label": f"N = {it.n_neighbours}" + (", proximity" if it.proximity else ""),
+                }
+            )
+    reprojection = np.concatenate([results[f].reprojection_px for f in frames]) if results else None
+    timings = load_json(timings_path(root))
+    return build_report(
+        out,
+        title=f"clothcap capture: {capture.info.name}",
+        summary=summary,
+        per_frame=per_frame or None,
+        per_camera=per_camera or None,
+        reprojection_px=reprojection,
+        budget_iterations=iterations or None,
+        stage_seconds=timings or None,
+        overlays=overlays or None,
+        mesh=mesh,
+        cameras=capture.calibration,
+    )
+
+
+__all__ = ["report_capture"]

@@ -1,0 +1,506 @@
+"""The acquire stage: ``footage/`` -> ``detect/CAM/NNNNNN.npz``, ``correspond/NNNNNN.npz``
+and ``correspond/summary.json``.
+
+Each frame is detected, corresponded and reconstructed (``_acquire_frame``, a task that
+writes its own files, in this process or on Dask workers: ``clothcap.stages.scaleout``); a
+frame whose result records the inputs it would be made from now is skipped
+(``clothcap.store.fingerprints``), and detections whose images and parameters did not change
+are reused, so an interrupted run resumes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import json
+import sys
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from clothcap.correspond.iterate import (
+    CorrespondParams,
+    correspond_frame,
+    load_frame_meta,
+    save_frame_result,
+)
+from clothcap.correspond.strain import rest_distances
+from clothcap.detect import (
+    DetectParams,
+    detect_frame,
+    detections_path,
+    is_greyscale,
+    save_detections,
+)
+from clothcap.errors import ClothcapError
+from clothcap.io.atomic import write_text_atomic
+from clothcap.io.capture import GREYSCALE, Capture, open_capture
+from clothcap.progress import progress_bar
+from clothcap.stages.scaleout import run_frames, scheduler_address
+from clothcap.store.fingerprints import (
+    acquire_inputs,
+    default_acquire_settings,
+    detection_inputs,
+    footage_stamp,
+    frame_inputs,
+)
+from clothcap.store.layout import acquire_summary_path, frame_result_path
+from clothcap.store.lock import capture_lock, remove_stale_temporaries
+from clothcap.store.results import frame_complete, matching_detections
+
+
+@dataclass(frozen=True)
+class AcquireSummary:
+    """What ``acquire_capture`` did.
+
+    frames : list of int, the frames asked for
+    computed : list of int, frames processed in this run (the rest were already complete)
+    problems : dict frame -> list of str, cameras that were missing, unreadable or blank
+    seconds_per_frame : dict frame -> float, wall time of each processed frame
+    warnings : list of str, doubts about the whole run (e.g. a pattern that does not match)
+    """
+
+    frames: list[int]
+    computed: list[int]
+    problems: dict[int, list[str]] = field(default_factory=dict)
+    seconds_per_frame: dict[int, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+
+def parse_frames(spec: str | None, capture: Capture) -> list[int]:
+    """Frames named by ``A:B`` (absolute, B exclusive), ``A:``, ``:B`` or ``N``; all if None.
+
+    Parameters
+    ----------
+    spec : str or None
+        The ``--frames`` option.
+    capture : Capture
+
+    Returns
+    -------
+    list of int
+        Absolute frame numbers.
+
+    Raises
+    ------
+    ClothcapError
+        When ``spec`` is malformed or names frames outside the capture.
+    """
+    frames = capture.info.frames
+    if spec is None or spec == "":
+        return list(frames)
+    try:
+        if ":" in spec:
+            a, b = spec.split(":", 1)
+            lo = int(a) if a.strip() else frames.start
+            hi = int(b) if b.strip() else frames.stop
+            chosen = list(range(lo, hi))
+        else:
+            chosen = [int(spec)]
+    except ValueError:
+        raise ClothcapError(
+            f"--frames {spec!r}: expected A:B, A:, :B or N (frame numbers)"
+        ) from None
+    outside = [f for f in chosen if f not in frames]
+    if not chosen or outside:
+        raise ClothcapError(
+            f"--frames {spec!r}: the capture {capture.root} has frames "
+            f"{frames.start}..{frames.stop - 1}"
+        )
+    return chosen
+
+
+@dataclass(frozen=True)
+class AcquireJob:
+    """What every acquisition task of a run shares (hashable: the key of its worker cache).
+
+    Parameters
+    ----------
+    root : str
+        The capture folder (resolved).
+    sigma : float
+        Colour-model sigma.
+    detect_params : DetectParams
+    correspond_params : CorrespondParams
+    inputs : str
+        ``clothcap.store.acquire_inputs`` of the above.
+    reuse_detections : bool
+        Reuse detection files whose images and parameters did not change.
+    """
+
+    root: str
+    sigma: float
+    detect_params: DetectParams
+    correspond_params: CorrespondParams
+    inputs: str
+    reuse_detections: bool = True
+
+
+def acquire_job(
+    capture: Capture,
+    sigma: float,
+    detect_params: DetectParams | None = None,
+    correspond_params: CorrespondParams | None = None,
+    *,
+    reuse_detections: bool = True,
+) -> AcquireJob:
+    """The job of an acquisition run on ``capture`` with these settings.
+
+    Parameters
+    ----------
+    capture : Capture
+    sigma : colour-model sigma
+    detect_params, correspond_params : the defaults if None
+    reuse_detections : as ``AcquireJob``'s
+
+    Returns
+    -------
+    AcquireJob
+    """
+    detect_params = detect_params or DetectParams()
+    correspond_params = correspond_params or CorrespondParams()
+    return AcquireJob(
+        str(capture.root.resolve()),
+        float(sigma),
+        detect_params,
+        correspond_params,
+        acquire_inputs(capture, sigma, detect_params, correspond_params),
+        reuse_detections=reuse_detections,
+    )
+
+
+@functools.lru_cache(maxsize=2)
+def _job_context(job: AcquireJob):
+    """The opened capture and its rest distances, once per worker process and job."""
+    capture = open_capture(job.root, check_footage=False)
+    seen = acquire_inputs(capture, job.sigma, job.detect_params, job.correspond_params)
+    if seen != job.inputs:
+        raise ClothcapError(
+            f"{job.root}: calibration.toml or pattern.json changed during acquisition; run it again"
+        )
+    edge = capture.pattern.garment.marker_edge_m
+    rest = rest_distances(capture.pattern, job.correspond_params.strain_radius_edges * edge)
+    return capture, rest
+
+
+def plan_frame(capture: Capture, job: AcquireJob, frame: int) -> tuple[str, tuple]:
+    """The fingerprints a frame's files get from this job.
+
+    Parameters
+    ----------
+    capture : Capture
+    job : AcquireJob
+    frame : absolute frame number
+
+    Returns
+    -------
+    inputs : str
+        The frame result's (``clothcap.store.frame_inputs``).
+    detect_inputs : tuple of (str or None)
+        Each camera's detection file's, in calibration order (None: no image).
+    """
+    stamps = [footage_stamp(capture, c, frame) for c in capture.cameras]
+    detect = repr(job.detect_params)
+    return (
+        frame_inputs(job.inputs, frame, stamps),
+        tuple(detection_inputs(detect, s) for s in stamps),
+    )
+
+
+def _acquire_frame(
+    job: AcquireJob, frame: int, inputs: str, detect_inputs: tuple
+) -> tuple[int, list[str], float, int, int]:
+    """Detect, correspond and reconstruct one frame; write its files. Runs in a worker.
+
+    Detections whose images and parameters are unchanged are reused.
+    returns : frame, problems, seconds, markers identified, most markers detected in a view
+    """
+    t0 = time.perf_counter()
+    capture, rest = _job_context(job)
+    markers, problems, views, images = [], [], [], []
+    # Guided detection (CorrespondParams.guided) looks at the images again.
+    guided = job.correspond_params.guided is not None
+    for cam, dfp in zip(capture.calibration, detect_inputs, strict=True):
+        path = detections_path(capture.root, cam.name, frame)
+        det = matching_detections(path, dfp) if job.reuse_detections else None
+        image = None
+        if det is None or guided:
+            try:
+                image = capture.read_frame(cam.name, frame)
+                if image.shape[:2] != (cam.size[1], cam.size[0]):
+                    raise ClothcapError(
+                        f"camera {cam.name} frame {frame}: image is {image.shape[1]}x"
+                        f"{image.shape[0]}, calibration says {cam.size[0]}x{cam.size[1]}"
+                    )
+            except ClothcapError as exc:
+                problems.append(str(exc))
+                markers.append(None)
+                images.append(None)
+                path.unlink(missing_ok=True)  # a stale view must not look like this run's
+                continue
+        if det is None:
+            det = detect_frame(image, job.detect_params)
+            save_detections(path, det, inputs=dfp)
+        if len(det.centres) == 0 and image is not None and is_greyscale(image):
+            where = capture.frame_path(cam.name, frame) or capture.video_path(cam.name)
+            problems.append(f"{where}: {GREYSCALE} (camera {cam.name} frame {frame})")
+        elif len(det.centres) == 0:
+            problems.append(f"camera {cam.name} frame {frame}: no markers detected (blank image?)")
+        markers.append(det)
+        images.append(image if guided else None)
+        views.append(cam.name)
+    result = correspond_frame(
+        capture.pattern,
+        capture.calibration,
+        markers,
+        sigma=job.sigma,
+        params=job.correspond_params,
+        rest=rest,
+        frame=frame,
+        images=images if guided else None,
+    )
+    secs = time.perf_counter() - t0
+    run = {
+        "inputs": inputs,
+        "settings": acquire_settings(job),
+        "views": views,
+        "problems": problems,
+        "seconds": round(secs, 4),
+    }
+    save_frame_result(result, frame_result_path(capture.root, frame), run=run)
+    detected = max((len(m.centres) for m in markers if m is not None), default=0)
+    return frame, problems, secs, len(result.marker_ids), detected
+
+
+def acquire_settings(job: AcquireJob) -> dict:
+    """What a frame result records of its run's settings, to recompute its fingerprint.
+
+    Parameters
+    ----------
+    job : AcquireJob
+
+    Returns
+    -------
+    dict
+        ``sigma``, ``detect`` and ``correspond`` (the parameters' reprs).
+    """
+    return {
+        "sigma": job.sigma,
+        "detect": repr(job.detect_params),
+        "correspond": repr(job.correspond_params),
+    }
+
+
+#: Acquisition methods (``acquire_params``): ``extended``, the default, is the paper's with
+#: three passes of ours (small-marker detection, proximity correspondence, guided detection)
+#: and grey-seed rejection; ``paper`` is appendix A and sections 3-4 alone, to compare with.
+ACQUIRE_METHODS = ("extended", "paper")
+
+
+def acquire_params(method: str = "extended"):
+    """The detection and correspondence parameters of an acquisition method.
+
+    Parameters
+    ----------
+    method : str
+        One of ``ACQUIRE_METHODS``.
+
+    Returns
+    -------
+    (DetectParams, CorrespondParams)
+    """
+    if method == "extended":
+        return DetectParams(), CorrespondParams()
+    if method == "paper":
+        return (
+            DetectParams(small_min_area=None, seed_saturation_floor=0.0),
+            CorrespondParams(proximity_radius_edges=None, guided=None),
+        )
+    raise ClothcapError(f"unknown acquisition method {method!r}; choose from {ACQUIRE_METHODS}")
+
+
+def acquire_capture(
+    capture: Capture,
+    frames: Iterable[int] | None = None,
+    *,
+    workers: int = 1,
+    scheduler: str | None = None,
+    sigma: float | None = None,
+    detect_params: DetectParams | None = None,
+    correspond_params: CorrespondParams | None = None,
+    force: bool = False,
+    progress: bool = True,
+) -> AcquireSummary:
+    """Run acquisition (detect, correspond, reconstruct) over frames of a capture.
+
+    A frame is skipped when its result loads and was made from the same inputs
+    (``acquire_inputs`` and its images' names, sizes and times); detections whose images
+    and parameters did not change are reused.
+
+    Parameters
+    ----------
+    capture : Capture
+    frames : absolute frame numbers (all if None)
+    workers : worker processes of a local Dask cluster (1: in this process, without Dask)
+    scheduler : ``tcp://HOST:PORT`` of a Dask scheduler to run the frames on (default
+        ``$DASK_SCHEDULER_ADDRESS``); its workers must see the capture at the same path
+    sigma : colour-model sigma; the measured ``pattern.colour_sigma`` if None
+    detect_params, correspond_params : the defaults if None (``acquire_params``)
+    force : recompute frames whose results are complete and current
+    progress : show progress (``clothcap.progress.progress_bar``)
+
+    Returns
+    -------
+    AcquireSummary
+        The results are in ``correspond/`` and ``detect/``.
+    """
+    frames = list(capture.info.frames if frames is None else frames)
+    outside = [f for f in frames if f not in capture.info.frames]
+    if outside:
+        raise ClothcapError(f"{capture.root}: frames {outside[:5]} are outside the capture")
+    if sigma is None:
+        sigma = capture.pattern.colour_sigma
+    if sigma is None:
+        raise ClothcapError(
+            f"{capture.root / 'pattern.json'}: the colour model is not measured yet; run "
+            f"'clothcap pattern measure {capture.root}' (or give --sigma)"
+        )
+    if workers < 1:
+        raise ClothcapError(f"--workers must be at least 1, got {workers}")
+    scheduler = scheduler_address(scheduler)
+    root = capture.root.resolve()
+    job = acquire_job(capture, sigma, detect_params, correspond_params, reuse_detections=not force)
+    with capture_lock(root):
+        remove_stale_temporaries(root / "correspond", root / "detect")
+        plans = {f: plan_frame(capture, job, f) for f in frames}
+        settings = acquire_settings(job)
+        default = default_acquire_settings(capture)
+        todo = [
+            f
+            for f in frames
+            if force or not frame_complete(root, f, plans[f][0], settings, default)
+        ]
+        summary = AcquireSummary(frames, todo)
+        bar = progress_bar(len(todo), "acquire", "frame", enabled=progress)
+
+        counts = []
+
+        def done(out) -> None:
+            frame, problems, secs, identified, detected = out
+            counts.append((identified, detected))
+            for p in problems:
+                msg = f"clothcap: frame {frame}: {p} (processed with the other cameras)"
+                bar.write(msg, file=sys.stderr)
+            bar.update(1)
+
+        calls = [(job, f, *plans[f]) for f in todo]
+        try:
+            if scheduler is None and workers == 1:
+                with _one_thread():
+                    run_frames(_acquire_frame, calls, done)
+            else:
+                run_frames(
+                    _acquire_frame,
+                    calls,
+                    done,
+                    workers=workers,
+                    scheduler=scheduler,
+                    label="acquire",
+                )
+        finally:
+            bar.close()
+            _job_context.cache_clear()
+        _collect_summary(capture, summary)
+        _write_summary(capture)
+    summary.warnings.extend(_pattern_warnings(capture, counts))
+    return summary
+
+
+def _pattern_warnings(capture: Capture, counts: list[tuple[int, int]]) -> list[str]:
+    """A warning when the cameras see plenty of markers but few get identified.
+
+    Occlusion hides markers from every camera at once; a pattern file that is not the
+    printed one (another seed) lets detection find them all and identification almost none.
+    """
+    counts = [(i, d) for i, d in counts if d >= 20]
+    if not counts:
+        return []
+    identified, detected = np.median(np.asarray(counts, dtype=float), axis=0)
+    if identified >= 0.2 * detected:
+        return []
+    return [
+        f"{capture.root / 'pattern.json'}: the cameras detect {detected:.0f} markers per "
+        f"frame but only {identified:.0f} are identified (median over {len(counts)} frames): "
+        "is this the pattern printed on the cloth (template, seed)?"
+    ]
+
+
+@contextlib.contextmanager
+def _one_thread():
+    """OpenCV and BLAS on one thread for the duration (as in the Dask workers)."""
+    n = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with threadpool_limits(1):
+            yield
+    finally:
+        cv2.setNumThreads(n)
+
+
+def _collect_summary(capture: Capture, summary: AcquireSummary) -> None:
+    """Fill the summary's problems and timings from the frame results' ``run`` records."""
+    for f in summary.frames:
+        try:
+            run = load_frame_meta(frame_result_path(capture.root, f)).get("run") or {}
+        except ClothcapError:
+            continue
+        if run.get("problems"):
+            summary.problems[f] = list(run["problems"])
+        if f in summary.computed and "seconds" in run:
+            summary.seconds_per_frame[f] = float(run["seconds"])
+
+
+def _write_summary(capture: Capture) -> None:
+    """``correspond/summary.json``: timings and problems of every frame with a result.
+
+    Rebuilt from the results' own records, so a killed run loses nothing of it.
+    """
+    secs, probs = {}, {}
+    for f in capture.info.frames:
+        path = frame_result_path(capture.root, f)
+        if not path.exists():
+            continue
+        try:
+            run = load_frame_meta(path).get("run") or {}
+        except ClothcapError:
+            continue
+        if "seconds" in run:
+            secs[str(f)] = run["seconds"]
+        if run.get("problems"):
+            probs[str(f)] = run["problems"]
+    doc = {
+        "format": "clothcap.acquire-summary",
+        "version": 1,
+        "seconds_per_frame": secs,
+        "problems": probs,
+    }
+    path = acquire_summary_path(capture.root)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(path, json.dumps(doc, indent=1, sort_keys=True))
+
+
+__all__ = [
+    "ACQUIRE_METHODS",
+    "AcquireJob",
+    "AcquireSummary",
+    "acquire_capture",
+    "acquire_job",
+    "acquire_params",
+    "acquire_settings",
+    "parse_frames",
+    "plan_frame",
+]

@@ -1,0 +1,109 @@
+"""The measure stage: ``flat/CAM.png`` -> ``pattern.json`` (reference colours, colour sigma)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from clothcap.correspond.iterate import correspond_frame
+from clothcap.correspond.reference import ReferenceMeasurement, measure_reference_colours
+from clothcap.detect import detect_frame
+from clothcap.errors import ClothcapError
+from clothcap.io.capture import Capture
+from clothcap.pattern.patternfile import save_pattern
+from clothcap.store.lock import capture_lock
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What ``measure_capture`` found.
+
+    reference : ReferenceMeasurement from the flat images (reference colours, flat sigma)
+    sigma : the colour-model sigma written to the pattern (colour-plane units)
+    sigma_flat : sigma of the flat images alone (camera noise only)
+    sigma_frames : per bootstrap frame, the sigma of its final matches
+    """
+
+    reference: ReferenceMeasurement
+    sigma: float
+    sigma_flat: float
+    sigma_frames: tuple[float, ...]
+
+
+def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measurement:
+    """Measure the pattern's reference colours and the colour model's sigma.
+
+    Reference colours come from ``flat/`` images (the printed cloth laid flat, seen by the
+    capture cameras). The flat images only show camera noise; the worn cloth adds shading,
+    inter-reflection and tilt, so sigma is then estimated from the matches of a few
+    capture frames, corresponded with a generous sigma (the paper's "variance computed
+    empirically for each recording set-up"). Updates ``pattern.json`` atomically, holding
+    the capture lock (so it never rewrites the pattern under a running stage).
+
+    Parameters
+    ----------
+    capture : Capture
+        With ``flat/`` images.
+    bootstrap_frames : int
+        Capture frames (spread over the capture) whose matches estimate sigma; 0: the
+        flat images' sigma alone.
+
+    Returns
+    -------
+    Measurement
+    """
+    with capture_lock(capture.root):
+        return _measure(capture, bootstrap_frames)
+
+
+def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
+    cams, images = [], []
+    for cam in capture.calibration:
+        for img in capture.read_flat(cam.name):
+            cams.append(cam)
+            images.append(img)
+    if not images:
+        raise ClothcapError(
+            f"{capture.root / 'flat'}: no images of the flat cloth (flat/CAM.png): photograph "
+            "the printed cloth laid flat with the capture cameras first"
+        )
+    try:
+        ref = measure_reference_colours(capture.pattern, cams, images)
+    except ClothcapError as exc:
+        raise ClothcapError(f"{capture.root / 'flat'}: {exc}") from None
+    pattern = capture.pattern.with_reference(ref.reference_plane, ref.sigma)
+    frames = list(capture.info.frames)
+    if bootstrap_frames > 0 and frames:
+        picks = sorted({frames[int(i)] for i in np.linspace(0, len(frames) - 1, bootstrap_frames)})
+    else:
+        picks = []
+    generous = max(4.0 * ref.sigma, 0.03)
+    sigmas = []
+    for frame in picks:
+        markers = []
+        for cam in capture.calibration:
+            try:
+                markers.append(detect_frame(capture.read_frame(cam.name, frame)))
+            except ClothcapError:
+                markers.append(None)
+        res = correspond_frame(pattern, capture.calibration, markers, sigma=generous, frame=frame)
+        # The colour errors of the reconstructed (strain- and reprojection-checked) matches.
+        d = [
+            np.hypot(*(det.colours[lab >= 0] - ref.reference_plane[lab[lab >= 0]]).T)
+            for det, lab in zip(markers, res.labels, strict=True)
+            if det is not None
+        ]
+        d = np.concatenate(d) if d else np.zeros(0)
+        if len(d) >= 20:
+            # The plain maximum-likelihood sigma of the Gaussian model, sqrt(E[d^2] / 2): it
+            # covers the heavy tail of shaded and foreshortened markers, where a core-only
+            # (truncated) estimate would gate them out. On the studio's sleeve: 0.91 -> 0.94
+            # of visible markers recovered, no mislabels either way.
+            sigmas.append(float(np.sqrt(np.mean(d**2) / 2.0)))
+    sigma = max(float(np.median(sigmas)), ref.sigma) if sigmas else ref.sigma
+    save_pattern(pattern.with_reference(ref.reference_plane, sigma), capture.root / "pattern.json")
+    return Measurement(ref, sigma, ref.sigma, tuple(sigmas))
+
+
+__all__ = ["Measurement", "measure_capture"]
