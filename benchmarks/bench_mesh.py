@@ -11,16 +11,25 @@ also prints the issue's target figures on the scenes of tests/test_mesh.py.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from _mesh_shapes import drape_sheet  # noqa: E402
-from clothcap.mesh import MeshParams, process_sequence  # noqa: E402
-from clothcap.pattern import new_pattern  # noqa: E402
+from clothcap.bench.shapes import (
+    bend_tube,
+    drape_sheet,
+    occlude,
+    rigid_and_waving_sheet,
+    rmse_mm,
+)
+from clothcap.mesh import (
+    MeshParams,
+    fill_sequence,
+    flexibility_preserving_smooth,
+    neighbourhoods,
+    process_sequence,
+)
+from clothcap.pattern import new_pattern
 
 
 def run(markers: int, frames: int, seed: int = 0) -> None:
@@ -78,15 +87,15 @@ def run(markers: int, frames: int, seed: int = 0) -> None:
 
 def accuracy() -> None:
     """The target figures, on the same scenes (and seeds) as tests/test_mesh.py."""
-    import test_mesh as tm
-    from _mesh_shapes import bend_tube
-    from clothcap.mesh import fill_sequence, flexibility_preserving_smooth, neighbourhoods
-
     tube = new_pattern("tube", circumference_m=0.3, length_m=0.5, marker_edge_m=0.02)
     g = tube.garment
     truth = np.stack([bend_tube(g.rest_vertices, a) for a in np.radians(np.linspace(0, 100, 16))])
-    observed = tm._occlude(g.rest_vertices, 1, 16, 0.07, z_band=(0.18, 0.32))
-    linear, meshik, _ = tm._fill_errors(g, truth, observed, n_examples=6)
+    observed = occlude(g.rest_vertices, 1, 16, 0.07, z_band=(0.18, 0.32))
+    x = np.where(observed[..., None], truth, np.nan)
+    holes = ~observed
+    lin, _, _ = fill_sequence(g, x, observed, meshik_passes=0, n_examples=6)
+    filled, _, _ = fill_sequence(g, x, observed, n_examples=6)
+    linear, meshik = rmse_mm(lin[holes], truth[holes]), rmse_mm(filled[holes], truth[holes])
     print(f"bending sleeve, holes on the elbow, {1 - observed.mean():.1%} unobserved:")
     print(f"  fill_rmse_mm_linear {linear:.3f}  fill_rmse_mm_meshik {meshik:.3f}")
 
@@ -94,7 +103,7 @@ def accuracy() -> None:
     g = sheet.garment
     rest = g.rest_vertices
     truth = np.stack([drape_sheet(rest, a) for a in np.radians(np.linspace(20, 140, 12))])
-    observed = tm._occlude(rest, seed=3, count=12, radius_m=0.1)
+    observed = occlude(rest, seed=3, count=12, radius_m=0.1)
     d = np.linalg.norm(rest[:, :2] - [0.05, 0.0], axis=1)
     observed[6] = d > np.quantile(d, 0.70)
     x = np.where(observed[..., None], truth, np.nan)
@@ -103,18 +112,18 @@ def accuracy() -> None:
     filled, _, _ = fill_sequence(g, x, observed, n_examples=6)
     print(f"draped sheet, frame with {hidden.mean():.1%} unobserved:")
     print(
-        f"  fill_rmse_mm_linear {tm._rmse_mm(lin[6, hidden], truth[6, hidden]):.3f}"
-        f"  fill_rmse_mm_meshik {tm._rmse_mm(filled[6, hidden], truth[6, hidden]):.3f}"
+        f"  fill_rmse_mm_linear {rmse_mm(lin[6, hidden], truth[6, hidden]):.3f}"
+        f"  fill_rmse_mm_meshik {rmse_mm(filled[6, hidden], truth[6, hidden]):.3f}"
     )
 
-    truth, rigid, flexible = tm._rigid_and_waving_sheet(sheet, 30)
+    truth, rigid, flexible = rigid_and_waving_sheet(sheet, 30)
     noisy = truth + np.random.default_rng(0).normal(0.0, 0.001, truth.shape)
     smoothed = flexibility_preserving_smooth(noisy, neighbourhoods(g.faces, rest))
     print("smoothing, 1 mm noise:")
     for name, sel in (("rigid", rigid), ("flexible", flexible)):
         print(
-            f"  {name:8s} RMSE noisy {tm._rmse_mm(noisy[:, sel], truth[:, sel]):.3f} mm"
-            f"  smoothed {tm._rmse_mm(smoothed[:, sel], truth[:, sel]):.3f} mm"
+            f"  {name:8s} RMSE noisy {rmse_mm(noisy[:, sel], truth[:, sel]):.3f} mm"
+            f"  smoothed {rmse_mm(smoothed[:, sel], truth[:, sel]):.3f} mm"
         )
 
 

@@ -8,6 +8,9 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
 from _mesh_shapes import bend_tube, drape_sheet
+from clothcap.bench.shapes import occlude as _occlude
+from clothcap.bench.shapes import rigid_and_waving_sheet as _rigid_and_waving_sheet
+from clothcap.bench.shapes import rmse_mm as _rmse_mm
 from clothcap.errors import ClothcapError
 from clothcap.mesh import (
     FILL_LINEAR,
@@ -40,22 +43,6 @@ def tube():
 @pytest.fixture(scope="module")
 def sheet():
     return new_pattern("sheet", width_m=0.6, height_m=0.57, marker_edge_m=0.03)
-
-
-def _rmse_mm(a: np.ndarray, b: np.ndarray) -> float:
-    return 1000 * float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=-1))))
-
-
-def _occlude(
-    rest: np.ndarray, seed: int, count: int, radius_m: float, z_band: tuple | None = None
-) -> np.ndarray:
-    """(count, n) observed masks: a disc of the rest layout hidden per frame, its centre
-    within ``z_band`` (metres) if given."""
-    rng = np.random.default_rng(seed)
-    centres = rest[rng.integers(len(rest), size=count)].copy()
-    if z_band is not None:
-        centres[:, 2] = rng.uniform(*z_band, size=count)
-    return np.linalg.norm(rest[None] - centres[:, None], axis=2) > radius_m
 
 
 def _fill_errors(garment, truth, observed, **options):
@@ -239,18 +226,6 @@ def test_frame_with_no_markers_and_no_examples_is_reported_and_skipped(tube):
 
 
 # ----------------------------------------------------------------------------- smoothing
-
-
-def _rigid_and_waving_sheet(sheet, frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A sheet turning and drifting rigidly, its right part waving fast (period 6 frames)."""
-    rest = sheet.garment.rest_vertices
-    truth = []
-    for k in range(frames):
-        rot = Rotation.from_rotvec([0.0, 0.01 * k, 0.02 * k]).as_matrix()
-        reach = np.maximum(rest[:, 0] - 0.05, 0.0)
-        wave = 0.03 * np.sin(2 * np.pi * (k / 6.0 - reach / 0.2)) * np.clip(reach / 0.25, 0, 1)
-        truth.append(rest @ rot.T + [0.005 * k, 0.0, 0.002 * k] + wave[:, None] * rot[:, 2])
-    return np.stack(truth), rest[:, 0] < -0.05, rest[:, 0] > 0.12
 
 
 def test_smoothing_lowers_rigid_jitter_twice_without_growing_flexible_error(sheet):

@@ -7,13 +7,21 @@ Both folders are ``clothcap run`` outputs of the same inputs (made by two versio
 code). Every file under the stage folders (``detect/``, ``correspond/``, ``mesh/``,
 ``export/``, ``retarget/``) and the top-level results is compared:
 
-- ``.npz``: every array, exactly (NaN equal to NaN), and the same array names;
+- ``.npz``: every array, exactly (NaN equal to NaN), and the same array names; a ``meta``
+  array (a JSON document) as a document (below);
 - ``.json`` / ``.toml``: the parsed documents, ignoring keys that hold wall-clock times
-  (``*seconds*``, ``*time*``, ``written``, ``elapsed``, ...);
+  (``*seconds*``, ``*time*``, ``written``, ``elapsed``, ...); ``timings.json`` (nothing but
+  wall times) by its stage names only;
 - export files: read back with ``clothcap.io.export.read_mesh_sequence`` and compared as
   arrays (their bytes may hold a creation date);
-- ``report.html``: the lines outside timings and dates;
+- ``report.html``: the lines outside timings and dates (and the time-per-stage figure);
 - anything else: bytes.
+
+Fingerprints (``inputs`` arrays, ``run.inputs``) include the footage files' modification
+times, so they differ between two copies of the inputs made with ``cp -r``: they are left
+out unless ``--fingerprints`` is given (for copies made with ``cp -a``). To check that a
+version computes the fingerprints another one stored, run it on a ``cp -a`` copy of the
+other's output: ``clothcap run`` must find every stage up to date.
 
 Exit status 0 when everything is identical, 1 otherwise (each difference is listed).
 """
@@ -32,13 +40,21 @@ import numpy as np
 STAGES = ("detect", "correspond", "mesh", "export", "retarget")
 TOP = ("report.html", "evaluation.json", "timings.json", "pattern.json")
 _CLOCK_KEY = re.compile(r"second|time|written|elapsed|date|duration|cpu|wall|per_s|fps_meas")
+_FINGERPRINT_KEY = "inputs"
+#: Compare fingerprints too (``--fingerprints``).
+COMPARE_FINGERPRINTS = False
 _EXPORT_SUFFIX = {".usd": "usd", ".usda": "usd", ".usdc": "usd", ".abc": "abc", ".glb": "glb"}
 _EXPORT_SUFFIX |= {".gltf": "gltf", ".pc2": "pc2", ".mdd": "mdd"}
 
 
 def _strip_clock(doc):
     if isinstance(doc, dict):
-        return {k: _strip_clock(v) for k, v in doc.items() if not _CLOCK_KEY.search(str(k))}
+        return {
+            k: _strip_clock(v)
+            for k, v in doc.items()
+            if not _CLOCK_KEY.search(str(k))
+            and (COMPARE_FINGERPRINTS or str(k) != _FINGERPRINT_KEY)
+        }
     if isinstance(doc, list):
         return [_strip_clock(v) for v in doc]
     return doc
@@ -57,11 +73,15 @@ def _compare_npz(a: Path, b: Path) -> list[str]:
     with np.load(a, allow_pickle=False) as za, np.load(b, allow_pickle=False) as zb:
         names_a, names_b = set(za.files), set(zb.files)
         problems = [f"arrays only in one: {sorted(names_a ^ names_b)}"] if names_a ^ names_b else []
-        problems += [
-            f"array {n!r} differs"
-            for n in sorted(names_a & names_b)
-            if not _same_arrays(za[n], zb[n])
-        ]
+        for n in sorted(names_a & names_b):
+            if n == _FINGERPRINT_KEY and not COMPARE_FINGERPRINTS:
+                continue
+            if n == "meta" and za[n].dtype.kind == "U" and zb[n].dtype.kind == "U":
+                same = _strip_clock(json.loads(str(za[n]))) == _strip_clock(json.loads(str(zb[n])))
+            else:
+                same = _same_arrays(za[n], zb[n])
+            if not same:
+                problems.append(f"array {n!r} differs")
     return problems
 
 
@@ -81,7 +101,11 @@ def _compare_html(a: Path, b: Path) -> list[str]:
     def lines(p):
         text = p.read_text(encoding="utf-8")
         text = re.sub(r"written [^<]*UTC", "written", text)
-        return [ln for ln in text.splitlines() if not re.search(r"\d+(\.\d+)? ?(s|ms)\b", ln)]
+        return [
+            ln
+            for ln in text.splitlines()
+            if not re.search(r"\d+(\.\d+)? ?(s|ms)\b", ln) and "Wall-clock time per stage" not in ln
+        ]
 
     la, lb = lines(a), lines(b)
     n = sum(x != y for x, y in zip(la, lb, strict=False)) + abs(len(la) - len(lb))
@@ -93,6 +117,9 @@ def compare_file(a: Path, b: Path) -> list[str]:
     suffix = a.suffix.lower()
     if suffix == ".npz":
         return _compare_npz(a, b)
+    if a.name == "timings.json":
+        same = sorted(json.loads(a.read_text())) == sorted(json.loads(b.read_text()))
+        return [] if same else ["stages differ"]
     if suffix == ".json":
         same = _strip_clock(json.loads(a.read_text())) == _strip_clock(json.loads(b.read_text()))
         return [] if same else ["document differs"]
@@ -132,7 +159,14 @@ def main(argv=None) -> int:
     parser.add_argument("before", type=Path)
     parser.add_argument("after", type=Path)
     parser.add_argument("--json", action="store_true", help="print the differences as JSON")
+    parser.add_argument(
+        "--fingerprints",
+        action="store_true",
+        help="compare fingerprints too (inputs copied with cp -a: same footage times)",
+    )
     args = parser.parse_args(argv)
+    global COMPARE_FINGERPRINTS
+    COMPARE_FINGERPRINTS = args.fingerprints
     diffs = compare_runs(args.before, args.after)
     n_files = len(_outputs(args.before) | _outputs(args.after))
     if args.json:

@@ -1,0 +1,83 @@
+"""The acquisition benchmark (``clothcap bench acquire``): seconds per frame of detection,
+correspondence and reconstruction on one core, medians over the benchmark scenes."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from clothcap.bench.scenes import ACQUIRE_SCENES, peak_rss_mb, prepare_scene
+from clothcap.correspond.iterate import CorrespondParams, correspond_frame
+from clothcap.correspond.strain import rest_distances
+from clothcap.detect import detect_frame
+
+
+def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
+    """Seconds per frame (median) of detection + correspondence + reconstruction, one core.
+
+    Parameters
+    ----------
+    cache : folder of the benchmark captures (``prepare_scene``)
+    n_frames : frames per scene
+    repeats : passes over the frames
+
+    Returns
+    -------
+    dict
+        Per scene: markers, cameras, frames timed and the median wall and CPU seconds per
+        frame (detection, correspondence, total); and ``peak_rss_mb``.
+    """
+    cv2.setNumThreads(1)
+    out = {}
+    for name in ACQUIRE_SCENES:
+        capture = prepare_scene(name, cache, n_frames)
+        params = CorrespondParams()
+        rest = rest_distances(
+            capture.pattern, params.strain_radius_edges * capture.pattern.garment.marker_edge_m
+        )
+        detect_s, correspond_s, total_s, cpu_s, detect_cpu_s = [], [], [], [], []
+        for _ in range(repeats):
+            for frame in capture.info.frames:
+                images = [capture.read_frame(c, frame) for c in capture.cameras]
+                c0 = time.process_time()
+                t0 = time.perf_counter()
+                markers = [detect_frame(img) for img in images]
+                t1 = time.perf_counter()
+                c1 = time.process_time()
+                correspond_frame(
+                    capture.pattern,
+                    capture.calibration,
+                    markers,
+                    sigma=capture.pattern.colour_sigma,
+                    params=params,
+                    rest=rest,
+                    frame=frame,
+                    images=images,
+                )
+                t2 = time.perf_counter()
+                cpu_s.append(time.process_time() - c0)
+                detect_cpu_s.append(c1 - c0)
+                detect_s.append(t1 - t0)
+                correspond_s.append(t2 - t1)
+                total_s.append(t2 - t0)
+        out[name] = {
+            "markers": capture.pattern.n_markers,
+            "cameras": len(capture.cameras),
+            "frames_timed": len(total_s),
+            "seconds_per_frame_median": float(np.median(total_s)),
+            # CPU seconds of this (single-threaded) process: the figure to quote on a busy machine
+            "cpu_seconds_per_frame_median": float(np.median(cpu_s)),
+            "detect_cpu_seconds_median": float(np.median(detect_cpu_s)),
+            "correspond_cpu_seconds_median": float(np.median(np.subtract(cpu_s, detect_cpu_s))),
+            "detect_seconds_median": float(np.median(detect_s)),
+            "correspond_seconds_median": float(np.median(correspond_s)),
+            "detect_ms_per_image_median": 1000 * float(np.median(detect_s)) / len(capture.cameras),
+        }
+    out["peak_rss_mb"] = peak_rss_mb()
+    return out
+
+
+__all__ = ["bench_acquire"]
