@@ -1,76 +1,59 @@
-"""Facade: removed by the import sweep; import from clothcap.stages, clothcap.store,
-clothcap.progress, clothcap.workflow, clothcap.analysis.capture_report and
-clothcap.synth.demo instead.
+"""Facade: removed by the import sweep; import from the modules in ``_HOMES`` instead.
 
-Where each name lives now:
-
-    progress_bar, PlainProgress                     clothcap.progress
-    capture_lock, remove_stale_temporaries          clothcap.store.lock
-    frame_result_path, mesh_path                    clothcap.store.layout
-    acquire_inputs                                  clothcap.store.fingerprints
-    load_results, check_results_current,
-    check_mesh_current                              clothcap.store.results
-    Measurement, measure_capture                    clothcap.stages.measure
-    AcquireSummary, ACQUIRE_METHODS, acquire_params,
-    acquire_capture, parse_frames                   clothcap.stages.acquire
-    MESH_WINDOW_FRAMES, MESH_MARGIN_FRAMES,
-    mesh_capture                                    clothcap.stages.mesh
-    export_capture, export_flags                    clothcap.stages.export
-    report_capture                                  clothcap.analysis.capture_report
-    RUN_STAGES, run_capture                         clothcap.workflow
-    run_demo                                        clothcap.synth.demo
+Every name the stage runners' old module had, at its new home (imported on first use, so
+that ``from clothcap.pipeline import acquire_capture`` costs what importing the acquire
+stage costs, not the report's and the studio's imports too).
 """
 
-from clothcap.analysis.capture_report import report_capture
-from clothcap.progress import PlainProgress, progress_bar
-from clothcap.stages.acquire import (
-    ACQUIRE_METHODS,
-    AcquireSummary,
-    _acquire_frame,
-    _job_context,
-    acquire_capture,
-    acquire_params,
-    parse_frames,
-)
-from clothcap.stages.export import export_capture, export_flags
-from clothcap.stages.export import hold_previous as _hold_previous
-from clothcap.stages.measure import Measurement, measure_capture
-from clothcap.stages.mesh import MESH_MARGIN_FRAMES, MESH_WINDOW_FRAMES, mesh_capture
-from clothcap.store.fingerprints import acquire_inputs
-from clothcap.store.layout import frame_result_path, mesh_path
-from clothcap.store.lock import capture_lock, remove_stale_temporaries
-from clothcap.store.results import check_mesh_current, check_results_current, load_results
-from clothcap.synth.demo import run_demo
-from clothcap.workflow import RUN_STAGES, run_capture
+from __future__ import annotations
 
-__all__ = [
-    "ACQUIRE_METHODS",
-    "MESH_MARGIN_FRAMES",
-    "MESH_WINDOW_FRAMES",
-    "RUN_STAGES",
-    "AcquireSummary",
-    "Measurement",
-    "PlainProgress",
-    "_acquire_frame",
-    "_hold_previous",
-    "_job_context",
-    "acquire_capture",
-    "acquire_inputs",
-    "acquire_params",
-    "capture_lock",
-    "check_mesh_current",
-    "check_results_current",
-    "export_capture",
-    "export_flags",
-    "frame_result_path",
-    "load_results",
-    "measure_capture",
-    "mesh_capture",
-    "mesh_path",
-    "parse_frames",
-    "progress_bar",
-    "remove_stale_temporaries",
-    "report_capture",
-    "run_capture",
-    "run_demo",
-]
+import importlib
+
+#: name -> (new module, name there)
+_HOMES = {
+    "PlainProgress": ("clothcap.progress", "PlainProgress"),
+    "progress_bar": ("clothcap.progress", "progress_bar"),
+    "capture_lock": ("clothcap.store.lock", "capture_lock"),
+    "remove_stale_temporaries": ("clothcap.store.lock", "remove_stale_temporaries"),
+    "frame_result_path": ("clothcap.store.layout", "frame_result_path"),
+    "mesh_path": ("clothcap.store.layout", "mesh_path"),
+    "acquire_inputs": ("clothcap.store.fingerprints", "acquire_inputs"),
+    "load_results": ("clothcap.store.results", "load_results"),
+    "check_results_current": ("clothcap.store.results", "check_results_current"),
+    "check_mesh_current": ("clothcap.store.results", "check_mesh_current"),
+    "Measurement": ("clothcap.stages.measure", "Measurement"),
+    "measure_capture": ("clothcap.stages.measure", "measure_capture"),
+    "ACQUIRE_METHODS": ("clothcap.stages.acquire", "ACQUIRE_METHODS"),
+    "AcquireSummary": ("clothcap.stages.acquire", "AcquireSummary"),
+    "acquire_capture": ("clothcap.stages.acquire", "acquire_capture"),
+    "acquire_params": ("clothcap.stages.acquire", "acquire_params"),
+    "parse_frames": ("clothcap.stages.acquire", "parse_frames"),
+    "_acquire_frame": ("clothcap.stages.acquire", "_acquire_frame"),
+    "_job_context": ("clothcap.stages.acquire", "_job_context"),
+    "MESH_MARGIN_FRAMES": ("clothcap.stages.mesh", "MESH_MARGIN_FRAMES"),
+    "MESH_WINDOW_FRAMES": ("clothcap.stages.mesh", "MESH_WINDOW_FRAMES"),
+    "mesh_capture": ("clothcap.stages.mesh", "mesh_capture"),
+    "export_capture": ("clothcap.stages.export", "export_capture"),
+    "export_flags": ("clothcap.stages.export", "export_flags"),
+    "_hold_previous": ("clothcap.stages.export", "hold_previous"),
+    "report_capture": ("clothcap.analysis.capture_report", "report_capture"),
+    "RUN_STAGES": ("clothcap.workflow", "RUN_STAGES"),
+    "run_capture": ("clothcap.workflow", "run_capture"),
+    "run_demo": ("clothcap.synth.demo", "run_demo"),
+}
+
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name: str):
+    try:
+        module, attr = _HOMES[name]
+    except KeyError:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), attr)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_HOMES))
