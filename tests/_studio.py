@@ -12,8 +12,13 @@ import dataclasses
 import shutil
 from pathlib import Path
 
+from _cachelock import building
 from clothcap.errors import ClothcapError
 from clothcap.io.capture import open_capture
+from clothcap.pattern import new_pattern
+from clothcap.synth import cloth
+from clothcap.synth.render import RenderOptions
+from clothcap.synth.scenes import SCENES, scene_rig, write_capture
 
 CACHE = Path(__file__).resolve().parent.parent / ".cache" / "tests"
 
@@ -31,14 +36,14 @@ def studio_capture(
 
     n_cameras, size : override the scene's rig (default: the scene's own)
     """
-    from clothcap.pattern import new_pattern
-    from clothcap.synth import cloth
-    from clothcap.synth.render import RenderOptions
-    from clothcap.synth.scenes import SCENES, scene_rig, write_capture
-
     size_key = "" if size is None else f"-{size[0]}x{size[1]}"
     key = f"{scene}-f{frames.start}-{frames.stop}-s{seed}-c{n_cameras}{size_key}-fullrig{tag}"
     root = CACHE / key
+    with building(root):
+        return _studio_capture(root, scene, frames, seed, n_cameras, size)
+
+
+def _studio_capture(root, scene, frames, seed, n_cameras, size) -> Path:
     try:
         open_capture(root)
         return root

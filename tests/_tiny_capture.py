@@ -11,8 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
+from _cachelock import building
 from clothcap.errors import ClothcapError
 from clothcap.io.capture import open_capture
+from clothcap.pattern import new_pattern
+from clothcap.stages.measure import measure_capture
+from clothcap.synth.render import RenderOptions
+from clothcap.synth.scenes import SCENES, scene_rig, write_capture
 
 CACHE = Path(__file__).resolve().parent.parent / ".cache" / "tests"
 
@@ -35,11 +40,11 @@ def ripple(rest: np.ndarray, n_frames: int) -> np.ndarray:
 
 def tiny_capture(n_frames: int = 12, *, seed: int = 0) -> Path:
     """The cached tiny capture of ``n_frames`` frames (do not write into it: copy it)."""
-    from clothcap.pattern import new_pattern
-    from clothcap.pipeline import measure_capture
-    from clothcap.synth.render import RenderOptions
-    from clothcap.synth.scenes import SCENES, scene_rig, write_capture
+    with building(CACHE / f"tiny-sheet-f{n_frames}-s{seed}"):
+        return _tiny_capture(n_frames, seed)
 
+
+def _tiny_capture(n_frames: int, seed: int) -> Path:
     root = CACHE / f"tiny-sheet-f{n_frames}-s{seed}"
     try:
         if open_capture(root).pattern.colour_sigma is not None:
