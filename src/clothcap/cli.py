@@ -1072,7 +1072,8 @@ def retarget_basis(
     from clothcap.io.atomic import write_bytes_atomic
     from clothcap.io.capture import open_capture
     from clothcap.pipeline import check_mesh_current
-    from clothcap.retarget.basis import basis_path, capture_basis, capture_skeleton, save_basis
+    from clothcap.retarget.basis import save_basis
+    from clothcap.stages.retarget import basis_path, capture_basis, capture_skeleton
 
     cap = open_capture(capture, check_footage=False)
     check_mesh_current(cap)  # the basis poses come from mesh/meshes.npz
@@ -1144,7 +1145,7 @@ def retarget_run(
     from tqdm import tqdm
 
     from clothcap.io.capture import open_capture
-    from clothcap.retarget.retarget import retarget_capture
+    from clothcap.stages.retarget import retarget_capture
 
     _check_writable(out, "--out")
     cap = open_capture(capture, check_footage=False)
@@ -1184,10 +1185,10 @@ def retarget_evaluate(capture: Path, max_frames, pose_prior: float, as_json: boo
 
     import numpy as np
 
+    from clothcap.analysis.evaluate import evaluate_retarget
     from clothcap.analysis.plots import plot_per_frame
     from clothcap.io.atomic import write_text_atomic
     from clothcap.io.capture import open_capture
-    from clothcap.retarget.retarget import evaluate_retarget
 
     cap = open_capture(capture, check_footage=False)
     scores = evaluate_retarget(cap, max_frames=max_frames, pose_prior=pose_prior)
@@ -1239,7 +1240,7 @@ def bench_retarget_cmd(capture, frames: int, poses: int, cache: Path, pose_prior
     """Retargeting milliseconds per frame (median) with 27 basis poses (paper: 5-10 s)."""
     import json
 
-    from clothcap.retarget.retarget import bench_retarget
+    from clothcap.bench.retarget import bench_retarget
 
     click.echo(
         json.dumps(

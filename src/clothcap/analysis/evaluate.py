@@ -15,17 +15,26 @@
     markers_per_megapixel         markers_recovered / megapixels of all cameras (paper fig. 3)
     bits_needed, color_bits, strain_bits   the information budget (paper section 6.1)
     seconds_per_frame             median wall time of acquisition per frame
+
+``evaluate_mesh`` scores the mesh stage (``clothcap evaluate``), ``evaluate_retarget`` the
+retargeted garment (``clothcap retarget evaluate``).
 """
 
 from __future__ import annotations
 
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 
 from clothcap.analysis.budget import bits_needed, markers_per_megapixel
 from clothcap.errors import ClothcapError
 from clothcap.io.capture import Capture
+from clothcap.retarget.basis import load_basis
+from clothcap.retarget.bvh import REQUIRED_JOINTS
+from clothcap.retarget.retarget import POSE_PRIOR, retarget
+from clothcap.stages.retarget import basis_path, basis_retargeter, capture_skeleton
 
 #: A recovered marker further than this from its true centre counts as mislabelled (1 cm).
 MISLABEL_DISTANCE_M = 0.01
@@ -203,3 +212,125 @@ def evaluate_mesh(capture: Capture, results: dict, params=None) -> dict:
             rmse_flexible_after_mm=flex_mm(seqs["final"].vertices),
         )
     return out
+
+
+def evaluate_retarget(
+    capture: Capture,
+    *,
+    basis_file: str | os.PathLike | None = None,
+    max_frames: int | None = None,
+    pose_prior: float = POSE_PRIOR,
+) -> dict:
+    """Retarget a synthetic capture's own skeleton motion and score it against the truth.
+
+    The frames not in the basis are driven by the capture's skeleton (``truth/skeleton.npz``;
+    the basis frames' poses only give the motion before them) and compared with the
+    simulated cloth (``truth/markers.npz`` vertices).
+
+    Parameters
+    ----------
+    capture : Capture
+        With ``retarget/basis.npz`` and ground truth.
+    basis_file : str or path, optional
+        The basis (default ``CAPTURE/retarget/basis.npz``).
+    max_frames : int, optional
+        Score at most this many of those frames (evenly spread).
+    pose_prior : float
+        The pose-space prior's weight (``Retargeter``; 0: the paper's MeshIK).
+
+    Returns
+    -------
+    dict
+        ``retarget_rmse_mm`` (over all scored vertices and frames),
+        ``retarget_frame_rmse_mm_median`` and ``_max``, ``basis_rmse_mm`` (the basis meshes
+        against the truth at their own frames: the capture's error), ``frames_scored``,
+        ``basis_poses``, ``ms_per_frame_median``, ``pose_prior``;
+        ``retarget_rmse_mm_with_history`` over the ``frames_with_history`` (those with the
+        basis's whole motion history, 1/3 s, inside the capture); where the error lies:
+        ``retarget_rmse_mm_by_height`` (the vertices in quarters by their mean height over the
+        scored frames, ``top`` to ``bottom``: on pants the hems swing most) and
+        ``retarget_rmse_mm_by_panel`` (the pattern's panels, when the mesh is the garment's);
+        and per scored frame, ``frames`` and ``retarget_frame_rmse_mm``.
+    """
+    path = Path(basis_file) if basis_file is not None else basis_path(capture.root)
+    basis = load_basis(path)
+    truth_path = Path(capture.root) / "truth" / "markers.npz"
+    try:
+        with np.load(truth_path) as data:
+            truth = data["vertices"].astype(np.float64)
+            truth_frames = data["frames"].astype(np.int64)
+    except (OSError, KeyError, ValueError) as exc:
+        raise ClothcapError(f"{truth_path}: no readable ground truth ({exc})") from None
+    skeleton = capture_skeleton(capture)
+    frames = np.asarray(list(capture.info.frames))
+    if not np.array_equal(truth_frames, frames) or truth.shape[1] != basis.meshes.shape[1]:
+        raise ClothcapError(f"{truth_path}: its frames or vertices do not match the capture")
+    rows = np.flatnonzero(~np.isin(frames, basis.frames))
+    if max_frames is not None and len(rows) > max_frames:
+        rows = rows[np.unique(np.linspace(0, len(rows) - 1, int(max_frames)).round().astype(int))]
+    if len(rows) == 0:
+        raise ClothcapError(f"{path}: every frame of the capture is in the basis")
+    j = len(REQUIRED_JOINTS)
+    solve = np.zeros(len(frames), bool)
+    solve[rows] = True
+    result = retarget(
+        basis,
+        skeleton.positions[:, :j],
+        skeleton.root_rotation,
+        fps=capture.info.fps,
+        retargeter=basis_retargeter(basis, path, pose_prior),
+        solve_frames=solve,
+    )
+    err = np.sum((result.vertices - truth[rows]) ** 2, axis=2)  # (T, V) m^2
+    basis_rows = np.searchsorted(frames, basis.frames)
+    basis_err = np.sum((basis.world_meshes() - truth[basis_rows]) ** 2, axis=2)
+    per_frame = 1000 * np.sqrt(err.mean(axis=1))
+    lags = basis.history_lags
+    with_history = rows >= (int(np.max(lags)) if lags is not None and len(lags) else 0)
+    return {
+        "retarget_rmse_mm": 1000 * float(np.sqrt(err.mean())),
+        "retarget_frame_rmse_mm_median": float(np.median(per_frame)),
+        "retarget_frame_rmse_mm_max": float(per_frame.max()),
+        "basis_rmse_mm": 1000 * float(np.sqrt(basis_err.mean())),
+        "frames_scored": int(len(rows)),
+        # The first frames of a take have no motion history for the prior (clamped at the
+        # first frame) and, on the studio's pants, cloth still settling from its rest shape.
+        "retarget_rmse_mm_with_history": 1000 * float(np.sqrt(err[with_history].mean()))
+        if with_history.any()
+        else float("nan"),
+        "frames_with_history": int(with_history.sum()),
+        "basis_poses": basis.n_poses,
+        "ms_per_frame_median": 1000 * float(np.median(result.seconds)),
+        "pose_prior": float(pose_prior),
+        "retarget_rmse_mm_by_height": _rmse_by_height(err, truth[rows, :, 2].mean(axis=0)),
+        "retarget_rmse_mm_by_panel": _rmse_by_panel(err, capture),
+        "frames": frames[rows].tolist(),
+        "retarget_frame_rmse_mm": per_frame.tolist(),
+    }
+
+
+def _rmse_by_height(err: np.ndarray, height: np.ndarray) -> dict:
+    """RMSE (mm) of the vertices in quarters by height (V,) metres: top, upper, lower, bottom.
+    err : (T, V) squared errors, m^2."""
+    quarter = np.digitize(height, np.quantile(height, [0.25, 0.5, 0.75]))  # 0 lowest
+    names = ("bottom", "lower", "upper", "top")
+    return {
+        names[q]: 1000 * float(np.sqrt(err[:, quarter == q].mean()))
+        for q in (3, 2, 1, 0)
+        if np.any(quarter == q)
+    }
+
+
+def _rmse_by_panel(err: np.ndarray, capture: Capture) -> dict:
+    """RMSE (mm) per pattern panel, each vertex in the panel of a triangle using it; empty
+    when the mesh's vertices are not the garment's."""
+    garment = capture.pattern.garment
+    if garment.n_vertices != err.shape[1]:
+        return {}
+    panel = np.full(garment.n_vertices, -1)
+    panel[garment.faces.ravel()] = np.repeat(garment.face_panel, 3)
+    return {
+        name: 1000 * float(np.sqrt(err[:, panel == i].mean()))
+        for i, name in enumerate(garment.panel_names)
+        if np.any(panel == i)
+    }

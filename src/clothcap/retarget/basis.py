@@ -21,21 +21,24 @@ Either way the first pose is the typical one of those picked (MeshIK's rest mesh
 follow in farthest-point order.
 
 Files: ``CAPTURE/retarget/basis.npz`` (``save_basis``) and the skeleton of a synthetic
-capture, ``CAPTURE/truth/skeleton.npz`` (``save_skeleton``); both in docs/formats.md.
+capture, ``CAPTURE/truth/skeleton.npz`` (``save_skeleton``); both in docs/formats.md. Picking
+a capture's basis from its folder is a stage (``clothcap.stages.retarget.capture_basis``).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import kmedoids
 import numpy as np
+from scipy.spatial.distance import cdist
 
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
 from clothcap.io.npzfile import read_npz
+from clothcap.mesh.meshik import MeshIK
 from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion
 
 __all__ = [
@@ -44,9 +47,6 @@ __all__ = [
     "MOTION_TIME_S",
     "SELECTIONS",
     "Basis",
-    "basis_path",
-    "capture_basis",
-    "capture_skeleton",
     "cover_poses",
     "deformation_features",
     "farthest_poses",
@@ -157,8 +157,6 @@ def deformation_features(meshes: np.ndarray, faces: np.ndarray, reference: int) 
     reference : int, the frame the rotations are measured from
     returns : (T, 3 M) float, radians times metres: log R_j sqrt(area_j) of every triangle j
     """
-    from clothcap.mesh.meshik import MeshIK
-
     meshes = np.asarray(meshes, dtype=np.float64)
     ik = MeshIK(meshes[reference], faces, meshes)
     e1 = meshes[reference][faces[:, 1]] - meshes[reference][faces[:, 0]]
@@ -198,9 +196,6 @@ def cover_poses(features: list[np.ndarray], k: int, seed: int = 0) -> np.ndarray
     returns : (k,) int, row indices, ascending
     see also : farthest_poses (the paper's extreme poses)
     """
-    import kmedoids
-    from scipy.spatial.distance import cdist
-
     blocks = [np.asarray(f, dtype=np.float64) for f in features]
     t_count = len(blocks[0]) if blocks else 0
     if not blocks or any(b.ndim != 2 or len(b) != t_count for b in blocks):
@@ -268,7 +263,7 @@ def select_basis(
         farthest-point sampling)
     seed : int, the k-medoids seed (``cover_poses``)
     returns : Basis, the typical pose of those picked first, the others in farthest-point order
-    see also : capture_basis, cover_poses, farthest_poses
+    see also : clothcap.stages.retarget.capture_basis, cover_poses, farthest_poses
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     joints = np.asarray(joints, dtype=np.float64)
@@ -346,11 +341,6 @@ def _typical(local: np.ndarray) -> int:
 
 
 # --------------------------------------------------------------------------- files
-def basis_path(root: str | os.PathLike) -> Path:
-    """``CAPTURE/retarget/basis.npz``."""
-    return Path(root) / "retarget" / "basis.npz"
-
-
 def save_basis(basis: Basis, path: str | os.PathLike) -> Path:
     """Write ``basis`` to ``path`` (compressed .npz) atomically."""
     path = Path(path)
@@ -460,99 +450,6 @@ def load_skeleton(path: str | os.PathLike) -> tuple[Motion, np.ndarray]:
             "and frames must give one frame number per pose)"
         )
     return motion, frames
-
-
-# --------------------------------------------------------------------------- captures
-def capture_skeleton(
-    capture, bvh: str | os.PathLike | None = None, *, unit: float | str = "auto", offset: int = 0
-) -> Motion:
-    """The skeleton pose at every frame of a capture, resampled to its frame rate.
-
-    capture : Capture
-    bvh : a BVH clip recorded with the capture, its first frame at the capture's first frame
-        plus ``offset`` frames; None reads ``truth/skeleton.npz`` (synthetic captures)
-    unit : the BVH's unit (``read_bvh``)
-    returns : Motion with one pose per capture frame (``capture.info.frames``)
-    """
-    from clothcap.retarget.bvh import read_bvh, resample
-
-    info = capture.info
-    if bvh is None:
-        path = Path(capture.root) / "truth" / "skeleton.npz"
-        if not path.exists():
-            raise ClothcapError(
-                f"{path}: no skeleton; give the motion capture recorded with the footage "
-                "(--skeleton FILE.bvh)"
-            )
-        motion, frames = load_skeleton(path)
-        where = {int(f): i for i, f in enumerate(frames)}
-        missing = [f for f in info.frames if f not in where]
-        if missing:
-            raise ClothcapError(f"{path}: no skeleton pose for frames {missing[:5]}...")
-        rows = [where[f] for f in info.frames]
-    else:
-        motion = resample(read_bvh(bvh, unit=unit), info.fps)
-        rows = list(range(int(offset), int(offset) + info.n_frames))
-        if rows[0] < 0 or rows[-1] >= motion.n_frames:
-            raise ClothcapError(
-                f"{bvh}: {motion.n_frames} frames at {info.fps:g} fps do not cover the "
-                f"capture's {info.n_frames} frames from offset {offset}"
-            )
-    return dataclasses.replace(
-        motion, positions=motion.positions[rows], root_rotation=motion.root_rotation[rows]
-    )
-
-
-def capture_basis(
-    capture,
-    k: int = 27,
-    *,
-    skeleton: Motion | None = None,
-    min_observed: float = 0.0,
-    mesh_file: str | os.PathLike | None = None,
-    selection: str = "cover",
-    seed: int = 0,
-) -> Basis:
-    """Pick ``k`` example poses of a capture's mesh sequence (``mesh/meshes.npz``).
-
-    capture : Capture
-    skeleton : Motion with one pose per capture frame (default ``capture_skeleton(capture)``)
-    min_observed : float in [0, 1], the least fraction of observed vertices a frame needs
-    mesh_file : the mesh sequence (default ``CAPTURE/mesh/meshes.npz``)
-    selection, seed : as ``select_basis``'s (``"extreme"``: the paper's)
-    returns : Basis of the ``REQUIRED_JOINTS`` skeleton
-    """
-    from clothcap.mesh import load_mesh_sequence
-
-    path = Path(mesh_file) if mesh_file is not None else Path(capture.root) / "mesh/meshes.npz"
-    if not path.exists():
-        raise ClothcapError(f"{path}: no mesh sequence; run 'clothcap mesh {capture.root}' first")
-    seq = load_mesh_sequence(path)
-    info = capture.info
-    if seq.n_frames != info.n_frames:
-        raise ClothcapError(f"{path}: {seq.n_frames} frames, the capture has {info.n_frames}")
-    if not 0.0 <= float(min_observed) <= 1.0:
-        raise ClothcapError(f"min_observed must be in [0, 1], got {min_observed}")
-    skeleton = capture_skeleton(capture) if skeleton is None else skeleton
-    if skeleton.n_frames != info.n_frames:
-        raise ClothcapError(
-            f"{skeleton.source}: {skeleton.n_frames} poses, the capture has {info.n_frames} frames"
-        )
-    j = len(REQUIRED_JOINTS)
-    return select_basis(
-        seq.vertices,
-        seq.faces,
-        skeleton.positions[:, :j],
-        REQUIRED_JOINTS,
-        LEG_PARENTS,
-        skeleton.root_rotation,
-        k,
-        frames=np.asarray(list(info.frames)),
-        fps=info.fps,
-        candidates=seq.observed.mean(axis=1) >= float(min_observed),
-        selection=selection,
-        seed=seed,
-    )
 
 
 # --------------------------------------------------------------------------- helpers

@@ -2,7 +2,8 @@
 
 The paper drives MeshIK's hip and knee proxy points from skeletal mocap. Files are parsed and
 posed with bvhio (``readAsBvh``, ``convertBvhToHierarchy``, ``loadPose``, ``PositionWorld``);
-this module names the joints, converts units and axes, and resamples in time.
+this module names the joints, converts units and axes, resamples in time and gives a
+skeleton other bone lengths (``conform_bones``).
 
 Joint names. A BVH joint's position is where its bone starts, so the anatomical hip is the
 joint whose child is the knee (its bone is the femur) and the knee the one whose child is the
@@ -281,6 +282,41 @@ def resample(motion: Motion, fps: float) -> Motion:
     return dataclasses.replace(
         motion, positions=positions, root_rotation=slerp(u).as_matrix(), fps=fps
     )
+
+
+def conform_bones(joints: np.ndarray, parents: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Joint positions with the same bone directions and the given bone lengths.
+
+    Parameters
+    ----------
+    joints : (T, J, 3) float
+        Metres.
+    parents : (J,) int
+        Each joint's parent, an earlier index; -1 for the root.
+    lengths : (J,) float
+        Metres, each joint's distance from its parent (the root's ignored).
+
+    Returns
+    -------
+    (T, J, 3) float
+        Metres; the root stays where it is. A bone of zero length keeps the clip's offset.
+    """
+    joints = np.asarray(joints, dtype=np.float64)
+    parents = np.asarray(parents)
+    lengths = np.asarray(lengths, dtype=np.float64)
+    if joints.ndim != 3 or joints.shape[2] != 3 or parents.shape != (joints.shape[1],):
+        raise ValueError(f"joints must be (T, J, 3) with one parent per joint, got {joints.shape}")
+    if lengths.shape != parents.shape or np.any(parents >= np.arange(len(parents))):
+        raise ValueError("lengths must be (J,) and every parent an earlier joint (or -1)")
+    out = joints.copy()
+    for j, p in enumerate(parents):
+        if p < 0:
+            continue
+        bone = joints[:, j] - joints[:, p]
+        norm = np.linalg.norm(bone, axis=1, keepdims=True)
+        scale = np.where(norm > 1e-9, lengths[j] / np.maximum(norm, 1e-300), 1.0)
+        out[:, j] = out[:, p] + bone * scale
+    return out
 
 
 def _best_convention(names: list[str]) -> tuple[str, dict[str, str]]:

@@ -22,15 +22,14 @@ third of a second (``motion_features``), as the cloth's state depends on the rec
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from clothcap.errors import ClothcapError
+from clothcap.mesh.meshik import MeshIK
 from clothcap.retarget.basis import (
     MOTION_TIME_S,
     Basis,
@@ -38,7 +37,7 @@ from clothcap.retarget.basis import (
     motion_features,
     to_root_frame,
 )
-from clothcap.retarget.bvh import Motion
+from clothcap.retarget.bvh import Motion, conform_bones
 from clothcap.retarget.proxies import Proxies, attach_proxies, with_proxies
 
 __all__ = [
@@ -47,11 +46,8 @@ __all__ = [
     "PRIOR_WIDTH",
     "RetargetResult",
     "Retargeter",
-    "bench_retarget",
-    "conform_bones",
-    "evaluate_retarget",
+    "conform_bones",  # re-exported from clothcap.retarget.bvh, where it lives
     "retarget",
-    "retarget_capture",
     "retarget_motion",
 ]
 
@@ -80,32 +76,6 @@ class RetargetResult:
     weights: np.ndarray
     seconds: np.ndarray
     fps: float
-
-
-def conform_bones(joints: np.ndarray, parents: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """Joint positions with the same bone directions and the given bone lengths.
-
-    joints : (T, J, 3) float, metres; parents : (J,) int, -1 for the root (earlier indices)
-    lengths : (J,) float, metres, each joint's distance from its parent (the root's ignored)
-    returns : (T, J, 3) float, metres; the root stays where it is. A bone of zero length
-        keeps the clip's offset.
-    """
-    joints = np.asarray(joints, dtype=np.float64)
-    parents = np.asarray(parents)
-    lengths = np.asarray(lengths, dtype=np.float64)
-    if joints.ndim != 3 or joints.shape[2] != 3 or parents.shape != (joints.shape[1],):
-        raise ValueError(f"joints must be (T, J, 3) with one parent per joint, got {joints.shape}")
-    if lengths.shape != parents.shape or np.any(parents >= np.arange(len(parents))):
-        raise ValueError("lengths must be (J,) and every parent an earlier joint (or -1)")
-    out = joints.copy()
-    for j, p in enumerate(parents):
-        if p < 0:
-            continue
-        bone = joints[:, j] - joints[:, p]
-        norm = np.linalg.norm(bone, axis=1, keepdims=True)
-        scale = np.where(norm > 1e-9, lengths[j] / np.maximum(norm, 1e-300), 1.0)
-        out[:, j] = out[:, p] + bone * scale
-    return out
 
 
 class Retargeter:
@@ -152,8 +122,6 @@ class Retargeter:
         pose_prior: float = POSE_PRIOR,
         prior_width: float = PRIOR_WIDTH,
     ):
-        from clothcap.mesh.meshik import MeshIK
-
         if not (np.isfinite(locality) and locality >= 0):
             raise ValueError(f"locality must be >= 0, got {locality}")
         if not (np.isfinite(pose_prior) and pose_prior >= 0):
@@ -377,257 +345,3 @@ def retarget_motion(
     return retarget(
         basis, motion.positions[:, idx], motion.root_rotation, fps=motion.fps, **options
     )
-
-
-# --------------------------------------------------------------------------- captures
-def retarget_capture(
-    capture,
-    bvh: str | os.PathLike,
-    out_dir: str | os.PathLike,
-    *,
-    fmt: str = "usd",
-    unit: float | str = "auto",
-    fps: float | None = None,
-    basis_file: str | os.PathLike | None = None,
-    progress: Callable[[int, int], None] | None = None,
-    pose_prior: float = POSE_PRIOR,
-) -> tuple[Path, RetargetResult]:
-    """Animate a capture's basis with a BVH clip and export the mesh sequence.
-
-    capture : Capture with ``retarget/basis.npz`` (``clothcap retarget basis``)
-    bvh : the clip (``read_bvh``), resampled to ``fps`` (default: the capture's)
-    out_dir : folder for ``CLIP.EXT`` (for obj/ply a folder ``CLIP/``)
-    fmt : export format (``clothcap.io.export.FORMATS``)
-    pose_prior : the pose-space prior's weight (``Retargeter``; 0: the paper's MeshIK)
-    returns : the path written and the RetargetResult
-    """
-    from clothcap.io.export import _ALIASES, FORMATS, export_mesh_sequence
-    from clothcap.retarget.basis import basis_path, load_basis
-    from clothcap.retarget.bvh import read_bvh, resample
-
-    key = _ALIASES.get(str(fmt).lower(), str(fmt).lower())
-    if key not in FORMATS:
-        raise ClothcapError(f"unknown export format {fmt!r}; choose from {sorted(FORMATS)}")
-    path = Path(basis_file) if basis_file is not None else basis_path(capture.root)
-    if not path.exists():
-        raise ClothcapError(f"{path}: no basis; run 'clothcap retarget basis {capture.root}' first")
-    basis = load_basis(path)
-    rt = _retargeter(basis, path, pose_prior)
-    motion = resample(read_bvh(bvh, unit=unit), basis.fps if fps is None else fps)
-    result = retarget_motion(basis, motion, progress=progress, retargeter=rt)
-    stem = Path(bvh).stem
-    out = Path(out_dir) / (stem if key in ("obj", "ply") else f"{stem}.{key}")
-    name = "cloth_" + "".join(c if c.isalnum() or c == "_" else "_" for c in stem)
-    written = export_mesh_sequence(
-        out, key, result.vertices, result.faces, result.fps, None, name=name
-    )
-    return written, result
-
-
-def _retargeter(basis: Basis, path: Path, pose_prior: float) -> Retargeter:
-    if pose_prior > 0 and basis.joint_history is None:
-        raise ClothcapError(
-            f"{path}: the basis has no skeleton history for the pose prior; pick it again "
-            "('clothcap retarget basis') or use --pose-prior 0 (the paper's MeshIK)"
-        )
-    return Retargeter(basis, pose_prior=pose_prior)
-
-
-def evaluate_retarget(
-    capture,
-    *,
-    basis_file: str | os.PathLike | None = None,
-    max_frames: int | None = None,
-    pose_prior: float = POSE_PRIOR,
-) -> dict:
-    """Retarget a synthetic capture's own skeleton motion and score it against the truth.
-
-    The frames not in the basis are driven by the capture's skeleton (``truth/skeleton.npz``;
-    the basis frames' poses only give the motion before them) and compared with the
-    simulated cloth (``truth/markers.npz`` vertices).
-    capture : Capture with ``retarget/basis.npz`` and ground truth
-    max_frames : int, score at most this many of those frames (evenly spread)
-    pose_prior : the pose-space prior's weight (``Retargeter``; 0: the paper's MeshIK)
-    returns : dict of ``retarget_rmse_mm`` (over all scored vertices and frames),
-        ``retarget_frame_rmse_mm_median`` and ``_max``, ``basis_rmse_mm`` (the basis meshes
-        against the truth at their own frames: the capture's error), ``frames_scored``,
-        ``basis_poses``, ``ms_per_frame_median``, ``pose_prior``;
-        ``retarget_rmse_mm_with_history`` over the ``frames_with_history`` (those with the
-        basis's whole motion history, 1/3 s, inside the capture); where the error lies:
-        ``retarget_rmse_mm_by_height`` (the vertices in quarters by their mean height over the
-        scored frames, ``top`` to ``bottom``: on pants the hems swing most) and
-        ``retarget_rmse_mm_by_panel`` (the pattern's panels, when the mesh is the garment's);
-        and per scored frame, ``frames`` and ``retarget_frame_rmse_mm``
-    """
-    from clothcap.retarget.basis import basis_path, capture_skeleton, load_basis
-    from clothcap.retarget.bvh import REQUIRED_JOINTS
-
-    path = Path(basis_file) if basis_file is not None else basis_path(capture.root)
-    basis = load_basis(path)
-    truth_path = Path(capture.root) / "truth" / "markers.npz"
-    try:
-        with np.load(truth_path) as data:
-            truth = data["vertices"].astype(np.float64)
-            truth_frames = data["frames"].astype(np.int64)
-    except (OSError, KeyError, ValueError) as exc:
-        raise ClothcapError(f"{truth_path}: no readable ground truth ({exc})") from None
-    skeleton = capture_skeleton(capture)
-    frames = np.asarray(list(capture.info.frames))
-    if not np.array_equal(truth_frames, frames) or truth.shape[1] != basis.meshes.shape[1]:
-        raise ClothcapError(f"{truth_path}: its frames or vertices do not match the capture")
-    rows = np.flatnonzero(~np.isin(frames, basis.frames))
-    if max_frames is not None and len(rows) > max_frames:
-        rows = rows[np.unique(np.linspace(0, len(rows) - 1, int(max_frames)).round().astype(int))]
-    if len(rows) == 0:
-        raise ClothcapError(f"{path}: every frame of the capture is in the basis")
-    j = len(REQUIRED_JOINTS)
-    solve = np.zeros(len(frames), bool)
-    solve[rows] = True
-    result = retarget(
-        basis,
-        skeleton.positions[:, :j],
-        skeleton.root_rotation,
-        fps=capture.info.fps,
-        retargeter=_retargeter(basis, path, pose_prior),
-        solve_frames=solve,
-    )
-    err = np.sum((result.vertices - truth[rows]) ** 2, axis=2)  # (T, V) m^2
-    basis_rows = np.searchsorted(frames, basis.frames)
-    basis_err = np.sum((basis.world_meshes() - truth[basis_rows]) ** 2, axis=2)
-    per_frame = 1000 * np.sqrt(err.mean(axis=1))
-    lags = basis.history_lags
-    with_history = rows >= (int(np.max(lags)) if lags is not None and len(lags) else 0)
-    return {
-        "retarget_rmse_mm": 1000 * float(np.sqrt(err.mean())),
-        "retarget_frame_rmse_mm_median": float(np.median(per_frame)),
-        "retarget_frame_rmse_mm_max": float(per_frame.max()),
-        "basis_rmse_mm": 1000 * float(np.sqrt(basis_err.mean())),
-        "frames_scored": int(len(rows)),
-        # The first frames of a take have no motion history for the prior (clamped at the
-        # first frame) and, on the studio's pants, cloth still settling from its rest shape.
-        "retarget_rmse_mm_with_history": 1000 * float(np.sqrt(err[with_history].mean()))
-        if with_history.any()
-        else float("nan"),
-        "frames_with_history": int(with_history.sum()),
-        "basis_poses": basis.n_poses,
-        "ms_per_frame_median": 1000 * float(np.median(result.seconds)),
-        "pose_prior": float(pose_prior),
-        "retarget_rmse_mm_by_height": _rmse_by_height(err, truth[rows, :, 2].mean(axis=0)),
-        "retarget_rmse_mm_by_panel": _rmse_by_panel(err, capture),
-        "frames": frames[rows].tolist(),
-        "retarget_frame_rmse_mm": per_frame.tolist(),
-    }
-
-
-def _rmse_by_height(err: np.ndarray, height: np.ndarray) -> dict:
-    """RMSE (mm) of the vertices in quarters by height (V,) metres: top, upper, lower, bottom.
-    err : (T, V) squared errors, m^2."""
-    quarter = np.digitize(height, np.quantile(height, [0.25, 0.5, 0.75]))  # 0 lowest
-    names = ("bottom", "lower", "upper", "top")
-    return {
-        names[q]: 1000 * float(np.sqrt(err[:, quarter == q].mean()))
-        for q in (3, 2, 1, 0)
-        if np.any(quarter == q)
-    }
-
-
-def _rmse_by_panel(err: np.ndarray, capture) -> dict:
-    """RMSE (mm) per pattern panel, each vertex in the panel of a triangle using it; empty
-    when the mesh's vertices are not the garment's."""
-    garment = capture.pattern.garment
-    if garment.n_vertices != err.shape[1]:
-        return {}
-    panel = np.full(garment.n_vertices, -1)
-    panel[garment.faces.ravel()] = np.repeat(garment.face_panel, 3)
-    return {
-        name: 1000 * float(np.sqrt(err[:, panel == i].mean()))
-        for i, name in enumerate(garment.panel_names)
-        if np.any(panel == i)
-    }
-
-
-# --------------------------------------------------------------------------- benchmark
-def bench_retarget(
-    cache: str | os.PathLike,
-    *,
-    capture: str | os.PathLike | None = None,
-    n_frames: int = 48,
-    n_poses: int = 27,
-    pose_prior: float = POSE_PRIOR,
-) -> dict:
-    """Milliseconds per retargeted frame (median) for the pants, on one core.
-
-    capture : a capture with ``retarget/basis.npz`` and a skeleton; by default the studio's
-        pants simulation (made once under ``cache``) with ``n_poses`` basis poses picked from
-        the simulated cloth (the timing does not depend on where the poses came from)
-    n_frames : frames to retarget (those not in the basis, in order)
-    pose_prior : the pose-space prior's weight (``Retargeter``; 0: the paper's MeshIK)
-    returns : dict with ``ms_per_frame_median``, ``ms_per_frame_p90``, ``setup_s`` (proxies,
-        MeshIK and its factorisation), ``n_vertices``, ``n_markers``, ``n_poses``, ``frames``,
-        ``rmse_mm`` (against the simulated cloth, when known) and ``paper_s_per_frame``
-    """
-    import resource
-
-    from clothcap.retarget.basis import LEG_PARENTS, select_basis
-    from clothcap.retarget.bvh import REQUIRED_JOINTS
-
-    j = len(REQUIRED_JOINTS)
-    truth = None
-    if capture is not None:
-        from clothcap.io.capture import open_capture
-        from clothcap.retarget.basis import basis_path, capture_skeleton, load_basis
-
-        cap = open_capture(capture, check_footage=False)
-        basis = load_basis(basis_path(cap.root))
-        skeleton = capture_skeleton(cap)
-        frames = np.asarray(list(cap.info.frames))
-        rows = np.flatnonzero(~np.isin(frames, basis.frames))[: int(n_frames)]
-    else:
-        from clothcap.synth.pants import simulated_pants
-
-        pattern, cloth, skeleton = simulated_pants(cache)
-        vertices = cloth.vertices
-        basis = select_basis(
-            vertices,
-            pattern.garment.faces,
-            skeleton.positions[:, :j],
-            REQUIRED_JOINTS,
-            LEG_PARENTS,
-            skeleton.root_rotation,
-            int(n_poses),
-            fps=skeleton.fps,
-        )
-        rows = np.flatnonzero(~np.isin(np.arange(len(vertices)), basis.frames))[: int(n_frames)]
-        truth = vertices[rows]
-    solve = np.zeros(int(rows[-1]) + 1, bool)
-    solve[rows] = True
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(1):  # one core, as the acquisition benchmark
-        start = time.perf_counter()
-        rt = Retargeter(basis, pose_prior=pose_prior)
-        setup_s = time.perf_counter() - start
-        result = retarget(
-            basis,
-            skeleton.positions[: len(solve), :j],
-            skeleton.root_rotation[: len(solve)],
-            fps=basis.fps,
-            retargeter=rt,
-            solve_frames=solve,
-        )
-    out = {
-        "ms_per_frame_median": 1000 * float(np.median(result.seconds)),
-        "ms_per_frame_p90": 1000 * float(np.percentile(result.seconds, 90)),
-        "setup_s": setup_s,
-        "n_vertices": int(basis.meshes.shape[1]),
-        "n_markers": int(len(basis.faces)),
-        "n_poses": basis.n_poses,
-        "frames": int(len(rows)),
-        "paper_s_per_frame": "5-10 (MATLAB MeshIK)",
-        "pose_prior": float(pose_prior),
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-    }
-    if truth is not None:
-        err = np.sum((result.vertices - truth) ** 2, axis=2)
-        out["rmse_mm"] = 1000 * float(np.sqrt(err.mean()))
-    return out
