@@ -43,7 +43,7 @@ pytestmark = pytest.mark.slow
 
 def _cached_capture(**params) -> Path:
     package = Path(pants_module.__file__).parent
-    names = ("cloth.py", "pants.py", "render.py", "rig.py", "scenes.py")
+    names = ("cloth.py", "pants.py", "render.py", "rig.py", "scenes.py", "studio.py")
     src = b"".join((package / n).read_bytes() for n in names)
     key = hashlib.sha256(json.dumps(params, sort_keys=True).encode() + src).hexdigest()[:16]
     out = ROOT / ".cache" / "tests" / f"pants-{key}"
@@ -297,7 +297,8 @@ def studio_visibility():
     from clothcap.synth.scenes import SCENES
 
     package = Path(pants_module.__file__).parent
-    src = b"".join((package / n).read_bytes() for n in ("pants.py", "render.py", "scenes.py"))
+    names = ("pants.py", "render.py", "scenes.py", "studio.py")
+    src = b"".join((package / n).read_bytes() for n in names)
     key = hashlib.sha256(repr(VISIBILITY_FRAMES).encode() + src).hexdigest()[:16]
     path = ROOT / ".cache" / "tests" / f"pants-visibility-{key}.npz"
     pattern, cloth, _ = simulated_pants(ROOT / ".cache" / "pants")

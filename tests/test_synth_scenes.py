@@ -31,7 +31,7 @@ CLIP = {"name": "drop", "n_frames": 3, "n_cameras": 2, "size": (640, 480), "seed
 
 def _cached_scene(**params) -> Path:
     package = Path(scenes_module.__file__).parent
-    names = ("cloth.py", "render.py", "rig.py", "scenes.py")
+    names = ("cloth.py", "render.py", "rig.py", "scenes.py", "studio.py")
     src = b"".join((package / n).read_bytes() for n in names if (package / n).exists())
     key = hashlib.sha256(json.dumps(params, sort_keys=True).encode() + src).hexdigest()[:16]
     out = ROOT / ".cache" / "synth" / f"{params['name']}-{key}"

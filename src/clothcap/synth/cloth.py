@@ -25,6 +25,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import ConvexHull, cKDTree
+from scipy.spatial.transform import Rotation
 
 from clothcap.errors import ClothcapError
 from clothcap.pattern.design import Pattern
@@ -253,7 +255,7 @@ def simulate_sleeve(
     settle_s : float, seconds of settling before frame 0
     returns : ClothMotion with ``upper_arm`` and ``forearm`` ObstacleTracks, no floor
     """
-    import mujoco
+    import mujoco  # heavy import (the simulator), only when simulating
 
     garment = pattern.garment
     if garment.template != "tube":
@@ -386,8 +388,6 @@ def penetration_depth(motion: ClothMotion) -> np.ndarray:
     motion : ClothMotion
     returns : (T,) float, metres, 0 where no vertex is inside an obstacle
     """
-    from scipy.spatial import ConvexHull
-
     vertices = np.asarray(motion.vertices, dtype=np.float64)
     if vertices.ndim != 3 or vertices.shape[2] != 3:
         raise ValueError("motion.vertices must be (T, V, 3)")
@@ -448,7 +448,7 @@ def _build(garment, start, geoms: str, material: ClothMaterial, dt: float, pins,
     Vertices that no face uses are left out of the flex (MuJoCo drops them); returns the
     used vertex ids, whose order the flex keeps.
     """
-    import mujoco
+    import mujoco  # heavy import (the simulator), only when simulating
 
     _check_material(material)
     used = np.unique(garment.faces)
@@ -514,8 +514,6 @@ def _all_vertices(garment, start: np.ndarray, used: np.ndarray, frames: np.ndarr
     out[:, used] = frames
     unused = np.setdiff1d(np.arange(garment.n_vertices), used)
     if len(unused):
-        from scipy.spatial import cKDTree
-
         _, near = cKDTree(start[used]).query(start[unused])
         out[:, unused] = frames[:, near] + (start[unused] - start[used][near])
     return out
@@ -542,14 +540,12 @@ def _rotz(a: float) -> np.ndarray:
 
 
 def _rotvec(v: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
     return Rotation.from_rotvec(v).as_matrix()
 
 
 def _cylinder_mesh(radius: float, height: float) -> tuple[np.ndarray, np.ndarray]:
     """A closed cylinder standing on z = 0 (trimesh): faces (F, 3), vertices (Vo, 3)."""
-    import trimesh
+    import trimesh  # heavy import (about 1 s), only for the obstacles' meshes
 
     mesh = trimesh.creation.cylinder(radius=radius, height=height, sections=64)
     return np.asarray(mesh.faces, dtype=np.int64), np.asarray(mesh.vertices) + [0, 0, height / 2]
@@ -557,7 +553,7 @@ def _cylinder_mesh(radius: float, height: float) -> tuple[np.ndarray, np.ndarray
 
 def _capsule_mesh(radius: float, length: float) -> tuple[np.ndarray, np.ndarray]:
     """A capsule whose axis runs from the origin along +x for ``length`` (trimesh)."""
-    import trimesh
+    import trimesh  # heavy import (about 1 s), only for the obstacles' meshes
 
     mesh = trimesh.creation.capsule(height=length, radius=radius, count=[32, 16])
     v = np.asarray(mesh.vertices)  # axis along z, centred

@@ -23,18 +23,37 @@ about 40 pixels of an image, the paper's 56); six lights, three of them low fill
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation, Slerp
 
+from clothcap.camera.model import CameraGroup
 from clothcap.errors import ClothcapError
-from clothcap.pattern.design import Pattern
-from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion, resample
-from clothcap.synth.cloth import ClothMaterial
+from clothcap.io.atomic import atomic_path
+from clothcap.pattern.design import Pattern, new_pattern
+from clothcap.retarget.basis import save_skeleton
+from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion, conform_bones, read_bvh, resample
+from clothcap.synth import cloth as cloth_module
+from clothcap.synth.cloth import (
+    ClothMaterial,
+    ClothMotion,
+    ObstacleTrack,
+    _all_vertices,
+    _build,
+    _capsule_mesh,
+    _run,
+)
+from clothcap.synth.cloth import _check_clip as check_clip
+from clothcap.synth.render import PointLight, RenderOptions, Studio
+from clothcap.synth.studio import SceneSpec, frame_bar, prepare_out_dir, scene_rig, write_capture
 
 __all__ = [
     "PANTS_MARKER_EDGE_M",
@@ -42,6 +61,7 @@ __all__ = [
     "PANTS_MATERIAL",
     "PANTS_SCENE",
     "PANTS_SIZE_M",
+    "PANTS_SPEC",
     "Legs",
     "default_clip",
     "leg_capsules",
@@ -140,9 +160,6 @@ def pants_rest_shape(garment, *, passes: tuple[float, ...] = (0.05, 0.01, 0.002)
         least-squares pass each; the small last one leaves edges within about 1% of flat
     returns : (V, 3) float, metres; the legs hang along -z, the waist above
     """
-    import scipy.sparse as sp
-    from scipy.optimize import least_squares
-
     f = garment.faces
     edges = np.unique(
         np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), 1), axis=0
@@ -228,10 +245,7 @@ def simulate_pants(
     returns : ClothMotion, ``vertices`` (T, V, 3) metres in the pattern's vertex order, the
         five capsules as ObstacleTracks, ``floor_z`` 0 (None without the floor)
     """
-    import mujoco
-
-    from clothcap.synth.cloth import ClothMotion, _all_vertices, _build, _run
-    from clothcap.synth.cloth import _check_clip as check_clip
+    import mujoco  # heavy import (the simulator), only when simulating
 
     garment = pattern.garment
     if garment.template != "pants":
@@ -305,6 +319,19 @@ PANTS_SCENE = dict(
     fov_x_deg=50.0,
     elevations_deg=(5.0, 30.0),
 )
+#: The pants scene in the registry's terms (``clothcap.synth.scenes.SCENES["pants"]``).
+PANTS_SPEC = SceneSpec(
+    template="pants",
+    size_m=dict(PANTS_SIZE_M),
+    marker_edge_m=PANTS_MARKER_EDGE_M,
+    simulate="simulate_pants",
+    n_frames=PANTS_SCENE["n_frames"],
+    fps=PANTS_SCENE["fps"],
+    n_cameras=PANTS_SCENE["n_cameras"],
+    size=PANTS_SCENE["size"],
+    fov_x_deg=PANTS_SCENE["fov_x_deg"],
+    elevations_deg=PANTS_SCENE["elevations_deg"],
+)
 
 
 def make_pants_scene(
@@ -330,8 +357,9 @@ def make_pants_scene(
 ) -> Path:
     """Simulate, film and write the pants scene as a capture folder with its ground truth.
 
-    Like ``scenes.make_scene`` (whose writer it uses), plus ``truth/skeleton.npz``: the
-    skeleton's joint positions and root orientation at every frame (``save_skeleton``). The
+    Like ``scenes.make_scene`` (whose writer, ``studio.write_capture``, it uses), plus
+    ``truth/skeleton.npz``: the skeleton's joint positions and root orientation at every frame
+    (``save_skeleton``). The
     cameras are mounted sideways (``pants_rig``): the standing subject is taller than wide;
     the studio has fill lights at knee height (``pants_lights``).
 
@@ -346,11 +374,7 @@ def make_pants_scene(
     workers : int, processes rendering frames in parallel
     returns : Path of the capture folder
     """
-    from clothcap.retarget.basis import save_skeleton
-    from clothcap.synth.render import RenderOptions
-    from clothcap.synth.scenes import SCENES, _bar, _prepare_out_dir, write_capture
-
-    base = SCENES["pants"]
+    base = PANTS_SPEC
     spec = dataclasses.replace(
         base,
         n_frames=base.n_frames if n_frames is None else int(n_frames),
@@ -371,8 +395,8 @@ def make_pants_scene(
         motion_blur=float(motion_blur),
     )
     clip_path = default_clip() if bvh is None else Path(bvh)
-    out = _prepare_out_dir(Path(out_dir), force)
-    bar = _bar(progress, spec.n_frames, "pants: simulate")
+    out = prepare_out_dir(Path(out_dir), force)
+    bar = frame_bar(progress, spec.n_frames, "pants: simulate")
     try:
         pattern, cloth, motion = simulated_pants(
             cache_dir,
@@ -425,15 +449,13 @@ PANTS_COVERAGE = 0.99
 
 def pants_lights(target: np.ndarray, irradiance: float = 0.18):
     """The pants studio's six point lights, 2 m around ``target``: three 2 m above the floor
-    (as ``scenes.studio_lights``) and three fill lights at knee height (0.3 m) between them,
+    (as ``studio.studio_lights``) and three fill lights at knee height (0.3 m) between them,
     so that neither leg leaves the other in deep shadow; plus ambient light.
 
     target : (3,) float, metres
     irradiance : float, linear irradiance each light gives a surface at the target facing it
     returns : Studio
     """
-    from clothcap.synth.render import PointLight, Studio
-
     target = np.asarray(target, dtype=np.float64)
     if target.shape != (3,) or not np.isfinite(target).all():
         raise ClothcapError(f"the lights' target must be a finite 3D point, got {target}")
@@ -467,9 +489,6 @@ def pants_rig(spec, cloth, seed: int, fill: float = 0.95, coverage: float = PANT
     coverage : float in (0, 1], share of the vertex positions framed (1: every one)
     returns : CameraGroup
     """
-    from clothcap.camera.model import CameraGroup
-    from clothcap.synth.scenes import scene_rig
-
     if not (0 < fill <= 1 and 0 < coverage <= 1):
         raise ClothcapError(f"fill and coverage must be in (0, 1], got {fill}, {coverage}")
     w, h = spec.size
@@ -516,14 +535,6 @@ def simulated_pants(
     the capsules are rebuilt from the skeleton. ``cache_dir`` None: no cache.
     returns : (pattern, ClothMotion, skeleton Motion with one pose per frame)
     """
-    import hashlib
-    import json
-
-    from clothcap.io.atomic import atomic_path
-    from clothcap.pattern.design import new_pattern
-    from clothcap.retarget.bvh import read_bvh
-    from clothcap.synth import cloth as cloth_module
-
     clip_path = default_clip() if bvh is None else Path(bvh)
     fps = PANTS_SCENE["fps"]
     pattern = new_pattern("pants", seed=seed, marker_edge_m=PANTS_MARKER_EDGE_M, **PANTS_SIZE_M)
@@ -573,8 +584,6 @@ def _lead_in(motion: Motion, n_frames: int, fps: float, settle_s: float, blend_s
     The root keeps the clip's first position and orientation throughout the lead-in; the
     frame before the clip's first is the lead-in's last.
     """
-    from clothcap.retarget.retarget import conform_bones
-
     first = motion.positions[0]
     parents = np.array([-1, 0, 1, 2, 0, 4, 5])
     joints = first[:7]
@@ -685,8 +694,6 @@ def _from_down(direction: np.ndarray) -> Rotation:
 
 def _obstacles(motion: Motion, legs: Legs) -> tuple:
     """The body's capsules as ObstacleTracks, one pose per frame of ``motion``."""
-    from clothcap.synth.cloth import ObstacleTrack
-
     return tuple(
         ObstacleTrack(name, *_capsule_track(a, b, r), tuple(legs.rgb))
         for name, (a, b, r) in leg_capsules(motion, legs).items()
@@ -695,8 +702,6 @@ def _obstacles(motion: Motion, legs: Legs) -> tuple:
 
 def _capsule_track(start: np.ndarray, end: np.ndarray, radius: float):
     """A capsule's closed convex mesh at every frame: faces (F, 3), vertices (T, Vo, 3)."""
-    from clothcap.synth.cloth import _capsule_mesh
-
     length = float(np.linalg.norm(end - start, axis=1).mean())
     faces, v = _capsule_mesh(radius, length)  # axis from the origin along +x
     v = v @ np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]).T  # +x -> -z
