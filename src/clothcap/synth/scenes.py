@@ -93,19 +93,42 @@ def make_scene(
 ) -> Path:
     """Simulate, film and write the synthetic scene ``name`` as a capture folder.
 
-    name : ``drop``, ``sleeve`` or ``pants`` (SCENES; pants: ``pants.make_pants_scene``)
-    out_dir : folder to write; refused when it is non-empty and not a capture unless
-        ``force``; an earlier synthetic capture there is replaced
-    n_frames, n_cameras, size, marker_edge_m : override the scene's defaults
-    noise : float, Gaussian read-noise sigma, fraction of full scale (linear)
-    jpeg_quality : int or None, write footage as JPEG of this quality instead of PNG
-    seed : int, seed of the pattern colours, the simulation, the rig and the sensor noise
-    progress : bool, show tqdm progress bars
-    supersample, defocus_sigma_px, motion_blur : RenderOptions
-    workers : int, processes rendering frames in parallel
-    bvh, unit, sim_cache : pants only: the motion clip and its length unit, and a folder
-        keeping the simulation for reuse
-    returns : Path of the capture folder
+    Parameters
+    ----------
+    name : str
+        ``drop``, ``sleeve`` or ``pants`` (``SCENES``; pants: ``pants.make_pants_scene``).
+    out_dir : str or path
+        Folder to write; refused when it is non-empty and not a capture unless ``force``; an
+        earlier synthetic capture there is replaced.
+    n_frames, n_cameras, size, marker_edge_m : optional
+        Override the scene's defaults.
+    noise : float
+        Gaussian read-noise sigma, fraction of full scale (linear).
+    jpeg_quality : int, optional
+        Write footage as JPEG of this quality instead of PNG.
+    seed : int
+        Seed of the pattern colours, the simulation, the rig and the sensor noise.
+    progress : bool
+        Show tqdm progress bars.
+    force : bool
+        Write into a non-empty folder that is not a synthetic capture.
+    supersample, defocus_sigma_px, motion_blur
+        RenderOptions.
+    workers : int
+        Processes rendering frames in parallel.
+    bvh, unit, sim_cache : optional
+        Pants only: the motion clip and its length unit, and a folder keeping the
+        simulation for reuse.
+
+    Returns
+    -------
+    Path
+        The capture folder.
+
+    Examples
+    --------
+    >>> make_scene("drop", "captures/drop", n_frames=12, progress=False)  # doctest: +SKIP
+    PosixPath('captures/drop')
     """
     if name not in SCENES:
         raise ClothcapError(f"unknown scene {name!r}; choose from {sorted(SCENES)}")
@@ -164,7 +187,7 @@ def make_scene(
     finally:
         if sim_bar is not None:
             sim_bar.close()
-    rig = scene_rig(spec, motion, seed)
+    cameras = scene_rig(spec, motion, seed)
     extra = {
         "scene": name,
         "seed": int(seed),
@@ -178,7 +201,7 @@ def make_scene(
         out,
         pattern,
         motion,
-        rig,
+        cameras,
         options,
         name=name,
         seed=seed,

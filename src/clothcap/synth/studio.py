@@ -59,15 +59,26 @@ __all__ = [
 class SceneSpec:
     """A scene's defaults.
 
-    template : str, garment template
-    size_m : dict, the template's sizes, metres
-    marker_edge_m : float, metres
-    simulate : str, name of the simulation function in ``clothcap.synth.cloth``
-    n_frames, fps : int, float
+    Attributes
+    ----------
+    template : str
+        Garment template.
+    size_m : dict
+        The template's sizes, metres.
+    marker_edge_m : float
+        Metres.
+    simulate : str
+        Name of the simulation function (``clothcap.synth.cloth``; the pants':
+        ``clothcap.synth.pants``).
+    n_frames : int
+    fps : float
     n_cameras : int
-    size : (width, height) int, pixels
-    fov_x_deg : float, degrees
-    elevations_deg : tuple of float, camera elevations above the target, cycled over cameras
+    size : (int, int)
+        (width, height), pixels.
+    fov_x_deg : float
+        Degrees.
+    elevations_deg : tuple of float
+        Camera elevations above the target, cycled over the cameras.
     """
 
     template: str
@@ -85,7 +96,16 @@ class SceneSpec:
 def studio_lights(target: np.ndarray, irradiance: float = 0.3) -> Studio:
     """Three point lights 2 m above and 2 m around ``target``, plus ambient light.
 
-    irradiance : float, linear irradiance each light gives a surface at the target facing it
+    Parameters
+    ----------
+    target : (3,) float
+        Metres.
+    irradiance : float
+        Linear irradiance each light gives a surface at the target facing it.
+
+    Returns
+    -------
+    Studio
     """
     target = np.asarray(target, dtype=np.float64)
     lights = []
@@ -122,7 +142,22 @@ def flat_layout(
     image's x, v up the image. By default the whole layout fills ``fill`` of the view;
     ``centre_uv`` (metres, layout coordinates on the optical axis) and ``distance_m`` show a
     part of it closer up.
-    returns : (M, 3, 3) float, metres, each marker's corners in world coordinates
+
+    Parameters
+    ----------
+    pattern : Pattern
+    camera : Camera
+    fill : float
+        Share of the view the whole layout fills (without ``distance_m``).
+    centre_uv : (float, float)
+        Metres, the layout point on the optical axis.
+    distance_m : float, optional
+        The layout's distance from the camera.
+
+    Returns
+    -------
+    (M, 3, 3) float
+        Metres, each marker's corners in world coordinates.
     """
     uv = _flat_uv(pattern) - np.asarray(centre_uv, dtype=np.float64)
     if distance_m is None:
@@ -142,7 +177,19 @@ def flat_views(
     markers are at least ``min_edge_px`` across, else overlapping close-up tiles (as one
     photographs a large garment in parts, so markers are as large as in the footage).
 
-    returns : list of (M, 3, 3) float corner arrays (``flat_layout``), one per view
+    Parameters
+    ----------
+    pattern : Pattern
+    camera : Camera
+    min_edge_px : float
+        The least marker size in the images, pixels.
+    fill : float
+        Share of the view a layout or tile fills.
+
+    Returns
+    -------
+    list of (M, 3, 3) float
+        Corner arrays (``flat_layout``), one per view.
     """
     whole = flat_layout(pattern, camera, fill)
     w, h = camera.size
@@ -179,9 +226,23 @@ def scene_rig(
     the whole clip, each as close as it can be while every cloth vertex of every frame stays
     within ``fill`` of its (undistorted) view.
 
-    coverage : float in (0, 1], share of the vertex positions (all vertices of all frames)
-        that must fit; below 1 the box and distances are quantiles, so rare extremes (the
-        pants' deep squat) do not shrink the cloth in every frame
+    Parameters
+    ----------
+    spec : SceneSpec
+    motion : ClothMotion
+        ``vertices`` (T, V, 3), metres.
+    seed : int
+        Seed of the cameras' azimuths and lenses (``ring_rig``).
+    fill : float in (0, 1]
+        Share of each view's half-width and half-height framed.
+    coverage : float in (0, 1]
+        Share of the vertex positions (all vertices of all frames) that must fit; below 1
+        the box and distances are quantiles, so rare extremes (the pants' deep squat) do
+        not shrink the cloth in every frame.
+
+    Returns
+    -------
+    CameraGroup
     """
     points = np.asarray(motion.vertices, dtype=np.float64).reshape(-1, 3)
     tail = 0.5 * (1.0 - coverage)
@@ -330,7 +391,7 @@ class _Job:
 
     pattern: Pattern
     motion: object
-    rig: CameraGroup
+    cameras: CameraGroup
     studio: Studio
     options: RenderOptions
     seed: int
@@ -346,7 +407,7 @@ def _render_frame(job: _Job, rays: list, index: int):
         times = index + job.options.motion_blur * ((np.arange(s2) + 0.5) / s2 - 0.5)
         shutter = tuple(_geometry_at(job.pattern, job.motion, t, job.gap_fraction) for t in times)
     out = []
-    for ci, cam in enumerate(job.rig):
+    for ci, cam in enumerate(job.cameras):
         seed = int(np.random.SeedSequence([job.seed, index, ci]).generate_state(1)[0])
         r = render_view(
             cam, geometry, job.studio, job.options, seed=seed, rays=rays[ci], shutter=shutter
@@ -361,7 +422,7 @@ def write_capture(
     out: Path,
     pattern: Pattern,
     motion,
-    rig: CameraGroup,
+    cameras: CameraGroup,
     options: RenderOptions,
     *,
     name: str,
@@ -373,14 +434,40 @@ def write_capture(
     progress: bool = True,
     workers: int = 1,
 ) -> Path:
-    """Render ``motion`` with ``rig`` and write the capture folder ``out`` with its truth.
+    """Render ``motion`` with ``cameras`` and write the capture folder ``out`` with its truth.
 
-    motion : ClothMotion, vertices (T, V, 3) metres, obstacles, fps, floor_z
-    rig : CameraGroup
+    Parameters
+    ----------
+    out : Path
+        The capture folder (``prepare_out_dir``).
+    pattern : Pattern
+        The garment's pattern, written as ``pattern.json``.
+    motion : ClothMotion
+        ``vertices`` (T, V, 3) metres, ``obstacles``, ``fps``, ``floor_z``.
+    cameras : CameraGroup
+        The rig, written as ``calibration.toml``.
     options : RenderOptions
-    studio : Studio, default ``studio_lights`` around the rig's subject
-    gap_fraction : float, white gap between printed triangles over the marker edge
-    returns : out
+    name : str
+        The capture's name.
+    seed : int
+        Seed of the sensor noise.
+    extra : dict, optional
+        More keys of the ``[synthetic]`` table of ``capture.toml``.
+    studio : Studio, optional
+        The lights (default ``studio_lights`` around the cloth's bounding box).
+    gap_fraction : float
+        White gap between printed triangles over the marker edge.
+    first_frame : int
+        Frame number of the motion's first frame.
+    progress : bool
+        Show a tqdm progress bar.
+    workers : int
+        Processes rendering frames in parallel.
+
+    Returns
+    -------
+    Path
+        ``out``.
     """
     out = Path(out)
     vertices = np.asarray(motion.vertices, dtype=np.float64)
@@ -414,18 +501,18 @@ def write_capture(
         fps=float(motion.fps),
         first_frame=int(first_frame),
         n_frames=n_frames,
-        cameras=tuple(rig.names),
+        cameras=tuple(cameras.names),
         footage="images",
         extra={"synthetic": synthetic},
     )
     save_capture_info(info, out)
-    save_calibration(rig, out / "calibration.toml")
+    save_calibration(cameras, out / "calibration.toml")
     save_pattern(pattern, out / "pattern.json")
-    job = _Job(pattern, motion, rig, studio, options, int(seed), float(gap_fraction))
-    rays = [view_rays(c, options.supersample) for c in rig]
+    job = _Job(pattern, motion, cameras, studio, options, int(seed), float(gap_fraction))
+    rays = [view_rays(c, options.supersample) for c in cameras]
     _write_flat(out, job, rays)
 
-    n_cams, m = len(rig), pattern.n_markers
+    n_cams, m = len(cameras), pattern.n_markers
     visible = np.zeros((n_frames, n_cams, m), dtype=np.int32)
     expected = np.zeros((n_frames, n_cams, m), dtype=np.int32)
     bar = frame_bar(progress, n_frames, f"{name}: render")
@@ -433,7 +520,7 @@ def write_capture(
         for t, views in _frames(job, n_frames, workers, rays):
             frame = first_frame + t
             for ci, (r, counts, unoccluded) in enumerate(views):
-                cam = rig.names[ci]
+                cam = cameras.names[ci]
                 _write_image(out / "footage" / cam / f"{frame:06d}{ext}", r.image, r.encoded)
                 _write_png(
                     out / "truth" / "ids" / cam / f"{frame:06d}.png",
@@ -488,7 +575,7 @@ _WORKER: dict = {}
 
 def _init_worker(job: _Job) -> None:
     _WORKER["job"] = job
-    _WORKER["rays"] = [view_rays(c, job.options.supersample) for c in job.rig]
+    _WORKER["rays"] = [view_rays(c, job.options.supersample) for c in job.cameras]
 
 
 def _pool_render_frame(index: int):
@@ -500,7 +587,7 @@ def _write_flat(out: Path, job: _Job, rays: list) -> None:
     flat cloth facing it."""
     corners, ids, names = [], [], []
     m = job.pattern.n_markers
-    for ci, cam in enumerate(job.rig):
+    for ci, cam in enumerate(job.cameras):
         views = flat_views(job.pattern, cam)
         for k, flat in enumerate(views):
             cloth: PrintedCloth = printed_cloth(
