@@ -277,18 +277,32 @@ def retarget(
 ) -> RetargetResult:
     """Animate the basis's garment with a skeleton's motion.
 
+    Parameters
+    ----------
     basis : Basis
-    joints : (T, J, 3) float, metres, world positions of ``basis.joint_names``
-    root_rotation : (T, 3, 3) float, the root's world orientation (root frame -> world)
-    fps : float, frames per second
-    conform : bool, give the skeleton the basis skeleton's bone lengths first
-    retargeter : a Retargeter of ``basis`` to reuse (built if None)
-    max_iterations : int, MeshIK Gauss-Newton iterations per frame at most (None: as
-        ``Retargeter.solve_local``)
-    progress : called as ``progress(done, total)`` after each frame
-    solve_frames : (T,) bool, the frames to solve (default all); the others only give the
-        motion before the solved ones (the pose prior's features)
-    returns : RetargetResult of the solved frames
+    joints : (T, J, 3) float
+        Metres, world positions of ``basis.joint_names``.
+    root_rotation : (T, 3, 3) float
+        The root's world orientation (root frame -> world).
+    fps : float
+        Frames per second.
+    conform : bool
+        Give the skeleton the basis skeleton's bone lengths first.
+    retargeter : Retargeter, optional
+        A Retargeter of ``basis`` to reuse (built if None).
+    max_iterations : int, optional
+        MeshIK Gauss-Newton iterations per frame at most (None: as
+        ``Retargeter.solve_local``).
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each frame.
+    solve_frames : (T,) bool, optional
+        The frames to solve (default all); the others only give the motion before the
+        solved ones (the pose prior's features).
+
+    Returns
+    -------
+    RetargetResult
+        Of the solved frames.
     """
     joints = np.asarray(joints, dtype=np.float64)
     root_rotation = np.asarray(root_rotation, dtype=np.float64)
@@ -337,7 +351,20 @@ def retarget_motion(
     motion: Motion,
     **options,
 ) -> RetargetResult:
-    """``retarget`` driven by a Motion (a BVH clip); options as ``retarget``'s."""
+    """``retarget`` driven by a Motion (a BVH clip).
+
+    Parameters
+    ----------
+    basis : Basis
+    motion : Motion
+        With every joint of ``basis.joint_names`` (``read_bvh``, ``resample``).
+    **options
+        As ``retarget``'s.
+
+    Returns
+    -------
+    RetargetResult
+    """
     missing = [n for n in basis.joint_names if n not in motion.joint_names]
     if missing:
         raise ClothcapError(f"{motion.source}: no joints {missing} that the basis needs")
