@@ -9,6 +9,8 @@ parameters; a cache entry is reused only when ``open_capture`` accepts it.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import os
 import shutil
 from pathlib import Path
 
@@ -21,6 +23,12 @@ from clothcap.synth.render import RenderOptions
 from clothcap.synth.scenes import SCENES, scene_rig, write_capture
 
 CACHE = Path(__file__).resolve().parent.parent / ".cache" / "tests"
+
+#: ``CLOTHCAP_STUDIO_SEED_SHIFT=k`` shifts every studio capture's seed by k (pattern colours,
+#: simulation jitter, rig, noise): the check that an end-to-end test's thresholds hold on
+#: other trajectories of the chaotic cloth, not only on the one they were set on
+#: (docs/reliability.md, "Thresholds over perturbed trajectories").
+SEED_SHIFT = int(os.environ.get("CLOTHCAP_STUDIO_SEED_SHIFT", "0"))
 
 
 def studio_capture(
@@ -36,8 +44,10 @@ def studio_capture(
 
     n_cameras, size : override the scene's rig (default: the scene's own)
     """
+    seed += SEED_SHIFT
     size_key = "" if size is None else f"-{size[0]}x{size[1]}"
     key = f"{scene}-f{frames.start}-{frames.stop}-s{seed}-c{n_cameras}{size_key}-fullrig{tag}"
+    key += "-" + _synth_source_key()
     root = CACHE / key
     with building(root):
         return _studio_capture(root, scene, frames, seed, n_cameras, size)
@@ -79,6 +89,15 @@ def _studio_capture(root, scene, frames, seed, n_cameras, size) -> Path:
     )
     tmp.rename(root)
     return root
+
+
+def _synth_source_key() -> str:
+    """A digest of the studio's source: a cached capture is remade when the simulation, the
+    renderer or the scene writing changes."""
+    package = Path(cloth.__file__).parent
+    names = ("cloth.py", "render.py", "rig.py", "scenes.py", "studio.py")
+    src = b"".join((package / n).read_bytes() for n in names if (package / n).exists())
+    return hashlib.sha256(src).hexdigest()[:12]
 
 
 def fresh_copy(root: Path, dest: Path) -> Path:
