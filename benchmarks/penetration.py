@@ -8,14 +8,17 @@ trajectory. Each run perturbs the simulation a little:
 
 - ``base``: the studio's simulation (seed 0)
 - ``jitter``: the initial cloth moved by a further 1e-9 m (normal, per coordinate)
-- ``threads2``: MuJoCo with a 2-thread pool (``mju_threadpool``)
+- ``threads2``: MuJoCo with a 2-thread pool (``mju_threadpool``; on MuJoCo 4.0.1 it gives the
+  single thread's trajectory bit for bit)
 - ``seedN``: another seed (a 0.05 mm jitter of the initial cloth for the pants)
 - ``stepNN``: the requested step NN/10000 s (e.g. ``step35``: 3.5 ms asked, 1/(24*12) s used)
 
 Prints, per run, the worst depth of a cloth vertex (the flex sphere's centre) inside the
 body's capsules (exact capsules, and the test's convex meshes) and below the floor, the
 largest edge stretch, the frames and vertices where they occur, what is nearest to the worst
-vertices, and the simulation's wall time. ``--out`` keeps each run's vertices (npz).
+vertices, how many vertices the failsafe (``pants._push_out``) put back out of the body or
+the floor and how far at most, and the simulation's wall time. ``--out`` keeps each run's
+vertices (npz).
 """
 
 from __future__ import annotations
@@ -43,11 +46,18 @@ def _segment_depth(points: np.ndarray, a: np.ndarray, b: np.ndarray, r: float) -
     return r - np.linalg.norm(points - near, axis=2)
 
 
-def _perturb(run: str):
+def _perturb(run: str, scene: str = "pants"):
     """Monkeypatches for one run (the benchmark's only way in: the API has no such knobs)."""
     build, dressed = cloth_module._build, pants_module._dressed_rest
     kwargs, seed = {}, 0
-    if run == "jitter":
+    if run == "jitter" and scene != "pants":
+
+        def build_jitter(garment, start, *args, **kw):
+            start = start + np.random.default_rng(99).normal(0.0, 1e-9, start.shape)
+            return build(garment, start, *args, **kw)
+
+        cloth_module._build = build_jitter
+    elif run == "jitter":
 
         def dressed_jitter(garment, track, legs, seed):
             rest, ring = dressed(garment, track, legs, seed)
@@ -76,8 +86,28 @@ def _perturb(run: str):
     return seed, kwargs, undo
 
 
+_FAILSAFE = {"steps": 0, "vertex_steps": 0, "max_mm": 0.0}
+
+
+def _counting_push_out(*args):
+    """``pants._push_out``, counting the vertices it moves and how far."""
+    before = args[0].copy()
+    moved = _PUSH_OUT(*args)
+    _FAILSAFE["steps"] += 1
+    _FAILSAFE["vertex_steps"] += int(moved.sum())
+    shift = np.linalg.norm(args[0] - before, axis=1).max(initial=0.0) * 1000
+    _FAILSAFE["max_mm"] = max(_FAILSAFE["max_mm"], float(shift))
+    return moved
+
+
+_PUSH_OUT = getattr(pants_module, "_push_out", None)
+
+
 def _pants(run: str, n_frames: int):
     seed, kwargs, undo = _perturb(run)
+    _FAILSAFE.update(steps=0, vertex_steps=0, max_mm=0.0)
+    if _PUSH_OUT is not None:
+        pants_module._push_out = _counting_push_out
     try:
         pattern = new_pattern(
             "pants",
@@ -91,6 +121,8 @@ def _pants(run: str, n_frames: int):
         seconds = time.perf_counter() - t0
     finally:
         undo()
+        if _PUSH_OUT is not None:
+            pants_module._push_out = _PUSH_OUT
     return pattern, cloth, motion, seconds
 
 
@@ -123,6 +155,7 @@ def _report_pants(run: str, pattern, cloth: ClothMotion, motion, seconds: float)
         "floor_mm": round(float(floor.max()) * 1000, 2),
         "floor_at": [int(t_fl), int(v_fl)],
         "floor_vertex_in_capsules_mm": near_floor,
+        "failsafe": dict(_FAILSAFE, max_mm=round(_FAILSAFE["max_mm"], 2)),
         "stretch": round(float(stretch.max()), 4),
         "stretch_p99": round(float(np.percentile(length, 99)), 4),
         "frames_leg_over_3mm": np.flatnonzero(per_frame_leg > 0.003).tolist(),
@@ -137,7 +170,7 @@ def _cloth(scene: str, run: str) -> tuple[dict, ClothMotion]:
     params = {"drop": ("sheet", 0.03, 24, cloth_module.simulate_drop)}
     params["sleeve"] = ("tube", 0.02, 48, cloth_module.simulate_sleeve)
     template, edge, n_frames, simulate = params[scene]
-    seed, kwargs, undo = _perturb(run)
+    seed, kwargs, undo = _perturb(run, scene)
     try:
         pattern = new_pattern(template, seed=0, marker_edge_m=edge)
         t0 = time.perf_counter()

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+import clothcap.synth.cloth as cloth_module
 import clothcap.synth.pants as pants_module
 from clothcap.cli import main
 from clothcap.correspond.iterate import CorrespondParams
@@ -27,10 +28,13 @@ from clothcap.retarget.bvh import read_bvh
 from clothcap.synth.cloth import ClothMotion, ObstacleTrack, penetration_depth
 from clothcap.synth.pants import (
     PANTS_MARKER_EDGE_M,
+    PANTS_MATERIAL,
     PANTS_SIZE_M,
     default_clip,
+    floor_height,
     make_pants_scene,
     pants_rest_shape,
+    simulated_pants,
     studio_motion,
 )
 
@@ -67,6 +71,21 @@ def studio():
         expected = z["expected_pixels"]
     skeleton, frames = load_skeleton(root / "truth" / "skeleton.npz")
     return cap, vertices, visible, expected, skeleton, frames
+
+
+@pytest.fixture(scope="module")
+def clip():
+    """The studio clip simulated (120 frames: steps, kicks, a kneel), cached in .cache/pants/
+    and shared with the retargeting tests."""
+    return simulated_pants(ROOT / ".cache" / "pants")
+
+
+#: How deep a cloth vertex (the centre of the cloth's collision sphere) may lie inside the legs
+#: or below the floor: the cloth's collision radius. The simulation is chaotic (floating point
+#: changes the trajectory), so this holds on every trajectory: over perturbed runs of the studio
+#: clip (benchmarks/penetration.py) the worst depth was 0.0 mm or less; before the cloth's
+#: contacts had their own stiffness and the floor room under the kneeling knee, 6-11 mm.
+MAX_DEPTH_M = PANTS_MATERIAL.radius_m
 
 
 def _edges(faces):
@@ -121,7 +140,10 @@ def test_waist_is_attached_to_the_pelvis(studio):
     assert np.linalg.norm(vertices[:, ring] - vertices[:1, ring], axis=2).max() > 0.01
 
 
-def test_pants_neither_sink_into_the_legs_nor_overstretch(studio):
+def test_pants_neither_sink_into_the_legs_nor_overstretch(studio, clip):
+    _, cloth, _ = clip
+    legs = penetration_depth(dataclasses.replace(cloth, floor_z=None))  # (T,) metres
+    assert legs.max() < MAX_DEPTH_M, legs.max()
     cap, vertices, _, _, _, _ = studio
     with np.load(cap.root / "truth" / "obstacles.npz") as z:
         names = sorted({k.rsplit("_", 1)[0] for k in z.files})
@@ -130,7 +152,7 @@ def test_pants_neither_sink_into_the_legs_nor_overstretch(studio):
         )
     assert set(names) == {"hips", "shin_l", "shin_r", "thigh_l", "thigh_r"}
     depth = penetration_depth(ClothMotion(vertices, obstacles, cap.info.fps, 0.0))
-    assert depth.max() < 0.006  # the cloth's collision radius plus contact softness
+    assert depth.max() < MAX_DEPTH_M
     g = cap.pattern.garment
     e = _edges(g.faces)
     stretch = np.linalg.norm(vertices[:, e[:, 0]] - vertices[:, e[:, 1]], axis=2) / g.marker_edge_m
@@ -139,16 +161,46 @@ def test_pants_neither_sink_into_the_legs_nor_overstretch(studio):
     assert np.percentile(stretch - 1, 99) < 0.08
 
 
-def test_hems_rest_on_the_floor_in_the_crouch_instead_of_passing_through_it():
-    from clothcap.synth.pants import simulated_pants
-
-    _, cloth, _ = simulated_pants(ROOT / ".cache" / "pants")
-    assert cloth.floor_z == 0.0
-    lowest = cloth.vertices[:, :, 2].min(axis=1)  # (T,) metres
-    # The clip's crouch brings the hems down to the floor (without it, 74 mm through it)...
+def test_hems_rest_on_the_floor_in_the_crouch_instead_of_passing_through_it(clip):
+    _, cloth, motion = clip
+    # The floor lies below z = 0 by as much as the kneeling knee needs to leave the cloth
+    # under it room (two rest clearances of the cloth)...
+    capsules = pants_module.leg_capsules(motion)
+    lowest_body = min(np.minimum(a[:, 2], b[:, 2]).min() - r for a, b, r in capsules.values())
+    assert cloth.floor_z == floor_height(capsules, PANTS_MATERIAL) < 0.0
+    assert lowest_body - cloth.floor_z >= 4 * MAX_DEPTH_M
+    lowest = cloth.vertices[:, :, 2].min(axis=1) - cloth.floor_z  # (T,) metres
+    # ...the clip's crouch brings the hems down to the floor (without it, 74 mm through it)...
     assert lowest.min() < 0.01
-    # ...which they rest on: at most the cloth's collision radius and contact softness below.
-    assert lowest.min() > -0.005
+    # ...which they rest on: at most the cloth's collision radius below it.
+    assert lowest.min() > -MAX_DEPTH_M, lowest.min()
+
+
+def test_failsafe_puts_cloth_that_tunnelled_into_a_leg_back_on_its_surface():
+    a, b = np.array([[0.0, 0.0, 0.5]]), np.array([[0.0, 0.0, 0.1]])  # a shin along -z
+    still = np.zeros((1, 3))
+    x = np.array([[0.03, 0.0, 0.3], [0.06, 0.0, 0.3], [0.0, 0.02, 0.08], [0.2, 0.0, -0.001]])
+    v = np.array([[-4.0, 0.0, 0.0], [-4.0, 0.0, 0.0], [0.0, -1.0, 0.0], [1.0, 0.0, -2.0]])
+    moved = pants_module._push_out(x, v, a, b, still, still, np.array([0.042]), 0.0)
+    np.testing.assert_array_equal(moved, [True, False, True, True])
+    np.testing.assert_allclose(x[0], [0.042, 0.0, 0.3], atol=1e-12)  # onto the surface
+    np.testing.assert_allclose(v[0], 0.0, atol=1e-12)  # its approach stopped
+    h = 0.042 / np.sqrt(2)  # in the end cap: out along the normal from the axis's end
+    np.testing.assert_allclose(x[2], [0.0, h, 0.1 - h], atol=1e-12)
+    np.testing.assert_allclose(v[2], [0.0, -0.5, -0.5], atol=1e-12)  # sliding along it
+    np.testing.assert_allclose(x[3], [0.2, 0.0, 0.0], atol=1e-12)  # onto the floor
+    np.testing.assert_allclose(v[3], [1.0, 0.0, 0.0], atol=1e-12)  # still sliding
+    np.testing.assert_allclose(x[1], [0.06, 0.0, 0.3])  # outside: untouched
+
+
+def test_floor_lies_two_cloth_clearances_below_a_body_that_comes_near_it():
+    clearance = 2 * (PANTS_MATERIAL.radius_m + cloth_module.CONTACT_MARGIN_M)
+    knee = np.array([[0.0, 0.0, 0.3], [0.0, 0.0, 0.04]])  # (T, 3): standing, then kneeling
+    ankle = np.array([[0.0, 0.0, 0.1], [0.0, -0.4, 0.06]])
+    kneeling = {"shin": (knee, ankle, 0.042), "thigh": (knee + [0, 0, 0.4], knee, 0.05)}
+    assert floor_height(kneeling, PANTS_MATERIAL) == pytest.approx(0.04 - 0.05 - clearance)
+    standing = {"shin": (knee[:1], ankle[:1], 0.042)}
+    assert floor_height(standing, PANTS_MATERIAL) == 0.0
 
 
 def test_legs_hide_each_others_inner_sides(studio):
@@ -283,7 +335,7 @@ def studio_visibility():
     the retargeting tests); the pixel counts are cached in .cache/tests/, keyed by the synth
     package's source.
     """
-    from clothcap.synth.pants import pants_lights, pants_rig, simulated_pants
+    from clothcap.synth.pants import pants_lights, pants_rig
     from clothcap.synth.render import (
         RenderOptions,
         SceneGeometry,

@@ -41,6 +41,12 @@ __all__ = [
 
 #: Longest MuJoCo step, seconds: at 1/48 s thin cloth falls through the cup without warning.
 MAX_TIMESTEP_S = 0.004
+#: Distance (metres) at which a cloth-obstacle contact starts pushing: the contact's spring
+#: rests there, so cloth vertices rest this far plus their collision radius off surfaces.
+CONTACT_MARGIN_M = 0.003
+#: Time constant (seconds) of the contacts' spring, or twice the step if that is longer: the
+#: stiffest MuJoCo takes (its ``refsafe`` clamps shorter ones to 2 steps).
+CONTACT_TIMECONST_S = 0.004
 
 # The drop's cup (the paper's "rag tossed onto a cup"), metres.
 CUP_RADIUS_M = 0.085
@@ -460,17 +466,22 @@ def _build(garment, start, geoms: str, material: ClothMaterial, dt: float, pins,
     pin_xml = f'<pin id="{_fmt(remap[pins])}"/>' if pins is not None and len(pins) else ""
     m = material
     # MuJoCo takes the larger friction of a contacting pair: geoms carry the material's too.
+    # It averages the pair's solref (and solimp): with the geoms' default solref (0.02 s) the
+    # cloth's contacts were 3 times slower than the cloth's own and let the legs push cloth
+    # 11 mm into them. Every geom has the cloth's contact parameters, so the pair has them.
+    solref = f"{max(CONTACT_TIMECONST_S, 2 * dt):.9g} 1"
     xml = f"""
 <mujoco>
   <option timestep="{dt:.12g}" integrator="discrete" solver="CG" tolerance="1e-5"
           iterations="100"/>
+  <default><geom solref="{solref}"/></default>
   <worldbody>
     {geoms}
     <flexcomp name="cloth" type="direct" dim="2" radius="{m.radius_m:.9g}"
               mass="{m.density_kg_m2 * area:.9g}" point="{_fmt(start[used])}"
               element="{" ".join(map(str, remap[garment.faces].ravel()))}">
-      <contact condim="3" friction="{m.friction:.9g}" solref="0.004 1" margin="0.003"
-               selfcollide="{selfcollide}"/>
+      <contact condim="3" friction="{m.friction:.9g}" solref="{solref}"
+               margin="{CONTACT_MARGIN_M:.9g}" selfcollide="{selfcollide}"/>
       <elasticity young="{m.young_pa:.9g}" poisson="{m.poisson:.9g}"
                   thickness="{m.thickness_m:.9g}" damping="{m.damping_s:.9g}" elastic2d="both"/>
       {pin_xml}
@@ -485,8 +496,23 @@ def _build(garment, start, geoms: str, material: ClothMaterial, dt: float, pins,
     return model, data, used
 
 
-def _run(model, data, n_frames: int, n_sub: int, progress, drive=None, first_step=0, record=None):
-    """Step the model; flex vertices (T, n_used, 3) at each frame (frame 0: the start)."""
+def _run(
+    model,
+    data,
+    n_frames: int,
+    n_sub: int,
+    progress,
+    drive=None,
+    first_step=0,
+    record=None,
+    after=None,
+):
+    """Step the model; flex vertices (T, n_used, 3) at each frame (frame 0: the start).
+
+    ``drive(step)`` runs before and ``after(step)`` after every step. A frame holds the
+    state at its time: ``mj_step`` leaves positions of the step's start in ``data``, one
+    step behind ``qpos`` (and behind driven obstacles), so they are recomputed first.
+    """
     import mujoco
 
     out = np.empty((n_frames, model.nflexvert, 3))
@@ -497,7 +523,10 @@ def _run(model, data, n_frames: int, n_sub: int, progress, drive=None, first_ste
                 if drive is not None:
                     drive(step)
                 mujoco.mj_step(model, data)
+                if after is not None:
+                    after(step)
                 step += 1
+            mujoco.mj_fwdPosition(model, data)
         out[frame] = data.flexvert_xpos
         if not np.isfinite(out[frame]).all():
             raise ClothcapError(f"the cloth simulation diverged at frame {frame}")

@@ -11,7 +11,14 @@ MuJoCo takes the initial shape as the cloth's rest shape, so the layout is first
 the flat panels' edge lengths (``pants_rest_shape``). The simulation starts with the legs
 straight below the hips of the clip's first pose, lets the cloth settle while the capsules
 grow to full size, blends to the clip's first pose, and then plays the clip. The cloth rests
-on a floor at z = 0 (in the clip's crouch the hems reach it).
+on a floor at z = 0 (in the clip's crouch the hems reach it), or lower where the clip kneels:
+the driven body pushes with any force, so cloth caught between a knee and the floor needs
+room (``floor_height``; the default clip's left knee reaches 3 mm below z = 0, and the floor
+lies at -13 mm). The cloth's contacts reach 5 mm (collision radius and margin) and a step
+is 3.8 ms, so cloth faster than about 1.3 m/s towards a surface (hems whip into the shins at
+4-5 m/s after a kick) can pass it within a step: after every step a failsafe puts vertices
+that did back onto the surface and stops their approach (``_push_out``), so the cloth sinks
+at most its collision radius into the legs and the floor on any trajectory.
 
 By default the clip is played in place (``studio_motion``): the pelvis's horizontal travel is
 removed, as on a treadmill, so that a fixed camera ring sees the garment at full resolution.
@@ -34,7 +41,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from clothcap.errors import ClothcapError
 from clothcap.pattern.design import Pattern
 from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion, resample
-from clothcap.synth.cloth import ClothMaterial
+from clothcap.synth.cloth import CONTACT_MARGIN_M, ClothMaterial
 
 __all__ = [
     "PANTS_MARKER_EDGE_M",
@@ -44,6 +51,7 @@ __all__ = [
     "PANTS_SIZE_M",
     "Legs",
     "default_clip",
+    "floor_height",
     "leg_capsules",
     "make_pants_scene",
     "pants_lights",
@@ -179,6 +187,23 @@ def pants_rest_shape(garment, *, passes: tuple[float, ...] = (0.05, 0.01, 0.002)
     return x
 
 
+def floor_height(capsules: dict, material: ClothMaterial) -> float:
+    """The studio floor's height: z = 0, or lower where the body comes near it.
+
+    The body is driven: where a capsule comes closer to the floor than two rest clearances
+    of the cloth (collision radius plus contact margin, above and below it), the cloth under
+    it is squeezed with any force the solver takes and sinks into the floor (the default
+    clip's kneeling knee, 3 mm below z = 0 at frame 43, pushed hem vertices 4-7 mm below
+    the floor). The floor lies that clearance below the body's lowest point instead.
+
+    capsules : ``leg_capsules`` of every pose the body takes
+    material : cloth.ClothMaterial
+    returns : float, metres, at most 0
+    """
+    lowest = min(float(np.minimum(a[:, 2], b[:, 2]).min()) - r for a, b, r in capsules.values())
+    return min(0.0, lowest - 2 * (material.radius_m + CONTACT_MARGIN_M))
+
+
 def leg_capsules(motion: Motion, legs: Legs = Legs()) -> dict[str, tuple]:
     """The body's capsules at every pose of ``motion``.
 
@@ -220,13 +245,14 @@ def simulate_pants(
         the same seed, identical output)
     legs : Legs, the body's capsules
     material : cloth.ClothMaterial (default ``PANTS_MATERIAL``)
-    floor : bool, a floor plane at z = 0 the cloth rests on (the driven legs ignore it)
+    floor : bool, a floor plane the cloth rests on (the driven legs ignore it), at z = 0 or
+        lower where the body comes near it (``floor_height``)
     timestep : float, seconds, MuJoCo's step, at most ``cloth.MAX_TIMESTEP_S``
     settle_s, blend_s : float, seconds of lead-in before frame 0: standing with straight legs
         while the capsules grow to full size, then blending to the clip's first pose
     progress : callable(done, total) or a tqdm-like object with ``update``
     returns : ClothMotion, ``vertices`` (T, V, 3) metres in the pattern's vertex order, the
-        five capsules as ObstacleTracks, ``floor_z`` 0 (None without the floor)
+        five capsules as ObstacleTracks, ``floor_z`` (None without the floor)
     """
     import mujoco
 
@@ -250,6 +276,7 @@ def simulate_pants(
     n_lead = track.n_frames - n_frames
     rest, ring = _dressed_rest(garment, track, legs, seed)
     capsules = leg_capsules(track, legs)
+    floor_z = floor_height(capsules, material) if floor else None
     rotations = Slerp(np.arange(track.n_frames), Rotation.from_matrix(track.root_rotation))
 
     def poses(u: float):
@@ -260,7 +287,7 @@ def simulate_pants(
         rot = Rotation.concatenate([_from_down(ends - starts), rotations([u])])
         return pos, rot
 
-    geoms = _body_xml(capsules, poses(0.0), ring, material, floor)
+    geoms = _body_xml(capsules, poses(0.0), ring, material, floor_z)
     model, data, used = _build(garment, rest, geoms, material, dt, pins=None, selfcollide="none")
     joints = [model.joint(name).id for name in (*capsules, "pelvis")]
     qpos_adr = model.jnt_qposadr[joints][:, None] + np.arange(7)
@@ -281,15 +308,54 @@ def simulate_pants(
         data.qvel[dof_adr[:, :3]] = (pos - prev_pos) / dt
         data.qvel[dof_adr[:, 3:]] = (prev_rot.inv() * rot).as_rotvec() / dt  # body frame
 
+    # The cloth's vertices: world position = body origin + slide joints' qpos (x, y, z).
+    bodies = model.flex_vertbodyid[model.flex_vertadr[0] + np.arange(model.flex_vertnum[0])]
+    joint0 = model.body_jntadr[bodies]
+    if np.any(model.body_jntnum[bodies] != 3) or np.any(model.body_parentid[bodies] != 0):
+        raise RuntimeError("MuJoCo's flex vertices are not bodies on three world slides")
+    vert_qpos = model.jnt_qposadr[joint0][:, None] + np.arange(3)
+    vert_dof = model.jnt_dofadr[joint0][:, None] + np.arange(3)
+    origin = model.body_pos[bodies]
+
+    def after(step: int) -> None:
+        # Failsafe against tunnelling: a vertex (the centre of the cloth's collision sphere)
+        # the contacts let into a capsule or the floor within the step (hems whipping in at
+        # 4-5 m/s cover 20 mm a step, beyond the contacts' 5 mm reach) is put back onto the
+        # surface, its approach stopped: the cloth sinks at most its collision radius.
+        u = (step + 1) / n_sub
+        ends = np.array([_lerp(b, u) for _, b, _ in capsules.values()])
+        starts = np.array([_lerp(a, u) for a, _, _ in capsules.values()])
+        du = 1.0 / n_sub
+        prev = max(u - du, 0.0)
+        speed_a = (starts - np.array([_lerp(a, prev) for a, _, _ in capsules.values()])) / dt
+        speed_b = (ends - np.array([_lerp(b, prev) for _, b, _ in capsules.values()])) / dt
+        x = origin + data.qpos[vert_qpos]
+        v = data.qvel[vert_dof]
+        moved = _push_out(
+            x,
+            v,
+            starts,
+            ends,
+            speed_a,
+            speed_b,
+            model.geom_size[geom_ids, 0],
+            floor_z,
+        )
+        if moved.any():
+            data.qpos[vert_qpos[moved]] = x[moved] - origin[moved]
+            data.qvel[vert_dof[moved]] = v[moved]
+
     for step in range(n_lead * n_sub):
         drive(step)
         mujoco.mj_step(model, data)
-    frames = _run(model, data, n_frames, n_sub, progress, drive=drive, first_step=n_lead * n_sub)
+        after(step)
+    frames = _run(
+        model, data, n_frames, n_sub, progress, drive=drive, first_step=n_lead * n_sub, after=after
+    )
     vertices = _all_vertices(garment, rest, used, frames)
     clip = dataclasses.replace(
         track, positions=track.positions[n_lead:], root_rotation=track.root_rotation[n_lead:]
     )
-    floor_z = 0.0 if floor else None
     return ClothMotion(vertices, _obstacles(clip, legs), float(fps), floor_z=floor_z)
 
 
@@ -495,7 +561,7 @@ def pants_rig(spec, cloth, seed: int, fill: float = 0.95, coverage: float = PANT
 
 
 #: Bump when ``simulate_pants`` changes what it computes: ``simulated_pants`` caches by it.
-SIMULATION_VERSION = 2
+SIMULATION_VERSION = 3
 
 
 def simulated_pants(
@@ -548,13 +614,13 @@ def simulated_pants(
         path = Path(cache_dir) / f"pants-sim-{key[:16]}.npz"
     if path is not None and path.exists():
         with np.load(path) as data:
-            vertices = data["vertices"]
-        cloth = cloth_module.ClothMotion(vertices, _obstacles(motion, Legs()), fps, 0.0)
+            vertices, floor_z = data["vertices"], float(data["floor_z"])
+        cloth = cloth_module.ClothMotion(vertices, _obstacles(motion, Legs()), fps, floor_z)
     else:
         cloth = simulate_pants(pattern, motion, int(n_frames), fps, seed, progress=progress)
         if path is not None:
             with atomic_path(path, suffix=".npz") as tmp:
-                np.savez_compressed(tmp, vertices=cloth.vertices)
+                np.savez_compressed(tmp, vertices=cloth.vertices, floor_z=cloth.floor_z)
     return pattern, cloth, motion
 
 
@@ -633,7 +699,7 @@ def _fmt(values) -> str:
     return " ".join(f"{v:.9g}" for v in np.ravel(values))
 
 
-def _body_xml(capsules: dict, poses0, ring: np.ndarray, material, floor: bool) -> str:
+def _body_xml(capsules: dict, poses0, ring: np.ndarray, material, floor_z) -> str:
     """MJCF of the driven bodies (capsules along their local -z, the pelvis), of the floor
     and of the waist ring's connection to the pelvis.
 
@@ -665,12 +731,49 @@ def _body_xml(capsules: dict, poses0, ring: np.ndarray, material, floor: bool) -
         'solimp="0.999 0.9999 0.001"/>'
         for i in ring
     )
-    if floor:
+    if floor_z is not None:
         bodies.append(
-            f'<geom name="floor" type="plane" size="5 5 0.1" friction="{material.friction:.9g}" '
-            'contype="1" conaffinity="0"/>'
+            f'<geom name="floor" type="plane" pos="0 0 {floor_z:.9g}" size="5 5 0.1" '
+            f'friction="{material.friction:.9g}" contype="1" conaffinity="0"/>'
         )
     return "".join(bodies) + f"</worldbody><equality>{connects}</equality><worldbody>"
+
+
+def _push_out(x, v, starts, ends, speed_a, speed_b, radii, floor_z):
+    """Put points back outside capsules and above the floor, in place; returns which moved.
+
+    x, v : (V, 3) float, positions and velocities (changed in place)
+    starts, ends : (C, 3) float, the capsules' axes; speed_a, speed_b : (C, 3) their ends'
+        velocities
+    radii : (C,) float, metres
+    floor_z : float or None
+    returns : (V,) bool
+
+    A point inside a capsule moves along the surface normal onto its surface and loses the
+    part of its velocity towards the surface (relative to the surface's own), as in an
+    inelastic collision; the same for the floor.
+    """
+    moved = np.zeros(len(x), dtype=bool)
+    for a, b, va, vb, r in zip(starts, ends, speed_a, speed_b, radii, strict=True):
+        d = b - a
+        t = np.clip((x - a) @ d / (d @ d), 0.0, 1.0)
+        off = x - (a + t[:, None] * d)
+        dist = np.linalg.norm(off, axis=1)
+        inside = np.flatnonzero((dist < r) & (dist > 1e-12))
+        if not len(inside):
+            continue
+        n = off[inside] / dist[inside, None]
+        x[inside] += n * (r - dist[inside, None])
+        surface = va + t[inside, None] * (vb - va)
+        approach = np.minimum(np.sum((v[inside] - surface) * n, axis=1), 0.0)
+        v[inside] -= approach[:, None] * n
+        moved[inside] = True
+    if floor_z is not None:
+        below = x[:, 2] < floor_z
+        x[below, 2] = floor_z
+        v[below, 2] = np.maximum(v[below, 2], 0.0)
+        moved |= below
+    return moved
 
 
 def _from_down(direction: np.ndarray) -> Rotation:
