@@ -12,12 +12,12 @@ trajectory. Each run perturbs the simulation a little:
   single thread's trajectory bit for bit)
 - ``seedN``: another seed (a 0.05 mm jitter of the initial cloth for the pants)
 - ``stepNN``: the requested step NN/10000 s (e.g. ``step35``: 3.5 ms asked, 1/(24*12) s used)
+- ``a+b``: both (``seed3+jitter``)
 
 Prints, per run, the worst depth of a cloth vertex (the flex sphere's centre) inside the
 body's capsules (exact capsules, and the test's convex meshes) and below the floor, the
 largest edge stretch, the frames and vertices where they occur, what is nearest to the worst
-vertices, how many vertices the failsafe (``pants._push_out``) put back out of the body or
-the floor and how far at most, and the simulation's wall time. ``--out`` keeps each run's
+vertices, and the simulation's wall time. ``--out`` keeps each run's
 vertices (npz).
 """
 
@@ -47,9 +47,20 @@ def _segment_depth(points: np.ndarray, a: np.ndarray, b: np.ndarray, r: float) -
 
 
 def _perturb(run: str, scene: str = "pants"):
-    """Monkeypatches for one run (the benchmark's only way in: the API has no such knobs)."""
+    """Monkeypatches for one run (``a+b``: both), the benchmark's only way in."""
     build, dressed = cloth_module._build, pants_module._dressed_rest
-    kwargs, seed = {}, 0
+    seed, kwargs = 0, {}
+    for part in run.split("+"):
+        seed, kwargs = _perturb_one(part, scene, seed, kwargs)
+
+    def undo():
+        cloth_module._build, pants_module._dressed_rest = build, dressed
+
+    return seed, kwargs, undo
+
+
+def _perturb_one(run: str, scene: str, seed: int, kwargs: dict):
+    build, dressed = cloth_module._build, pants_module._dressed_rest
     if run == "jitter" and scene != "pants":
 
         def build_jitter(garment, start, *args, **kw):
@@ -79,35 +90,11 @@ def _perturb(run: str, scene: str = "pants"):
         kwargs["timestep"] = int(run[len("step") :]) / 10000
     elif run != "base":
         raise SystemExit(f"unknown run {run!r}")
-
-    def undo():
-        cloth_module._build, pants_module._dressed_rest = build, dressed
-
-    return seed, kwargs, undo
-
-
-_FAILSAFE = {"steps": 0, "vertex_steps": 0, "max_mm": 0.0}
-
-
-def _counting_push_out(*args):
-    """``pants._push_out``, counting the vertices it moves and how far."""
-    before = args[0].copy()
-    moved = _PUSH_OUT(*args)
-    _FAILSAFE["steps"] += 1
-    _FAILSAFE["vertex_steps"] += int(moved.sum())
-    shift = np.linalg.norm(args[0] - before, axis=1).max(initial=0.0) * 1000
-    _FAILSAFE["max_mm"] = max(_FAILSAFE["max_mm"], float(shift))
-    return moved
-
-
-_PUSH_OUT = getattr(pants_module, "_push_out", None)
+    return seed, kwargs
 
 
 def _pants(run: str, n_frames: int):
     seed, kwargs, undo = _perturb(run)
-    _FAILSAFE.update(steps=0, vertex_steps=0, max_mm=0.0)
-    if _PUSH_OUT is not None:
-        pants_module._push_out = _counting_push_out
     try:
         pattern = new_pattern(
             "pants",
@@ -121,8 +108,6 @@ def _pants(run: str, n_frames: int):
         seconds = time.perf_counter() - t0
     finally:
         undo()
-        if _PUSH_OUT is not None:
-            pants_module._push_out = _PUSH_OUT
     return pattern, cloth, motion, seconds
 
 
@@ -155,7 +140,6 @@ def _report_pants(run: str, pattern, cloth: ClothMotion, motion, seconds: float)
         "floor_mm": round(float(floor.max()) * 1000, 2),
         "floor_at": [int(t_fl), int(v_fl)],
         "floor_vertex_in_capsules_mm": near_floor,
-        "failsafe": dict(_FAILSAFE, max_mm=round(_FAILSAFE["max_mm"], 2)),
         "stretch": round(float(stretch.max()), 4),
         "stretch_p99": round(float(np.percentile(length, 99)), 4),
         "frames_leg_over_3mm": np.flatnonzero(per_frame_leg > 0.003).tolist(),

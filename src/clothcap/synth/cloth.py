@@ -496,22 +496,12 @@ def _build(garment, start, geoms: str, material: ClothMaterial, dt: float, pins,
     return model, data, used
 
 
-def _run(
-    model,
-    data,
-    n_frames: int,
-    n_sub: int,
-    progress,
-    drive=None,
-    first_step=0,
-    record=None,
-    after=None,
-):
+def _run(model, data, n_frames: int, n_sub: int, progress, drive=None, first_step=0, record=None):
     """Step the model; flex vertices (T, n_used, 3) at each frame (frame 0: the start).
 
-    ``drive(step)`` runs before and ``after(step)`` after every step. A frame holds the
-    state at its time: ``mj_step`` leaves positions of the step's start in ``data``, one
-    step behind ``qpos`` (and behind driven obstacles), so they are recomputed first.
+    ``drive(step)`` runs before every step. A frame holds the state at its time: ``mj_step``
+    leaves positions of the step's start in ``data``, one step behind ``qpos`` (and behind
+    driven obstacles: 11 mm behind a leg at 3 m/s), so they are recomputed first.
     """
     import mujoco
 
@@ -523,8 +513,6 @@ def _run(
                 if drive is not None:
                     drive(step)
                 mujoco.mj_step(model, data)
-                if after is not None:
-                    after(step)
                 step += 1
             mujoco.mj_fwdPosition(model, data)
         out[frame] = data.flexvert_xpos

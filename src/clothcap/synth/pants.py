@@ -15,10 +15,10 @@ on a floor at z = 0 (in the clip's crouch the hems reach it), or lower where the
 the driven body pushes with any force, so cloth caught between a knee and the floor needs
 room (``floor_height``; the default clip's left knee reaches 3 mm below z = 0, and the floor
 lies at -13 mm). The cloth's contacts reach 5 mm (collision radius and margin) and a step
-is 3.8 ms, so cloth faster than about 1.3 m/s towards a surface (hems whip into the shins at
-4-5 m/s after a kick) can pass it within a step: after every step a failsafe puts vertices
-that did back onto the surface and stops their approach (``_push_out``), so the cloth sinks
-at most its collision radius into the legs and the floor on any trajectory.
+is 3.8 ms, so cloth faster than about 1.3 m/s towards a surface can pass into it within a
+step before its contact acts: in the clip's kicks, hems whipping into the shins at 4-5 m/s and
+the thigh sweeping into the cloth at 3 m/s sink vertices 10-16 mm into the legs for a frame,
+and the contacts push them out by the next.
 
 By default the clip is played in place (``studio_motion``): the pelvis's horizontal travel is
 removed, as on a treadmill, so that a fixed camera ring sees the garment at full resolution.
@@ -308,50 +308,10 @@ def simulate_pants(
         data.qvel[dof_adr[:, :3]] = (pos - prev_pos) / dt
         data.qvel[dof_adr[:, 3:]] = (prev_rot.inv() * rot).as_rotvec() / dt  # body frame
 
-    # The cloth's vertices: world position = body origin + slide joints' qpos (x, y, z).
-    bodies = model.flex_vertbodyid[model.flex_vertadr[0] + np.arange(model.flex_vertnum[0])]
-    joint0 = model.body_jntadr[bodies]
-    if np.any(model.body_jntnum[bodies] != 3) or np.any(model.body_parentid[bodies] != 0):
-        raise RuntimeError("MuJoCo's flex vertices are not bodies on three world slides")
-    vert_qpos = model.jnt_qposadr[joint0][:, None] + np.arange(3)
-    vert_dof = model.jnt_dofadr[joint0][:, None] + np.arange(3)
-    origin = model.body_pos[bodies]
-
-    def after(step: int) -> None:
-        # Failsafe against tunnelling: a vertex (the centre of the cloth's collision sphere)
-        # the contacts let into a capsule or the floor within the step (hems whipping in at
-        # 4-5 m/s cover 20 mm a step, beyond the contacts' 5 mm reach) is put back onto the
-        # surface, its approach stopped: the cloth sinks at most its collision radius.
-        u = (step + 1) / n_sub
-        ends = np.array([_lerp(b, u) for _, b, _ in capsules.values()])
-        starts = np.array([_lerp(a, u) for a, _, _ in capsules.values()])
-        du = 1.0 / n_sub
-        prev = max(u - du, 0.0)
-        speed_a = (starts - np.array([_lerp(a, prev) for a, _, _ in capsules.values()])) / dt
-        speed_b = (ends - np.array([_lerp(b, prev) for _, b, _ in capsules.values()])) / dt
-        x = origin + data.qpos[vert_qpos]
-        v = data.qvel[vert_dof]
-        moved = _push_out(
-            x,
-            v,
-            starts,
-            ends,
-            speed_a,
-            speed_b,
-            model.geom_size[geom_ids, 0],
-            floor_z,
-        )
-        if moved.any():
-            data.qpos[vert_qpos[moved]] = x[moved] - origin[moved]
-            data.qvel[vert_dof[moved]] = v[moved]
-
     for step in range(n_lead * n_sub):
         drive(step)
         mujoco.mj_step(model, data)
-        after(step)
-    frames = _run(
-        model, data, n_frames, n_sub, progress, drive=drive, first_step=n_lead * n_sub, after=after
-    )
+    frames = _run(model, data, n_frames, n_sub, progress, drive=drive, first_step=n_lead * n_sub)
     vertices = _all_vertices(garment, rest, used, frames)
     clip = dataclasses.replace(
         track, positions=track.positions[n_lead:], root_rotation=track.root_rotation[n_lead:]
@@ -737,43 +697,6 @@ def _body_xml(capsules: dict, poses0, ring: np.ndarray, material, floor_z) -> st
             f'friction="{material.friction:.9g}" contype="1" conaffinity="0"/>'
         )
     return "".join(bodies) + f"</worldbody><equality>{connects}</equality><worldbody>"
-
-
-def _push_out(x, v, starts, ends, speed_a, speed_b, radii, floor_z):
-    """Put points back outside capsules and above the floor, in place; returns which moved.
-
-    x, v : (V, 3) float, positions and velocities (changed in place)
-    starts, ends : (C, 3) float, the capsules' axes; speed_a, speed_b : (C, 3) their ends'
-        velocities
-    radii : (C,) float, metres
-    floor_z : float or None
-    returns : (V,) bool
-
-    A point inside a capsule moves along the surface normal onto its surface and loses the
-    part of its velocity towards the surface (relative to the surface's own), as in an
-    inelastic collision; the same for the floor.
-    """
-    moved = np.zeros(len(x), dtype=bool)
-    for a, b, va, vb, r in zip(starts, ends, speed_a, speed_b, radii, strict=True):
-        d = b - a
-        t = np.clip((x - a) @ d / (d @ d), 0.0, 1.0)
-        off = x - (a + t[:, None] * d)
-        dist = np.linalg.norm(off, axis=1)
-        inside = np.flatnonzero((dist < r) & (dist > 1e-12))
-        if not len(inside):
-            continue
-        n = off[inside] / dist[inside, None]
-        x[inside] += n * (r - dist[inside, None])
-        surface = va + t[inside, None] * (vb - va)
-        approach = np.minimum(np.sum((v[inside] - surface) * n, axis=1), 0.0)
-        v[inside] -= approach[:, None] * n
-        moved[inside] = True
-    if floor_z is not None:
-        below = x[:, 2] < floor_z
-        x[below, 2] = floor_z
-        v[below, 2] = np.maximum(v[below, 2], 0.0)
-        moved |= below
-    return moved
 
 
 def _from_down(direction: np.ndarray) -> Rotation:
