@@ -88,9 +88,10 @@ def clip():
 MAX_FLOOR_DEPTH_M = PANTS_MATERIAL.radius_m
 #: How deep a vertex of the 4-frame capture (standing, slow) may lie inside the legs: the
 #: collision radius plus the soft contacts' give under the cloth's tension where it is pulled
-#: tight over the thigh. Perturbed runs of its simulation: at most 3.4 mm (before the contacts
-#: had the cloth's stiffness: up to 6.2 mm, issue 14). In the clip's kicks cloth passes 10-16
-#: mm into the legs for a frame or two (see ``pants``' module notes): not bounded here.
+#: tight over the thigh. Perturbed runs of its simulation (jitter, step, seed; by this
+#: measure): 1.5-3.2 mm (before the contacts had the cloth's stiffness: 6.2 mm, issue 14). In
+#: the clip's kicks cloth passes 10-16 mm into the legs for a frame or two (see ``pants``'
+#: module notes): not bounded here.
 MAX_LEG_DEPTH_M = 0.006
 
 
