@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+import clothcap.synth.cloth as cloth_module
 import clothcap.synth.pants as pants_module
 from clothcap.cli import main
 from clothcap.correspond.iterate import CorrespondParams
@@ -27,10 +28,13 @@ from clothcap.retarget.bvh import read_bvh
 from clothcap.synth.cloth import ClothMotion, ObstacleTrack, penetration_depth
 from clothcap.synth.pants import (
     PANTS_MARKER_EDGE_M,
+    PANTS_MATERIAL,
     PANTS_SIZE_M,
     default_clip,
+    floor_height,
     make_pants_scene,
     pants_rest_shape,
+    simulated_pants,
     studio_motion,
 )
 
@@ -67,6 +71,28 @@ def studio():
         expected = z["expected_pixels"]
     skeleton, frames = load_skeleton(root / "truth" / "skeleton.npz")
     return cap, vertices, visible, expected, skeleton, frames
+
+
+@pytest.fixture(scope="module")
+def clip():
+    """The studio clip simulated (120 frames: steps, kicks, a kneel), cached in .cache/pants/
+    and shared with the retargeting tests."""
+    return simulated_pants(ROOT / ".cache" / "pants")
+
+
+#: How deep a cloth vertex (the centre of the cloth's collision sphere) may lie below the
+#: floor: the cloth's collision radius. The simulation is chaotic (floating point changes the
+#: trajectory), so the bound must hold on every trajectory: over perturbed runs of the studio
+#: clip (benchmarks/penetration.py) no vertex went below the floor; before the floor made room
+#: under the kneeling knee (and the contacts had the cloth's stiffness), 1.6-9.1 mm below it.
+MAX_FLOOR_DEPTH_M = PANTS_MATERIAL.radius_m
+#: How deep a vertex of the 4-frame capture (standing, slow) may lie inside the legs: the
+#: collision radius plus the soft contacts' give under the cloth's tension where it is pulled
+#: tight over the thigh. Perturbed runs of its simulation (jitter, step, seed; by this
+#: measure): 1.5-3.2 mm (before the contacts had the cloth's stiffness: 6.2 mm, issue 14). In
+#: the clip's kicks cloth passes 10-16 mm into the legs for a frame or two (see ``pants``'
+#: module notes): not bounded here.
+MAX_LEG_DEPTH_M = 0.006
 
 
 def _edges(faces):
@@ -129,8 +155,8 @@ def test_pants_neither_sink_into_the_legs_nor_overstretch(studio):
             ObstacleTrack(n, z[f"{n}_faces"], z[f"{n}_vertices"], (0.5, 0.5, 0.5)) for n in names
         )
     assert set(names) == {"hips", "shin_l", "shin_r", "thigh_l", "thigh_r"}
-    depth = penetration_depth(ClothMotion(vertices, obstacles, cap.info.fps, 0.0))
-    assert depth.max() < 0.006  # the cloth's collision radius plus contact softness
+    depth = penetration_depth(ClothMotion(vertices, obstacles, cap.info.fps, None))
+    assert depth.max() < MAX_LEG_DEPTH_M, depth
     g = cap.pattern.garment
     e = _edges(g.faces)
     stretch = np.linalg.norm(vertices[:, e[:, 0]] - vertices[:, e[:, 1]], axis=2) / g.marker_edge_m
@@ -139,16 +165,29 @@ def test_pants_neither_sink_into_the_legs_nor_overstretch(studio):
     assert np.percentile(stretch - 1, 99) < 0.08
 
 
-def test_hems_rest_on_the_floor_in_the_crouch_instead_of_passing_through_it():
-    from clothcap.synth.pants import simulated_pants
-
-    _, cloth, _ = simulated_pants(ROOT / ".cache" / "pants")
-    assert cloth.floor_z == 0.0
-    lowest = cloth.vertices[:, :, 2].min(axis=1)  # (T,) metres
-    # The clip's crouch brings the hems down to the floor (without it, 74 mm through it)...
+def test_hems_rest_on_the_floor_in_the_crouch_instead_of_passing_through_it(clip):
+    _, cloth, motion = clip
+    # The floor lies below z = 0 by as much as the kneeling knee needs to leave the cloth
+    # under it room (two rest clearances of the cloth)...
+    capsules = pants_module.leg_capsules(motion)
+    lowest_body = min(np.minimum(a[:, 2], b[:, 2]).min() - r for a, b, r in capsules.values())
+    assert cloth.floor_z == floor_height(capsules, PANTS_MATERIAL) < 0.0
+    assert lowest_body - cloth.floor_z >= 4 * MAX_FLOOR_DEPTH_M
+    lowest = cloth.vertices[:, :, 2].min(axis=1) - cloth.floor_z  # (T,) metres
+    # ...the clip's crouch brings the hems down to the floor (without it, 74 mm through it)...
     assert lowest.min() < 0.01
-    # ...which they rest on: at most the cloth's collision radius and contact softness below.
-    assert lowest.min() > -0.005
+    # ...which they rest on: at most the cloth's collision radius below it.
+    assert lowest.min() > -MAX_FLOOR_DEPTH_M, lowest.min()
+
+
+def test_floor_lies_two_cloth_clearances_below_a_body_that_comes_near_it():
+    clearance = 2 * (PANTS_MATERIAL.radius_m + cloth_module.CONTACT_MARGIN_M)
+    knee = np.array([[0.0, 0.0, 0.3], [0.0, 0.0, 0.04]])  # (T, 3): standing, then kneeling
+    ankle = np.array([[0.0, 0.0, 0.1], [0.0, -0.4, 0.06]])
+    kneeling = {"shin": (knee, ankle, 0.042), "thigh": (knee + [0, 0, 0.4], knee, 0.05)}
+    assert floor_height(kneeling, PANTS_MATERIAL) == pytest.approx(0.04 - 0.05 - clearance)
+    standing = {"shin": (knee[:1], ankle[:1], 0.042)}
+    assert floor_height(standing, PANTS_MATERIAL) == 0.0
 
 
 def test_legs_hide_each_others_inner_sides(studio):
@@ -283,7 +322,7 @@ def studio_visibility():
     the retargeting tests); the pixel counts are cached in .cache/tests/, keyed by the synth
     package's source.
     """
-    from clothcap.synth.pants import pants_lights, pants_rig, simulated_pants
+    from clothcap.synth.pants import pants_lights, pants_rig
     from clothcap.synth.render import (
         RenderOptions,
         SceneGeometry,

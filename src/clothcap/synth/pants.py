@@ -11,7 +11,14 @@ MuJoCo takes the initial shape as the cloth's rest shape, so the layout is first
 the flat panels' edge lengths (``pants_rest_shape``). The simulation starts with the legs
 straight below the hips of the clip's first pose, lets the cloth settle while the capsules
 grow to full size, blends to the clip's first pose, and then plays the clip. The cloth rests
-on a floor at z = 0 (in the clip's crouch the hems reach it).
+on a floor at z = 0 (in the clip's crouch the hems reach it), or lower where the clip kneels:
+the driven body pushes with any force, so cloth caught between a knee and the floor needs
+room (``floor_height``; the default clip's left knee reaches 3 mm below z = 0, and the floor
+lies at -13 mm). The cloth's contacts reach 5 mm (collision radius and margin) and a step
+is 3.8 ms, so cloth faster than about 1.3 m/s towards a surface can pass into it within a
+step before its contact acts: in the clip's kicks, hems whipping into the shins at 4-5 m/s and
+the thigh sweeping into the cloth at 3 m/s sink vertices 10-16 mm into the legs for a frame,
+and the contacts push them out by the next.
 
 By default the clip is played in place (``studio_motion``): the pelvis's horizontal travel is
 removed, as on a treadmill, so that a fixed camera ring sees the garment at full resolution.
@@ -43,6 +50,7 @@ from clothcap.retarget.basis import save_skeleton
 from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion, conform_bones, read_bvh, resample
 from clothcap.synth import cloth as cloth_module
 from clothcap.synth.cloth import (
+    CONTACT_MARGIN_M,
     ClothMaterial,
     ClothMotion,
     ObstacleTrack,
@@ -64,6 +72,7 @@ __all__ = [
     "PANTS_SPEC",
     "Legs",
     "default_clip",
+    "floor_height",
     "leg_capsules",
     "make_pants_scene",
     "pants_lights",
@@ -196,6 +205,23 @@ def pants_rest_shape(garment, *, passes: tuple[float, ...] = (0.05, 0.01, 0.002)
     return x
 
 
+def floor_height(capsules: dict, material: ClothMaterial) -> float:
+    """The studio floor's height: z = 0, or lower where the body comes near it.
+
+    The body is driven: where a capsule comes closer to the floor than two rest clearances
+    of the cloth (collision radius plus contact margin, above and below it), the cloth under
+    it is squeezed with any force the solver takes and sinks into the floor (the default
+    clip's kneeling knee, 3 mm below z = 0 at frame 43, pushed hem vertices 4-7 mm below
+    the floor). The floor lies that clearance below the body's lowest point instead.
+
+    capsules : ``leg_capsules`` of every pose the body takes
+    material : cloth.ClothMaterial
+    returns : float, metres, at most 0
+    """
+    lowest = min(float(np.minimum(a[:, 2], b[:, 2]).min()) - r for a, b, r in capsules.values())
+    return min(0.0, lowest - 2 * (material.radius_m + CONTACT_MARGIN_M))
+
+
 def leg_capsules(motion: Motion, legs: Legs = Legs()) -> dict[str, tuple]:
     """The body's capsules at every pose of ``motion``.
 
@@ -237,13 +263,14 @@ def simulate_pants(
         the same seed, identical output)
     legs : Legs, the body's capsules
     material : cloth.ClothMaterial (default ``PANTS_MATERIAL``)
-    floor : bool, a floor plane at z = 0 the cloth rests on (the driven legs ignore it)
+    floor : bool, a floor plane the cloth rests on (the driven legs ignore it), at z = 0 or
+        lower where the body comes near it (``floor_height``)
     timestep : float, seconds, MuJoCo's step, at most ``cloth.MAX_TIMESTEP_S``
     settle_s, blend_s : float, seconds of lead-in before frame 0: standing with straight legs
         while the capsules grow to full size, then blending to the clip's first pose
     progress : callable(done, total) or a tqdm-like object with ``update``
     returns : ClothMotion, ``vertices`` (T, V, 3) metres in the pattern's vertex order, the
-        five capsules as ObstacleTracks, ``floor_z`` 0 (None without the floor)
+        five capsules as ObstacleTracks, ``floor_z`` (None without the floor)
     """
     import mujoco  # heavy import (the simulator), only when simulating
 
@@ -264,6 +291,7 @@ def simulate_pants(
     n_lead = track.n_frames - n_frames
     rest, ring = _dressed_rest(garment, track, legs, seed)
     capsules = leg_capsules(track, legs)
+    floor_z = floor_height(capsules, material) if floor else None
     rotations = Slerp(np.arange(track.n_frames), Rotation.from_matrix(track.root_rotation))
 
     def poses(u: float):
@@ -274,7 +302,7 @@ def simulate_pants(
         rot = Rotation.concatenate([_from_down(ends - starts), rotations([u])])
         return pos, rot
 
-    geoms = _body_xml(capsules, poses(0.0), ring, material, floor)
+    geoms = _body_xml(capsules, poses(0.0), ring, material, floor_z)
     model, data, used = _build(garment, rest, geoms, material, dt, pins=None, selfcollide="none")
     joints = [model.joint(name).id for name in (*capsules, "pelvis")]
     qpos_adr = model.jnt_qposadr[joints][:, None] + np.arange(7)
@@ -303,7 +331,6 @@ def simulate_pants(
     clip = dataclasses.replace(
         track, positions=track.positions[n_lead:], root_rotation=track.root_rotation[n_lead:]
     )
-    floor_z = 0.0 if floor else None
     return ClothMotion(vertices, _obstacles(clip, legs), float(fps), floor_z=floor_z)
 
 
@@ -514,7 +541,7 @@ def pants_rig(spec, cloth, seed: int, fill: float = 0.95, coverage: float = PANT
 
 
 #: Bump when ``simulate_pants`` changes what it computes: ``simulated_pants`` caches by it.
-SIMULATION_VERSION = 2
+SIMULATION_VERSION = 3
 
 
 def simulated_pants(
@@ -559,13 +586,13 @@ def simulated_pants(
         path = Path(cache_dir) / f"pants-sim-{key[:16]}.npz"
     if path is not None and path.exists():
         with np.load(path) as data:
-            vertices = data["vertices"]
-        cloth = cloth_module.ClothMotion(vertices, _obstacles(motion, Legs()), fps, 0.0)
+            vertices, floor_z = data["vertices"], float(data["floor_z"])
+        cloth = cloth_module.ClothMotion(vertices, _obstacles(motion, Legs()), fps, floor_z)
     else:
         cloth = simulate_pants(pattern, motion, int(n_frames), fps, seed, progress=progress)
         if path is not None:
             with atomic_path(path, suffix=".npz") as tmp:
-                np.savez_compressed(tmp, vertices=cloth.vertices)
+                np.savez_compressed(tmp, vertices=cloth.vertices, floor_z=cloth.floor_z)
     return pattern, cloth, motion
 
 
@@ -642,7 +669,7 @@ def _fmt(values) -> str:
     return " ".join(f"{v:.9g}" for v in np.ravel(values))
 
 
-def _body_xml(capsules: dict, poses0, ring: np.ndarray, material, floor: bool) -> str:
+def _body_xml(capsules: dict, poses0, ring: np.ndarray, material, floor_z) -> str:
     """MJCF of the driven bodies (capsules along their local -z, the pelvis), of the floor
     and of the waist ring's connection to the pelvis.
 
@@ -674,10 +701,10 @@ def _body_xml(capsules: dict, poses0, ring: np.ndarray, material, floor: bool) -
         'solimp="0.999 0.9999 0.001"/>'
         for i in ring
     )
-    if floor:
+    if floor_z is not None:
         bodies.append(
-            f'<geom name="floor" type="plane" size="5 5 0.1" friction="{material.friction:.9g}" '
-            'contype="1" conaffinity="0"/>'
+            f'<geom name="floor" type="plane" pos="0 0 {floor_z:.9g}" size="5 5 0.1" '
+            f'friction="{material.friction:.9g}" contype="1" conaffinity="0"/>'
         )
     return "".join(bodies) + f"</worldbody><equality>{connects}</equality><worldbody>"
 
