@@ -256,7 +256,7 @@ def pattern_measure(capture: Path) -> None:
     capture's pattern.json.
     """
     from clothcap.io.capture import open_capture
-    from clothcap.pipeline import measure_capture
+    from clothcap.stages.measure import measure_capture
 
     cap = open_capture(capture, check_footage=False)
     res = measure_capture(cap)
@@ -537,8 +537,8 @@ def acquire(
     complete are skipped, so an interrupted run resumes where it stopped.
     """
     from clothcap.io.capture import open_capture
-    from clothcap.pipeline import acquire_capture, acquire_params, parse_frames
-    from clothcap.scaleout import scheduler_address
+    from clothcap.stages.acquire import acquire_capture, acquire_params, parse_frames
+    from clothcap.stages.scaleout import scheduler_address
 
     scheduler_address(scheduler)  # a malformed address fails before any work
     cap = open_capture(capture)
@@ -584,7 +584,8 @@ def mesh(capture: Path, window: int, force: bool) -> None:
     """
     from clothcap.io.capture import open_capture
     from clothcap.mesh.sequence import smoothing_note
-    from clothcap.pipeline import mesh_capture, mesh_path
+    from clothcap.stages.mesh import mesh_capture
+    from clothcap.store.layout import mesh_path
 
     cap = open_capture(capture, check_footage=False)
     seq = mesh_capture(cap, window_frames=window or None, force=force)
@@ -644,9 +645,9 @@ def export(capture: Path, fmt: str, out, name) -> None:
     USD, Alembic, OBJ and glTF carry the pattern's UVs; USD, OBJ and glTF also write the
     printed pattern as the texture (USD: NAME_print.png beside the file; glTF: inside it).
     """
+    from clothcap.export import check_export_options
     from clothcap.io.capture import open_capture
-    from clothcap.io.export import check_export_options
-    from clothcap.pipeline import export_capture
+    from clothcap.stages.export import export_capture
 
     cap = open_capture(capture, check_footage=False)
     check_export_options(fmt, cap.info.name if name is None else name, out)
@@ -690,8 +691,8 @@ def run_cmd(
     Each stage is skipped when its results are already up to date.
     """
     from clothcap.io.capture import open_capture
-    from clothcap.pipeline import run_capture
-    from clothcap.scaleout import scheduler_address
+    from clothcap.stages.scaleout import scheduler_address
+    from clothcap.workflow import run_capture
 
     # Every option is checked before the first stage starts.
     scheduler_address(scheduler)
@@ -722,8 +723,8 @@ def run_cmd(
 )
 def report(capture: Path, out) -> None:
     """Write a self-contained HTML report of CAPTURE: tables, plots, overlays, 3D viewer."""
+    from clothcap.analysis.capture_report import report_capture
     from clothcap.io.capture import open_capture
-    from clothcap.pipeline import report_capture
 
     if out is not None:
         _check_writable(out, "--out")
@@ -740,7 +741,7 @@ def evaluate(capture: Path, as_json: bool) -> None:
 
     from clothcap.analysis.evaluate import evaluate_acquisition
     from clothcap.io.capture import open_capture
-    from clothcap.pipeline import check_results_current, load_results
+    from clothcap.store.results import check_results_current, load_results
 
     cap = open_capture(capture, check_footage=False)
     check_results_current(cap)  # (the mesh scores remesh these results themselves)
@@ -789,7 +790,7 @@ def demo(out: Path, frames, workers: int) -> None:
     the reference colours, acquires every frame and scores it against the ground truth
     (OUT/drop/evaluation.json).
     """
-    from clothcap.pipeline import run_demo
+    from clothcap.synth.demo import run_demo
 
     for line in run_demo(out, n_frames=frames, workers=workers):
         click.echo(line)
@@ -829,7 +830,7 @@ def bench_acquire_cmd(frames: int, cache: Path) -> None:
     """Acquisition seconds per frame on drop and on a pants-scale sheet (one core)."""
     import json
 
-    from clothcap.analysis.bench import bench_acquire
+    from clothcap.bench.acquire import bench_acquire
 
     click.echo(json.dumps(bench_acquire(cache, n_frames=frames), indent=1))
 
@@ -879,7 +880,7 @@ def bench_long_cmd(frames, rendered, timed_frames, workers, window, whole_frames
     pants-scale capture (each stage its own process; memory of its whole process tree)."""
     import json
 
-    from clothcap.analysis.bench import bench_long
+    from clothcap.bench.long import bench_long
 
     try:
         counts = tuple(int(w) for w in workers.split(","))
@@ -952,13 +953,10 @@ def calibrate(source, board, out, world, report_dir, step, min_views) -> None:
     from tqdm import tqdm
 
     from clothcap.camera.board import parse_board
-    from clothcap.camera.calibrate import (
-        calibrate_rig,
-        observe_board,
-        read_board_footage,
-        write_report,
-    )
+    from clothcap.camera.calibrate import calibrate_rig
+    from clothcap.camera.calibreport import write_report
     from clothcap.camera.formats import write_calibration
+    from clothcap.camera.observe import observe_board, read_board_footage
 
     brd = parse_board(board)
     for path, option in ((out, "--out"), (report_dir, "--report")):
@@ -969,14 +967,14 @@ def calibrate(source, board, out, world, report_dir, step, min_views) -> None:
         obs = observe_board(brd, footage.cameras, footage.views, footage.images(), bar.update)
     cal = calibrate_rig(brd, obs, world=world, min_views=min_views)
     out = out if out is not None else source / "calibration.toml"
-    write_calibration(cal.group, out)
+    write_calibration(cal.cameras, out)
     if report_dir is not None:
         write_report(cal, brd, report_dir)
     click.echo(cal.report.summary())
     if obs.skipped:
         shown = ", ".join(obs.skipped[:8]) + (" ..." if len(obs.skipped) > 8 else "")
         click.echo(f"no board in: {shown}")
-    click.echo(f"{out}: {len(cal.group)} cameras")
+    click.echo(f"{out}: {len(cal.cameras)} cameras")
 
 
 @main.group("calibration", cls=_Group)
@@ -1004,7 +1002,7 @@ def bench_mesh_cmd(frames: int, cache: Path) -> None:
     """Mesh-processing seconds per frame on drop and on a pants-scale sheet."""
     import json
 
-    from clothcap.analysis.bench import bench_mesh
+    from clothcap.bench.mesh import bench_mesh
 
     click.echo(json.dumps(bench_mesh(cache, n_frames=frames), indent=1))
 
@@ -1071,9 +1069,9 @@ def retarget_basis(
     from clothcap.analysis.plots import plot_basis_poses
     from clothcap.io.atomic import write_bytes_atomic
     from clothcap.io.capture import open_capture
-    from clothcap.pipeline import check_mesh_current
     from clothcap.retarget.basis import save_basis
     from clothcap.stages.retarget import basis_path, capture_basis, capture_skeleton
+    from clothcap.store.results import check_mesh_current
 
     cap = open_capture(capture, check_footage=False)
     check_mesh_current(cap)  # the basis poses come from mesh/meshes.npz
