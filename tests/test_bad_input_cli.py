@@ -103,7 +103,18 @@ def test_full_disk_is_one_line_naming_the_file_and_loses_nothing(
         "run": ("run", cap, "--force", "--mesh-window", "4"),
         "pattern new": ("pattern", "new", "sheet", "-o", cap / "pattern.json"),
         "pattern measure": ("pattern", "measure", cap),
-        "synth": ("synth", "drop", "-o", cap, "--frames", "1", "--cameras", "2", "--size", "64x48"),
+        "synth": (
+            "synth",
+            "drop",
+            "-o",
+            cap,
+            "--n-frames",
+            "1",
+            "--cameras",
+            "2",
+            "--size",
+            "64x48",
+        ),
         "calibration convert": ("calibration", "convert", cap / "calibration.toml", cap / "c.yaml"),
     }[command]
     assert _cli("report", cap).exit_code == 0
@@ -153,7 +164,9 @@ def test_unwritable_system_paths_are_one_line(cap):
 # --------------------------------------------------------------------------- stale results
 def test_synth_over_a_processed_capture_removes_everything_derived_from_it(cap):
     assert _cli("report", cap).exit_code == 0
-    result = _cli("synth", "drop", "-o", cap, "--frames", "2", "--cameras", "2", "--size", "64x48")
+    result = _cli(
+        "synth", "drop", "-o", cap, "--n-frames", "2", "--cameras", "2", "--size", "64x48"
+    )
     assert result.exit_code == 0, result.stderr
     for derived in ("detect", "correspond", "mesh", "export", "report.html", "timings.json"):
         assert not (cap / derived).exists(), derived
@@ -163,7 +176,7 @@ def test_synth_over_a_processed_capture_removes_everything_derived_from_it(cap):
 def test_synth_waits_for_no_stage_it_would_pull_the_outputs_from(cap):
     before = _everything(cap)
     with capture_lock(cap):
-        _error(_cli("synth", "drop", "-o", cap, "--frames", "1"), "another clothcap run")
+        _error(_cli("synth", "drop", "-o", cap, "--n-frames", "1"), "another clothcap run")
     assert _everything(cap) == before
 
 

@@ -66,3 +66,43 @@ def test_malformed_size_option_is_explained(tmp_path):
     )
     assert result.exit_code == 2
     assert "NAME=METRES" in result.output
+
+
+def test_command_table_imports_none_of_the_library():
+    # clothcap --help stays fast: the commands import the library when they run
+    code = (
+        "import sys, clothcap.cli; "
+        "heavy = sorted(m for m in ('numpy', 'scipy', 'cv2', 'tqdm', 'clothcap.stages', "
+        "'clothcap.export', 'clothcap.retarget') if m in sys.modules); print(heavy)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("path", list(_all_commands(main)), ids=" ".join)
+def test_frames_is_a_range_and_n_frames_a_count(path):
+    command = main
+    for name in path:
+        command = command.commands[name]
+    for param in command.params:
+        if "--frames" in param.opts:
+            assert param.metavar == "A:B", path
+        if "--n-frames" in param.opts:
+            assert isinstance(param.type, click.IntRange), path
+
+
+def test_library_defaults_are_the_library_s(tmp_path):
+    from clothcap.cli.options import LibraryDefault
+    from clothcap.retarget.retarget import POSE_PRIOR
+    from clothcap.stages.mesh import MESH_WINDOW_FRAMES
+
+    ctx = click.Context(main)
+    run = main.commands["run"]
+    (window,) = [p for p in run.params if p.name == "mesh_window"]
+    assert isinstance(window.default, LibraryDefault)
+    assert window.get_default(ctx) == MESH_WINDOW_FRAMES
+    evaluate = main.commands["retarget"].commands["evaluate"]
+    (prior,) = [p for p in evaluate.params if p.name == "pose_prior"]
+    assert prior.get_default(ctx) == POSE_PRIOR
+    with pytest.raises(AttributeError):
+        LibraryDefault("clothcap.stages.mesh", "NO_SUCH_DEFAULT")()

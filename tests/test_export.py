@@ -279,13 +279,6 @@ def test_sequence_folder_is_replaced_whole_and_foreign_files_are_kept(clip, tmp_
     assert (folder / "notes.txt").read_text() == "keep me"
 
 
-def test_cli_offers_every_export_format_and_only_known_names():
-    from clothcap.cli import _EXPORT_FORMAT
-    from clothcap.export import FORMAT_ALIASES, FORMATS
-
-    assert set(FORMATS) <= set(_EXPORT_FORMAT.choices) <= set(FORMATS) | set(FORMAT_ALIASES)
-
-
 @pytest.fixture(scope="module")
 def seamed():
     """3 frames of the pants pattern (seams: vertices with two UVs), its UVs and texture."""

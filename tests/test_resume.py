@@ -253,7 +253,7 @@ def test_mesh_recomputes_only_windows_whose_frames_changed(reference, tmp_path):
 def test_acquire_method_paper_runs_without_our_passes_and_extended_recomputes(tiny, tmp_path):
     from click.testing import CliRunner
 
-    from clothcap.cli import acquire
+    from clothcap.cli.stages import acquire
     from clothcap.pipeline import ACQUIRE_METHODS, acquire_params, load_results
 
     assert tuple(acquire.params[[p.name for p in acquire.params].index("method")].type.choices) == (

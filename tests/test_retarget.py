@@ -547,14 +547,3 @@ def test_retarget_commands_write_a_basis_and_an_animated_sequence(pants, tmp_pat
         main, ["retarget", str(tmp_path / "missing"), "--bvh", str(clip), "--out", str(tmp_path)]
     )
     assert res.exit_code == 2 and "missing" in res.output
-
-
-def test_cli_pose_prior_defaults_are_the_library_default():
-    from clothcap.cli import main
-
-    group = main.commands["retarget"]
-    commands = [group.commands["run"], group.commands["evaluate"]]
-    commands.append(main.commands["bench"].commands["retarget"])
-    for command in commands:
-        (option,) = [p for p in command.params if p.name == "pose_prior"]
-        assert option.default == POSE_PRIOR, command.name

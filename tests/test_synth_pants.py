@@ -189,7 +189,7 @@ def test_scene_rejects_other_templates():
 def test_synth_pants_cli_writes_a_capture_with_the_skeleton(studio, tmp_path):
     cap = studio[0]
     out = tmp_path / "pants"
-    args = ["synth", "pants", "--out", str(out), "--frames", "4", "--cameras", "2"]
+    args = ["synth", "pants", "--out", str(out), "--n-frames", "4", "--cameras", "2"]
     args += ["--size", "160x120", "--seed", "3", "--supersample", "1", "--noise", "0"]
     result = CliRunner().invoke(main, [*args, "--sim-cache", str(SIM_CACHE)])
     assert result.exit_code == 0, result.output
@@ -227,7 +227,7 @@ def test_synth_cli_refuses_bad_pants_options(tmp_path):
         ("drop", "--bvh", str(bvh)): "for the pants scene",
     }
     for args, message in cases.items():
-        result = CliRunner().invoke(main, ["synth", *args, "--out", out, "--frames", "1"])
+        result = CliRunner().invoke(main, ["synth", *args, "--out", out, "--n-frames", "1"])
         assert result.exit_code == 2, (args, result.output)
         assert message in result.output, (args, result.output)
     assert not (tmp_path / "out" / "footage").exists()

@@ -164,7 +164,7 @@ def test_refuses_a_non_empty_folder_that_is_not_a_capture(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     with pytest.raises(ClothcapError, match="not a capture"):
         make_scene("drop", tmp_path, n_frames=1, n_cameras=1, size=(32, 24), progress=False)
-    result = CliRunner().invoke(main, ["synth", "drop", "--out", str(tmp_path), "--frames", "1"])
+    result = CliRunner().invoke(main, ["synth", "drop", "--out", str(tmp_path), "--n-frames", "1"])
     assert result.exit_code == 2
     assert "--force" in result.output
     assert (tmp_path / "notes.txt").read_text() == "mine"

@@ -1,0 +1,143 @@
+"""``clothcap bench``: the benchmarks, each printing JSON (medians of time per frame, peak
+memory)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import click
+
+from clothcap.cli.options import (
+    LibraryDefault,
+    cache_option,
+    mesh_window_option,
+    n_frames_option,
+    pose_prior_option,
+)
+from clothcap.errors import ClothcapError
+
+
+@click.group()
+def bench() -> None:
+    """Benchmarks: print JSON with medians of time per frame and peak memory."""
+
+
+def _bench_default(bench_module: str, param: str) -> LibraryDefault:
+    """The default of ``clothcap.bench.MODULE.bench_MODULE``'s parameter ``param``."""
+    return LibraryDefault(f"clothcap.bench.{bench_module}", f"bench_{bench_module}", param)
+
+
+def _scene_options(bench_module: str) -> Callable:
+    """The options every scene benchmark takes: frames per scene and the capture cache."""
+
+    def decorate(fn: Callable) -> Callable:
+        fn = cache_option("Folder for the benchmark captures (made once).")(fn)
+        return n_frames_option(
+            "Frames per benchmark scene.", default=_bench_default(bench_module, "n_frames"), min=2
+        )(fn)
+
+    return decorate
+
+
+@bench.command("acquire")
+@_scene_options("acquire")
+def bench_acquire_cmd(n_frames: int, cache: Path) -> None:
+    """Acquisition seconds per frame on drop and on a pants-scale sheet (one core)."""
+    from clothcap.bench.acquire import bench_acquire
+
+    click.echo(json.dumps(bench_acquire(cache, n_frames=n_frames), indent=1))
+
+
+@bench.command("mesh")
+@_scene_options("mesh")
+def bench_mesh_cmd(n_frames: int, cache: Path) -> None:
+    """Mesh-processing seconds per frame on drop and on a pants-scale sheet."""
+    from clothcap.bench.mesh import bench_mesh
+
+    click.echo(json.dumps(bench_mesh(cache, n_frames=n_frames), indent=1))
+
+
+@bench.command("long")
+@n_frames_option("Capture length.", default=_bench_default("long", "n_frames"))
+@click.option(
+    "--rendered",
+    type=click.IntRange(min=1),
+    default=_bench_default("long", "rendered"),
+    show_default=True,
+    help="Distinct frames rendered and cycled through the capture.",
+)
+@click.option(
+    "--timed-frames",
+    type=click.IntRange(min=1),
+    default=_bench_default("long", "timed_frames"),
+    show_default=True,
+    help="Frames acquisition is timed on, per worker count.",
+)
+@click.option(
+    "--workers",
+    default=LibraryDefault(
+        "clothcap.bench.long", "bench_long", "workers", shown=lambda v: ",".join(map(str, v))
+    ),
+    show_default=True,
+    help="Worker counts to time acquisition with, comma-separated.",
+)
+@mesh_window_option("--window", "Mesh window.", min=1)
+@click.option(
+    "--whole-frames",
+    type=click.IntRange(min=2),
+    default=None,
+    help="Also mesh this many frames both windowed and as one whole sequence (memory growth).",
+)
+@cache_option("Folder for the benchmark captures (made once).")
+def bench_long_cmd(n_frames, rendered, timed_frames, workers, window, whole_frames, cache) -> None:
+    """Frames per second and peak memory of acquisition and mesh processing on a long
+    pants-scale capture (each stage its own process; memory of its whole process tree)."""
+    from clothcap.bench.long import bench_long
+
+    try:
+        counts = tuple(int(w) for w in workers.split(","))
+    except ValueError:
+        raise ClothcapError(f"--workers {workers!r}: expected counts like 1,2") from None
+    out = bench_long(
+        cache,
+        n_frames,
+        rendered=rendered,
+        timed_frames=timed_frames,
+        workers=counts,
+        window=window,
+        whole_frames=whole_frames,
+    )
+    click.echo(json.dumps(out, indent=1))
+
+
+@bench.command("retarget")
+@click.option(
+    "--capture",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="A capture with retarget/basis.npz and a skeleton [default: the pants simulation, "
+    "its basis picked from the simulated cloth].",
+)
+@n_frames_option("Frames to retarget.", default=_bench_default("retarget", "n_frames"))
+@click.option(
+    "--poses",
+    type=click.IntRange(min=1),
+    default=_bench_default("retarget", "n_poses"),
+    show_default=True,
+)
+@cache_option("Folder for the pants simulation (made once).")
+@pose_prior_option
+def bench_retarget_cmd(capture, n_frames: int, poses: int, cache: Path, pose_prior: float) -> None:
+    """Retargeting milliseconds per frame (median) with 27 basis poses (paper: 5-10 s)."""
+    from clothcap.bench.retarget import bench_retarget
+
+    click.echo(
+        json.dumps(
+            bench_retarget(
+                cache, capture=capture, n_frames=n_frames, n_poses=poses, pose_prior=pose_prior
+            ),
+            indent=1,
+        )
+    )

@@ -1,0 +1,195 @@
+"""``clothcap synth``: simulate a scene, film it and write a capture with its ground truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from clothcap.cli.options import (
+    LibraryDefault,
+    check_writable,
+    force_option,
+    n_frames_option,
+    seed_option,
+    unit_option,
+    workers_option,
+)
+from clothcap.errors import ClothcapError
+
+
+def _scene_default(param: str) -> LibraryDefault:
+    """The default of ``make_scene``'s parameter ``param``."""
+    return LibraryDefault("clothcap.synth.scenes", "make_scene", param)
+
+
+@click.command("synth")
+@click.argument("scene", type=click.Choice(["drop", "sleeve", "pants"]))
+@click.option(
+    "--out",
+    "-o",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Capture folder to write.",
+)
+@n_frames_option("Frames to simulate and render [drop, sleeve: 48; pants: 120].")
+@click.option(
+    "--cameras",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Cameras in the rig [drop: 6, sleeve: 10, pants: 8].",
+)
+@click.option("--size", default=None, metavar="WxH", help="Image size in pixels [640x480].")
+@click.option(
+    "--width",
+    type=click.IntRange(min=8),
+    default=None,
+    help="Image width in pixels [640]; give --height too.",
+)
+@click.option(
+    "--height",
+    type=click.IntRange(min=8),
+    default=None,
+    help="Image height in pixels [480]; give --width too.",
+)
+@click.option(
+    "--marker-edge",
+    type=float,
+    default=None,
+    help="Marker triangle edge in metres [drop: 0.03, sleeve: 0.02; pants: fixed 0.027].",
+)
+@click.option(
+    "--bvh",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="pants: the motion-capture clip the legs follow [CMU 131_01.bvh].",
+)
+@unit_option("pants: BVH length unit: metres per unit, m, cm, mm, inch, cmu or auto.")
+@click.option(
+    "--sim-cache",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="pants: folder keeping the cloth simulation, reused when its inputs match.",
+)
+@click.option(
+    "--noise",
+    type=click.FloatRange(min=0),
+    default=_scene_default("noise"),
+    show_default=True,
+    help="Gaussian read-noise sigma, fraction of full scale (shot noise is added).",
+)
+@click.option(
+    "--jpeg",
+    type=click.IntRange(1, 100),
+    default=None,
+    metavar="Q",
+    help="Write the footage as JPEG of quality Q instead of PNG.",
+)
+@seed_option(
+    "Seed of the pattern, the simulation, the rig and the noise.", default=_scene_default("seed")
+)
+@click.option(
+    "--supersample",
+    type=click.IntRange(1, 8),
+    default=_scene_default("supersample"),
+    show_default=True,
+    help="Anti-aliasing: SxS samples per pixel at edges (1 = off).",
+)
+@click.option(
+    "--defocus",
+    type=click.FloatRange(min=0),
+    default=_scene_default("defocus_sigma_px"),
+    show_default=True,
+    help="Gaussian defocus blur sigma, pixels.",
+)
+@click.option(
+    "--motion-blur",
+    type=click.FloatRange(0, 1),
+    default=_scene_default("motion_blur"),
+    show_default=True,
+    help="Shutter open time as a fraction of the frame interval.",
+)
+@workers_option("Processes rendering frames in parallel.", default=_scene_default("workers"))
+@force_option("Write into a non-empty folder that is not a synthetic capture.")
+def synth(
+    scene,
+    out,
+    n_frames,
+    cameras,
+    width,
+    height,
+    size,
+    marker_edge,
+    bvh,
+    unit,
+    sim_cache,
+    noise,
+    jpeg,
+    seed,
+    supersample,
+    defocus,
+    motion_blur,
+    workers,
+    force,
+) -> None:
+    """Simulate SCENE, film it with a camera rig and write a capture with its ground truth.
+
+    Scenes: drop (a sheet dropped on a cup), sleeve (a sleeve on a bending arm) and pants
+    (pants on walking legs driven by motion capture, --bvh). Besides the capture
+    (capture.toml, calibration.toml, pattern.json, footage/), writes flat/ (each camera's
+    view of the flat cloth) and truth/ (pants: with skeleton.npz; see docs/formats.md).
+    """
+    import time
+
+    from clothcap.io.capture import open_capture
+    from clothcap.synth.scenes import make_scene
+
+    if (width is None) != (height is None):
+        raise ClothcapError("--width and --height go together: give both or neither")
+    if size is not None:
+        if width is not None:
+            raise ClothcapError("give --size or --width/--height, not both")
+        width, height = _parse_size(size)
+    size = None if width is None else (width, height)
+    if scene != "pants" and (bvh is not None or sim_cache is not None or unit != "auto"):
+        raise ClothcapError(f"--bvh, --unit and --sim-cache are for the pants scene, not {scene}")
+    check_writable(out, "--out")
+    if sim_cache is not None:
+        check_writable(sim_cache, "--sim-cache")
+    start = time.perf_counter()
+    path = make_scene(
+        scene,
+        out,
+        n_frames=n_frames,
+        n_cameras=cameras,
+        size=size,
+        marker_edge_m=marker_edge,
+        noise=noise,
+        jpeg_quality=jpeg,
+        seed=seed,
+        progress=True,
+        force=force,
+        supersample=supersample,
+        defocus_sigma_px=defocus,
+        motion_blur=motion_blur,
+        workers=workers,
+        bvh=bvh,
+        unit=unit,
+        sim_cache=sim_cache,
+    )
+    cap = open_capture(path)
+    click.echo(
+        f"{path}: {scene}, {cap.info.n_frames} frames x {len(cap.cameras)} cameras, "
+        f"{cap.pattern.n_markers} markers, {time.perf_counter() - start:.1f} s"
+    )
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    """``WxH`` -> (W, H) pixels, each at least 8."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ClothcapError(f"--size {text!r}: expected WxH in pixels, e.g. 640x480") from None
+    if min(w, h) < 8:
+        raise ClothcapError(f"--size {text!r}: images must be at least 8x8 pixels")
+    return w, h
