@@ -18,6 +18,8 @@ from clothcap.cli.options import (
 )
 from clothcap.errors import ClothcapError
 
+# Each command imports the library inside its function: clothcap --help imports none of it.
+
 
 @click.group()
 def bench() -> None:

@@ -9,6 +9,8 @@ import click
 
 from clothcap.cli.options import LibraryDefault, check_writable
 
+# Each command imports the library inside its function: clothcap --help imports none of it.
+
 
 @click.command("calibrate")
 @click.argument("source", type=click.Path(exists=True, file_okay=False, path_type=Path))

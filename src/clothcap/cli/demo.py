@@ -8,6 +8,8 @@ import click
 
 from clothcap.cli.options import LibraryDefault, n_frames_option, workers_option
 
+# Each command imports the library inside its function: clothcap --help imports none of it.
+
 
 @click.command("demo")
 @click.option(

@@ -9,6 +9,8 @@ import click
 from clothcap.cli.options import LibraryDefault, capture_argument, check_writable, seed_option
 from clothcap.errors import ClothcapError
 
+# Each command imports the library inside its function: clothcap --help imports none of it.
+
 
 @click.group()
 def pattern() -> None:

@@ -17,6 +17,8 @@ from clothcap.cli.options import (
     unit_option,
 )
 
+# Each command imports the library inside its function: clothcap --help imports none of it.
+
 
 def _basis_default(param: str) -> LibraryDefault:
     """The default of ``capture_basis``'s parameter ``param``."""

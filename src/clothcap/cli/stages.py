@@ -21,6 +21,8 @@ from clothcap.cli.options import (
     workers_option,
 )
 
+# Each command imports the library inside its function: clothcap --help imports none of it.
+
 
 def _acquire_default(param: str) -> LibraryDefault:
     """The default of ``acquire_capture``'s parameter ``param``."""

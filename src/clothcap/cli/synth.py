@@ -17,6 +17,8 @@ from clothcap.cli.options import (
 )
 from clothcap.errors import ClothcapError
 
+# Each command imports the library inside its function: clothcap --help imports none of it.
+
 
 def _scene_default(param: str) -> LibraryDefault:
     """The default of ``make_scene``'s parameter ``param``."""
