@@ -417,14 +417,15 @@ def test_pose_prior_and_cover_basis_retarget_the_studio_motion_closer_than_the_p
         extreme.meshes[near], skeleton.positions[rows, 0], skeleton.root_rotation[rows]
     )
     # Bounds that hold on every trajectory of the chaotic simulation, not one machine's
-    # (issue 14). Measured over five simulation seeds of the studio walk (mm; seeds 0-4,
-    # benchmarks/retarget_over_seeds.py): the paper's method 23.1-34.3, the extreme poses
-    # with the prior 20.9-30.0, this basis with the prior 15.8-19.2, the nearest basis pose
-    # placed by the root 55.8-74.3. Ratios over those seeds: paper / placed 0.40-0.52,
-    # this / paper 0.51-0.70, this / extreme-with-prior 0.59-0.76. A MeshIK that did not
-    # follow the skeleton would stay near the placed poses (ratio ~1); a prior or basis that
-    # did not help would stay near the paper's.
-    assert paper_rmse < 0.65 * _rmse_mm(placed, truth[rows])
+    # (issue 14). Measured over seven perturbed simulations of the studio walk (mm; seeds
+    # 0-4 by benchmarks/retarget_over_seeds.py, a 1e-9 m jitter and a 3.47 ms step by
+    # benchmarks/retarget_perturbed.py): the paper's method 23.1-36.0, the extreme poses with
+    # the prior 20.9-30.0, this basis with the prior 15.8-19.2, the nearest basis pose placed
+    # by the root 55.8-74.3. Ratios: paper / placed 0.40-0.62, this / paper 0.49-0.70,
+    # this / extreme-with-prior 0.59-0.77. A MeshIK that did not follow the skeleton would
+    # stay near the placed poses (ratio ~1); a prior or basis that did not help would stay
+    # near the paper's.
+    assert paper_rmse < 0.75 * _rmse_mm(placed, truth[rows])
     assert rmse < 0.8 * paper_rmse
     assert rmse < 0.9 * extreme_rmse
     assert rmse < 22.0
