@@ -17,8 +17,8 @@ room (``floor_height``; the default clip's left knee reaches 3 mm below z = 0, a
 lies at -13 mm). The cloth's contacts reach 5 mm (collision radius and margin) and a step
 is 3.8 ms, so cloth faster than about 1.3 m/s towards a surface can pass into it within a
 step before its contact acts: in the clip's kicks, hems whipping into the shins at 4-5 m/s and
-the thigh sweeping into the cloth at 3 m/s sink vertices 10-16 mm into the legs for a frame,
-and the contacts push them out by the next.
+the thigh sweeping into the cloth at 3 m/s sink vertices 10-17 mm into the legs for a frame
+or two before the contacts push them out (not fixed: docs/reliability.md).
 
 By default the clip is played in place (``studio_motion``): the pelvis's horizontal travel is
 removed, as on a treadmill, so that a fixed camera ring sees the garment at full resolution.
