@@ -12,13 +12,14 @@ import dataclasses
 import shutil
 from pathlib import Path
 
-from _cachelock import building
 from clothcap.errors import ClothcapError
 from clothcap.io.capture import open_capture
 from clothcap.pattern import new_pattern
 from clothcap.synth import cloth
 from clothcap.synth.render import RenderOptions
-from clothcap.synth.scenes import SCENES, scene_rig, write_capture
+from clothcap.synth.scenes import SCENES
+from clothcap.synth.studio import scene_rig, write_capture
+from tests._cachelock import building
 
 CACHE = Path(__file__).resolve().parent.parent / ".cache" / "tests"
 

@@ -1,10 +1,4 @@
-import sys
-from pathlib import Path
-
 from threadpoolctl import threadpool_limits
-
-# Test helpers (tests/_studio.py, tests/_mesh_shapes.py) import as top-level modules.
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 # One BLAS thread in the test process. On this 2-core kind of machine the suite's heavy steps
 # are single-threaded Python or already run two worker processes, and OpenBLAS's threads only

@@ -8,12 +8,15 @@ import cv2
 import numpy as np
 import pytest
 
-from _studio import fresh_copy, studio_capture
 from clothcap.analysis.evaluate import evaluate_acquisition
 from clothcap.correspond import CorrespondParams
 from clothcap.detect import DetectParams
 from clothcap.io.capture import open_capture
-from clothcap.pipeline import acquire_capture, frame_result_path, load_results, measure_capture
+from clothcap.stages.acquire import acquire_capture
+from clothcap.stages.measure import measure_capture
+from clothcap.store.layout import frame_result_path
+from clothcap.store.results import load_results
+from tests._studio import fresh_copy, studio_capture
 
 pytestmark = pytest.mark.slow
 

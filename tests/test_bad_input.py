@@ -15,13 +15,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from _cli_checks import _cli, _no_traceback, _one_line_error, _outputs, _reported
-from _tiny_capture import copy_capture, tiny_capture
-from clothcap.correspond.iterate import load_frame_result
+from clothcap.correspond.framefile import load_frame_result
 from clothcap.io.capture import open_capture
 from clothcap.pattern import new_pattern
 from clothcap.pattern.patternfile import load_pattern, save_pattern
-from clothcap.pipeline import capture_lock, frame_result_path, mesh_path
+from clothcap.store.layout import frame_result_path, mesh_path
+from clothcap.store.lock import capture_lock
+from tests._cli_checks import _cli, _no_traceback, _one_line_error, _outputs, _reported
+from tests._tiny_capture import copy_capture, tiny_capture
 
 pytestmark = pytest.mark.slow
 

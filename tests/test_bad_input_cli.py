@@ -14,12 +14,14 @@ import pytest
 
 import clothcap.progress as progress
 import clothcap.stages.acquire as acquire_stage
-from _cli_checks import _cli, _no_traceback, _outputs
-from _tiny_capture import copy_capture, tiny_capture
 from clothcap.detect import detections_path
 from clothcap.io.capture import open_capture
 from clothcap.pattern.patternfile import load_pattern, save_pattern
-from clothcap.pipeline import PlainProgress, capture_lock, frame_result_path, mesh_path
+from clothcap.progress import PlainProgress
+from clothcap.store.layout import frame_result_path, mesh_path
+from clothcap.store.lock import capture_lock
+from tests._cli_checks import _cli, _no_traceback, _outputs
+from tests._tiny_capture import copy_capture, tiny_capture
 
 pytestmark = pytest.mark.slow
 

@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _cli_checks import _cli, _one_line_error, _outputs
-from _tiny_capture import copy_capture, tiny_capture
 from clothcap import export as ex
 from clothcap.io.capture import open_capture
 from clothcap.mesh import load_mesh_sequence
 from clothcap.pattern.texture import pattern_texture
-from clothcap.pipeline import mesh_path
+from clothcap.store.layout import mesh_path
+from tests._cli_checks import _cli, _one_line_error, _outputs
+from tests._tiny_capture import copy_capture, tiny_capture
 
 pytestmark = pytest.mark.slow
 

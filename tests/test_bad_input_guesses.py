@@ -13,12 +13,12 @@ import cv2
 import numpy as np
 import pytest
 
-from _cli_checks import _cli, _no_traceback, _one_line_error, _outputs, _reported
-from _tiny_capture import copy_capture, tiny_capture
 from clothcap.camera.formats import read_calibration
-from clothcap.correspond.iterate import load_frame_result
+from clothcap.correspond.framefile import load_frame_result
 from clothcap.io.capture import open_capture
-from clothcap.pipeline import frame_result_path
+from clothcap.store.layout import frame_result_path
+from tests._cli_checks import _cli, _no_traceback, _one_line_error, _outputs, _reported
+from tests._tiny_capture import copy_capture, tiny_capture
 
 pytestmark = pytest.mark.slow
 

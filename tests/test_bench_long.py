@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from _tiny_capture import tiny_capture
 from clothcap.bench.long import _reuse_results, long_capture
 from clothcap.io.capture import open_capture
 from clothcap.stages.acquire import acquire_capture
 from clothcap.store import check_results_current, load_results
+from tests._tiny_capture import tiny_capture
 
 
 def test_frames_of_a_long_capture_take_the_results_of_their_twins_and_are_up_to_date(tmp_path):

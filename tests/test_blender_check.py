@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _tiny_capture import copy_capture, tiny_capture
 from clothcap.io.capture import open_capture
 from clothcap.mesh.meshfile import save_mesh_sequence
 from clothcap.mesh.sequence import MeshSequence
+from tests._tiny_capture import copy_capture, tiny_capture
 
 TOOL = Path(__file__).resolve().parent.parent / "tools" / "blender_check.py"
 sys.path.insert(0, str(TOOL.parent))

@@ -4,7 +4,7 @@ appendix B)."""
 import numpy as np
 import pytest
 
-from clothcap.analysis.budget import (
+from clothcap.correspond.budget import (
     bits_needed,
     discrete_colour_bits,
     information_budget,

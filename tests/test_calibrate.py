@@ -15,13 +15,10 @@ from click.testing import CliRunner
 from scipy.spatial.transform import Rotation
 
 from clothcap.camera.board import BoardPoses, detect_board, parse_board
-from clothcap.camera.calibrate import (
-    calibrate_rig,
-    observe_board,
-    project_board,
-    read_board_footage,
-)
+from clothcap.camera.bundle import project_board
+from clothcap.camera.calibrate import calibrate_rig
 from clothcap.camera.formats import read_calibration
+from clothcap.camera.observe import observe_board, read_board_footage
 from clothcap.cli import main
 from clothcap.errors import ClothcapError
 from clothcap.synth.board import (
@@ -356,7 +353,7 @@ def test_calibrate_command_bad_input_is_one_line_naming_the_problem(tmp_path):
 
 
 def test_footage_of_a_capture_follows_its_cameras_and_videos_give_every_step_th_frame(tmp_path):
-    from clothcap.io.capture import CaptureInfo, save_capture_info
+    from clothcap.io.captureinfo import CaptureInfo, save_capture_info
 
     cap = tmp_path / "capture"
     src = _stereo_folder(cap)

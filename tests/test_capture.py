@@ -9,7 +9,8 @@ import pytest
 from clothcap import ClothcapError
 from clothcap.camera import CameraGroup, look_at, save_calibration
 from clothcap.io.atomic import atomic_path, write_text_atomic
-from clothcap.io.capture import CaptureInfo, open_capture, save_capture_info
+from clothcap.io.capture import open_capture
+from clothcap.io.captureinfo import CaptureInfo, save_capture_info
 from clothcap.pattern import new_pattern, save_pattern
 
 

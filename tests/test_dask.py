@@ -13,12 +13,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from _tiny_capture import copy_capture, tiny_capture
 from clothcap.cli import main
-from clothcap.correspond.iterate import load_frame_result
+from clothcap.correspond.framefile import load_frame_result
 from clothcap.detect import detections_path, load_detections
 from clothcap.io.capture import open_capture
-from clothcap.pipeline import acquire_capture, frame_result_path
+from clothcap.stages.acquire import acquire_capture
+from clothcap.store.layout import frame_result_path
+from tests._tiny_capture import copy_capture, tiny_capture
 
 pytestmark = pytest.mark.slow
 
@@ -106,7 +107,7 @@ def _frames_run_on_workers(address: str) -> int:
     from distributed import Client
 
     def lookups() -> int:
-        from clothcap.pipeline import _job_context
+        from clothcap.stages.acquire import _job_context
 
         info = _job_context.cache_info()
         return info.hits + info.misses

@@ -604,7 +604,7 @@ def rendered_bent_sheet() -> Drawn:
     """
     from clothcap.camera.model import look_at
     from clothcap.synth import render
-    from clothcap.synth.scenes import studio_lights
+    from clothcap.synth.studio import studio_lights
 
     settings = {
         "seed": 0,

@@ -7,7 +7,7 @@ import pytest
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
-from _mesh_shapes import bend_tube, drape_sheet
+from clothcap.bench.shapes import bend_tube, drape_sheet
 from clothcap.bench.shapes import occlude as _occlude
 from clothcap.bench.shapes import rigid_and_waving_sheet as _rigid_and_waving_sheet
 from clothcap.bench.shapes import rmse_mm as _rmse_mm

@@ -17,10 +17,12 @@ import shutil
 import numpy as np
 import pytest
 
-from _studio import fresh_copy, studio_capture
 from clothcap.analysis.evaluate import evaluate_mesh, load_truth
 from clothcap.io.capture import open_capture
-from clothcap.pipeline import acquire_capture, load_results, measure_capture
+from clothcap.stages.acquire import acquire_capture
+from clothcap.stages.measure import measure_capture
+from clothcap.store.results import load_results
+from tests._studio import fresh_copy, studio_capture
 
 pytestmark = pytest.mark.slow
 

@@ -4,7 +4,7 @@ bounded memory) against the whole-sequence pass and the ground truth of a bendin
 import numpy as np
 import pytest
 
-from _mesh_shapes import bend_tube
+from clothcap.bench.shapes import bend_tube
 from clothcap.mesh import MeshParams, process_sequence
 from clothcap.mesh.windows import MemoryStore, plan_windows, process_windows
 from clothcap.pattern import new_pattern

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from _mesh_shapes import bend_tube
+from clothcap.bench.shapes import bend_tube
 from clothcap.mesh.meshik import MeshIK, polar_decomposition, rotation_logs
 from clothcap.pattern import new_pattern
 

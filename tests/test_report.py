@@ -13,7 +13,6 @@ import cv2
 import numpy as np
 import pytest
 
-from _tiny_capture import copy_capture, tiny_capture
 from clothcap.analysis import report as report_mod
 from clothcap.analysis.overlay import (
     IDENTIFIED_RGB,
@@ -35,7 +34,8 @@ from clothcap.camera.model import CameraGroup, look_at
 from clothcap.io.capture import open_capture
 from clothcap.pattern.design import new_pattern
 from clothcap.pattern.texture import pattern_texture
-from clothcap.pipeline import run_capture
+from clothcap.workflow import run_capture
+from tests._tiny_capture import copy_capture, tiny_capture
 
 PANTS = {"total_markers": 3060, "recovered": 2405.0, "colour_bits": 5.1, "strain_bits": 9.4}
 FIGURE_6 = [  # the paper's figure 6 columns: 1st, 2nd and 4th iteration

@@ -13,22 +13,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _tiny_capture import copy_capture, tiny_capture
 from clothcap.camera.calibfile import load_calibration, save_calibration
-from clothcap.correspond.iterate import load_frame_result
+from clothcap.correspond.framefile import load_frame_result
 from clothcap.detect import detections_path, load_detections
 from clothcap.errors import ClothcapError
 from clothcap.io.capture import open_capture
 from clothcap.mesh import MeshParams, load_mesh_sequence
 from clothcap.mesh.windows import _example_library, plan_windows, smoothing_radius
 from clothcap.pattern.patternfile import load_pattern, save_pattern
-from clothcap.pipeline import (
-    acquire_capture,
-    frame_result_path,
-    mesh_capture,
-    mesh_path,
-    run_capture,
-)
+from clothcap.stages.acquire import acquire_capture
+from clothcap.stages.mesh import mesh_capture
+from clothcap.store.layout import frame_result_path, mesh_path
+from clothcap.workflow import run_capture
+from tests._tiny_capture import copy_capture, tiny_capture
 
 pytestmark = pytest.mark.slow
 
@@ -254,7 +251,8 @@ def test_acquire_method_paper_runs_without_our_passes_and_extended_recomputes(ti
     from click.testing import CliRunner
 
     from clothcap.cli import acquire
-    from clothcap.pipeline import ACQUIRE_METHODS, acquire_params, load_results
+    from clothcap.stages.acquire import ACQUIRE_METHODS, acquire_params
+    from clothcap.store.results import load_results
 
     assert tuple(acquire.params[[p.name for p in acquire.params].index("method")].type.choices) == (
         ACQUIRE_METHODS

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from _mesh_shapes import bend_tube
+from clothcap.bench.shapes import bend_tube
 from clothcap.errors import ClothcapError
 from clothcap.pattern import new_pattern
 from clothcap.pattern.garment import face_neighbours
@@ -32,8 +32,9 @@ from clothcap.retarget.basis import (
     select_basis,
     to_root_frame,
 )
+from clothcap.retarget.bvh import conform_bones
 from clothcap.retarget.proxies import attach_proxies
-from clothcap.retarget.retarget import POSE_PRIOR, Retargeter, conform_bones, retarget
+from clothcap.retarget.retarget import POSE_PRIOR, Retargeter, retarget
 
 JOINTS = ("hip", "knee", "ankle")
 PARENTS = (-1, 0, 1)
@@ -431,15 +432,15 @@ def test_retarget_commands_write_a_basis_and_an_animated_sequence(pants, tmp_pat
 
     from clothcap.camera.calibfile import save_calibration
     from clothcap.cli import main
-    from clothcap.io.capture import CaptureInfo, save_capture_info
-    from clothcap.io.export import read_pc2
+    from clothcap.export import read_pc2
+    from clothcap.io.captureinfo import CaptureInfo, save_capture_info
     from clothcap.mesh import MeshSequence, save_mesh_sequence
     from clothcap.pattern.patternfile import save_pattern
     from clothcap.retarget.basis import save_skeleton
     from clothcap.retarget.bvh import read_bvh, resample
     from clothcap.synth.cloth import ClothMotion
     from clothcap.synth.pants import pants_rig
-    from clothcap.synth.scenes import SceneSpec
+    from clothcap.synth.studio import SceneSpec
 
     pattern, truth, skeleton, _ = pants
     cap = tmp_path / "cap"

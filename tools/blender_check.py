@@ -80,7 +80,9 @@ def export_all(capture_root: Path, out_dir: Path, name: str) -> dict:
     from clothcap.io.capture import open_capture
     from clothcap.mesh import load_mesh_sequence
     from clothcap.pattern.texture import pattern_texture
-    from clothcap.pipeline import _hold_previous, export_capture, export_flags, mesh_path
+    from clothcap.stages.export import export_capture, export_flags
+    from clothcap.stages.export import hold_previous as _hold_previous
+    from clothcap.store.layout import mesh_path
 
     cap = open_capture(capture_root, check_footage=False)
     paths = {}

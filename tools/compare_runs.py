@@ -80,7 +80,7 @@ def _compare_npz(a: Path, b: Path) -> list[str]:
 
 
 def _compare_export(a: Path, b: Path, fmt: str) -> list[str]:
-    from clothcap.io.export import read_mesh_sequence  # only when exports are compared
+    from clothcap.export import read_mesh_sequence  # only when exports are compared
 
     sa, sb = read_mesh_sequence(a, fmt), read_mesh_sequence(b, fmt)
     problems = []

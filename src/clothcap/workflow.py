@@ -12,9 +12,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from clothcap.analysis.capture_report import report_capture
+from clothcap.export import check_export_options
 from clothcap.io.atomic import write_text_atomic
 from clothcap.io.capture import Capture, open_capture
-from clothcap.io.export import check_export_options
 from clothcap.progress import progress_bar
 from clothcap.stages.acquire import acquire_capture
 from clothcap.stages.export import export_capture

@@ -1,23 +1,5 @@
-"""Analysis: the information budget and capture-efficiency measures (paper 3.1, 6.1, app. B)."""
+"""Analysis of captures, above the stages: ground-truth scoring (``evaluate``), the capture
+report (``report``, ``capture_report``, ``plots``, ``overlay``, ``viewer/``).
 
-from clothcap.analysis.budget import (
-    bits_needed,
-    discrete_colour_bits,
-    information_budget,
-    markers_per_megapixel,
-    megapixels,
-    recovered_percentage,
-    strain_bits,
-    structural_ambiguity_bits,
-)
-
-__all__ = [
-    "bits_needed",
-    "discrete_colour_bits",
-    "information_budget",
-    "markers_per_megapixel",
-    "megapixels",
-    "recovered_percentage",
-    "strain_bits",
-    "structural_ambiguity_bits",
-]
+The information budget (paper 3.1, appendix B) is ``clothcap.correspond.budget``.
+"""

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from clothcap.analysis.budget import bits_needed, markers_per_megapixel
+from clothcap.correspond.budget import bits_needed, markers_per_megapixel
 from clothcap.errors import ClothcapError
 from clothcap.io.capture import Capture
 from clothcap.retarget.basis import load_basis

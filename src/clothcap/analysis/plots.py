@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from clothcap.analysis.budget import information_budget
+from clothcap.correspond.budget import information_budget
 
 _RC = {"svg.fonttype": "none", "svg.hashsalt": "clothcap", "font.size": 9.0}
 _BLUE, _GREEN, _RED, _GREY = "#2e6fbd", "#3a9a4a", "#c8423b", "#555555"

@@ -25,9 +25,9 @@ import cv2
 import numpy as np
 
 from clothcap.analysis import plots
-from clothcap.analysis.budget import bits_needed as _bits_needed
-from clothcap.analysis.budget import markers_per_megapixel, recovered_percentage
 from clothcap.camera.model import CameraGroup
+from clothcap.correspond.budget import bits_needed as _bits_needed
+from clothcap.correspond.budget import markers_per_megapixel, recovered_percentage
 from clothcap.io.atomic import write_text_atomic
 
 MESH_BYTES_LIMIT = 12_000_000

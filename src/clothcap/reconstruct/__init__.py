@@ -1,5 +1,6 @@
 """3D reconstruction of identified markers: multi-view triangulation with reprojection pruning."""
 
+from clothcap.camera.triangulate import triangulate_linear
 from clothcap.reconstruct.triangulate import (
     Reconstruction,
     project,
@@ -7,7 +8,6 @@ from clothcap.reconstruct.triangulate import (
     refine,
     reprojection_errors,
     triangulate,
-    triangulate_linear,
 )
 
 __all__ = [

@@ -30,7 +30,6 @@ __all__ = [
     "refine",
     "reprojection_errors",
     "triangulate",
-    "triangulate_linear",
 ]
 
 

@@ -22,12 +22,8 @@ import cv2
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from clothcap.correspond.iterate import (
-    CorrespondParams,
-    correspond_frame,
-    load_frame_meta,
-    save_frame_result,
-)
+from clothcap.correspond.framefile import load_frame_meta, save_frame_result
+from clothcap.correspond.iterate import CorrespondParams, correspond_frame
 from clothcap.correspond.strain import rest_distances
 from clothcap.detect import (
     DetectParams,
@@ -38,7 +34,8 @@ from clothcap.detect import (
 )
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import write_text_atomic
-from clothcap.io.capture import GREYSCALE, Capture, open_capture
+from clothcap.io.capture import Capture, open_capture
+from clothcap.io.footage import GREYSCALE
 from clothcap.progress import progress_bar
 from clothcap.stages.scaleout import run_frames, scheduler_address
 from clothcap.store.fingerprints import (

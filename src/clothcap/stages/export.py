@@ -8,8 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from clothcap.errors import ClothcapError
-from clothcap.io.capture import Capture
-from clothcap.io.export import (
+from clothcap.export import (
     FLAG_FILLED_LINEAR,
     FLAG_FILLED_MESHIK,
     FLAG_OBSERVED,
@@ -20,6 +19,7 @@ from clothcap.io.export import (
     default_export_path,
     export_mesh_sequence,
 )
+from clothcap.io.capture import Capture
 from clothcap.mesh import MeshSequence, load_mesh_sequence
 from clothcap.mesh.holes import FILL_LINEAR, FILL_MESHIK
 from clothcap.pattern.printing import layout_pattern

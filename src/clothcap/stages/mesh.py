@@ -12,7 +12,7 @@ import contextlib
 
 import numpy as np
 
-from clothcap.correspond.iterate import load_frame_result
+from clothcap.correspond.framefile import load_frame_result
 from clothcap.errors import ClothcapError
 from clothcap.io.capture import Capture
 from clothcap.mesh import MeshParams, MeshSequence, load_mesh_sequence, save_mesh_sequence

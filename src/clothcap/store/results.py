@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from clothcap.correspond.iterate import load_frame_meta, load_frame_result
+from clothcap.correspond.framefile import load_frame_meta, load_frame_result
 from clothcap.detect import ImageMarkers, detections_path, load_detections
 from clothcap.errors import ClothcapError
 from clothcap.io.capture import Capture

@@ -24,7 +24,7 @@ from clothcap.camera.calibfile import save_calibration
 from clothcap.camera.model import Camera, CameraGroup
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
-from clothcap.io.capture import CaptureInfo, save_capture_info
+from clothcap.io.captureinfo import CaptureInfo, save_capture_info
 from clothcap.pattern.design import Pattern
 from clothcap.pattern.patternfile import save_pattern
 from clothcap.store.lock import capture_lock
