@@ -13,8 +13,8 @@ import shutil
 from pathlib import Path
 
 from clothcap.errors import ClothcapError
-from clothcap.io.capture import open_capture
 from clothcap.pattern import new_pattern
+from clothcap.store.capture import open_capture
 from clothcap.synth import cloth
 from clothcap.synth.render import RenderOptions
 from clothcap.synth.scenes import SCENES

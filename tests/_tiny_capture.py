@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from clothcap.errors import ClothcapError
-from clothcap.io.capture import open_capture
 from clothcap.pattern import new_pattern
 from clothcap.stages.measure import measure_capture
+from clothcap.store.capture import open_capture
 from clothcap.synth.render import RenderOptions
 from clothcap.synth.scenes import SCENES
 from clothcap.synth.studio import scene_rig, write_capture

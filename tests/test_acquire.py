@@ -11,9 +11,9 @@ import pytest
 from clothcap.analysis.evaluate import evaluate_acquisition
 from clothcap.correspond import CorrespondParams
 from clothcap.detect import DetectParams
-from clothcap.io.capture import open_capture
 from clothcap.stages.acquire import acquire_capture
 from clothcap.stages.measure import measure_capture
+from clothcap.store.capture import open_capture
 from clothcap.store.layout import frame_result_path
 from clothcap.store.results import load_results
 from tests._studio import fresh_copy, studio_capture

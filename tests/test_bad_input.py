@@ -16,9 +16,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from clothcap.correspond.framefile import load_frame_result
-from clothcap.io.capture import open_capture
 from clothcap.pattern import new_pattern
 from clothcap.pattern.patternfile import load_pattern, save_pattern
+from clothcap.store.capture import open_capture
 from clothcap.store.layout import frame_result_path, mesh_path
 from clothcap.store.lock import capture_lock
 from tests._cli_checks import _cli, _no_traceback, _one_line_error, _outputs, _reported

@@ -15,9 +15,9 @@ import pytest
 import clothcap.progress as progress
 import clothcap.stages.acquire as acquire_stage
 from clothcap.detect import detections_path
-from clothcap.io.capture import open_capture
 from clothcap.pattern.patternfile import load_pattern, save_pattern
 from clothcap.progress import PlainProgress
+from clothcap.store.capture import open_capture
 from clothcap.store.layout import frame_result_path, mesh_path
 from clothcap.store.lock import capture_lock
 from tests._cli_checks import _cli, _no_traceback, _outputs

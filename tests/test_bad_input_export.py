@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from clothcap import export as ex
-from clothcap.io.capture import open_capture
 from clothcap.mesh import load_mesh_sequence
 from clothcap.pattern.texture import pattern_texture
+from clothcap.store.capture import open_capture
 from clothcap.store.layout import mesh_path
 from tests._cli_checks import _cli, _one_line_error, _outputs
 from tests._tiny_capture import copy_capture, tiny_capture

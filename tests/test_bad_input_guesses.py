@@ -15,7 +15,7 @@ import pytest
 
 from clothcap.camera.formats import read_calibration
 from clothcap.correspond.framefile import load_frame_result
-from clothcap.io.capture import open_capture
+from clothcap.store.capture import open_capture
 from clothcap.store.layout import frame_result_path
 from tests._cli_checks import _cli, _no_traceback, _one_line_error, _outputs, _reported
 from tests._tiny_capture import copy_capture, tiny_capture

@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 
 from clothcap.bench.long import _reuse_results, long_capture
-from clothcap.io.capture import open_capture
 from clothcap.stages.acquire import acquire_capture
 from clothcap.store import check_results_current, load_results
+from clothcap.store.capture import open_capture
 from tests._tiny_capture import tiny_capture
 
 

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clothcap.io.capture import open_capture
 from clothcap.mesh.meshfile import save_mesh_sequence
 from clothcap.mesh.sequence import MeshSequence
+from clothcap.store.capture import open_capture
 from tests._tiny_capture import copy_capture, tiny_capture
 
 TOOL = Path(__file__).resolve().parent.parent / "tools" / "blender_check.py"

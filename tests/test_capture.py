@@ -9,9 +9,9 @@ import pytest
 from clothcap import ClothcapError
 from clothcap.camera import CameraGroup, look_at, save_calibration
 from clothcap.io.atomic import atomic_path, write_text_atomic
-from clothcap.io.capture import open_capture
 from clothcap.io.captureinfo import CaptureInfo, save_capture_info
 from clothcap.pattern import new_pattern, save_pattern
+from clothcap.store.capture import open_capture
 
 
 def _make_capture(root, n_frames=3, cams=("cam0", "cam1"), size=(64, 48), video=False):

@@ -16,8 +16,8 @@ from click.testing import CliRunner
 from clothcap.cli import main
 from clothcap.correspond.framefile import load_frame_result
 from clothcap.detect import detections_path, load_detections
-from clothcap.io.capture import open_capture
 from clothcap.stages.acquire import acquire_capture
+from clothcap.store.capture import open_capture
 from clothcap.store.layout import frame_result_path
 from tests._tiny_capture import copy_capture, tiny_capture
 

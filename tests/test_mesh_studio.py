@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 from clothcap.analysis.evaluate import evaluate_mesh, load_truth
-from clothcap.io.capture import open_capture
 from clothcap.stages.acquire import acquire_capture
 from clothcap.stages.measure import measure_capture
+from clothcap.store.capture import open_capture
 from clothcap.store.results import load_results
 from tests._studio import fresh_copy, studio_capture
 

@@ -31,9 +31,9 @@ from clothcap.analysis.report import (
     build_report,
 )
 from clothcap.camera.model import CameraGroup, look_at
-from clothcap.io.capture import open_capture
 from clothcap.pattern.design import new_pattern
 from clothcap.pattern.texture import pattern_texture
+from clothcap.store.capture import open_capture
 from clothcap.workflow import run_capture
 from tests._tiny_capture import copy_capture, tiny_capture
 

@@ -17,12 +17,12 @@ from clothcap.camera.calibfile import load_calibration, save_calibration
 from clothcap.correspond.framefile import load_frame_result
 from clothcap.detect import detections_path, load_detections
 from clothcap.errors import ClothcapError
-from clothcap.io.capture import open_capture
 from clothcap.mesh import MeshParams, load_mesh_sequence
 from clothcap.mesh.windows import _example_library, plan_windows, smoothing_radius
 from clothcap.pattern.patternfile import load_pattern, save_pattern
 from clothcap.stages.acquire import acquire_capture
 from clothcap.stages.mesh import mesh_capture
+from clothcap.store.capture import open_capture
 from clothcap.store.layout import frame_result_path, mesh_path
 from clothcap.workflow import run_capture
 from tests._tiny_capture import copy_capture, tiny_capture

@@ -20,10 +20,10 @@ from click.testing import CliRunner
 import clothcap.synth.pants as pants_module
 from clothcap.cli import main
 from clothcap.correspond.iterate import CorrespondParams
-from clothcap.io.capture import open_capture
 from clothcap.pattern import new_pattern
 from clothcap.retarget.basis import load_skeleton, to_root_frame
 from clothcap.retarget.bvh import read_bvh
+from clothcap.store.capture import open_capture
 from clothcap.synth.cloth import ClothMotion, ObstacleTrack, penetration_depth
 from clothcap.synth.pants import (
     PANTS_MARKER_EDGE_M,

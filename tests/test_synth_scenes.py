@@ -20,8 +20,8 @@ from click.testing import CliRunner
 import clothcap.synth.scenes as scenes_module
 from clothcap.cli import main
 from clothcap.errors import ClothcapError
-from clothcap.io.capture import open_capture
 from clothcap.pattern import plane_distance, rgb_to_plane
+from clothcap.store.capture import open_capture
 from clothcap.synth.rig import ring_rig
 from clothcap.synth.scenes import SCENES, make_scene
 

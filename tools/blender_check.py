@@ -77,11 +77,11 @@ def find_bpy_python(explicit: str | None = None) -> Path | None:
 def export_all(capture_root: Path, out_dir: Path, name: str) -> dict:
     """Export every format into ``out_dir`` and write the reference arrays; returns the job."""
     from clothcap.export import default_export_path
-    from clothcap.io.capture import open_capture
     from clothcap.mesh import load_mesh_sequence
     from clothcap.pattern.texture import pattern_texture
     from clothcap.stages.export import export_capture, export_flags
     from clothcap.stages.export import hold_previous as _hold_previous
+    from clothcap.store.capture import open_capture
     from clothcap.store.layout import mesh_path
 
     cap = open_capture(capture_root, check_footage=False)

@@ -39,7 +39,7 @@ _HOMES = {
     "report_capture": ("clothcap.analysis.capture_report", "report_capture"),
     "RUN_STAGES": ("clothcap.workflow", "RUN_STAGES"),
     "run_capture": ("clothcap.workflow", "run_capture"),
-    "run_demo": ("clothcap.synth.demo", "run_demo"),
+    "run_demo": ("clothcap.demo", "run_demo"),
 }
 
 __all__ = sorted(_HOMES)

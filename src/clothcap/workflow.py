@@ -14,12 +14,12 @@ from pathlib import Path
 from clothcap.analysis.capture_report import report_capture
 from clothcap.export import check_export_options
 from clothcap.io.atomic import write_text_atomic
-from clothcap.io.capture import Capture, open_capture
 from clothcap.progress import progress_bar
 from clothcap.stages.acquire import acquire_capture
 from clothcap.stages.export import export_capture
 from clothcap.stages.measure import measure_capture
 from clothcap.stages.mesh import MESH_WINDOW_FRAMES, mesh_capture
+from clothcap.store.capture import Capture, open_capture
 from clothcap.store.layout import mesh_path, timings_path
 from clothcap.store.results import load_json
 

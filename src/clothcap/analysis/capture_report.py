@@ -17,10 +17,10 @@ from clothcap.analysis.evaluate import evaluate_acquisition
 from clothcap.analysis.overlay import draw_overlay
 from clothcap.analysis.report import TEXTURE_DPI, build_report
 from clothcap.errors import ClothcapError
-from clothcap.io.capture import Capture
 from clothcap.mesh import load_mesh_sequence
 from clothcap.pattern.texture import pattern_texture
 from clothcap.stages.export import export_flags, hold_previous
+from clothcap.store.capture import Capture
 from clothcap.store.layout import detections_path, mesh_path, report_path, timings_path
 from clothcap.store.results import (
     check_mesh_current,

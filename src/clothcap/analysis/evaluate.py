@@ -22,6 +22,7 @@ retargeted garment (``clothcap retarget evaluate``).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -30,11 +31,13 @@ import numpy as np
 
 from clothcap.correspond.budget import bits_needed, markers_per_megapixel
 from clothcap.errors import ClothcapError
-from clothcap.io.capture import Capture
+from clothcap.mesh import MeshParams, process_sequence
+from clothcap.mesh.smooth import neighbourhoods, non_rigidity
 from clothcap.retarget.basis import load_basis
 from clothcap.retarget.bvh import REQUIRED_JOINTS
 from clothcap.retarget.retarget import POSE_PRIOR, retarget
 from clothcap.stages.retarget import basis_path, basis_retargeter, capture_skeleton
+from clothcap.store.capture import Capture
 
 #: A recovered marker further than this from its true centre counts as mislabelled (1 cm).
 MISLABEL_DISTANCE_M = 0.01
@@ -150,11 +153,6 @@ def evaluate_mesh(capture: Capture, results: dict, params=None) -> dict:
                                   smoothing
         rmse_flexible_before_mm/after_mm   error of the most flexible quarter
     """
-    import dataclasses
-
-    from clothcap.mesh import MeshParams, process_sequence
-    from clothcap.mesh.smooth import neighbourhoods, non_rigidity
-
     if not results:
         raise ClothcapError(f"{capture.root / 'correspond'}: no acquisition results to evaluate")
     params = params or MeshParams()

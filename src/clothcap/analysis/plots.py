@@ -11,6 +11,7 @@ from collections.abc import Mapping, Sequence
 import matplotlib
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 
 from clothcap.correspond.budget import information_budget
@@ -218,8 +219,6 @@ def plot_basis_poses(
         shaded by their normals and drawn back to front.
     see also : clothcap.retarget.basis.select_basis
     """
-    from matplotlib.collections import LineCollection, PolyCollection
-
     meshes = np.asarray(meshes, dtype=np.float64)
     faces = np.asarray(faces)
     joints = np.asarray(joints, dtype=np.float64)

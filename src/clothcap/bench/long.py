@@ -18,9 +18,9 @@ from clothcap.bench.scenes import prepare_scene
 from clothcap.correspond.framefile import load_frame_meta, load_frame_result, save_frame_result
 from clothcap.detect import load_detections, save_detections
 from clothcap.errors import ClothcapError
-from clothcap.io.capture import Capture, open_capture
 from clothcap.io.captureinfo import CaptureInfo, save_capture_info
 from clothcap.stages.acquire import acquire_job, acquire_settings, plan_frame
+from clothcap.store.capture import Capture, open_capture
 from clothcap.store.fingerprints import default_acquire_settings
 from clothcap.store.layout import detections_path, frame_result_path
 from clothcap.store.results import frame_complete

@@ -10,11 +10,11 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from clothcap.io.capture import open_capture
 from clothcap.retarget.basis import LEG_PARENTS, load_basis, select_basis
 from clothcap.retarget.bvh import REQUIRED_JOINTS
 from clothcap.retarget.retarget import POSE_PRIOR, Retargeter, retarget
 from clothcap.stages.retarget import basis_path, capture_skeleton
+from clothcap.store.capture import open_capture
 from clothcap.synth.pants import simulated_pants
 
 __all__ = ["bench_retarget"]

@@ -5,8 +5,8 @@ from __future__ import annotations
 import resource
 from pathlib import Path
 
-from clothcap.io.capture import Capture, open_capture
 from clothcap.stages.measure import measure_capture
+from clothcap.store.capture import Capture, open_capture
 from clothcap.synth.scenes import make_scene
 
 #: The acquisition benchmark's scenes: the paper's drop, a sheet at the pants' scale (about

@@ -1,4 +1,4 @@
-"""capture.toml: what a capture folder holds (its layout is in ``clothcap.io.capture``).
+"""capture.toml: what a capture folder holds (its layout is in ``clothcap.store.capture``).
 
 A capture's name, frame rate, frame range, camera names and kind of footage, plus free-form
 tables (e.g. ``[synthetic]`` scene parameters). This module depends on nothing else of

@@ -1,6 +1,6 @@
 """Reading footage: image files and videos as RGB arrays, with one-line errors.
 
-The capture folder (``clothcap.io.capture``) and calibration (``clothcap.camera.observe``)
+The capture folder (``clothcap.store.capture``) and calibration (``clothcap.camera.observe``)
 read their images through these. Images are returned as (h, w, 3) uint8 RGB; a greyscale
 file is refused, since the markers differ only in colour.
 """

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from PIL import Image, PngImagePlugin
 
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
@@ -397,6 +398,7 @@ def _bands(layout: PrintLayout, dpi: float, progress):
     One matplotlib figure, band tall, holds every artist; each band moves its y limits and
     lets Agg draw (antialiased, one call per artist kind).
     """
+    # heavy (about 0.3 s): loaded only to print, not with the pattern's other readers
     import matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import LineCollection, PolyCollection
@@ -452,8 +454,6 @@ def save_png(
     progress: Callable[..., Iterable] | None = None,
 ) -> Path:
     """Write the layout as an RGB PNG at ``dpi`` with its DPI recorded (pHYs), atomically."""
-    from PIL import Image, PngImagePlugin
-
     dpi = _check_dpi(dpi)
     # Bands pasted into Pillow's image directly: a 2 m layout at 150 DPI is ~220 MB of pixels.
     image = Image.new("RGB", image_size_px(layout, dpi), "white")
@@ -563,7 +563,7 @@ def save_pdf(
         10 cm scale bar and a label naming its row, column, panels and extent.
     progress : optional tqdm-like wrapper, called as ``progress(iterable, total=n, desc=str)``
     """
-    from reportlab.pdfgen.canvas import Canvas
+    from reportlab.pdfgen.canvas import Canvas  # heavy: loaded only to write a PDF
 
     width, height = layout.size_m
     if single_page:

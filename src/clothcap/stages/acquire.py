@@ -34,10 +34,10 @@ from clothcap.detect import (
 )
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import write_text_atomic
-from clothcap.io.capture import Capture, open_capture
 from clothcap.io.footage import GREYSCALE
 from clothcap.progress import progress_bar
 from clothcap.stages.scaleout import run_frames, scheduler_address
+from clothcap.store.capture import Capture, open_capture
 from clothcap.store.fingerprints import (
     acquire_inputs,
     default_acquire_settings,

@@ -19,11 +19,11 @@ from clothcap.export import (
     default_export_path,
     export_mesh_sequence,
 )
-from clothcap.io.capture import Capture
 from clothcap.mesh import MeshSequence, load_mesh_sequence
 from clothcap.mesh.holes import FILL_LINEAR, FILL_MESHIK
 from clothcap.pattern.printing import layout_pattern
 from clothcap.pattern.texture import DEFAULT_TEXTURE_DPI, pattern_texture, texture_uvs
+from clothcap.store.capture import Capture
 from clothcap.store.layout import export_folder
 from clothcap.store.results import check_mesh_current
 

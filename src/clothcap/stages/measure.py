@@ -10,8 +10,8 @@ from clothcap.correspond.iterate import correspond_frame
 from clothcap.correspond.reference import ReferenceMeasurement, measure_reference_colours
 from clothcap.detect import detect_frame
 from clothcap.errors import ClothcapError
-from clothcap.io.capture import Capture
 from clothcap.pattern.patternfile import save_pattern
+from clothcap.store.capture import Capture
 from clothcap.store.lock import capture_lock
 
 

@@ -14,10 +14,10 @@ import numpy as np
 
 from clothcap.correspond.framefile import load_frame_result
 from clothcap.errors import ClothcapError
-from clothcap.io.capture import Capture
 from clothcap.mesh import MeshParams, MeshSequence, load_mesh_sequence, save_mesh_sequence
 from clothcap.mesh.windows import process_windows
 from clothcap.progress import progress_bar
+from clothcap.store.capture import Capture
 from clothcap.store.fingerprints import frame_key, mesh_inputs, mesh_settings, stored_inputs
 from clothcap.store.layout import frame_result_path, mesh_parts_folder, mesh_path
 from clothcap.store.lock import capture_lock, remove_stale_temporaries

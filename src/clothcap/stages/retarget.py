@@ -18,11 +18,11 @@ import numpy as np
 
 from clothcap.errors import ClothcapError
 from clothcap.export import export_mesh_sequence, format_key
-from clothcap.io.capture import Capture
 from clothcap.mesh import load_mesh_sequence
 from clothcap.retarget.basis import LEG_PARENTS, Basis, load_basis, load_skeleton, select_basis
 from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion, read_bvh, resample
 from clothcap.retarget.retarget import POSE_PRIOR, Retargeter, RetargetResult, retarget_motion
+from clothcap.store.capture import Capture
 
 __all__ = [
     "basis_path",

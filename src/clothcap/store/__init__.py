@@ -8,11 +8,11 @@ fingerprint that ties each stage output to its inputs (docs/formats.md).
 - ``parts``: the mesh windows' parts (``PartFolder``)
 
 The capture's inputs (``capture.toml``, calibration, pattern, footage) are read by
-``clothcap.io.capture.open_capture``; the fingerprint routine is ``clothcap.io.fingerprint``.
+``clothcap.store.capture.open_capture``; the fingerprint routine is ``clothcap.io.fingerprint``.
 """
 
-from clothcap.io.capture import Capture, open_capture
 from clothcap.io.fingerprint import fingerprint
+from clothcap.store.capture import Capture, open_capture
 from clothcap.store.fingerprints import (
     acquire_inputs,
     acquire_inputs_of,

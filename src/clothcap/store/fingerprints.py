@@ -21,8 +21,8 @@ import numpy as np
 from clothcap import __version__
 from clothcap.correspond.iterate import CorrespondParams
 from clothcap.detect import DetectParams
-from clothcap.io.capture import Capture
 from clothcap.io.fingerprint import fingerprint
+from clothcap.store.capture import Capture
 
 
 def acquire_inputs(

@@ -12,7 +12,7 @@
     CAPTURE/evaluation.json               report, stage wall times, ground-truth scores
     CAPTURE/.clothcap.lock                held while a stage writes (``capture_lock``)
 
-The capture's inputs are read by ``clothcap.io.capture`` (``open_capture``); this module
+The capture's inputs are read by ``clothcap.store.capture`` (``open_capture``); this module
 names the stages' outputs.
 """
 

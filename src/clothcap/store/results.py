@@ -18,8 +18,8 @@ import numpy as np
 from clothcap.correspond.framefile import load_frame_meta, load_frame_result
 from clothcap.detect import ImageMarkers, detections_path, load_detections
 from clothcap.errors import ClothcapError
-from clothcap.io.capture import Capture
 from clothcap.mesh import load_mesh_sequence
+from clothcap.store.capture import Capture
 from clothcap.store.fingerprints import frame_key, mesh_inputs, result_inputs, stored_inputs
 from clothcap.store.layout import frame_result_path, mesh_path
 

@@ -487,7 +487,7 @@ def _build(garment, start, geoms: str, material: ClothMaterial, dt: float, pins,
 
 def _run(model, data, n_frames: int, n_sub: int, progress, drive=None, first_step=0, record=None):
     """Step the model; flex vertices (T, n_used, 3) at each frame (frame 0: the start)."""
-    import mujoco
+    import mujoco  # heavy import (the simulator), only when simulating
 
     out = np.empty((n_frames, model.nflexvert, 3))
     step = first_step

@@ -1,5 +1,8 @@
 """The demo (``clothcap demo``): a synthetic drop capture, ``clothcap run`` on it and its
-ground-truth scores. A composition of the studio, the main job and the evaluation."""
+ground-truth scores. A composition of the studio, the main job and the evaluation, so it
+sits with the main job (``clothcap.workflow``) above them all; apart from it so that
+``clothcap run`` does not import the studio.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +14,7 @@ from pathlib import Path
 from clothcap.analysis.evaluate import evaluate_acquisition
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import write_text_atomic
-from clothcap.io.capture import open_capture
+from clothcap.store.capture import open_capture
 from clothcap.store.layout import evaluation_path
 from clothcap.store.results import load_results
 from clothcap.synth.scenes import make_scene
