@@ -202,7 +202,7 @@ def test_synthetic_rig_camera_centres_within_1mm_and_rotations_within_0_05_degre
     err = np.linalg.norm(obs.pixels - truth, axis=1)
     assert err.max() < 0.6 and np.sqrt(np.mean(err**2)) < 0.1
     cal = calibrate_rig(BOARD, obs, world="floor")
-    est, truth = cal.group, rig
+    est, truth = cal.cameras, rig
     centre_mm = [
         1000 * np.linalg.norm(e.centre - t.centre) for e, t in zip(est, truth, strict=True)
     ]
@@ -228,7 +228,7 @@ def test_opencv_stereo_pairs_calibrate_at_least_as_well_as_opencv(stereo_observa
     assert obs.skipped == ()  # every image has its board (SB alone misses left04, left05)
     cal = calibrate_rig(board, obs, world="camera:left")
     r = cal.report
-    left, right = cal.group["left"], cal.group["right"]
+    left, right = cal.cameras["left"], cal.cameras["right"]
     spacing, spread = r.spacing_m
     baseline = np.linalg.norm(right.translation)
     print(
@@ -292,7 +292,7 @@ def test_bad_views_are_flagged_and_left_out_of_the_fit(stereo_observations):
     assert [(c, v) for c, v, _ in cal.report.flagged] == [("right", "05")]
     assert cal.report.flagged[0][2] > 2.0
     assert cal.report.rms <= 0.45
-    moved = np.linalg.norm(cal.group["right"].centre - clean.group["right"].centre)
+    moved = np.linalg.norm(cal.cameras["right"].centre - clean.cameras["right"].centre)
     assert moved < 0.01  # squares; the corrupted view would move it far more if kept
 
 

@@ -26,12 +26,12 @@ from clothcap.io.atomic import write_text_atomic
 from clothcap.io.textfile import read_toml
 
 
-def save_calibration(group: CameraGroup, path: str | os.PathLike) -> Path:
+def save_calibration(cameras: CameraGroup, path: str | os.PathLike) -> Path:
     """Write a camera group as camera-group TOML, atomically."""
     # Written by hand rather than with tomli_w, which puts every array element on its own
     # line; this fixed layout keeps each camera to seven readable lines.
     lines = []
-    for i, cam in enumerate(group.cameras):
+    for i, cam in enumerate(cameras.cameras):
         lines += [
             f"[cam_{i}]",
             f"name = {_toml_value(cam.name)}",
@@ -43,7 +43,7 @@ def save_calibration(group: CameraGroup, path: str | os.PathLike) -> Path:
             "",
         ]
     lines.append("[metadata]")
-    for key, value in (group.metadata or {}).items():
+    for key, value in (cameras.metadata or {}).items():
         lines.append(f"{key} = {_toml_value(value)}")
     text = "\n".join(lines) + "\n"
     tomllib.loads(text)  # the writer's own check: what it wrote must read back

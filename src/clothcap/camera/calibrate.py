@@ -303,7 +303,7 @@ def calibrate_rig(
         world_text = f"floor (the board in view {obs.views[floor_view]})"
     else:
         world_text = f"camera {arg}"
-    cameras = tuple(
+    cams = tuple(
         Camera(
             name=obs.cameras[c],
             size=obs.sizes[c],
@@ -314,20 +314,20 @@ def calibrate_rig(
         )
         for c in range(C)
     )
-    rig = CameraGroup(cameras, {"board": board.describe(), "world": world_text})
+    cameras = CameraGroup(cams, {"board": board.describe(), "world": world_text})
     poses = BoardPoses(brd_r, brd_t)
     report = calibration_report(
         board,
         obs,
         fit,
-        rig,
+        cameras,
         poses,
         np.array([i.rms for i in intrinsics]),
         flagged,
         first_rms,
         world_text,
     )
-    return RigCalibration(rig, poses, report)
+    return RigCalibration(cameras, poses, report)
 
 
 def _world_choice(obs: BoardObservations, world: str) -> tuple[int, int | None]:

@@ -58,35 +58,35 @@ def read_calibration(path: str | os.PathLike) -> CameraGroup:
     raise ClothcapError(f"{path}: unknown calibration format; expected {FORMS}")
 
 
-def write_calibration(group: CameraGroup, path: str | os.PathLike) -> Path:
+def write_calibration(cameras: CameraGroup, path: str | os.PathLike) -> Path:
     """Write a rig in the format its path names: ``.toml``, ``.yaml``/``.yml``/``.xml``, or a
     folder (no extension, or an existing folder) for COLMAP."""
     path = Path(path)
     suffix = path.suffix.lower()
     if path.is_dir() or not suffix:
-        return save_colmap(group, path)
+        return save_colmap(cameras, path)
     if suffix == ".toml":
-        return save_calibration(group, path)
+        return save_calibration(cameras, path)
     if suffix in OPENCV_EXTS:
-        return save_opencv(group, path)
+        return save_opencv(cameras, path)
     raise ClothcapError(f"{path}: unknown calibration format; expected {FORMS}")
 
 
 # --------------------------------------------------------------------------- OpenCV
 
 
-def save_opencv(group: CameraGroup, path: str | os.PathLike) -> Path:
+def save_opencv(cameras: CameraGroup, path: str | os.PathLike) -> Path:
     """Write the rig as an OpenCV FileStorage file (YAML or XML by extension), atomically."""
     path = Path(path)
     with atomic_path(path) as tmp:
         fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
         try:
-            fs.write("camera_count", len(group))
+            fs.write("camera_count", len(cameras))
             fs.startWriteStruct("camera_names", cv2.FILE_NODE_SEQ)
-            for cam in group:
+            for cam in cameras:
                 fs.write("", cam.name)
             fs.endWriteStruct()
-            for i, cam in enumerate(group):
+            for i, cam in enumerate(cameras):
                 fs.startWriteStruct(f"cam_{i}", cv2.FILE_NODE_MAP)
                 fs.write("name", cam.name)
                 fs.write("image_size", np.array(cam.size, np.int32).reshape(1, 2))
@@ -208,12 +208,12 @@ def _camera(path, where, name, size, K, D, rvec, t) -> Camera:
 # --------------------------------------------------------------------------- COLMAP
 
 
-def save_colmap(group: CameraGroup, folder: str | os.PathLike) -> Path:
+def save_colmap(cameras: CameraGroup, folder: str | os.PathLike) -> Path:
     """Write the rig as a COLMAP text model into ``folder`` (each file atomically)."""
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise ClothcapError(f"{folder}: exists and is not a folder")
-    for cam in group:  # all checked before anything is written
+    for cam in cameras:  # all checked before anything is written
         d = cam.full_distortions
         if np.any(d[8:]):
             terms = [n for n, v in zip(DISTORTION_TERMS[8:], d[8:], strict=True) if v]
@@ -224,8 +224,8 @@ def save_colmap(group: CameraGroup, folder: str | os.PathLike) -> Path:
             )
     folder.mkdir(parents=True, exist_ok=True)
     cams, imgs, sensors, data = [], [], [], []
-    ref = group[0]
-    for i, cam in enumerate(group, start=1):
+    ref = cameras[0]
+    for i, cam in enumerate(cameras, start=1):
         K, d = cam.matrix, cam.full_distortions
         f_c = [K[0, 0], K[1, 1], K[0, 2] + 0.5, K[1, 2] + 0.5]
         if not np.any(d[4:8]):
@@ -241,7 +241,7 @@ def save_colmap(group: CameraGroup, folder: str | os.PathLike) -> Path:
             sensors.append(f"CAMERA {i} 1 {_nums(q)} {_nums(t)}")
         data.append(f"CAMERA {i} {i}")
     q, t = _colmap_pose(ref.R, ref.translation)
-    n = len(group)
+    n = len(cameras)
     files = {
         "cameras.txt": [
             "# Camera list with one line of data per camera:",

@@ -130,16 +130,16 @@ def open_capture(root: str | os.PathLike, check_footage: bool = True) -> Capture
     if not root.is_dir():
         raise ClothcapError(f"{root}: no such capture folder")
     info = load_capture_info(root)
-    calib = load_calibration(root / "calibration.toml")
-    missing = [c for c in info.cameras if c not in calib.names]
+    cameras = load_calibration(root / "calibration.toml")
+    missing = [c for c in info.cameras if c not in cameras.names]
     if missing:
         raise ClothcapError(
             f"{root / 'calibration.toml'}: no calibration for camera(s) {', '.join(missing)} "
             "named in capture.toml"
         )
-    calib = CameraGroup(tuple(calib[c] for c in info.cameras), calib.metadata)
+    cameras = CameraGroup(tuple(cameras[c] for c in info.cameras), cameras.metadata)
     pattern = load_pattern(root / "pattern.json")
-    capture = Capture(root, info, calib, pattern)
+    capture = Capture(root, info, cameras, pattern)
     if check_footage:
         _check_footage(capture)
     return capture

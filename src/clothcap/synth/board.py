@@ -48,7 +48,7 @@ class Rendering:
 
 def board_poses(
     board: Board,
-    rig: CameraGroup,
+    cameras: CameraGroup,
     n_views: int,
     seed: int,
     *,
@@ -70,10 +70,10 @@ def board_poses(
     floor_first : pose 0 lies on the floor, its frame the world frame (not counted as drawn)
     returns : BoardPoses with ``n_views`` poses (plus the floor pose first)
     """
-    if n_views < 0 or min_cameras < 1 or len(rig) < min_cameras:
+    if n_views < 0 or min_cameras < 1 or len(cameras) < min_cameras:
         raise ValueError("need n_views >= 0 and a rig of at least min_cameras cameras")
     rng = np.random.default_rng(seed)
-    centres = np.stack([c.centre for c in rig])
+    centres = np.stack([c.centre for c in cameras])
     mid = 0.5 * board.object_points.max(axis=0)
     rots, trans = [], []
     if floor_first:
@@ -88,24 +88,24 @@ def board_poses(
             raise RuntimeError(f"found only {len(rots)} board poses seen by {min_cameras} cameras")
         c = np.asarray(centre, float) + rng.uniform(-spread_m, spread_m, 3)
         # Turn the board towards the cameras in turn, so that each gets its share of views.
-        k = (len(rots) - floor_first) % len(rig)
+        k = (len(rots) - floor_first) % len(cameras)
         if approach > 0:
             c = c + rng.uniform(0, approach) * (centres[k] - c)
-        m = (k + rng.choice([-1, 1]) * rng.integers(1, len(rig))) % len(rig)
+        m = (k + rng.choice([-1, 1]) * rng.integers(1, len(cameras))) % len(cameras)
         w = rng.uniform()
         towards = w * _unit(centres[k] - c) + (1 - w) * _unit(centres[m] - c)
         normal = _tilt(_unit(towards), np.deg2rad(max_tilt_deg) * np.sqrt(rng.uniform()), rng)
         R = _frame_facing(normal, rng.uniform(0, 2 * np.pi))
         t = c - R @ mid
         pose = BoardPoses(cv2.Rodrigues(R)[0].reshape(1, 3), t.reshape(1, 3))
-        if int(visible_cameras(board, rig, pose)[0].sum()) >= min_cameras:
+        if int(visible_cameras(board, cameras, pose)[0].sum()) >= min_cameras:
             rots.append(pose.rotations[0])
             trans.append(t)
     return BoardPoses(np.array(rots), np.array(trans))
 
 
 def visible_cameras(
-    board: Board, rig: CameraGroup, poses: BoardPoses, margin_px: float = 12.0
+    board: Board, cameras: CameraGroup, poses: BoardPoses, margin_px: float = 12.0
 ) -> np.ndarray:
     """(n_views, n_cameras) bool: the camera sees the board's printed face whole.
 
@@ -119,8 +119,8 @@ def visible_cameras(
     R = rotation_matrices(poses.rotations)
     world = np.einsum("vij,kj->vki", R, outline) + poses.translations[:, None]
     normals = -R[:, :, 2]  # out of the printed face
-    out = np.zeros((len(poses), len(rig)), bool)
-    for ci, cam in enumerate(rig):
+    out = np.zeros((len(poses), len(cameras)), bool)
+    for ci, cam in enumerate(cameras):
         pts = world.reshape(-1, 3)
         depth = cam.depth(pts).reshape(len(poses), 4)
         px = cam.project(pts).reshape(len(poses), 4, 2)
@@ -210,7 +210,7 @@ def render_board_view(
 
 def render_board_sequence(
     board: Board,
-    rig: CameraGroup,
+    cameras: CameraGroup,
     poses: BoardPoses,
     seed: int,
     rendering: Rendering = Rendering(),
@@ -220,7 +220,7 @@ def render_board_sequence(
     yields : (camera index, view index, (h, w, 3) uint8 image), camera by camera
     """
     texture = board_image(board, 64)
-    for ci, cam in enumerate(rig):
+    for ci, cam in enumerate(cameras):
         rays = _subpixel_rays(cam, rendering.supersample)
         for vi in range(len(poses)):
             img = render_board_view(
@@ -239,7 +239,7 @@ def render_board_sequence(
 def write_board_footage(
     root: str | os.PathLike,
     board: Board,
-    rig: CameraGroup,
+    cameras: CameraGroup,
     poses: BoardPoses,
     seed: int,
     rendering: Rendering = Rendering(),
@@ -251,8 +251,8 @@ def write_board_footage(
     returns : the footage folder
     """
     footage = Path(root) / "footage"
-    for ci, vi, img in render_board_sequence(board, rig, poses, seed, rendering):
-        path = footage / rig[ci].name / f"{vi:06d}.png"
+    for ci, vi, img in render_board_sequence(board, cameras, poses, seed, rendering):
+        path = footage / cameras[ci].name / f"{vi:06d}.png"
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as tmp:
             if not cv2.imwrite(str(tmp), img[..., 0]):

@@ -39,6 +39,7 @@ from clothcap.camera.model import CameraGroup
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
 from clothcap.pattern.design import Pattern, new_pattern
+from clothcap.progress import progress_bar
 from clothcap.retarget.basis import save_skeleton
 from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion, conform_bones, read_bvh, resample
 from clothcap.synth import cloth as cloth_module
@@ -53,7 +54,7 @@ from clothcap.synth.cloth import (
 )
 from clothcap.synth.cloth import _check_clip as check_clip
 from clothcap.synth.render import PointLight, RenderOptions, Studio
-from clothcap.synth.studio import SceneSpec, frame_bar, prepare_out_dir, scene_rig, write_capture
+from clothcap.synth.studio import SceneSpec, prepare_out_dir, scene_rig, write_capture
 
 __all__ = [
     "PANTS_MARKER_EDGE_M",
@@ -396,7 +397,7 @@ def make_pants_scene(
     )
     clip_path = default_clip() if bvh is None else Path(bvh)
     out = prepare_out_dir(Path(out_dir), force)
-    bar = frame_bar(progress, spec.n_frames, "pants: simulate")
+    bar = progress_bar(spec.n_frames, "pants: simulate", "frame", enabled=progress)
     try:
         pattern, cloth, motion = simulated_pants(
             cache_dir,
@@ -409,9 +410,8 @@ def make_pants_scene(
             progress=bar,
         )
     finally:
-        if bar is not None:
-            bar.update(bar.total - bar.n)  # a cached simulation is done at once
-            bar.close()
+        bar.update(bar.total - bar.n)  # a cached simulation is done at once
+        bar.close()
     extra = {
         "scene": "pants",
         "seed": int(seed),

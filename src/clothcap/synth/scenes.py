@@ -24,6 +24,7 @@ from pathlib import Path
 
 from clothcap.errors import ClothcapError
 from clothcap.pattern.design import new_pattern
+from clothcap.progress import progress_bar
 from clothcap.synth import cloth
 from clothcap.synth.pants import PANTS_SPEC, make_pants_scene
 from clothcap.synth.render import RenderOptions
@@ -32,7 +33,6 @@ from clothcap.synth.render import RenderOptions
 # import them from here; they live in clothcap.synth.studio.
 from clothcap.synth.studio import (
     SceneSpec,
-    frame_bar,
     prepare_out_dir,
     scene_rig,
     studio_lights,
@@ -109,7 +109,7 @@ def make_scene(
     seed : int
         Seed of the pattern colours, the simulation, the rig and the sensor noise.
     progress : bool
-        Show tqdm progress bars.
+        Show progress (``clothcap.progress.progress_bar``).
     force : bool
         Write into a non-empty folder that is not a synthetic capture.
     supersample, defocus_sigma_px, motion_blur
@@ -179,14 +179,13 @@ def make_scene(
     pattern = new_pattern(spec.template, seed=seed, marker_edge_m=spec.marker_edge_m, **spec.size_m)
     if pattern.n_markers >= 65535:
         raise ClothcapError(f"{pattern.n_markers} markers do not fit 16-bit id images")
-    sim_bar = frame_bar(progress, spec.n_frames, f"{name}: simulate")
+    sim_bar = progress_bar(spec.n_frames, f"{name}: simulate", "frame", enabled=progress)
     try:
         motion = getattr(cloth, spec.simulate)(
             pattern, n_frames=spec.n_frames, fps=spec.fps, seed=seed, progress=sim_bar
         )
     finally:
-        if sim_bar is not None:
-            sim_bar.close()
+        sim_bar.close()
     cameras = scene_rig(spec, motion, seed)
     extra = {
         "scene": name,

@@ -5,7 +5,7 @@ the rendered footage and flat images, and the ground truth (docs/formats.md).
 that ``open_capture`` reads, plus ``flat/`` (each camera's image of the flat, unworn cloth)
 and ``truth/`` (marker centres, vertices, marker-id images and visibility). The scenes
 (``clothcap.synth.scenes``, ``clothcap.synth.pants``) describe themselves as a ``SceneSpec``
-and use ``scene_rig``, ``prepare_out_dir`` and ``frame_bar`` from here.
+and use ``scene_rig`` and ``prepare_out_dir`` from here (progress: ``clothcap.progress``).
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
 from clothcap.camera.calibfile import save_calibration
 from clothcap.camera.model import Camera, CameraGroup
@@ -27,6 +26,7 @@ from clothcap.io.atomic import atomic_path
 from clothcap.io.captureinfo import CaptureInfo, save_capture_info
 from clothcap.pattern.design import Pattern
 from clothcap.pattern.patternfile import save_pattern
+from clothcap.progress import progress_bar
 from clothcap.store.lock import capture_lock
 from clothcap.synth.render import (
     PointLight,
@@ -47,7 +47,6 @@ __all__ = [
     "SceneSpec",
     "flat_layout",
     "flat_views",
-    "frame_bar",
     "prepare_out_dir",
     "scene_rig",
     "studio_lights",
@@ -344,27 +343,6 @@ _DERIVED = (
 )
 
 
-def frame_bar(progress: bool, total: int, desc: str) -> tqdm | None:
-    """A tqdm progress bar counting frames, or None.
-
-    Parameters
-    ----------
-    progress : bool
-        False: no bar.
-    total : int
-        Frames to count.
-    desc : str
-        What is done to them (``"drop: simulate"``).
-
-    Returns
-    -------
-    tqdm or None
-    """
-    if not progress:
-        return None
-    return tqdm(total=total, desc=desc, unit="frame")
-
-
 # --------------------------------------------------------------------------- rendering
 def _geometry_at(pattern: Pattern, motion, time: float, gap_fraction: float) -> SceneGeometry:
     """The scene at fractional frame index ``time`` (linear in between, clamped at the ends)."""
@@ -460,7 +438,7 @@ def write_capture(
     first_frame : int
         Frame number of the motion's first frame.
     progress : bool
-        Show a tqdm progress bar.
+        Show progress (``clothcap.progress.progress_bar``).
     workers : int
         Processes rendering frames in parallel.
 
@@ -515,7 +493,7 @@ def write_capture(
     n_cams, m = len(cameras), pattern.n_markers
     visible = np.zeros((n_frames, n_cams, m), dtype=np.int32)
     expected = np.zeros((n_frames, n_cams, m), dtype=np.int32)
-    bar = frame_bar(progress, n_frames, f"{name}: render")
+    bar = progress_bar(n_frames, f"{name}: render", "frame", enabled=progress)
     try:
         for t, views in _frames(job, n_frames, workers, rays):
             frame = first_frame + t
@@ -528,11 +506,9 @@ def write_capture(
                 )
                 visible[t, ci] = counts
                 expected[t, ci] = unoccluded
-            if bar is not None:
-                bar.update(1)
+            bar.update(1)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
 
     faces = pattern.garment.faces
     _write_npz(
