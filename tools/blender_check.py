@@ -4,7 +4,7 @@
     python tools/blender_check.py CAPTURE [--bpy-python PY] [--name NAME] [--render PNG]
 
 CAPTURE must be meshed (``clothcap mesh``). The exports are written to a temporary folder
-(``--keep DIR`` keeps them) with ``clothcap.pipeline.export_capture``; then this same file
+(``--keep DIR`` keeps them) with ``clothcap.stages.export.export_capture``; then this same file
 runs under the ``bpy`` interpreter (``--inner``), which needs only bpy and NumPy:
 
 - USD (``wm.usd_import``), Alembic (``wm.alembic_import``), glTF (``import_scene.gltf``, the

@@ -14,7 +14,7 @@ code). Every file under the stage folders (``detect/``, ``correspond/``, ``mesh/
 - input fingerprints (``inputs``) are left out: they hash the footage files' modification
   times, which a copy changes. Check them separately: the new code rerun on BEFORE itself
   (``clothcap run BEFORE``) must find every stage up to date;
-- export files: read back with ``clothcap.io.export.read_mesh_sequence`` and compared as
+- export files: read back with ``clothcap.export.read_mesh_sequence`` and compared as
   arrays (their bytes may hold a creation date);
 - ``report.html``: the 3D viewer's data (``viewer-data``: meshes, UVs, texture, flags);
 - anything else: bytes.

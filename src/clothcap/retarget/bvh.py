@@ -31,7 +31,7 @@ Neighbouring units differ by at least 2.2x, so a leg of 0.54-1.19 m picks the ri
 CMU 131_* (14.2 units) gives ``cmu``, CMU 10_* (82 units) gives ``cm``.
 
 Axes: BVH is y up; clothcap is z up: ``(x, y, z)_bvh -> (x, -z, y)`` (a rotation; the inverse of
-the y-up export in io.export). In the rest pose of these files the feet point +z, i.e. -y in
+the y-up export in clothcap.export). In the rest pose of these files the feet point +z, i.e. -y in
 clothcap, with the left leg at +x.
 """
 

@@ -58,9 +58,9 @@ def export_capture(
     Parameters
     ----------
     capture : Capture with ``mesh/meshes.npz``
-    fmt : a key of ``clothcap.io.export.FORMATS`` (usd, abc, pc2, mdd, obj, ply, glb)
+    fmt : a key of ``clothcap.export.FORMATS`` (usd, abc, pc2, mdd, obj, ply, glb)
     out : file (or folder, for obj/ply) to write; by default
-        ``clothcap.io.export.default_export_path(export/, fmt, name)``: ``export/STEM.EXT``,
+        ``clothcap.export.default_export_path(export/, fmt, name)``: ``export/STEM.EXT``,
         and ``export/STEM_obj/``, ``export/STEM_ply/`` for the sequences
     name : the export's name (any text); the capture's name by default
 

@@ -186,7 +186,7 @@ def retarget_capture(
     out_dir : str or path
         Folder for ``CLIP.EXT`` (for obj/ply a folder ``CLIP/``).
     fmt : str
-        Export format (``clothcap.io.export.FORMATS``).
+        Export format (``clothcap.export.FORMATS``).
     unit : float or str
         The clip's length unit (``read_bvh``).
     fps : float, optional
