@@ -250,7 +250,7 @@ def test_mesh_recomputes_only_windows_whose_frames_changed(reference, tmp_path):
 def test_acquire_method_paper_runs_without_our_passes_and_extended_recomputes(tiny, tmp_path):
     from click.testing import CliRunner
 
-    from clothcap.cli import acquire
+    from clothcap.cli.stages import acquire
     from clothcap.stages.acquire import ACQUIRE_METHODS, acquire_params
     from clothcap.store.results import load_results
 

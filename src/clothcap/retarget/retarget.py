@@ -31,7 +31,6 @@ import numpy as np
 from clothcap.errors import ClothcapError
 from clothcap.mesh.meshik import MeshIK
 from clothcap.retarget.basis import (
-    MOTION_TIME_S,
     Basis,
     from_root_frame,
     motion_features,
@@ -41,12 +40,10 @@ from clothcap.retarget.bvh import Motion, conform_bones
 from clothcap.retarget.proxies import Proxies, attach_proxies, with_proxies
 
 __all__ = [
-    "MOTION_TIME_S",
     "POSE_PRIOR",
     "PRIOR_WIDTH",
     "RetargetResult",
     "Retargeter",
-    "conform_bones",  # re-exported from clothcap.retarget.bvh, where it lives
     "retarget",
     "retarget_motion",
 ]

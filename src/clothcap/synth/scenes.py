@@ -28,24 +28,16 @@ from clothcap.progress import progress_bar
 from clothcap.synth import cloth
 from clothcap.synth.pants import PANTS_SPEC, make_pants_scene
 from clothcap.synth.render import RenderOptions
-
-# SceneSpec, scene_rig, studio_lights and write_capture are re-exported (``__all__``): tests
-# import them from here; they live in clothcap.synth.studio.
 from clothcap.synth.studio import (
     SceneSpec,
     prepare_out_dir,
     scene_rig,
-    studio_lights,
     write_capture,
 )
 
 __all__ = [
     "SCENES",
-    "SceneSpec",
     "make_scene",
-    "scene_rig",
-    "studio_lights",
-    "write_capture",
 ]
 
 
