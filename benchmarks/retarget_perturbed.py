@@ -1,6 +1,6 @@
 """Benchmark: the studio retargeting test's figures on perturbed pants simulations.
 
-    PYTHONPATH=src:tests .venv/bin/python benchmarks/retarget_perturbed.py RUN.npz [...]
+    .venv/bin/python benchmarks/retarget_perturbed.py RUN.npz [...]
 
 Each file holds ``vertices`` (T, V, 3) of the studio clip simulated with a perturbation
 (``benchmarks/penetration.py --out``). For each it prints the held-out RMSE (mm) of
@@ -18,11 +18,22 @@ from pathlib import Path
 import numpy as np
 
 from clothcap.pattern.design import new_pattern
-from clothcap.retarget.basis import from_root_frame, to_root_frame
-from clothcap.retarget.bvh import read_bvh
+from clothcap.retarget.basis import LEG_PARENTS, from_root_frame, select_basis, to_root_frame
+from clothcap.retarget.bvh import REQUIRED_JOINTS, read_bvh
 from clothcap.retarget.retarget import POSE_PRIOR, Retargeter, retarget
 from clothcap.synth.pants import PANTS_MARKER_EDGE_M, PANTS_SIZE_M, default_clip, studio_motion
-from test_retarget import _rmse_mm, _studio_basis
+
+
+def _rmse_mm(a, b) -> float:
+    return 1000 * float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=-1))))
+
+
+def _studio_basis(pattern, vertices, skeleton, selection="cover"):
+    """27 basis poses of the simulated pants, as the studio retarget test picks them."""
+    return select_basis(
+        vertices, pattern.garment.faces, skeleton.positions[:, :7], REQUIRED_JOINTS,
+        LEG_PARENTS, skeleton.root_rotation, 27, selection=selection,
+    )  # fmt: skip
 
 
 def _figures(pattern, truth, skeleton) -> dict:

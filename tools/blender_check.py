@@ -4,7 +4,7 @@
     python tools/blender_check.py CAPTURE [--bpy-python PY] [--name NAME] [--render PNG]
 
 CAPTURE must be meshed (``clothcap mesh``). The exports are written to a temporary folder
-(``--keep DIR`` keeps them) with ``clothcap.pipeline.export_capture``; then this same file
+(``--keep DIR`` keeps them) with ``clothcap.stages.export.export_capture``; then this same file
 runs under the ``bpy`` interpreter (``--inner``), which needs only bpy and NumPy:
 
 - USD (``wm.usd_import``), Alembic (``wm.alembic_import``), glTF (``import_scene.gltf``, the
@@ -77,10 +77,12 @@ def find_bpy_python(explicit: str | None = None) -> Path | None:
 def export_all(capture_root: Path, out_dir: Path, name: str) -> dict:
     """Export every format into ``out_dir`` and write the reference arrays; returns the job."""
     from clothcap.export import default_export_path
-    from clothcap.io.capture import open_capture
     from clothcap.mesh import load_mesh_sequence
     from clothcap.pattern.texture import pattern_texture
-    from clothcap.pipeline import _hold_previous, export_capture, export_flags, mesh_path
+    from clothcap.stages.export import export_capture, export_flags
+    from clothcap.stages.export import hold_previous as _hold_previous
+    from clothcap.store.capture import open_capture
+    from clothcap.store.layout import mesh_path
 
     cap = open_capture(capture_root, check_footage=False)
     paths = {}

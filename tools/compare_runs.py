@@ -14,7 +14,7 @@ code). Every file under the stage folders (``detect/``, ``correspond/``, ``mesh/
 - input fingerprints (``inputs``) are left out: they hash the footage files' modification
   times, which a copy changes. Check them separately: the new code rerun on BEFORE itself
   (``clothcap run BEFORE``) must find every stage up to date;
-- export files: read back with ``clothcap.io.export.read_mesh_sequence`` and compared as
+- export files: read back with ``clothcap.export.read_mesh_sequence`` and compared as
   arrays (their bytes may hold a creation date);
 - ``report.html``: the 3D viewer's data (``viewer-data``: meshes, UVs, texture, flags);
 - anything else: bytes.
@@ -80,7 +80,7 @@ def _compare_npz(a: Path, b: Path) -> list[str]:
 
 
 def _compare_export(a: Path, b: Path, fmt: str) -> list[str]:
-    from clothcap.io.export import read_mesh_sequence  # only when exports are compared
+    from clothcap.export import read_mesh_sequence  # only when exports are compared
 
     sa, sb = read_mesh_sequence(a, fmt), read_mesh_sequence(b, fmt)
     problems = []

@@ -11,9 +11,10 @@ from collections.abc import Mapping, Sequence
 import matplotlib
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 
-from clothcap.analysis.budget import information_budget
+from clothcap.correspond.budget import information_budget
 
 _RC = {"svg.fonttype": "none", "svg.hashsalt": "clothcap", "font.size": 9.0}
 _BLUE, _GREEN, _RED, _GREY = "#2e6fbd", "#3a9a4a", "#c8423b", "#555555"
@@ -218,8 +219,6 @@ def plot_basis_poses(
         shaded by their normals and drawn back to front.
     see also : clothcap.retarget.basis.select_basis
     """
-    from matplotlib.collections import LineCollection, PolyCollection
-
     meshes = np.asarray(meshes, dtype=np.float64)
     faces = np.asarray(faces)
     joints = np.asarray(joints, dtype=np.float64)

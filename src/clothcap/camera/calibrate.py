@@ -27,45 +27,23 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components, mini
 from scipy.spatial.transform import Rotation
 
 from clothcap.camera.board import Board, BoardPoses, rotation_matrices
-from clothcap.camera.bundle import bundle_adjust, project_board, view_rms
+from clothcap.camera.bundle import bundle_adjust, view_rms
 from clothcap.camera.calibreport import (
-    CalibrationReport,
     RigCalibration,
     calibration_report,
-    corner_spacing,
-    plot_rig,
-    write_report,
 )
 from clothcap.camera.model import Camera, CameraGroup
 from clothcap.camera.observe import (
-    BoardFootage,
     BoardObservations,
-    observations_from_detections,
-    observe_board,
-    read_board_footage,
 )
 from clothcap.errors import ClothcapError
 
-# The names from observe, bundle and calibreport are re-exported for cli.py and the tests
-# until the import sweep points them at their homes.
 __all__ = [
     "FLOOR_ROTATION",
-    "BoardFootage",
-    "BoardObservations",
-    "CalibrationReport",
     "Intrinsics",
-    "RigCalibration",
-    "bundle_adjust",
     "calibrate_intrinsics",
     "calibrate_rig",
     "chain_extrinsics",
-    "corner_spacing",
-    "observations_from_detections",
-    "observe_board",
-    "plot_rig",
-    "project_board",
-    "read_board_footage",
-    "write_report",
 ]
 
 # Board frame of a board lying face up on the floor, in the world (z up): x along x, z down.
@@ -303,7 +281,7 @@ def calibrate_rig(
         world_text = f"floor (the board in view {obs.views[floor_view]})"
     else:
         world_text = f"camera {arg}"
-    cameras = tuple(
+    cams = tuple(
         Camera(
             name=obs.cameras[c],
             size=obs.sizes[c],
@@ -314,20 +292,20 @@ def calibrate_rig(
         )
         for c in range(C)
     )
-    rig = CameraGroup(cameras, {"board": board.describe(), "world": world_text})
+    cameras = CameraGroup(cams, {"board": board.describe(), "world": world_text})
     poses = BoardPoses(brd_r, brd_t)
     report = calibration_report(
         board,
         obs,
         fit,
-        rig,
+        cameras,
         poses,
         np.array([i.rms for i in intrinsics]),
         flagged,
         first_rms,
         world_text,
     )
-    return RigCalibration(rig, poses, report)
+    return RigCalibration(cameras, poses, report)
 
 
 def _world_choice(obs: BoardObservations, world: str) -> tuple[int, int | None]:

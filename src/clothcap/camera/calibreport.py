@@ -141,11 +141,6 @@ class RigCalibration:
     board_poses: BoardPoses
     report: CalibrationReport
 
-    @property
-    def group(self) -> CameraGroup:
-        """The old name of ``cameras`` (cli.py and the tests read it until the import sweep)."""
-        return self.cameras
-
 
 def corner_spacing(
     board: Board, observations: BoardObservations, cameras: CameraGroup

@@ -23,7 +23,7 @@ from clothcap.cli.options import LibraryDefault, n_frames_option, workers_option
 @n_frames_option("Frames of the drop scene [scene default: 48].")
 @workers_option(
     "Processes for rendering and acquisition.",
-    default=LibraryDefault("clothcap.synth.demo", "run_demo", "workers"),
+    default=LibraryDefault("clothcap.demo", "run_demo", "workers"),
 )
 def demo(out: Path, n_frames, workers: int) -> None:
     """Run the pipeline end to end on the built-in synthetic drop scene.
@@ -32,7 +32,7 @@ def demo(out: Path, n_frames, workers: int) -> None:
     the reference colours, acquires every frame and scores it against the ground truth
     (OUT/drop/evaluation.json).
     """
-    from clothcap.synth.demo import run_demo
+    from clothcap.demo import run_demo
 
     for line in run_demo(out, n_frames=n_frames, workers=workers):
         click.echo(line)

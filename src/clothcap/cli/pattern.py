@@ -177,8 +177,8 @@ def pattern_measure(capture: Path) -> None:
     markers, and writes their mean observed colours and the colour model's sigma into the
     capture's pattern.json.
     """
-    from clothcap.io.capture import open_capture
     from clothcap.stages.measure import measure_capture
+    from clothcap.store.capture import open_capture
 
     cap = open_capture(capture, check_footage=False)
     res = measure_capture(cap)
@@ -186,6 +186,6 @@ def pattern_measure(capture: Path) -> None:
     click.echo(
         f"{cap.root / 'pattern.json'}: reference colours of {seen}/{cap.pattern.n_markers} "
         f"markers from {len(res.reference.identified)} flat image(s); colour sigma "
-        f"{res.sigma:.4f} from {len(res.sigma_frames)} capture frame(s) "
+        f"{res.sigma:.4f} from {len(res.frame_sigmas)} capture frame(s) "
         f"(flat images alone: {res.sigma_flat:.4f})"
     )

@@ -93,9 +93,9 @@ def retarget_basis(
     """
     from clothcap.analysis.plots import plot_basis_poses
     from clothcap.io.atomic import write_bytes_atomic
-    from clothcap.io.capture import open_capture
     from clothcap.retarget.basis import save_basis
     from clothcap.stages.retarget import basis_path, capture_basis, capture_skeleton
+    from clothcap.store.capture import open_capture
     from clothcap.store.results import check_mesh_current
 
     cap = open_capture(capture, check_footage=False)
@@ -155,8 +155,8 @@ def retarget_run(
 
     from tqdm import tqdm
 
-    from clothcap.io.capture import open_capture
     from clothcap.stages.retarget import retarget_capture
+    from clothcap.store.capture import open_capture
 
     check_writable(out, "--out")
     cap = open_capture(capture, check_footage=False)
@@ -199,7 +199,7 @@ def retarget_evaluate(capture: Path, max_frames, pose_prior: float, as_json: boo
     from clothcap.analysis.evaluate import evaluate_retarget
     from clothcap.analysis.plots import plot_per_frame
     from clothcap.io.atomic import write_text_atomic
-    from clothcap.io.capture import open_capture
+    from clothcap.store.capture import open_capture
 
     cap = open_capture(capture, check_footage=False)
     scores = evaluate_retarget(cap, max_frames=max_frames, pose_prior=pose_prior)

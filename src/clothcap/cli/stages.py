@@ -33,7 +33,7 @@ def _acquire_default(param: str) -> LibraryDefault:
 @capture_argument
 def info(capture: Path) -> None:
     """Validate CAPTURE and print what it holds: cameras, frames, pattern, stage outputs."""
-    from clothcap.io.capture import open_capture
+    from clothcap.store.capture import open_capture
 
     cap = open_capture(capture)
     i = cap.info
@@ -91,9 +91,9 @@ def acquire(
     Writes detect/CAM/NNNNNN.npz and correspond/NNNNNN.npz per frame; frames already
     complete are skipped, so an interrupted run resumes where it stopped.
     """
-    from clothcap.io.capture import open_capture
     from clothcap.stages.acquire import acquire_capture, acquire_params, parse_frames
     from clothcap.stages.scaleout import scheduler_address
+    from clothcap.store.capture import open_capture
 
     scheduler_address(scheduler)  # a malformed address fails before any work
     cap = open_capture(capture)
@@ -133,9 +133,9 @@ def mesh(capture: Path, window: int, force: bool) -> None:
     linearly and then with MeshIK from other frames (5.2), and the sequence is smoothed
     without blurring folds (5.3).
     """
-    from clothcap.io.capture import open_capture
     from clothcap.mesh.sequence import smoothing_note
     from clothcap.stages.mesh import mesh_capture
+    from clothcap.store.capture import open_capture
     from clothcap.store.layout import mesh_path
 
     cap = open_capture(capture, check_footage=False)
@@ -169,8 +169,8 @@ def export(capture: Path, fmt: str, out, name) -> None:
     printed pattern as the texture (USD: NAME_print.png beside the file; glTF: inside it).
     """
     from clothcap.export import check_export_options
-    from clothcap.io.capture import open_capture
     from clothcap.stages.export import export_capture
+    from clothcap.store.capture import open_capture
 
     cap = open_capture(capture, check_footage=False)
     check_export_options(fmt, cap.info.name if name is None else name, out)
@@ -197,8 +197,8 @@ def run_cmd(
 
     Each stage is skipped when its results are already up to date.
     """
-    from clothcap.io.capture import open_capture
     from clothcap.stages.scaleout import scheduler_address
+    from clothcap.store.capture import open_capture
     from clothcap.workflow import run_capture
 
     # Every option is checked before the first stage starts.
@@ -230,7 +230,7 @@ def run_cmd(
 def report(capture: Path, out) -> None:
     """Write a self-contained HTML report of CAPTURE: tables, plots, overlays, 3D viewer."""
     from clothcap.analysis.capture_report import report_capture
-    from clothcap.io.capture import open_capture
+    from clothcap.store.capture import open_capture
 
     if out is not None:
         check_writable(out, "--out")
@@ -245,7 +245,7 @@ def evaluate(capture: Path, as_json: bool) -> None:
     import json
 
     from clothcap.analysis.evaluate import evaluate_acquisition
-    from clothcap.io.capture import open_capture
+    from clothcap.store.capture import open_capture
     from clothcap.store.results import check_results_current, load_results
 
     cap = open_capture(capture, check_footage=False)

@@ -143,7 +143,7 @@ def synth(
     """
     import time
 
-    from clothcap.io.capture import open_capture
+    from clothcap.store.capture import open_capture
     from clothcap.synth.scenes import make_scene
 
     if (width is None) != (height is None):

@@ -24,7 +24,6 @@ from clothcap.correspond.affinity import (
 )
 from clothcap.correspond.budget import bits_needed, information_budget, structural_ambiguity_bits
 from clothcap.correspond.colour_model import colour_bits, colour_candidates, estimate_sigma
-from clothcap.correspond.framefile import load_frame_meta, load_frame_result, save_frame_result
 from clothcap.correspond.guided import GuidedParams, blend_affinity, guided_markers
 from clothcap.correspond.results import FrameBudget, FrameResult, IterationStats
 from clothcap.correspond.strain import (
@@ -42,19 +41,10 @@ from clothcap.correspond.strain import (
 from clothcap.pattern.design import Pattern
 from clothcap.reconstruct.triangulate import Reconstruction, reconstruct
 
-# The result types (clothcap.correspond.results) and the frame file
-# (clothcap.correspond.framefile) are re-exported for pipeline.py and the tests until the
-# import sweep points them at their homes.
 __all__ = [
     "TRIANGLE_ROTATIONS",
     "CorrespondParams",
-    "FrameBudget",
-    "FrameResult",
-    "IterationStats",
     "correspond_frame",
-    "load_frame_meta",
-    "load_frame_result",
-    "save_frame_result",
 ]
 
 #: Rotations of a triangle marker's neighbourhood: the structural ambiguity A = log2 3 bits

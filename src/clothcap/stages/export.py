@@ -8,8 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from clothcap.errors import ClothcapError
-from clothcap.io.capture import Capture
-from clothcap.io.export import (
+from clothcap.export import (
     FLAG_FILLED_LINEAR,
     FLAG_FILLED_MESHIK,
     FLAG_OBSERVED,
@@ -24,6 +23,7 @@ from clothcap.mesh import MeshSequence, load_mesh_sequence
 from clothcap.mesh.holes import FILL_LINEAR, FILL_MESHIK
 from clothcap.pattern.printing import layout_pattern
 from clothcap.pattern.texture import DEFAULT_TEXTURE_DPI, pattern_texture, texture_uvs
+from clothcap.store.capture import Capture
 from clothcap.store.layout import export_folder
 from clothcap.store.results import check_mesh_current
 
@@ -58,9 +58,9 @@ def export_capture(
     Parameters
     ----------
     capture : Capture with ``mesh/meshes.npz``
-    fmt : a key of ``clothcap.io.export.FORMATS`` (usd, abc, pc2, mdd, obj, ply, glb)
+    fmt : a key of ``clothcap.export.FORMATS`` (usd, abc, pc2, mdd, obj, ply, glb)
     out : file (or folder, for obj/ply) to write; by default
-        ``clothcap.io.export.default_export_path(export/, fmt, name)``: ``export/STEM.EXT``,
+        ``clothcap.export.default_export_path(export/, fmt, name)``: ``export/STEM.EXT``,
         and ``export/STEM_obj/``, ``export/STEM_ply/`` for the sequences
     name : the export's name (any text); the capture's name by default
 

@@ -10,8 +10,8 @@ from clothcap.correspond.iterate import correspond_frame
 from clothcap.correspond.reference import ReferenceMeasurement, measure_reference_colours
 from clothcap.detect import detect_frame
 from clothcap.errors import ClothcapError
-from clothcap.io.capture import Capture
 from clothcap.pattern.patternfile import save_pattern
+from clothcap.store.capture import Capture
 from clothcap.store.lock import capture_lock
 
 
@@ -22,13 +22,13 @@ class Measurement:
     reference : ReferenceMeasurement from the flat images (reference colours, flat sigma)
     sigma : the colour-model sigma written to the pattern (colour-plane units)
     sigma_flat : sigma of the flat images alone (camera noise only)
-    sigma_frames : per bootstrap frame, the sigma of its final matches
+    frame_sigmas : per bootstrap frame, the sigma of its final matches
     """
 
     reference: ReferenceMeasurement
     sigma: float
     sigma_flat: float
-    sigma_frames: tuple[float, ...]
+    frame_sigmas: tuple[float, ...]
 
 
 def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measurement:

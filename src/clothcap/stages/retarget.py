@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from clothcap.errors import ClothcapError
-from clothcap.io.capture import Capture
-from clothcap.io.export import export_mesh_sequence, format_key
+from clothcap.export import export_mesh_sequence, format_key
 from clothcap.mesh import load_mesh_sequence
 from clothcap.retarget.basis import LEG_PARENTS, Basis, load_basis, load_skeleton, select_basis
 from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion, read_bvh, resample
 from clothcap.retarget.retarget import POSE_PRIOR, Retargeter, RetargetResult, retarget_motion
+from clothcap.store.capture import Capture
 
 __all__ = [
     "basis_path",
@@ -186,7 +186,7 @@ def retarget_capture(
     out_dir : str or path
         Folder for ``CLIP.EXT`` (for obj/ply a folder ``CLIP/``).
     fmt : str
-        Export format (``clothcap.io.export.FORMATS``).
+        Export format (``clothcap.export.FORMATS``).
     unit : float or str
         The clip's length unit (``read_bvh``).
     fps : float, optional

@@ -503,7 +503,7 @@ def _run(model, data, n_frames: int, n_sub: int, progress, drive=None, first_ste
     leaves positions of the step's start in ``data``, one step behind ``qpos`` (and behind
     driven obstacles: 11 mm behind a leg at 3 m/s), so they are recomputed first.
     """
-    import mujoco
+    import mujoco  # heavy import (the simulator), only when simulating
 
     out = np.empty((n_frames, model.nflexvert, 3))
     step = first_step

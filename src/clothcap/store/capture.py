@@ -26,11 +26,8 @@ from clothcap.camera.calibfile import load_calibration
 from clothcap.camera.model import CameraGroup
 from clothcap.errors import ClothcapError
 from clothcap.io.captureinfo import (
-    FORMAT,
-    VERSION,
     CaptureInfo,
     load_capture_info,
-    save_capture_info,
 )
 from clothcap.io.footage import (
     GREY_MODES,
@@ -45,20 +42,7 @@ from clothcap.io.footage import (
 from clothcap.pattern.design import Pattern
 from clothcap.pattern.patternfile import load_pattern
 
-__all__ = [
-    "FORMAT",
-    "GREYSCALE",
-    "IMAGE_EXTS",
-    "VERSION",
-    "VIDEO_EXTS",
-    "Capture",
-    "CaptureInfo",
-    "load_capture_info",
-    "open_capture",
-    "read_image",
-    "read_video_frame",
-    "save_capture_info",
-]
+__all__ = ["Capture", "open_capture"]
 
 
 @dataclass(frozen=True)
@@ -146,16 +130,16 @@ def open_capture(root: str | os.PathLike, check_footage: bool = True) -> Capture
     if not root.is_dir():
         raise ClothcapError(f"{root}: no such capture folder")
     info = load_capture_info(root)
-    calib = load_calibration(root / "calibration.toml")
-    missing = [c for c in info.cameras if c not in calib.names]
+    cameras = load_calibration(root / "calibration.toml")
+    missing = [c for c in info.cameras if c not in cameras.names]
     if missing:
         raise ClothcapError(
             f"{root / 'calibration.toml'}: no calibration for camera(s) {', '.join(missing)} "
             "named in capture.toml"
         )
-    calib = CameraGroup(tuple(calib[c] for c in info.cameras), calib.metadata)
+    cameras = CameraGroup(tuple(cameras[c] for c in info.cameras), cameras.metadata)
     pattern = load_pattern(root / "pattern.json")
-    capture = Capture(root, info, calib, pattern)
+    capture = Capture(root, info, cameras, pattern)
     if check_footage:
         _check_footage(capture)
     return capture
