@@ -17,7 +17,7 @@ from clothcap.correspond import (
 from clothcap.correspond.colour_model import colour_affinity
 from clothcap.correspond.guided import GuidedParams, blend_affinity, guided_markers
 from clothcap.pattern.colour import linear_to_srgb, plane_to_rgb, rgb_to_plane, srgb_to_linear
-from test_correspond import _folded_sheet_corners, sheet_frame
+from tests.test_correspond import _folded_sheet_corners, sheet_frame
 
 GREY = np.array([0.19, 0.19, 0.2])  # the studio's dark background, sRGB
 GAP = np.array([0.85, 0.85, 0.85])  # the white gap between printed triangles, lit
