@@ -418,11 +418,11 @@ def test_pose_prior_and_cover_basis_retarget_the_studio_motion_closer_than_the_p
         extreme.meshes[near], skeleton.positions[rows, 0], skeleton.root_rotation[rows]
     )
     # Bounds that hold on every trajectory of the chaotic simulation, not one machine's
-    # (issue 14). Measured over seven perturbed simulations of the studio walk (mm; seeds
-    # 0-4 by benchmarks/retarget_over_seeds.py, a 1e-9 m jitter and a 3.47 ms step by
-    # benchmarks/retarget_perturbed.py): the paper's method 23.1-36.0, the extreme poses with
-    # the prior 20.9-30.0, this basis with the prior 15.8-19.2, the nearest basis pose placed
-    # by the root 55.8-74.3. Ratios: paper / placed 0.40-0.62, this / paper 0.49-0.70,
+    # (issue 14). Measured over seven perturbed simulations of the studio walk (mm; by
+    # benchmarks/retarget_over_seeds.py: seeds 0-4, and with --trajectory a 1e-9 m jitter and a
+    # 3.47 ms step): the paper's method 23.1-36.0, the extreme poses with the prior 20.9-30.0,
+    # this basis with the prior 15.8-19.2, the nearest basis pose placed by the root
+    # 55.8-74.3. Ratios: paper / placed 0.40-0.62, this / paper 0.49-0.70,
     # this / extreme-with-prior 0.59-0.77. A MeshIK that did not follow the skeleton would
     # stay near the placed poses (ratio ~1); a prior or basis that did not help would stay
     # near the paper's.
