@@ -17,7 +17,8 @@ trajectory. Each run perturbs the simulation a little:
 Prints, per run, the worst depth of a cloth vertex (the flex sphere's centre) inside the
 body's capsules (exact capsules, and the test's convex meshes) and below the floor, the
 largest edge stretch, the frames and vertices where they occur, what is nearest to the worst
-vertices, and the simulation's wall time. ``--out`` keeps each run's
+vertices, and the simulation's wall and CPU time (MuJoCo runs on one thread: on a loaded
+machine the CPU time is the idle machine's wall time). ``--out`` keeps each run's
 vertices (npz).
 """
 
@@ -103,15 +104,15 @@ def _pants(run: str, n_frames: int):
             **pants_module.PANTS_SIZE_M,
         )
         motion = pants_module.studio_motion(read_bvh(pants_module.default_clip()), n_frames, 24.0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         cloth = pants_module.simulate_pants(pattern, motion, n_frames, 24.0, seed, **kwargs)
-        seconds = time.perf_counter() - t0
+        seconds = (time.perf_counter() - t0, time.process_time() - c0)
     finally:
         undo()
     return pattern, cloth, motion, seconds
 
 
-def _report_pants(run: str, pattern, cloth: ClothMotion, motion, seconds: float) -> dict:
+def _report_pants(run: str, pattern, cloth: ClothMotion, motion, seconds: tuple) -> dict:
     v = cloth.vertices
     g = pattern.garment
     caps = pants_module.leg_capsules(motion)
@@ -132,7 +133,8 @@ def _report_pants(run: str, pattern, cloth: ClothMotion, motion, seconds: float)
     per_frame_floor = floor.max(axis=1)
     out = {
         "run": run,
-        "seconds": round(seconds, 1),
+        "seconds": round(seconds[0], 1),
+        "cpu_seconds": round(seconds[1], 1),
         "leg_mm": round(float(leg.max()) * 1000, 2),
         "leg_mesh_mm": round(float(mesh_depth.max()) * 1000, 2),
         "leg_at": [int(t_leg), int(v_leg), c_leg, round(float(v[t_leg, v_leg, 2]) * 1000, 1)],

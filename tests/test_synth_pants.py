@@ -93,6 +93,8 @@ MAX_FLOOR_DEPTH_M = PANTS_MATERIAL.radius_m
 #: the clip's kicks cloth passes 10-16 mm into the legs for a frame or two (see ``pants``'
 #: module notes): not bounded here.
 MAX_LEG_DEPTH_M = 0.006
+#: How deep a vertex may lie inside the legs over the 120-frame studio clip, kicks included.
+MAX_KICK_DEPTH_M = PANTS_MATERIAL.radius_m
 
 
 def _edges(faces):
@@ -178,6 +180,45 @@ def test_hems_rest_on_the_floor_in_the_crouch_instead_of_passing_through_it(clip
     assert lowest.min() < 0.01
     # ...which they rest on: at most the cloth's collision radius below it.
     assert lowest.min() > -MAX_FLOOR_DEPTH_M, lowest.min()
+
+
+def _capsule_depth(points: np.ndarray, a: np.ndarray, b: np.ndarray, r: float) -> np.ndarray:
+    """Depth (m, > 0 inside) of points (T, V, 3) in the exact capsules a-b (T, 3) of radius r."""
+    d = b - a
+    t = np.einsum("tvk,tk->tv", points - a[:, None], d) / np.einsum("tk,tk->t", d, d)[:, None]
+    near = a[:, None] + np.clip(t, 0, 1)[..., None] * d[:, None]
+    return r - np.linalg.norm(points - near, axis=2)
+
+
+def test_pants_stay_out_of_the_legs_through_the_kicks(clip):
+    _, cloth, motion = clip
+    capsules = pants_module.leg_capsules(motion)
+    depth = np.max([_capsule_depth(cloth.vertices, *c) for c in capsules.values()], axis=0)
+    # The kicks are fast (the body's surface at up to 7 m/s: the clip's fastest frame takes
+    # about 100 steps), so the test sees the contacts where tunnelling would happen...
+    steps = pants_module.body_substeps(capsules, 11)
+    assert steps.max() > 5 * 11
+    # ...and no cloth vertex (its collision sphere's centre) lies deeper inside a leg than
+    # the collision radius on any frame (before issue 14's substeps: 10-17 mm in the kicks).
+    assert depth.max() < MAX_KICK_DEPTH_M, depth.max(axis=1)
+
+
+def test_a_fast_body_takes_steps_of_at_most_the_contact_margin():
+    t = np.arange(3.0)[:, None]
+    start = np.array([0.0, 0.0, 1.0]) + t * [0.0, 0.0, 0.0]
+    still = {"thigh": (start, start - [0.0, 0.0, 0.4], 0.05)}
+    np.testing.assert_array_equal(pants_module.body_substeps(still, 11), [11, 11])
+    # Sliding 0.1 m a frame, then swinging a quarter turn about its top.
+    end = start - [0.0, 0.0, 0.4]
+    end[1] = start[1] + [0.0, 0.1, 0.1]
+    start[1] += [0.0, 0.1, 0.0]
+    end[2] = start[2] + [0.4, 0.1, 0.0]
+    start[2] = start[1]
+    moving = {"thigh": (start, end, 0.05)}
+    sweep = [0.1, (0.4 + 0.05) * np.pi / 2]  # metres the surface moves in each frame
+    expected = np.ceil(np.array(sweep) / pants_module.MAX_SWEEP_M)
+    np.testing.assert_array_equal(pants_module.body_substeps(moving, 11), expected)
+    assert pants_module.MAX_SWEEP_M == cloth_module.CONTACT_MARGIN_M
 
 
 def test_floor_lies_two_cloth_clearances_below_a_body_that_comes_near_it():

@@ -52,13 +52,14 @@ from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion, conform_bones, read_b
 from clothcap.synth import cloth as cloth_module
 from clothcap.synth.cloth import (
     CONTACT_MARGIN_M,
+    CONTACT_TIMECONST_S,
     ClothMaterial,
     ClothMotion,
     ObstacleTrack,
     _all_vertices,
     _build,
     _capsule_mesh,
-    _run,
+    _report,
 )
 from clothcap.synth.cloth import _check_clip as check_clip
 from clothcap.synth.render import PointLight, RenderOptions, Studio
@@ -72,6 +73,8 @@ __all__ = [
     "PANTS_SIZE_M",
     "PANTS_SPEC",
     "Legs",
+    "MAX_SWEEP_M",
+    "body_substeps",
     "default_clip",
     "floor_height",
     "leg_capsules",
@@ -95,6 +98,10 @@ PANTS_MATERIAL = ClothMaterial(friction=0.3)
 DEFAULT_CLIP = "131_01.bvh"
 DEFAULT_START_S = 1.5
 MOCAP_DIR_ENV = "CLOTHCAP_MOCAP_DIR"
+
+#: Metres the driven body's surface may move in a MuJoCo step (``body_substeps``): the contact
+#: margin, so that a surface reaches the cloth's collision sphere before the vertex inside it.
+MAX_SWEEP_M = CONTACT_MARGIN_M
 
 _PELVIS, _HIP_L, _KNEE_L, _ANKLE_L, _HIP_R, _KNEE_R, _ANKLE_R = range(7)
 
@@ -239,6 +246,50 @@ def leg_capsules(motion: Motion, legs: Legs = Legs()) -> dict[str, tuple]:
     }
 
 
+def body_substeps(capsules: dict, n_sub: int, max_sweep_m: float = MAX_SWEEP_M) -> np.ndarray:
+    """MuJoCo steps for each frame of the driven body's motion: at least ``n_sub``, and so many
+    that no point of the capsules' surfaces moves more than ``max_sweep_m`` in a step.
+
+    MuJoCo finds a contact only once the cloth is within its reach (collision radius plus
+    contact margin) of a surface at the start of a step, and the driven body moves at any
+    speed: a shin kicking at 5 m/s crosses 19 mm in a 3.8 ms step and lands around cloth
+    that was out of reach (issue 14). Moving at most the contact margin a step, a surface
+    meets the cloth's collision sphere before it reaches the vertex.
+
+    Parameters
+    ----------
+    capsules : dict
+        ``leg_capsules`` of the body's poses, one per frame (T frames).
+    n_sub : int
+        Fewest steps a frame (the cloth's own step).
+    max_sweep_m : float
+        Metres a surface point may move in a step.
+
+    Returns
+    -------
+    numpy.ndarray
+        (T - 1,) int, the steps from frame k to frame k + 1.
+    """
+    if not max_sweep_m > 0 or int(n_sub) < 1:
+        raise ClothcapError(f"need max_sweep_m > 0 and n_sub >= 1, got {max_sweep_m}, {n_sub}")
+    sweep = np.zeros(0)
+    for a, b, r in capsules.values():
+        # Rigid motion moves the points of a segment at most as far as one of its ends, and
+        # turns the surface about the axis by at most the turn's arc of the radius; an end
+        # turning about the other travels the arc of its chord.
+        length = float(np.linalg.norm(b[0] - a[0]))  # the capsule's geom (``_body_xml``)
+        rot = _from_down(b - a)
+        tip = a + length * rot.apply([0.0, 0.0, -1.0])
+        turn = (rot[:-1].inv() * rot[1:]).magnitude()  # radians a frame
+        chord = np.maximum(
+            np.linalg.norm(np.diff(a, axis=0), axis=1), np.linalg.norm(np.diff(tip, axis=0), axis=1)
+        )
+        arc = np.where(turn > 1e-9, turn / (2 * np.sin(np.maximum(turn, 1e-9) / 2)), 1.0)
+        travel = chord * arc + r * turn
+        sweep = np.maximum(sweep, travel) if len(sweep) else travel
+    return np.maximum(int(n_sub), np.ceil(sweep / max_sweep_m - 1e-9)).astype(np.int64)
+
+
 def simulate_pants(
     pattern: Pattern,
     motion: Motion,
@@ -310,24 +361,45 @@ def simulate_pants(
     dof_adr = model.jnt_dofadr[joints][:, None] + np.arange(6)
     radius = np.array([r for _, _, r in capsules.values()])
     geom_ids = [model.geom(name).id for name in capsules]
-    grow_steps = max(1, int(round(0.6 * settle_s / dt)))
+    grow_frames = max(1e-9, 0.6 * settle_s * fps)
+    # Steps of each frame: the body's surface moves at most MAX_SWEEP_M a step.
+    steps = body_substeps(capsules, n_sub)
 
-    def drive(step: int) -> None:
+    def drive(u0: float, u1: float) -> None:
         # Kinematic body: every driven body is set where the clip has it at the end of this
-        # step, with the velocity that takes it there, so contacts see the body's motion.
-        u = (step + 1) / n_sub
-        model.geom_size[geom_ids, 0] = min(1.0, 0.5 + 0.5 * step / grow_steps) * radius
-        pos, rot = poses(u)
-        prev_pos, prev_rot = poses(max(u - 1.0 / n_sub, 0.0))
+        # step (fractional frame u1), with the velocity that takes it there from u0, so
+        # contacts see the body's motion.
+        h = model.opt.timestep
+        model.geom_size[geom_ids, 0] = min(1.0, 0.5 + 0.5 * u0 / grow_frames) * radius
+        pos, rot = poses(u1)
+        prev_pos, prev_rot = poses(u0)
         data.qpos[qpos_adr[:, :3]] = pos
         data.qpos[qpos_adr[:, 3:]] = rot.as_quat()[:, [3, 0, 1, 2]]
-        data.qvel[dof_adr[:, :3]] = (pos - prev_pos) / dt
-        data.qvel[dof_adr[:, 3:]] = (prev_rot.inv() * rot).as_rotvec() / dt  # body frame
+        data.qvel[dof_adr[:, :3]] = (pos - prev_pos) / h
+        data.qvel[dof_adr[:, 3:]] = (prev_rot.inv() * rot).as_rotvec() / h  # body frame
 
-    for step in range(n_lead * n_sub):
-        drive(step)
-        mujoco.mj_step(model, data)
-    frames = _run(model, data, n_frames, n_sub, progress, drive=drive, first_step=n_lead * n_sub)
+    frames = np.empty((n_frames, model.nflexvert, 3))
+    for frame in range(track.n_frames):
+        if frame:
+            n = int(steps[frame - 1])
+            model.opt.timestep = 1.0 / (fps * n)
+            # The contacts as stiff as the step allows (``cloth._build``): cloth meeting a
+            # surface at speed v sinks about 0.37 v times their time constant past it.
+            timeconst = max(CONTACT_TIMECONST_S, 2 * model.opt.timestep)
+            model.geom_solref[:, 0] = timeconst
+            model.flex_solref[:, 0] = timeconst
+            for j in range(n):
+                drive(frame - 1 + j / n, frame - 1 + (j + 1) / n)
+                mujoco.mj_step(model, data)
+        if frame < n_lead:
+            continue
+        # mj_step leaves positions of the step's start in data (one step behind the driven
+        # legs): the frame holds the state at its time.
+        mujoco.mj_fwdPosition(model, data)
+        frames[frame - n_lead] = data.flexvert_xpos
+        if not np.isfinite(frames[frame - n_lead]).all():
+            raise ClothcapError(f"the cloth simulation diverged at frame {frame - n_lead}")
+        _report(progress, frame - n_lead + 1, n_frames)
     vertices = _all_vertices(garment, rest, used, frames)
     clip = dataclasses.replace(
         track, positions=track.positions[n_lead:], root_rotation=track.root_rotation[n_lead:]
@@ -541,7 +613,7 @@ def pants_rig(spec, cloth, seed: int, fill: float = 0.95, coverage: float = PANT
 
 
 #: Bump when ``simulate_pants`` changes what it computes: ``simulated_pants`` caches by it.
-SIMULATION_VERSION = 3
+SIMULATION_VERSION = 4
 
 
 def simulated_pants(
