@@ -136,7 +136,30 @@ class BoardPoses:
 
 
 def parse_board(text: str) -> Board:
-    """Parse a board description (module docstring); ClothcapError says the form it takes."""
+    """Parse a board description (the forms are in the module docstring).
+
+    Parameters
+    ----------
+    text : str
+        ``chessboard:NXxNY:SQUARE`` or ``charuco:SXxSY:SQUARE:MARKER:DICTIONARY``; sizes in
+        metres; the ``DICT_`` prefix of the dictionary may be left out.
+
+    Returns
+    -------
+    Board
+        The board described.
+
+    Raises
+    ------
+    ClothcapError
+        When the text does not match a form or describes an impossible board; the message
+        quotes the form it takes.
+
+    Examples
+    --------
+    >>> parse_board("chessboard:9x6:0.025").corner_grid
+    (9, 6)
+    """
     text = text.strip()
     kind, _, rest = text.partition(":")
     kind = kind.lower()
@@ -165,7 +188,23 @@ def parse_board(text: str) -> Board:
 
 
 def charuco_board(board: Board) -> cv2.aruco.CharucoBoard:
-    """The OpenCV CharucoBoard of a ``charuco`` board (OpenCV >= 4.6 pattern)."""
+    """The OpenCV CharucoBoard of a ``charuco`` board (OpenCV >= 4.6 pattern).
+
+    Parameters
+    ----------
+    board : Board
+        A board of kind ``charuco``.
+
+    Returns
+    -------
+    cv2.aruco.CharucoBoard
+        Its squares, square and marker sizes (metres) and ArUco dictionary.
+
+    Raises
+    ------
+    ValueError
+        When ``board`` is a chessboard.
+    """
     if board.kind != "charuco":
         raise ValueError(f"{board.describe()} is not a ChArUco board")
     dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, board.dictionary))
@@ -177,7 +216,19 @@ def charuco_board(board: Board) -> cv2.aruco.CharucoBoard:
 def board_image(board: Board, px_per_square: int, margin_squares: float = 1.0) -> np.ndarray:
     """The printed board as a grey image with a white margin.
 
-    returns : (h, w) uint8. Board point (x, y) metres is at texture pixel
+    Parameters
+    ----------
+    board : Board
+        The board to draw.
+    px_per_square : int
+        Side of one square, pixels.
+    margin_squares : float
+        Width of the white margin around the squares, in squares (rounded to whole pixels).
+
+    Returns
+    -------
+    (h, w) uint8
+        The image. Board point (x, y) metres is at texture pixel
         ``((x / square + 1 + margin) * px_per_square - 0.5, (y / square + 1 + margin) * ... - 0.5)``
         (pixel centres at integers): the top-left square's corner is at ``margin`` squares.
     """
@@ -197,9 +248,23 @@ def board_image(board: Board, px_per_square: int, margin_squares: float = 1.0) -
 def detect_board(board: Board, image: np.ndarray) -> BoardDetection | None:
     """Find the board's corners in one image, to subpixel accuracy.
 
-    image : (h, w) or (h, w, 3) uint8 (RGB)
-    returns : the detection, or None when the board is not found (a chessboard must be seen
-        whole; a ChArUco board needs 6 corners that are not on one line)
+    Parameters
+    ----------
+    board : Board
+        The board to look for.
+    image : (h, w) or (h, w, 3) uint8
+        A grey or RGB image.
+
+    Returns
+    -------
+    BoardDetection or None
+        The detection, or None when the board is not found (a chessboard must be seen whole; a
+        ChArUco board needs 6 corners that are not on one line).
+
+    Raises
+    ------
+    ValueError
+        When ``image`` is not an (h, w) or (h, w, 3) uint8 array.
     """
     image = np.asarray(image)
     if image.dtype != np.uint8 or image.ndim not in (2, 3):

@@ -27,7 +27,20 @@ from clothcap.io.textfile import read_toml
 
 
 def save_calibration(cameras: CameraGroup, path: str | os.PathLike) -> Path:
-    """Write a camera group as camera-group TOML, atomically."""
+    """Write a camera group as camera-group TOML, atomically.
+
+    Parameters
+    ----------
+    cameras : CameraGroup
+        The cameras and their metadata.
+    path : str or os.PathLike
+        The ``.toml`` file to write.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     # Written by hand rather than with tomli_w, which puts every array element on its own
     # line; this fixed layout keeps each camera to seven readable lines.
     lines = []
@@ -69,7 +82,24 @@ def _toml_value(value) -> str:
 
 
 def load_calibration(path: str | os.PathLike) -> CameraGroup:
-    """Read and validate camera-group TOML; raises ClothcapError naming file and problem."""
+    """Read and validate camera-group TOML.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ``.toml`` file with one ``[cam_N]`` table per camera and an optional ``[metadata]``.
+
+    Returns
+    -------
+    CameraGroup
+        The cameras in the order of N.
+
+    Raises
+    ------
+    ClothcapError
+        When the file is unreadable, has no ``[cam_N]`` tables, or a camera is missing a key or
+        is malformed (size, distortion count, matrix, pose); the message names file and problem.
+    """
     path = Path(path)
     doc = read_toml(path, "calibration file", unreadable="not a readable TOML calibration")
     keys = sorted(

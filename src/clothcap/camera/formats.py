@@ -44,7 +44,24 @@ FORMS = "a .toml file (camera-group TOML), a .yaml/.yml/.xml file (OpenCV) or a 
 
 
 def read_calibration(path: str | os.PathLike) -> CameraGroup:
-    """Read a rig from any of the three formats, chosen by extension (a folder: COLMAP)."""
+    """Read a rig from any of the three formats, chosen by extension (a folder: COLMAP).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ``.toml`` file (camera-group TOML), a ``.yaml``/``.yml``/``.xml`` file (OpenCV) or a
+        folder (COLMAP text model).
+
+    Returns
+    -------
+    CameraGroup
+        The cameras.
+
+    Raises
+    ------
+    ClothcapError
+        When the path does not exist, its format is unknown, or the file is invalid.
+    """
     path = Path(path)
     if path.is_dir():
         return load_colmap(path)
@@ -59,8 +76,26 @@ def read_calibration(path: str | os.PathLike) -> CameraGroup:
 
 
 def write_calibration(cameras: CameraGroup, path: str | os.PathLike) -> Path:
-    """Write a rig in the format its path names: ``.toml``, ``.yaml``/``.yml``/``.xml``, or a
-    folder (no extension, or an existing folder) for COLMAP."""
+    """Write a rig in the format its path names.
+
+    Parameters
+    ----------
+    cameras : CameraGroup
+        The rig to write.
+    path : str or os.PathLike
+        ``.toml``, ``.yaml``/``.yml``/``.xml``, or a folder (no extension, or an existing
+        folder) for COLMAP.
+
+    Returns
+    -------
+    Path
+        The file or folder written.
+
+    Raises
+    ------
+    ClothcapError
+        When the extension names no format, or the rig cannot be held by it (COLMAP).
+    """
     path = Path(path)
     suffix = path.suffix.lower()
     if path.is_dir() or not suffix:
@@ -76,7 +111,20 @@ def write_calibration(cameras: CameraGroup, path: str | os.PathLike) -> Path:
 
 
 def save_opencv(cameras: CameraGroup, path: str | os.PathLike) -> Path:
-    """Write the rig as an OpenCV FileStorage file (YAML or XML by extension), atomically."""
+    """Write the rig as an OpenCV FileStorage file (YAML or XML by extension), atomically.
+
+    Parameters
+    ----------
+    cameras : CameraGroup
+        The rig to write: per camera its name, image size, K, D, R (3 x 3) and T (metres).
+    path : str or os.PathLike
+        A ``.yaml``, ``.yml`` or ``.xml`` file.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     path = Path(path)
     with atomic_path(path) as tmp:
         fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
@@ -101,9 +149,28 @@ def save_opencv(cameras: CameraGroup, path: str | os.PathLike) -> Path:
 
 
 def load_opencv(path: str | os.PathLike) -> CameraGroup:
-    """Read a rig written by ``save_opencv``, or one camera in the layout of OpenCV's
+    """Read a rig from an OpenCV FileStorage file.
+
+    Either a rig written by ``save_opencv``, or one camera in the layout of OpenCV's
     calibration sample (``camera_matrix``, ``distortion_coefficients``, ``image_width``,
-    ``image_height``; placed at the world origin). ClothcapError names file and problem."""
+    ``image_height``; placed at the world origin).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ``.yaml``, ``.yml`` or ``.xml`` file.
+
+    Returns
+    -------
+    CameraGroup
+        The cameras.
+
+    Raises
+    ------
+    ClothcapError
+        When the file is missing or unreadable, has neither layout, or a camera is invalid; the
+        message names file and problem.
+    """
     path = Path(path)
     if not path.is_file():
         raise ClothcapError(f"{path}: calibration file not found")
@@ -209,7 +276,28 @@ def _camera(path, where, name, size, K, D, rvec, t) -> Camera:
 
 
 def save_colmap(cameras: CameraGroup, folder: str | os.PathLike) -> Path:
-    """Write the rig as a COLMAP text model into ``folder`` (each file atomically)."""
+    """Write the rig as a COLMAP text model into ``folder`` (each file atomically).
+
+    Parameters
+    ----------
+    cameras : CameraGroup
+        The rig to write: camera ``i`` becomes COLMAP camera and image ``i + 1`` (model OPENCV,
+        or FULL_OPENCV when k4..k6 are set), all in one rig and one frame posed by camera 0.
+    folder : str or os.PathLike
+        The folder to write ``cameras.txt``, ``images.txt``, ``rigs.txt``, ``frames.txt`` and
+        ``points3D.txt`` into; created if missing.
+
+    Returns
+    -------
+    Path
+        The folder.
+
+    Raises
+    ------
+    ClothcapError
+        When ``folder`` is a file, or a camera has thin-prism or tilt terms (checked before
+        anything is written).
+    """
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise ClothcapError(f"{folder}: exists and is not a folder")
@@ -287,6 +375,21 @@ def load_colmap(folder: str | os.PathLike) -> CameraGroup:
     One camera per COLMAP camera, posed by the first frame holding an image of every camera
     (``frames.txt``), or else by each camera's first image. Camera names are the first folder
     of their image names (``cam0/000000.png`` -> ``cam0``), else ``camera<ID>``.
+
+    Parameters
+    ----------
+    folder : str or os.PathLike
+        A folder with ``cameras.txt`` and ``images.txt`` (and optionally ``frames.txt``).
+
+    Returns
+    -------
+    CameraGroup
+        The cameras, in the order of their COLMAP ids.
+
+    Raises
+    ------
+    ClothcapError
+        When a file is missing or malformed, or a camera is invalid.
     """
     folder = Path(folder)
     if not (folder / "cameras.txt").is_file() or not (folder / "images.txt").is_file():

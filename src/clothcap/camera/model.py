@@ -194,7 +194,36 @@ def look_at(
     up: np.ndarray = (0.0, 0.0, 1.0),
     distortions: np.ndarray = (0.0, 0.0, 0.0, 0.0, 0.0),
 ) -> Camera:
-    """A camera at ``eye`` (metres) looking at ``target`` with world ``up`` on screen up."""
+    """A camera at ``eye`` looking at ``target`` with world ``up`` on screen up.
+
+    Parameters
+    ----------
+    name : str
+        The camera's name.
+    eye : (3,) float, metres
+        The camera's centre.
+    target : (3,) float, metres
+        The point on the optical axis.
+    size : (width, height) int, pixels
+        The image size; the principal point is at its centre.
+    fov_x_deg : float, degrees
+        Horizontal field of view.
+    up : (3,) float
+        World direction shown up on screen (any length).
+    distortions : (n,) float
+        OpenCV distortion coefficients.
+
+    Returns
+    -------
+    Camera
+        The camera.
+
+    Examples
+    --------
+    >>> cam = look_at("cam0", eye=(0.0, -3.0, 1.0), target=(0.0, 0.0, 1.0))
+    >>> cam.centre.round(6).tolist()
+    [0.0, -3.0, 1.0]
+    """
     eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
     z = target - eye
     z /= np.linalg.norm(z)
