@@ -20,7 +20,25 @@ THRESHOLD_BASE = 1e-5
 
 
 def match_threshold(n_neighbours: int, base: float = THRESHOLD_BASE) -> float:
-    """The affinity threshold ``base^(N + 1)`` for N neighbours (paper: 10^(-5(N+1)))."""
+    """The affinity threshold ``base^(N + 1)`` for N neighbours (paper: 10^(-5(N+1))).
+
+    Parameters
+    ----------
+    n_neighbours : int
+        N, the number of neighbourhood factors in the affinity, >= 0.
+    base : float
+        The threshold for N = 0.
+
+    Returns
+    -------
+    float
+        The threshold, exact in decimal for a power-of-ten ``base``.
+
+    Examples
+    --------
+    >>> match_threshold(3)
+    1e-20
+    """
     if n_neighbours < 0:
         raise ValueError(f"the number of neighbours must be >= 0, got {n_neighbours}")
     # Through log10 so that base 1e-5 gives exactly 1e-20, 1e-15, ... (not 1.0000000000000004e-20).
@@ -51,12 +69,21 @@ def neighbour_factors(
 ) -> np.ndarray:
     """Neighbourhood factors ``max_{k in n_i} c_kl`` of every candidate pair (i, j).
 
-    candidates : ColourCandidates, the gated colour affinities c (absent pairs count as 0)
-    links : (k, 2) int, image-neighbour links between image markers (either direction)
-    neighbours : (M, 3) int, parametric neighbours of each pattern marker, -1 for none
-    returns : (p, 3) float, one factor per parametric neighbour l of j, sorted in decreasing
-        order; 0 where j lacks the neighbour or no image neighbour of i has l's colour
-        (looked up in single precision: the factors only meet thresholds)
+    Parameters
+    ----------
+    candidates : ColourCandidates
+        The gated colour affinities c (absent pairs count as 0).
+    links : (k, 2) int
+        Image-neighbour links between image markers (either direction).
+    neighbours : (M, 3) int
+        Parametric neighbours of each pattern marker, -1 for none.
+
+    Returns
+    -------
+    (p, 3) float
+        One factor per parametric neighbour l of j, sorted in decreasing order; 0 where j lacks
+        the neighbour or no image neighbour of i has l's colour (looked up in single precision:
+        the factors only meet thresholds).
     """
     neighbours = np.asarray(neighbours, dtype=np.int64)
     n, m = candidates.n_image, candidates.n_markers
@@ -103,11 +130,21 @@ def affinities(
 ) -> np.ndarray:
     """Affinities a_ij of candidate pairs for N neighbours.
 
-    colour : (p,) float, c_ij
-    factors : (p, 3) float, sorted neighbourhood factors (``neighbour_factors``)
-    n_neighbours : int, N in 0..3; the product takes the N largest factors
-    allowed : (p,) bool or None, the strain constraint s_ij (None: all allowed)
-    returns : (p,) float
+    Parameters
+    ----------
+    colour : (p,) float
+        Colour affinities c_ij.
+    factors : (p, 3) float
+        Sorted neighbourhood factors (``neighbour_factors``).
+    n_neighbours : int
+        N in 0..3; the product takes the N largest factors.
+    allowed : (p,) bool or None
+        The strain constraint s_ij (None: all allowed).
+
+    Returns
+    -------
+    (p,) float
+        a_ij, 0 where not allowed.
     """
     colour = np.asarray(colour, dtype=np.float64)
     factors = np.asarray(factors, dtype=np.float64)
@@ -126,11 +163,21 @@ def unique_matches(
 ) -> np.ndarray:
     """The threshold rule: image marker i matches j when a_ij is its only affinity above.
 
-    rows, cols : (p,) int, image marker i and pattern marker j of each pair
-    affinity : (p,) float, a_ij
+    Parameters
+    ----------
+    rows, cols : (p,) int
+        Image marker i and pattern marker j of each pair.
+    affinity : (p,) float
+        a_ij.
     threshold : float
+        The affinity threshold (``match_threshold``).
     n_image : int
-    returns : (n_image,) int, the matched pattern marker or -1
+        Number of image markers.
+
+    Returns
+    -------
+    (n_image,) int
+        The matched pattern marker, or -1.
     """
     rows = np.asarray(rows, dtype=np.int64)
     above = np.asarray(affinity) > threshold

@@ -61,10 +61,19 @@ def _check_plane(name: str, x: np.ndarray) -> np.ndarray:
 def colour_affinity(observed: np.ndarray, reference: np.ndarray, sigma: float) -> np.ndarray:
     """Dense colour affinities c_ij.
 
-    observed : (n, 2) float, colour-plane points of image markers
-    reference : (M, 2) float, reference colour-plane points of pattern markers
+    Parameters
+    ----------
+    observed : (n, 2) float
+        Colour-plane points of image markers.
+    reference : (M, 2) float
+        Reference colour-plane points of pattern markers.
     sigma : float, colour-plane units
-    returns : (n, M) float in (0, 1]
+        Noise sigma of the colour model.
+
+    Returns
+    -------
+    (n, M) float in (0, 1]
+        ``exp(-d^2 / (2 sigma^2))`` of the colour-plane distances d.
     """
     sigma = _check_sigma(sigma)
     observed, reference = _check_plane("observed", observed), _check_plane("reference", reference)
@@ -73,7 +82,20 @@ def colour_affinity(observed: np.ndarray, reference: np.ndarray, sigma: float) -
 
 
 def gate_radius(sigma: float, gate: float = DEFAULT_GATE) -> float:
-    """Colour-plane distance at which c_ij falls to ``gate``."""
+    """Colour-plane distance at which c_ij falls to ``gate``.
+
+    Parameters
+    ----------
+    sigma : float, colour-plane units
+        Noise sigma of the colour model.
+    gate : float
+        The affinity, in (0, 1).
+
+    Returns
+    -------
+    float, colour-plane units
+        ``sigma * sqrt(2 ln(1 / gate))``.
+    """
     if not 0 < gate < 1:
         raise ValueError(f"gate must be in (0, 1), got {gate}")
     return _check_sigma(sigma) * float(np.sqrt(2.0 * np.log(1.0 / gate)))
@@ -87,9 +109,21 @@ def colour_candidates(
 ) -> ColourCandidates:
     """All pairs with colour affinity above ``gate`` (a KD-tree range search).
 
-    observed : (n, 2) float, colour-plane points of image markers
-    reference : (M, 2) float reference colour-plane points, or a cKDTree built on them
+    Parameters
+    ----------
+    observed : (n, 2) float
+        Colour-plane points of image markers.
+    reference : (M, 2) float or cKDTree
+        Reference colour-plane points, or a cKDTree built on them.
     sigma : float, colour-plane units
+        Noise sigma of the colour model.
+    gate : float
+        The smallest affinity kept, in (0, 1).
+
+    Returns
+    -------
+    ColourCandidates
+        The pairs (i, j) sorted by i then j, with their affinities c_ij.
     """
     observed = _check_plane("observed", observed)
     tree = (
@@ -120,8 +154,17 @@ def estimate_sigma(
     estimate (robust to mislabelled pairs) starts a truncated maximum-likelihood estimate over
     the pairs with ``d < inlier_sigmas * sigma``.
 
-    observed, reference : (n, 2) float colour-plane points of matched pairs, n >= 2
-    returns : float, colour-plane units
+    Parameters
+    ----------
+    observed, reference : (n, 2) float
+        Colour-plane points of matched pairs, n >= 2.
+    inlier_sigmas : float
+        The truncation, in sigmas.
+
+    Returns
+    -------
+    float, colour-plane units
+        sigma.
     """
     observed, reference = _check_plane("observed", observed), _check_plane("reference", reference)
     if observed.shape != reference.shape or len(observed) < 2:
@@ -152,9 +195,21 @@ def colour_bits(reference: np.ndarray, sigma: float, n_samples: int = 2048, seed
     the crowding of this pattern's actual reference colours, and it is at most log2 M. The
     expectation is a Monte Carlo average over ``n_samples`` simulated observations.
 
-    reference : (M, 2) float, reference colour-plane points
+    Parameters
+    ----------
+    reference : (M, 2) float
+        Reference colour-plane points.
     sigma : float, colour-plane units
-    returns : float, bits
+        Noise sigma of the colour model.
+    n_samples : int
+        Number of simulated observations, >= 1.
+    seed : int
+        Seed of the simulated observations.
+
+    Returns
+    -------
+    float, bits
+        C, in [0, log2 M].
     """
     reference = _check_plane("reference", reference)
     sigma = _check_sigma(sigma)

@@ -116,13 +116,25 @@ def blend_affinity(
     sigma: float,
     params: GuidedParams = GuidedParams(),
 ) -> np.ndarray:
-    """Colour affinity of blended observations: Gaussian in the colour-plane distance to the
-    blends of the reference with white, the segment from ``min_coverage`` of the reference
-    colour to the reference itself (a blend is never more saturated than its colour).
+    """Colour affinity of blended observations.
 
-    observed, reference : (p, 2) float, colour-plane points
+    Gaussian in the colour-plane distance to the blends of the reference with white, the
+    segment from ``min_coverage`` of the reference colour to the reference itself (a blend is
+    never more saturated than its colour).
+
+    Parameters
+    ----------
+    observed, reference : (p, 2) float
+        Colour-plane points.
     sigma : float, colour-plane units
-    returns : (p,) float in [0, 1]; 0 for references under ``min_saturation``
+        Noise sigma of the colour model.
+    params : GuidedParams
+        ``min_coverage`` and ``min_saturation`` are used.
+
+    Returns
+    -------
+    (p,) float in [0, 1]
+        The affinities; 0 for references under ``min_saturation``.
     """
     observed = np.asarray(observed, dtype=np.float64).reshape(-1, 2)
     reference = np.asarray(reference, dtype=np.float64).reshape(-1, 2)
@@ -160,17 +172,30 @@ def guided_markers(
 ) -> GuidedMarkers:
     """Search k windows of one image for markers of known colour at predicted pixels.
 
-    image_rgb : (h, w, 3) uint8, sRGB
-    predicted_px : (k, 2) float, pixels; where each sought marker's centre should project
-    radius_px : (k,) float, pixels; search radius of each (``params.slack_px`` is added,
-        ``params.max_radius_px`` caps it)
-    reference : (k, 2) float, the sought markers' reference colours, colour-plane points
-    blob_centres : (n, 2) float, pixels; detected blobs, which own the pixels of their colour
-        (or blends of it with white) within ``params.owned_sigma`` in their ellipse metric
-    blob_colours : (n, 2) float, their mean colours, colour-plane points
-    blob_ellipses : (n, 2, 2) float, pixels^2; their covariances
+    Parameters
+    ----------
+    image_rgb : (h, w, 3) uint8
+        The image, sRGB.
+    predicted_px : (k, 2) float, pixels
+        Where each sought marker's centre should project.
+    radius_px : (k,) float, pixels
+        Search radius of each (``params.slack_px`` is added, ``params.max_radius_px`` caps it).
+    reference : (k, 2) float
+        The sought markers' reference colours, colour-plane points.
+    blob_centres : (n, 2) float, pixels
+        Detected blobs, which own the pixels of their colour (or blends of it with white)
+        within ``params.owned_sigma`` in their ellipse metric.
+    blob_colours : (n, 2) float
+        Their mean colours, colour-plane points.
+    blob_ellipses : (n, 2, 2) float, pixels^2
+        Their covariances.
     params : GuidedParams
-    returns : GuidedMarkers, at most one per window: the region nearest the prediction
+        The search's settings.
+
+    Returns
+    -------
+    GuidedMarkers
+        At most one per window: the region nearest the prediction.
     """
     image_rgb = np.asarray(image_rgb)
     if image_rgb.ndim != 3 or image_rgb.shape[2] != 3 or image_rgb.dtype != np.uint8:

@@ -58,16 +58,29 @@ def identify_flat_markers(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Identify the markers in one camera's image of the flat cloth.
 
-    pattern : Pattern, M markers
-    camera : Camera, the image's calibrated camera (lens distortion is removed first)
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern, M markers.
+    camera : Camera
+        The image's calibrated camera (lens distortion is removed first).
     image_rgb : (h, w, 3) uint8
-    printed_sigma : float, colour-plane sigma between printed and observed colour for the
-        first, neighbourhood-based identification
-    max_offset_edges : float, a blob is claimed by a marker whose predicted centre lies within
-        this many marker edges
-    min_inlier_fraction : float, a panel's homography needs at least this share of the blobs
-        guessed to be its markers as RANSAC inliers
-    returns : marker ids (k,) int and their observed colours (k, 2) colour-plane points
+        The image.
+    printed_sigma : float, colour-plane units
+        Sigma between printed and observed colour for the first, neighbourhood-based
+        identification.
+    max_offset_edges : float, marker edges
+        A blob is claimed by a marker whose predicted centre lies within this many marker edges.
+    min_inlier_fraction : float
+        A panel's homography needs at least this share of the blobs guessed to be its markers
+        as RANSAC inliers.
+
+    Returns
+    -------
+    ids : (k,) int
+        Marker ids.
+    colours : (k, 2) float
+        Their observed colours, colour-plane points.
     """
     det = detect_frame(image_rgb)
     n = len(det.centres)
@@ -121,10 +134,28 @@ def measure_reference_colours(
 ) -> ReferenceMeasurement:
     """Reference colours and colour-model sigma from images of the flat cloth.
 
-    pattern : Pattern, M markers
-    cameras : list of C Camera, one per image
-    images : list of C (h, w, 3) uint8 images of the flat cloth
-    returns : ReferenceMeasurement
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern, M markers.
+    cameras : list of Camera
+        C cameras, one per image.
+    images : list of (h, w, 3) uint8
+        C images of the flat cloth.
+    printed_sigma : float, colour-plane units
+        As in ``identify_flat_markers``.
+
+    Returns
+    -------
+    ReferenceMeasurement
+        Per-marker mean observed colours (the printed colour for markers never seen), the
+        pooled sigma, the observation counts and the markers identified per image.
+
+    Raises
+    ------
+    ClothcapError
+        When fewer than M / 2 marker observations are identified (flat cloth not in view, or
+        another pattern), or no marker is seen by two images (sigma needs two views).
     """
     if len(cameras) != len(images) or not images:
         raise ValueError("need one camera per flat image, and at least one image")

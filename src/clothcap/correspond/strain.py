@@ -119,10 +119,18 @@ class RestDistances:
 def rest_distances(pattern: Pattern, limit_m: float) -> RestDistances:
     """Rest distances between all marker pairs closer than ``limit_m`` on the cloth.
 
+    Parameters
+    ----------
     pattern : Pattern
-    limit_m : float, metres (a few marker edges is enough for the strain tests)
-    returns : RestDistances; within a panel the exact flat distance (periodic for a tube),
-        across seams the shortest path over marker centres (an upper bound of the geodesic)
+        The pattern.
+    limit_m : float, metres
+        The largest distance kept (a few marker edges is enough for the strain tests).
+
+    Returns
+    -------
+    RestDistances
+        Within a panel the exact flat distance (periodic for a tube), across seams the shortest
+        path over marker centres (an upper bound of the geodesic).
     """
     if not np.isfinite(limit_m) or limit_m <= 0:
         raise ValueError(f"limit_m must be a positive length in metres, got {limit_m}")
@@ -191,9 +199,17 @@ def _merge_cross_panel(pattern, rows, cols, dist, limit_m):
 def ray_distance(points: np.ndarray, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
     """Shortest distance from points to eye rays (half-lines from the camera centre).
 
-    points, origins : (..., 3) float, metres (broadcastable)
-    directions : (..., 3) float, unit vectors
-    returns : (...) float, metres
+    Parameters
+    ----------
+    points, origins : (..., 3) float, metres
+        Broadcastable.
+    directions : (..., 3) float
+        Unit vectors.
+
+    Returns
+    -------
+    (...) float, metres
+        The distances.
     """
     v = np.asarray(points, dtype=np.float64) - origins
     t = np.maximum(np.einsum("...i,...i->...", v, directions), 0.0)
@@ -216,11 +232,25 @@ def exclude_candidates(
     rest-distance limit of j lies further from B's eye ray than
     ``(1 + max_strain) * rest(a, j) + tolerance_m``.
 
-    known : RestDistances restricted to known markers (``RestDistances.restrict``)
-    points : (M, 3) float, metres; the known markers' 3D positions (others unused)
-    origins, directions : (p, 3) float; the eye ray of each candidate pair's image marker
-    candidates : (p,) int, the candidate identity j of each pair
-    returns : (p,) bool, True where the strain constraint is violated (s_ij = 0)
+    Parameters
+    ----------
+    known : RestDistances
+        Restricted to known markers (``RestDistances.restrict``).
+    points : (M, 3) float, metres
+        The known markers' 3D positions (others unused).
+    origins, directions : (p, 3) float
+        The eye ray of each candidate pair's image marker (metres; unit vectors).
+    candidates : (p,) int
+        The candidate identity j of each pair.
+    max_strain : float
+        Largest strain allowed, >= 0.
+    tolerance_m : float, metres
+        Added to the allowed distance, >= 0.
+
+    Returns
+    -------
+    (p,) bool
+        True where the strain constraint is violated (s_ij = 0).
     """
     candidates = np.asarray(candidates, dtype=np.int64)
     if max_strain < 0 or tolerance_m < 0:
@@ -249,9 +279,23 @@ def surviving_fraction(
 
     The strain cue's information is ``-log2`` of this fraction (paper section 4).
 
-    known : RestDistances restricted to known markers (a few nearest per marker suffice)
-    origins, directions : (s, 3) float, eye rays of unidentified image markers
-    returns : (s,) float in [0, 1]
+    Parameters
+    ----------
+    known : RestDistances
+        Restricted to known markers (a few nearest per marker suffice).
+    points : (M, 3) float, metres
+        The known markers' 3D positions (others unused).
+    origins, directions : (s, 3) float
+        Eye rays of unidentified image markers (metres; unit vectors).
+    max_strain : float
+        Largest strain allowed.
+    tolerance_m : float, metres
+        Added to the allowed distance.
+
+    Returns
+    -------
+    (s,) float in [0, 1]
+        The fractions.
     """
     origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
     directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
@@ -288,10 +332,27 @@ def strain_prune(
     Each round removes, for every violating pair, the end whose fraction of violated pairs is
     larger (both on a tie), until no violation is left.
 
-    rest : RestDistances with ``limit_m >= radius_m``
-    marker_ids : (r,) int, identities of the reconstructed points (unique)
+    Parameters
+    ----------
+    rest : RestDistances
+        With ``limit_m >= radius_m``.
+    marker_ids : (r,) int
+        Identities of the reconstructed points (unique).
     points : (r, 3) float, metres
-    returns : (r,) bool, True for points kept
+        The reconstructed points.
+    radius_m : float, metres
+        Pairs closer than this on the cloth are tested.
+    max_strain : float
+        Largest strain allowed.
+    tolerance_m : float, metres
+        Added to the allowed distance.
+    max_rounds : int
+        At most this many rounds of removal.
+
+    Returns
+    -------
+    (r,) bool
+        True for points kept.
     """
     marker_ids = np.asarray(marker_ids, dtype=np.int64)
     points = np.asarray(points, dtype=np.float64)
@@ -372,11 +433,19 @@ def marker_normals(pattern: Pattern, known: RestDistances, points: np.ndarray) -
     the normal is ``J_u x J_v``, which points to the printed side (markers are counter-clockwise
     in their panel). A tube's period wraps.
 
+    Parameters
+    ----------
     pattern : Pattern
-    known : RestDistances restricted to known markers (``RestDistances.restrict``)
-    points : (M, 3) float, metres; positions of the known markers
-    returns : (M, 3) float unit normals; NaN where fewer than three non-collinear known
-        markers are near
+        The pattern.
+    known : RestDistances
+        Restricted to known markers (``RestDistances.restrict``).
+    points : (M, 3) float, metres
+        Positions of the known markers.
+
+    Returns
+    -------
+    (M, 3) float
+        Unit normals; NaN where fewer than three non-collinear known markers are near.
     """
     _, jt, ok = _local_affine(pattern, known, points)
     normal = np.cross(jt[:, 0], jt[:, 1])
@@ -393,11 +462,19 @@ def predicted_centres(pattern: Pattern, known: RestDistances, points: np.ndarray
     The offset ``X_0`` of the same local affine map as ``marker_normals`` (parametric domain
     to 3D, fitted to the known markers of ``known``'s row j on j's panel).
 
+    Parameters
+    ----------
     pattern : Pattern
-    known : RestDistances restricted to known markers (a few nearest per marker)
-    points : (M, 3) float, metres; positions of the known markers
-    returns : (M, 3) float, metres; NaN where fewer than three non-collinear known markers
-        are near
+        The pattern.
+    known : RestDistances
+        Restricted to known markers (a few nearest per marker).
+    points : (M, 3) float, metres
+        Positions of the known markers.
+
+    Returns
+    -------
+    (M, 3) float, metres
+        The predicted centres; NaN where fewer than three non-collinear known markers are near.
     """
     x0, _, ok = _local_affine(pattern, known, points)
     return np.where(ok[:, None], x0, np.nan)
@@ -406,11 +483,20 @@ def predicted_centres(pattern: Pattern, known: RestDistances, points: np.ndarray
 def back_facing(normals: np.ndarray, directions: np.ndarray, min_cos: float = 0.2) -> np.ndarray:
     """Eye rays that would see a marker's unprinted back.
 
-    normals : (p, 3) float, printed-side unit normals (NaN: unknown, never back-facing)
-    directions : (p, 3) float, unit eye-ray directions (camera towards the marker)
-    min_cos : float, the ray must meet the back at more than ``arcsin(min_cos)`` past
-        grazing, so that noisy normals do not exclude markers seen edge-on
-    returns : (p,) bool
+    Parameters
+    ----------
+    normals : (p, 3) float
+        Printed-side unit normals (NaN: unknown, never back-facing).
+    directions : (p, 3) float
+        Unit eye-ray directions (camera towards the marker).
+    min_cos : float
+        The ray must meet the back at more than ``arcsin(min_cos)`` past grazing, so that noisy
+        normals do not exclude markers seen edge-on.
+
+    Returns
+    -------
+    (p,) bool
+        True where the ray sees the back.
     """
     cos = np.einsum("ij,ij->i", np.asarray(normals, dtype=np.float64), directions)
     return np.nan_to_num(cos, nan=-1.0) > min_cos
@@ -434,12 +520,31 @@ def occluded(
     within its own triangle's inradius (edge / (2 sqrt 3)) of the pixel and lies more than
     ``depth_margin_m`` nearer the camera: the camera sees that marker there instead.
 
+    Parameters
+    ----------
     camera : Camera
-    marker_ids : (q,) int; points : (q, 3) float, metres; pixels : (q, 2) float, pixels
-    front_ids : (k,) int; front_points : (k, 3) float, metres; the known markers
-    marker_edge_m : float, the pattern's triangle edge
+        The camera of the observations.
+    rest : RestDistances
+        Rest distances; pairs in it are cloth neighbours.
+    marker_ids : (q,) int
+        Identities of the observed markers.
+    points : (q, 3) float, metres
+        Their reconstructed positions.
+    pixels : (q, 2) float, pixels
+        Where they are seen.
+    front_ids : (k,) int
+        The known markers.
+    front_points : (k, 3) float, metres
+        Their positions.
+    marker_edge_m : float, metres
+        The pattern's triangle edge.
     depth_margin_m : float, metres
-    returns : (q,) bool
+        How much nearer the camera a hiding marker must be.
+
+    Returns
+    -------
+    (q,) bool
+        True for hidden observations.
     """
     marker_ids = np.asarray(marker_ids, dtype=np.int64)
     out = np.zeros(len(marker_ids), dtype=bool)
