@@ -44,9 +44,17 @@ VERSION = 1
 def detect_frame(image_rgb: np.ndarray, params: DetectParams = DEFAULT_PARAMS) -> ImageMarkers:
     """Markers and their image-neighbour links in one image.
 
-    image_rgb : (h, w, 3) uint8, sRGB
+    Parameters
+    ----------
+    image_rgb : (h, w, 3) uint8
+        The image, sRGB.
     params : DetectParams
-    returns : ImageMarkers with ``links`` filled in
+        The detector's settings.
+
+    Returns
+    -------
+    ImageMarkers
+        The blobs, with ``links`` filled in.
     """
     plane = colour_plane(image_rgb)
     markers = _detect(plane, params)
@@ -75,17 +83,54 @@ def is_greyscale(image_rgb: np.ndarray) -> bool:
 
 
 def detections_path(capture_root: str | os.PathLike, camera: str, frame: int) -> Path:
-    """``CAPTURE/detect/CAM/NNNNNN.npz``, the detection file of one camera and frame."""
+    """``CAPTURE/detect/CAM/NNNNNN.npz``, the detection file of one camera and frame.
+
+    Parameters
+    ----------
+    capture_root : str or os.PathLike
+        The capture folder.
+    camera : str
+        The camera's name.
+    frame : int
+        The frame number.
+
+    Returns
+    -------
+    Path
+        The file's path (not checked to exist).
+
+    Examples
+    --------
+    >>> detections_path("cap", "cam0", 7).as_posix()
+    'cap/detect/cam0/000007.npz'
+    """
     return Path(capture_root) / "detect" / camera / f"{int(frame):06d}.npz"
 
 
 def save_detections(
     path: str | os.PathLike, det: ImageMarkers, *, inputs: str | None = None
 ) -> Path:
-    """Write one image's detections to ``path`` (.npz) atomically; returns the path.
+    """Write one image's detections to ``path`` (.npz) atomically.
 
-    inputs : str, optional fingerprint of what the detections were made from (stored as the
-        ``inputs`` entry; the stage runner recomputes detections whose inputs changed)
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.npz`` file to write.
+    det : ImageMarkers
+        The detections.
+    inputs : str, optional
+        Fingerprint of what the detections were made from (stored as the ``inputs`` entry; the
+        stage runner recomputes detections whose inputs changed).
+
+    Returns
+    -------
+    Path
+        The path written.
+
+    Raises
+    ------
+    ClothcapError
+        When ``path`` does not end in ``.npz``.
     """
     path = Path(path)
     if path.suffix != ".npz":
@@ -109,8 +154,21 @@ def save_detections(
 def load_detections(path: str | os.PathLike) -> ImageMarkers:
     """Read a detection file written by ``save_detections``.
 
-    Raises ClothcapError naming the file when it is missing, unreadable, of another format or
-    version, or holds arrays of the wrong shape or non-finite values.
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.npz`` detection file.
+
+    Returns
+    -------
+    ImageMarkers
+        The detections, links included.
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is missing, unreadable, of another format or version, or holds
+        arrays of the wrong shape or non-finite values.
     """
     path = Path(path)
     arrays = read_npz(path, ".npz detection file")

@@ -213,9 +213,17 @@ def empty_links() -> np.ndarray:
 def detect_markers(image_rgb: np.ndarray, *, params: DetectParams = DEFAULT_PARAMS) -> ImageMarkers:
     """Detect the colour markers of one image (blobs only; ``links`` is empty).
 
-    image_rgb : (h, w, 3) uint8, sRGB
+    Parameters
+    ----------
+    image_rgb : (h, w, 3) uint8
+        The image, sRGB.
     params : DetectParams
-    returns : ImageMarkers, blobs in detection order (pass by pass)
+        The detector's settings.
+
+    Returns
+    -------
+    ImageMarkers
+        Blobs in detection order (pass by pass).
     """
     return _detect(colour_plane(image_rgb), params)
 
@@ -227,12 +235,20 @@ _SRGB_TO_LINEAR = srgb_to_linear(np.arange(256) / 255.0).astype(np.float32)
 def colour_plane(image_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The image in the colour plane, and its HSV value.
 
-    image_rgb : (h, w, 3) uint8, sRGB
-    returns : x, y (h, w) float32, colour-plane coordinates ``(s cos h, s sin h)``;
-        value (h, w) float32, HSV value in [0, 1]
-
     The same mapping as ``clothcap.pattern.colour.rgb_to_plane``, in float32 through OpenCV
     (a quarter of its time on a 640x480 image).
+
+    Parameters
+    ----------
+    image_rgb : (h, w, 3) uint8
+        The image, sRGB.
+
+    Returns
+    -------
+    x, y : (h, w) float32
+        Colour-plane coordinates ``(s cos h, s sin h)``.
+    value : (h, w) float32
+        HSV value in [0, 1].
     """
     image_rgb = np.asarray(image_rgb)
     if image_rgb.ndim == 2 or (image_rgb.ndim == 3 and image_rgb.shape[2] == 1):

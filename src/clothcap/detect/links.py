@@ -33,11 +33,20 @@ def image_neighbours(
 ) -> np.ndarray:
     """Image-neighbour links of detected markers.
 
-    markers : ImageMarkers, the blobs of one image (its ``links`` are ignored)
-    params : DetectParams, the ``link_*``, ``ellipse_ratio`` and ``max_link_sigma`` settings
-    image_rgb : (h, w, 3) uint8 sRGB, the image the markers were found in; when given, links
-        whose pixels show a colour neither end can blend to are dropped
-    returns : (k, 2) int, links ``i < j``, sorted
+    Parameters
+    ----------
+    markers : ImageMarkers
+        The blobs of one image (its ``links`` are ignored).
+    params : DetectParams
+        The ``link_*``, ``ellipse_ratio`` and ``max_link_sigma`` settings.
+    image_rgb : (h, w, 3) uint8 or None
+        The sRGB image the markers were found in; when given, links whose pixels show a colour
+        neither end can blend to are dropped.
+
+    Returns
+    -------
+    (k, 2) int
+        Links ``i < j``, sorted.
     """
     plane = None if image_rgb is None else colour_plane(image_rgb)
     return _links(markers, params, plane)
