@@ -62,8 +62,17 @@ class Reconstruction:
 def project(cameras: CameraGroup, points: np.ndarray) -> np.ndarray:
     """Distorted pixel positions of points in every camera.
 
+    Parameters
+    ----------
+    cameras : CameraGroup
+        C cameras.
     points : (r, 3) float, metres
-    returns : (r, C, 2) float, pixels; NaN for NaN points or points behind a camera
+        The points.
+
+    Returns
+    -------
+    (r, C, 2) float, pixels
+        NaN for NaN points or points behind a camera.
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     out = np.full((len(points), len(cameras), 2), np.nan)
@@ -78,9 +87,19 @@ def project(cameras: CameraGroup, points: np.ndarray) -> np.ndarray:
 def reprojection_errors(cameras: CameraGroup, points: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     """Pixel distance between observed and reprojected markers, per view.
 
+    Parameters
+    ----------
+    cameras : CameraGroup
+        C cameras.
     points : (r, 3) float, metres
-    pixels : (r, C, 2) float, observed distorted pixels, NaN where not observed
-    returns : (r, C) float, pixels; NaN where not observed, inf where behind the camera
+        The points.
+    pixels : (r, C, 2) float, pixels
+        Observed distorted pixels, NaN where not observed.
+
+    Returns
+    -------
+    (r, C) float, pixels
+        NaN where not observed, inf where behind the camera.
     """
     pixels = check_pixels(cameras, pixels)
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
@@ -128,9 +147,21 @@ def refine(
 ) -> np.ndarray:
     """Minimise each point's reprojection error (distortion included), Levenberg-Marquardt.
 
-    points : (r, 3) float, metres, initial estimates (NaN rows are left alone)
-    pixels : (r, C, 2) float, distorted pixels, NaN where not observed
-    returns : (r, 3) float, metres
+    Parameters
+    ----------
+    cameras : CameraGroup
+        C cameras.
+    points : (r, 3) float, metres
+        Initial estimates (NaN rows, and rows seen in fewer than two views, are left alone).
+    pixels : (r, C, 2) float, pixels
+        Distorted pixels, NaN where not observed.
+    iterations : int
+        Largest number of Levenberg-Marquardt steps.
+
+    Returns
+    -------
+    (r, 3) float, metres
+        The refined points.
     """
     pixels = check_pixels(cameras, pixels)
     points = np.array(points, dtype=np.float64)
@@ -173,9 +204,19 @@ def refine(
 def triangulate(cameras: CameraGroup, pixels: np.ndarray, refine_points: bool = True) -> np.ndarray:
     """Triangulate markers seen in two or more views: DLT, then nonlinear refinement.
 
-    cameras : CameraGroup, C cameras
-    pixels : (r, C, 2) float, distorted pixel positions; NaN where a view does not see it
-    returns : (r, 3) float, metres; NaN for rows with fewer than two views
+    Parameters
+    ----------
+    cameras : CameraGroup
+        C cameras.
+    pixels : (r, C, 2) float, pixels
+        Distorted pixel positions; NaN where a view does not see it.
+    refine_points : bool
+        Refine the DLT points (``refine``); False returns the linear triangulation.
+
+    Returns
+    -------
+    (r, 3) float, metres
+        NaN for rows with fewer than two views.
     """
     points = triangulate_linear(cameras, pixels)
     return refine(cameras, points, pixels) if refine_points else points
@@ -197,8 +238,23 @@ def reconstruct(
     from its other views (linear triangulation), so one wrong view cannot hide by pulling
     the point towards itself.
 
-    pixels : (r, C, 2) float, distorted pixels, NaN where not observed
-    returns : Reconstruction
+    Parameters
+    ----------
+    cameras : CameraGroup
+        C cameras.
+    pixels : (r, C, 2) float, pixels
+        Distorted pixels, NaN where not observed.
+    max_reprojection_px : float, pixels
+        Largest reprojection error a view may keep.
+    min_views : int
+        Fewest views a point is kept with, >= 2.
+    leave_one_out : bool
+        Also judge the worst view against the point of the other views.
+
+    Returns
+    -------
+    Reconstruction
+        Points (NaN for discarded rows), per-view errors and the views used.
     """
     pixels = check_pixels(cameras, pixels)
     if min_views < 2:
