@@ -61,10 +61,20 @@ class HoleRegion:
 def find_holes(faces: np.ndarray, observed: np.ndarray, *, ring: int = 2) -> list[HoleRegion]:
     """The holes of one frame, each grown by ``ring`` rings of vertices.
 
-    faces : (m, 3) int, the garment's triangles
-    observed : (n,) bool, vertices the frame observed
-    ring : int, rings of known vertices kept around a hole as constraints (the paper: 2)
-    returns : holes whose grown regions do not touch (touching ones are merged)
+    Parameters
+    ----------
+    faces : (m, 3) int
+        The garment's triangles.
+    observed : (n,) bool
+        Vertices the frame observed.
+    ring : int
+        Rings of known vertices kept around a hole as constraints (the paper: 2), >= 1.
+
+    Returns
+    -------
+    list of HoleRegion
+        Holes whose grown regions do not touch (touching ones are merged); empty when every
+        vertex is observed.
     """
     faces = np.asarray(faces)
     observed = np.asarray(observed, dtype=bool)
@@ -99,16 +109,26 @@ def find_holes(faces: np.ndarray, observed: np.ndarray, *, ring: int = 2) -> lis
 
 
 def flat_layout(garment: Garment, face_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unfold a patch of the garment into the plane (metres).
+    """Unfold a patch of the garment into the plane.
 
     Triangles are laid out breadth-first from the patch's first triangle, each placed rigidly
     on the edge it shares with its parent in the garment's flat panel layout (``face_uv``), so
     the patch unfolds across a tube's wrap and across seams. A patch that wraps all the way
     round a tube is cut where the unfolding meets itself.
 
+    Parameters
+    ----------
     garment : Garment
-    face_ids : (f,) int, the patch's triangles (connected)
-    returns : vertex ids (r,) int sorted, their flat positions (r, 2) float, metres
+        The garment (``faces``, ``face_uv``).
+    face_ids : (f,) int
+        The patch's triangles (connected).
+
+    Returns
+    -------
+    vertex_ids : (r,) int
+        The patch's vertices, sorted.
+    positions : (r, 2) float, metres
+        Their flat positions.
     """
     face_ids = np.asarray(face_ids)
     faces = garment.faces[face_ids]
@@ -144,13 +164,23 @@ def linear_fill(garment: Garment, vertices: np.ndarray, region: HoleRegion) -> n
     """The paper's naive fill: triangulate the ring across the gap, place hole points by
     barycentric coordinates.
 
-    vertices : (n, 3) float, metres, one frame (hole vertices may be NaN)
-    region : HoleRegion with at least 3 ring vertices
-    returns : (h, 3) float, metres, positions for ``region.hole``
-
     The ring is triangulated (Delaunay) in the region's flat layout; a hole point outside the
     ring's hull (a hole on the garment's edge) extrapolates from the triangle it is least
     outside of.
+
+    Parameters
+    ----------
+    garment : Garment
+        The garment.
+    vertices : (n, 3) float, metres
+        One frame (hole vertices may be NaN).
+    region : HoleRegion
+        With at least 3 ring vertices (fewer, or a ring on a line, fill with the ring's mean).
+
+    Returns
+    -------
+    (h, 3) float, metres
+        Positions for ``region.hole``.
     """
     vids, uv = flat_layout(garment, region.faces)
     local = np.full(garment.n_vertices, -1)
@@ -185,8 +215,17 @@ def linear_fill(garment: Garment, vertices: np.ndarray, region: HoleRegion) -> n
 def kabsch(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rigid transforms best aligning point sets (least squares), batched.
 
+    Parameters
+    ----------
     source, target : (..., p, 3) float
-    returns : rotations (..., 3, 3), translations (..., 3) with target ~ source @ R.T + t
+        Corresponding points.
+
+    Returns
+    -------
+    rotations : (..., 3, 3) float
+        Proper rotations R.
+    translations : (..., 3) float
+        Translations t, in the points' units, with ``target ~ source @ R.T + t``.
     """
     src_c = source.mean(axis=-2, keepdims=True)
     tgt_c = target.mean(axis=-2, keepdims=True)
@@ -208,16 +247,30 @@ def meshik_fill(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Fill a hole with MeshIK over example poses of its region.
 
-    vertices : (n, 3) float, metres, one frame (ring vertices known)
-    region : HoleRegion with at least one ring vertex
-    examples : (k, r, 3) float, metres, complete poses of ``region.vertices``
-    example_polar : optional (rotations, stretches) (k, f, 3, 3) of the examples' deformation
-        gradients on ``region.faces`` relative to the garment's rest layout, to reuse
-    returns : (h, 3) float positions for ``region.hole``; (k,) example weights
-
     Each example is first rigidly aligned (Kabsch) to this frame's ring: examples from other
     frames differ by the cloth's rigid motion, which MeshIK's log-space blend could only
     reach by over- or under-weighting rotations.
+
+    Parameters
+    ----------
+    garment : Garment
+        The garment (connectivity and rest layout).
+    vertices : (n, 3) float, metres
+        One frame (ring vertices known).
+    region : HoleRegion
+        With at least one ring vertex.
+    examples : (k, r, 3) float, metres
+        Complete poses of ``region.vertices``.
+    example_polar : (rotations, stretches), each (k, f, 3, 3) float, optional
+        The examples' deformation gradients on ``region.faces`` relative to the garment's rest
+        layout, polar-decomposed, to reuse.
+
+    Returns
+    -------
+    positions : (h, 3) float, metres
+        Positions for ``region.hole``.
+    weights : (k,) float
+        The examples' weights.
     """
     local = np.full(len(garment.rest_vertices), -1)
     local[region.vertices] = np.arange(len(region.vertices))
@@ -364,20 +417,43 @@ def fill_sequence(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fill every hole of a mesh sequence: linearly, then by MeshIK passes.
 
-    garment : Garment, connectivity and rest layout
-    vertices : (T, n, 3) float, metres; NaN where not observed
+    Parameters
+    ----------
+    garment : Garment
+        Connectivity and rest layout.
+    vertices : (T, n, 3) float, metres
+        NaN where not observed.
     observed : (T, n) bool
-    basis : (k, n, 3) float, metres, optional complete example poses; without it the examples
-        are the sequence's own frames with the most of each hole observed, and the rest pose
-    ring : int, rings of known vertices around a hole used as constraints
-    n_examples : int, examples per hole taken from the sequence (the rest pose is one more)
-    meshik_passes : int, passes over the sequence (each uses the previous pass's fills)
-    progress : called as ``progress(stage, done, total)`` per frame
-    frame_times : (T,) float, distinct times of the frames (default 0 .. T-1); examples are
-        ranked nearest in time, an empty frame blends the valid frames nearest before and
-        after it in time (lets a window of a sequence carry extra example frames)
-    returns : filled (T, n, 3) (NaN in skipped frames); filled_by (T, n) uint8 codes
-        (FILL_NONE / FILL_LINEAR / FILL_MESHIK); skipped frame indices (s,) int
+        Vertices each frame observed.
+    basis : (k, n, 3) float, metres, optional
+        Complete example poses; without it the examples are the sequence's own frames with the
+        most of each hole observed, and the rest pose.
+    ring : int
+        Rings of known vertices around a hole used as constraints.
+    n_examples : int
+        Examples per hole taken from the sequence (the rest pose is one more).
+    meshik_passes : int
+        Passes over the sequence (each uses the previous pass's fills).
+    progress : callable, optional
+        Called as ``progress(stage, done, total)`` per frame.
+    frame_times : (T,) float, optional
+        Distinct times of the frames (default 0 .. T-1); examples are ranked nearest in time,
+        an empty frame blends the valid frames nearest before and after it in time (lets a
+        window of a sequence carry extra example frames).
+
+    Returns
+    -------
+    filled : (T, n, 3) float, metres
+        NaN in skipped frames.
+    filled_by : (T, n) uint8
+        FILL_NONE / FILL_LINEAR / FILL_MESHIK codes.
+    skipped : (s,) int
+        Indices of the frames that could not be filled.
+
+    Raises
+    ------
+    ClothcapError
+        When ``basis`` is not (k, n, 3) complete poses.
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     observed = np.asarray(observed, dtype=bool)

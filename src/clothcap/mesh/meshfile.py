@@ -24,8 +24,20 @@ def save_mesh_sequence(
 ) -> Path:
     """Write ``sequence`` to ``path`` (compressed .npz) atomically.
 
-    inputs : str, optional fingerprint of what the sequence was made from (the ``inputs``
-        entry; the stage runner remeshes when it changes)
+    Parameters
+    ----------
+    sequence : MeshSequence
+        The mesh sequence.
+    path : str or os.PathLike
+        The ``.npz`` file to write.
+    inputs : str, optional
+        Fingerprint of what the sequence was made from (the ``inputs`` entry; the stage runner
+        remeshes when it changes).
+
+    Returns
+    -------
+    Path
+        The path written.
     """
     path = Path(path)
     extra = {} if inputs is None else {"inputs": np.array(str(inputs))}
@@ -46,7 +58,24 @@ def save_mesh_sequence(
 
 
 def load_mesh_sequence(path: str | os.PathLike) -> MeshSequence:
-    """Read and validate a mesh file; raises ClothcapError naming the file and problem."""
+    """Read and validate a mesh file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ``.npz`` mesh file written by ``save_mesh_sequence``.
+
+    Returns
+    -------
+    MeshSequence
+        The sequence (files from before ``unsmoothed_frames`` was recorded read with none).
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file and problem when it is unreadable, of another format or version, or
+        holds arrays of the wrong shape or out-of-range ids.
+    """
     path = Path(path)
     arrays = read_npz(path, "mesh file")
     try:

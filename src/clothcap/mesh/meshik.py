@@ -37,8 +37,17 @@ __all__ = ["MeshIK", "MeshIKSystem", "polar_decomposition", "rotation_logs"]
 def polar_decomposition(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Split matrices into a rotation and a symmetric stretch, M = R S.
 
+    Parameters
+    ----------
     matrices : (..., 3, 3) float
-    returns : R (..., 3, 3) proper rotations, S (..., 3, 3) symmetric
+        The matrices.
+
+    Returns
+    -------
+    R : (..., 3, 3) float
+        Proper rotations (a reflection is moved into the stretch).
+    S : (..., 3, 3) float
+        Symmetric stretches.
     """
     matrices = np.asarray(matrices, dtype=np.float64)
     if matrices.shape[-2:] != (3, 3):
@@ -72,15 +81,23 @@ def _nearest_branch(logs: np.ndarray, reference: np.ndarray) -> np.ndarray:
 def rotation_logs(rotations: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Rotation logarithms (axis times angle) that vary continuously over the mesh.
 
-    rotations : (k, m, 3, 3) float, per example and triangle
-    faces : (m, 3) int, the triangles (their edge adjacency orders the unwrapping)
-    returns : (k, m, 3) float, radians; angles may exceed pi where the surface turns past
-        180 degrees, so that blending examples in log space stays consistent
-
     Per connected component, the root (the triangle least rotated over all examples) takes in
     every example the branch nearest its principal log in the example where it turns least;
     every other triangle takes the branch nearest its parent's in a breadth-first tree over
     edge neighbours (vectorised per tree level).
+
+    Parameters
+    ----------
+    rotations : (k, m, 3, 3) float
+        Rotations per example and triangle.
+    faces : (m, 3) int
+        The triangles (their edge adjacency orders the unwrapping).
+
+    Returns
+    -------
+    (k, m, 3) float, radians
+        Angles may exceed pi where the surface turns past 180 degrees, so that blending
+        examples in log space stays consistent.
     """
     rotations = np.asarray(rotations, dtype=np.float64)
     k, m = rotations.shape[:2]

@@ -37,8 +37,17 @@ __all__ = [
 def centroid_operator(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
     """Sparse (m, n) matrix taking vertex positions to triangle centroids.
 
+    Parameters
+    ----------
     faces : (m, 3) int
-    n_vertices : int, n
+        The triangles.
+    n_vertices : int
+        n.
+
+    Returns
+    -------
+    (m, n) scipy.sparse.csr_matrix
+        1/3 at each triangle's three corners.
     """
     faces = np.asarray(faces)
     rows = np.repeat(np.arange(len(faces)), 3)
@@ -48,7 +57,20 @@ def centroid_operator(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
 
 
 def vertex_adjacency(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
-    """Sparse symmetric (n, n) 0/1 matrix of mesh edges."""
+    """Sparse symmetric (n, n) 0/1 matrix of mesh edges.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+        The triangles.
+    n_vertices : int
+        n.
+
+    Returns
+    -------
+    (n, n) scipy.sparse.csr_matrix
+        1 where two vertices share an edge.
+    """
     faces = np.asarray(faces)
     a = faces.ravel()
     b = np.roll(faces, -1, axis=1).ravel()
@@ -62,10 +84,20 @@ def meshing_regulariser(
 ) -> sp.csr_matrix:
     """Sparse (r, n) rows that vanish on flat rest cloth (see the module docstring).
 
+    Parameters
+    ----------
     faces : (m, 3) int
-    rest_vertices : (n, 3) float, metres; the rest layout, to find sharp boundary corners
-    high_pass : bool, penalise the change of the second differences from vertex to vertex
-        rather than the second differences themselves, so smooth curvature is not flattened
+        The triangles.
+    rest_vertices : (n, 3) float, metres
+        The rest layout, to find sharp boundary corners.
+    high_pass : bool
+        Penalise the change of the second differences from vertex to vertex rather than the
+        second differences themselves, so smooth curvature is not flattened.
+
+    Returns
+    -------
+    (r, n) scipy.sparse.csr_matrix
+        One row per vertex that is not a sharp boundary corner.
     """
     faces = np.asarray(faces)
     rest = np.asarray(rest_vertices, dtype=np.float64)
@@ -110,15 +142,30 @@ def vertices_from_centres(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares vertex positions whose triangle centroids match the recovered centres.
 
-    faces : (m, 3) int, the garment's triangles (one per marker)
-    rest_vertices : (n, 3) float, metres, the garment's rest layout
-    marker_ids : (r,) int, distinct recovered marker ids (face indices)
-    centres : (r, 3) float, metres, their recovered 3D centres (rows with NaN are ignored)
-    smoothness : float, weight of the regulariser relative to the centroid term
-    min_markers : int, a vertex with fewer recovered adjacent markers (or fewer than all its
-        markers, where it has fewer) is a hole vertex
-    regulariser : ``meshing_regulariser(faces, rest_vertices)``, to reuse over frames
-    returns : vertices (n, 3) float, metres, NaN at hole vertices; observed (n,) bool
+    Parameters
+    ----------
+    faces : (m, 3) int
+        The garment's triangles (one per marker).
+    rest_vertices : (n, 3) float, metres
+        The garment's rest layout.
+    marker_ids : (r,) int
+        Distinct recovered marker ids (face indices).
+    centres : (r, 3) float, metres
+        Their recovered 3D centres (rows with NaN are ignored).
+    smoothness : float
+        Weight of the regulariser relative to the centroid term, > 0.
+    min_markers : int
+        A vertex with fewer recovered adjacent markers (or fewer than all its markers, where it
+        has fewer) is a hole vertex.
+    regulariser : scipy.sparse.csr_matrix, optional
+        ``meshing_regulariser(faces, rest_vertices)``, to reuse over frames.
+
+    Returns
+    -------
+    vertices : (n, 3) float, metres
+        NaN at hole vertices.
+    observed : (n,) bool
+        False at hole vertices.
     """
     if smoothness <= 0 or min_markers < 1:
         raise ValueError("smoothness must be > 0 and min_markers >= 1")
@@ -137,12 +184,35 @@ def vertices_from_centres_sequence(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``vertices_from_centres`` of every frame, sharing one factored system.
 
-    marker_ids_per_frame : T arrays (r_t,) int; centres_per_frame : T arrays (r_t, 3), metres
-    returns : vertices (T, n, 3) float, metres, NaN at hole vertices; observed (T, n) bool
-    raises : ValueError naming the frame whose input is malformed
-
     A frame missing few markers is solved from the all-recovered system's factor by a
     low-rank (Woodbury) correction instead of a factorisation of its own.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+        The garment's triangles (one per marker).
+    rest_vertices : (n, 3) float, metres
+        The garment's rest layout.
+    marker_ids_per_frame : list of (r_t,) int
+        T frames of recovered marker ids.
+    centres_per_frame : list of (r_t, 3) float, metres
+        T frames of their centres.
+    smoothness : float
+        As in ``vertices_from_centres``.
+    min_markers : int
+        As in ``vertices_from_centres``.
+
+    Returns
+    -------
+    vertices : (T, n, 3) float, metres
+        NaN at hole vertices.
+    observed : (T, n) bool
+        False at hole vertices.
+
+    Raises
+    ------
+    ValueError
+        Naming the frame whose input is malformed.
     """
     if smoothness <= 0 or min_markers < 1:
         raise ValueError("smoothness must be > 0 and min_markers >= 1")
@@ -165,12 +235,24 @@ def fully_recovered_vertices(
 ) -> np.ndarray:
     """Vertices all of whose adjacent markers were recovered (with finite centres), per frame.
 
-    faces : (m, 3) int; n_vertices : int, n
-    marker_ids_per_frame : T arrays (r_t,) int; centres_per_frame : T arrays (r_t, 3), metres
-    returns : (T, n) bool
-
     A vertex placed from only some of its markers leans on the regulariser and is the
     noisier for it (studio sleeve: 2.2 mm RMS against 0.7 mm for fully recovered vertices).
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+        The garment's triangles (one per marker).
+    n_vertices : int
+        n.
+    marker_ids_per_frame : list of (r_t,) int
+        T frames of recovered marker ids.
+    centres_per_frame : list of (r_t, 3) float, metres
+        T frames of their centres.
+
+    Returns
+    -------
+    (T, n) bool
+        True for fully recovered vertices.
     """
     faces = np.asarray(faces)
     n_adjacent = np.bincount(faces.ravel(), minlength=n_vertices)

@@ -112,15 +112,34 @@ def process_sequence(
 ) -> MeshSequence:
     """Mesh, fill and smooth a capture's identified markers.
 
-    pattern : Pattern, the garment (connectivity ``garment.faces``, ``rest_vertices``)
-    marker_ids_per_frame : T arrays (r_t,) int, identified marker ids of each frame
-    points_per_frame : T arrays (r_t, 3) float, metres, their 3D centres
+    Parameters
+    ----------
+    pattern : Pattern
+        The garment (connectivity ``garment.faces``, ``rest_vertices``).
+    marker_ids_per_frame : sequence of (r_t,) int
+        T frames of identified marker ids.
+    points_per_frame : sequence of (r_t, 3) float, metres
+        T frames of their 3D centres.
     params : MeshParams
-    basis : (k, V, 3) float, metres, optional complete example poses for hole filling (the
-        paper's extreme poses); by default examples come from the sequence itself
-    progress : called as ``progress(stage, done, total)``
-    frame_times : (T,) float, distinct frame times for hole filling (``fill_sequence``)
-    returns : MeshSequence
+        Meshing, filling and smoothing settings.
+    basis : (k, V, 3) float, metres, optional
+        Complete example poses for hole filling (the paper's extreme poses); by default
+        examples come from the sequence itself.
+    progress : callable, optional
+        Called as ``progress(stage, done, total)``.
+    frame_times : (T,) float, optional
+        Distinct frame times for hole filling (``fill_sequence``).
+
+    Returns
+    -------
+    MeshSequence
+        The filled (and, per ``params``, smoothed) sequence.
+
+    Raises
+    ------
+    ClothcapError
+        When there are no frames, the ids and points have different frame counts, or a
+        frame's input is malformed.
     """
     garment = pattern.garment
     if len(marker_ids_per_frame) != len(points_per_frame):

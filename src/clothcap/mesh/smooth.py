@@ -68,9 +68,19 @@ def neighbourhoods(faces: np.ndarray, rest_vertices: np.ndarray, size: int = 25)
 
     Nearest by edge hops, ties broken by rest-layout distance.
 
+    Parameters
+    ----------
     faces : (m, 3) int
+        The triangles.
     rest_vertices : (n, 3) float, metres
-    returns : (n, size) int (size is capped at n)
+        The rest layout.
+    size : int
+        Vertices per neighbourhood, >= 1 (capped at n).
+
+    Returns
+    -------
+    (n, size) int
+        Vertex ids.
     """
     rest = np.asarray(rest_vertices, dtype=np.float64)
     n = len(rest)
@@ -163,14 +173,23 @@ def non_rigidity(
     min_measured: float = 0.5,
 ) -> np.ndarray:
     """RMS motion of each vertex's region left after rigid alignment to the previous and next
-    frames (metres per frame), over the region's measured points.
+    frames, over the region's measured points.
 
+    Parameters
+    ----------
     vertices : (T, n, 3) float, metres
-    nbr : (n, k) int, from ``neighbourhoods``
-    measured : (T, n) bool, vertex-frames placed from measurements (default all)
-    min_measured : float, fraction of a region measured in both frames that an alignment needs
-    returns : (T, n) float, metres; NaN where neither neighbouring frame has enough measured
-        points; 0 for a single frame
+        The sequence.
+    nbr : (n, k) int
+        Each vertex's region, from ``neighbourhoods``.
+    measured : (T, n) bool, optional
+        Vertex-frames placed from measurements (default all).
+    min_measured : float
+        Fraction of a region measured in both frames that an alignment needs.
+
+    Returns
+    -------
+    (T, n) float, metres per frame
+        NaN where neither neighbouring frame has enough measured points; 0 for a single frame.
     """
     x = np.asarray(vertices, dtype=np.float64)
     measured = np.ones(x.shape[:2], bool) if measured is None else np.asarray(measured, bool)
@@ -206,40 +225,54 @@ def flexibility_preserving_smooth(
 ) -> np.ndarray:
     """Temporally smooth a mesh sequence, rigid motion heavily and non-rigid motion little.
 
-    vertices : (T, n, 3) float, metres
-    nbr : (n, k) int, each vertex's region (``neighbourhoods``; the paper uses 25 points)
-    sigma_frames : float, width (frames) of the Gaussian on perfectly rigid regions
-    rigidity_scale_m : float, metres per frame; a region whose non-rigid motion (above the
-        noise floor) is this large gets half the width: sigma / (1 + excess^2 / scale^2)
-        with excess^2 = motion^2 - floor^2
-    noise_floor_m : float, metres per frame, the non-rigid motion that measurement noise alone
-        causes; by default the 10th percentile of the sequence's motion (most cloth moves
-        near-rigidly from one frame to the next)
-    valid : (T,) bool, frames to smooth and to use; runs of valid frames are smoothed apart
-        and invalid (skipped) frames are left as they are
-    measured : (T, n) bool, vertex-frames placed from measurements (default all;
-        ``process_sequence`` passes the vertices with all their markers recovered). Regions
-        are aligned, and their non-rigid motion measured, on these points only: a fill's own
-        motion is its frame-to-frame error, not the cloth's motion
-    min_measured : float, fraction of a region measured in both frames that its alignment
-        needs; a region with fewer (mostly fills) moves, and flexes, as the nearest region
-        that has enough: aligned on a few points or on fills, the alignment's own jitter
-        would be carried back into the result (on the studio sleeve, whose underside is
-        never seen, that left rigid-region jitter at 2.3 of 2.4 mm per frame^2)
-    min_run_frames : int, runs of valid frames shorter than this are left as they are
-        (``unsmoothed_frames`` lists them); default ``smoothing_window(sigma_frames)``, the
-        Gaussian's whole window (11 frames at 1.5). On a clip that short no frame has its
-        whole window and little of the cloth moves rigidly for long: whether smoothing helps
-        cannot be told from the data. Measured (rigid-region jitter, mm per frame^2, at the
-        stage's settings): the seed-0 studio drop's first 6 frames (2 falling, 4 folding)
-        0.33 -> 0.37 and frames 1..5 0.38 -> 0.58, but 6 frames of the seed-1 drop
-        0.56 -> 0.16; 11 and 12 frames of the seed-1 drop 0.52 -> 0.10
-    returns : (T, n, 3) float, metres
-
     Each vertex's region is aligned to the previous and next frames; the aligned frames of a
     window are reached by chaining these transforms, so each vertex's positions are carried
     into one moving reference frame, filtered there with its own width per frame, and carried
     back; near a run's ends the window is cut to the frames the run has.
+
+    Parameters
+    ----------
+    vertices : (T, n, 3) float, metres
+        The sequence.
+    nbr : (n, k) int
+        Each vertex's region (``neighbourhoods``; the paper uses 25 points).
+    sigma_frames : float, frames
+        Width of the Gaussian on perfectly rigid regions.
+    rigidity_scale_m : float, metres per frame
+        A region whose non-rigid motion (above the noise floor) is this large gets half the
+        width: sigma / (1 + excess^2 / scale^2) with excess^2 = motion^2 - floor^2.
+    noise_floor_m : float, metres per frame, optional
+        The non-rigid motion that measurement noise alone causes; by default the 10th
+        percentile of the sequence's motion (most cloth moves near-rigidly from one frame to
+        the next).
+    valid : (T,) bool, optional
+        Frames to smooth and to use; runs of valid frames are smoothed apart and invalid
+        (skipped) frames are left as they are.
+    measured : (T, n) bool, optional
+        Vertex-frames placed from measurements (default all; ``process_sequence`` passes the
+        vertices with all their markers recovered). Regions are aligned, and their non-rigid
+        motion measured, on these points only: a fill's own motion is its frame-to-frame
+        error, not the cloth's motion.
+    min_measured : float
+        Fraction of a region measured in both frames that its alignment needs; a region with
+        fewer (mostly fills) moves, and flexes, as the nearest region that has enough: aligned
+        on a few points or on fills, the alignment's own jitter would be carried back into the
+        result (on the studio sleeve, whose underside is never seen, that left rigid-region
+        jitter at 2.3 of 2.4 mm per frame^2).
+    min_run_frames : int, optional
+        Runs of valid frames shorter than this are left as they are (``unsmoothed_frames``
+        lists them); default ``smoothing_window(sigma_frames)``, the Gaussian's whole window
+        (11 frames at 1.5). On a clip that short no frame has its whole window and little of
+        the cloth moves rigidly for long: whether smoothing helps cannot be told from the data.
+        Measured (rigid-region jitter, mm per frame^2, at the stage's settings): the seed-0
+        studio drop's first 6 frames (2 falling, 4 folding) 0.33 -> 0.37 and frames 1..5
+        0.38 -> 0.58, but 6 frames of the seed-1 drop 0.56 -> 0.16; 11 and 12 frames of the
+        seed-1 drop 0.52 -> 0.10.
+
+    Returns
+    -------
+    (T, n, 3) float, metres
+        The smoothed sequence.
     """
     x = np.asarray(vertices, dtype=np.float64)
     nbr = np.asarray(nbr)

@@ -102,6 +102,16 @@ def smoothing_radius(params: MeshParams) -> int:
     The temporal Gaussian reaches ``ceil(3 sigma)`` frames, each gathered with the narrowest
     width on the way to it, and a frame's width comes from its motion to its previous and
     next frames: one frame more.
+
+    Parameters
+    ----------
+    params : MeshParams
+        Its ``sigma_frames`` is used.
+
+    Returns
+    -------
+    int, frames
+        The radius.
     """
     return int(math.ceil(3 * params.sigma_frames)) + 1
 
@@ -109,7 +119,29 @@ def smoothing_radius(params: MeshParams) -> int:
 def plan_windows(
     n_frames: int, window_frames: int | None, margin_frames: int, smooth_radius: int
 ) -> list[Window]:
-    """Cores of ``window_frames`` frames (one window if None) with their margins."""
+    """Cores of ``window_frames`` frames (one window if None) with their margins.
+
+    Parameters
+    ----------
+    n_frames : int
+        Frames in the sequence, >= 1.
+    window_frames : int or None
+        Frames per core window; None for one window.
+    margin_frames : int
+        Frames either side of a core that hole filling sees, >= 0.
+    smooth_radius : int
+        Frames either side of a core that smoothing sees (``smoothing_radius``).
+
+    Returns
+    -------
+    list of Window
+        The windows in frame order, ranges clipped to ``[0, n_frames)``.
+
+    Raises
+    ------
+    ClothcapError
+        When there are no frames, ``window_frames < 1`` or ``margin_frames < 0``.
+    """
     if n_frames < 1:
         raise ClothcapError("no frames to mesh")
     size = n_frames if window_frames is None else int(window_frames)
@@ -150,18 +182,41 @@ def process_windows(
 ) -> tuple[MeshSequence, str]:
     """Mesh, fill and smooth a sequence window by window (module docstring).
 
+    Parameters
+    ----------
     pattern : Pattern
-    load_frames : ``load_frames(lo, hi)`` -> (marker ids, points) lists for frame indices
-        lo .. hi - 1, as ``process_sequence`` takes them (ids (r,) int, points (r, 3) metres)
-    frame_keys : T str, a fingerprint of each frame's data (a part is recomputed when the
-        keys of the frames it depends on change)
-    params : MeshParams (defaults if None)
-    window_frames : int, frames per core window; None for one window (``process_sequence``)
-    margin_frames : int, frames either side of a core that hole filling takes examples from
-    library_frames : int, most frames of the example library (0: none)
-    store : PartStore for the parts (a MemoryStore if None)
-    progress : called as ``progress(stage, done, total)`` per window
-    returns : MeshSequence, and the fingerprint of everything it was made from
+        The garment.
+    load_frames : callable
+        ``load_frames(lo, hi)`` -> (marker ids, points) lists for frame indices lo .. hi - 1,
+        as ``process_sequence`` takes them (ids (r,) int, points (r, 3) metres).
+    frame_keys : sequence of str
+        T fingerprints, one of each frame's data (a part is recomputed when the keys of the
+        frames it depends on change).
+    params : MeshParams, optional
+        Defaults if None.
+    window_frames : int or None
+        Frames per core window; None for one window (``process_sequence``).
+    margin_frames : int
+        Frames either side of a core that hole filling takes examples from.
+    library_frames : int
+        Most frames of the example library (0: none).
+    store : PartStore, optional
+        Store for the parts (a MemoryStore if None).
+    progress : callable, optional
+        Called as ``progress(stage, done, total)`` per window.
+
+    Returns
+    -------
+    sequence : MeshSequence
+        The whole sequence.
+    fingerprint : str
+        The fingerprint of everything it was made from.
+
+    Raises
+    ------
+    ClothcapError
+        When there are no frames, the window settings are invalid, or a stored part goes
+        missing.
     """
     params = MeshParams() if params is None else params
     t_count = len(frame_keys)
