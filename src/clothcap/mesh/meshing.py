@@ -97,7 +97,8 @@ def meshing_regulariser(
     Returns
     -------
     (r, n) scipy.sparse.csr_matrix
-        One row per vertex that is not a sharp boundary corner.
+        Without ``high_pass`` one second-difference row per vertex that is not a sharp
+        boundary corner; with it r = n, each vertex's row minus the mean of its neighbours'.
     """
     faces = np.asarray(faces)
     rest = np.asarray(rest_vertices, dtype=np.float64)
