@@ -134,8 +134,19 @@ def to_root_frame(
 ) -> np.ndarray:
     """World points in the root frame, ``R^T (p - o)``.
 
-    points : (T, N, 3) float, metres; root_position : (T, 3); root_rotation : (T, 3, 3)
-    returns : (T, N, 3) float, metres
+    Parameters
+    ----------
+    points : (T, N, 3) float, metres
+        World points per frame.
+    root_position : (T, 3) float, metres
+        The root's world position o per frame.
+    root_rotation : (T, 3, 3) float
+        The root's world orientation R per frame.
+
+    Returns
+    -------
+    (T, N, 3) float, metres
+        The points in the root frame.
     """
     p = np.asarray(points, dtype=np.float64) - np.asarray(root_position, float)[:, None]
     return p @ np.asarray(root_rotation, float)
@@ -144,7 +155,22 @@ def to_root_frame(
 def from_root_frame(
     points: np.ndarray, root_position: np.ndarray, root_rotation: np.ndarray
 ) -> np.ndarray:
-    """Root-frame points in the world, ``R p + o`` (the inverse of ``to_root_frame``)."""
+    """Root-frame points in the world, ``R p + o`` (the inverse of ``to_root_frame``).
+
+    Parameters
+    ----------
+    points : (T, N, 3) float, metres
+        Root-frame points per frame.
+    root_position : (T, 3) float, metres
+        The root's world position o per frame.
+    root_rotation : (T, 3, 3) float
+        The root's world orientation R per frame.
+
+    Returns
+    -------
+    (T, N, 3) float, metres
+        The points in the world.
+    """
     p = np.asarray(points, dtype=np.float64) @ np.swapaxes(np.asarray(root_rotation, float), 1, 2)
     return p + np.asarray(root_position, float)[:, None]
 
@@ -152,10 +178,19 @@ def from_root_frame(
 def deformation_features(meshes: np.ndarray, faces: np.ndarray, reference: int) -> np.ndarray:
     """Per-frame deformation features: the triangles' rotation logs relative to a frame.
 
-    meshes : (T, V, 3) float, metres, finite (rigid motion already removed)
+    Parameters
+    ----------
+    meshes : (T, V, 3) float, metres
+        Finite meshes (rigid motion already removed).
     faces : (M, 3) int
-    reference : int, the frame the rotations are measured from
-    returns : (T, 3 M) float, radians times metres: log R_j sqrt(area_j) of every triangle j
+        The triangles.
+    reference : int
+        The frame the rotations are measured from.
+
+    Returns
+    -------
+    (T, 3 M) float, radians times metres
+        ``log R_j sqrt(area_j)`` of every triangle j.
     """
     meshes = np.asarray(meshes, dtype=np.float64)
     ik = MeshIK(meshes[reference], faces, meshes)
@@ -168,10 +203,19 @@ def deformation_features(meshes: np.ndarray, faces: np.ndarray, reference: int) 
 def farthest_poses(features: np.ndarray, k: int, first: int) -> np.ndarray:
     """Farthest-point sampling: k rows, each the farthest from those picked before it.
 
+    Parameters
+    ----------
     features : (T, D) float
-    k : int, 1 <= k <= T
-    first : int, the row picked first
-    returns : (k,) int, row indices in the order picked
+        One row per frame.
+    k : int
+        Rows to pick, 1 <= k <= T.
+    first : int
+        The row picked first.
+
+    Returns
+    -------
+    (k,) int
+        Row indices in the order picked.
     """
     x = np.asarray(features, dtype=np.float64)
     if x.ndim != 2 or not 1 <= int(k) <= len(x):
@@ -186,15 +230,28 @@ def farthest_poses(features: np.ndarray, k: int, first: int) -> np.ndarray:
 
 
 def cover_poses(features: list[np.ndarray], k: int, seed: int = 0) -> np.ndarray:
-    """k rows that cover the others: the medoids of a k-medoids clustering (FasterPAM from a
-    BUILD start, Schubert and Rousseeuw 2021, via ``kmedoids``) under Euclidean distance.
+    """k rows that cover the others: the medoids of a k-medoids clustering.
 
-    features : list of (T, D_b) float blocks, each scaled to unit total variance first so
-        that every block counts alike
-    k : int, 1 <= k <= T
-    seed : int, FasterPAM's seed (its processing order)
-    returns : (k,) int, row indices, ascending
-    see also : farthest_poses (the paper's extreme poses)
+    FasterPAM from a BUILD start (Schubert and Rousseeuw 2021, via ``kmedoids``) under
+    Euclidean distance.
+
+    Parameters
+    ----------
+    features : list of (T, D_b) float
+        Blocks, each scaled to unit total variance first so that every block counts alike.
+    k : int
+        Rows to pick, 1 <= k <= T.
+    seed : int
+        FasterPAM's seed (its processing order).
+
+    Returns
+    -------
+    (k,) int
+        Row indices, ascending.
+
+    See Also
+    --------
+    farthest_poses : the paper's extreme poses.
     """
     blocks = [np.asarray(f, dtype=np.float64) for f in features]
     t_count = len(blocks[0]) if blocks else 0
@@ -215,12 +272,19 @@ def cover_poses(features: list[np.ndarray], k: int, seed: int = 0) -> np.ndarray
 def motion_features(now: np.ndarray, before: np.ndarray, lags_s: np.ndarray) -> np.ndarray:
     """Skeleton motion features: joint positions and their mean velocities over each lag.
 
-    now : (N, P, 3) float, metres, joints in the root frame
-    before : (N, L, P, 3) float, metres, the same joints lags_s before, each in its own root
-        frame
+    Parameters
+    ----------
+    now : (N, P, 3) float, metres
+        Joints in the root frame.
+    before : (N, L, P, 3) float, metres
+        The same joints ``lags_s`` before, each in its own root frame.
     lags_s : (L,) float, seconds
-    returns : (N, P 3 (L + 1)) float, metres: positions, then per lag the velocity times
-        ``MOTION_TIME_S``
+        The lags.
+
+    Returns
+    -------
+    (N, P 3 (L + 1)) float, metres
+        Positions, then per lag the velocity times ``MOTION_TIME_S``.
     """
     velocity = (now[:, None] - before) / np.asarray(lags_s, float)[None, :, None, None]
     return np.concatenate(
@@ -246,24 +310,52 @@ def select_basis(
 ) -> Basis:
     """Pick k example poses of a mesh sequence (module docstring).
 
-    vertices : (T, V, 3) float, metres, world; frames with NaN are never picked
+    Parameters
+    ----------
+    vertices : (T, V, 3) float, metres
+        World meshes; frames with NaN are never picked.
     faces : (M, 3) int
-    joints : (T, J, 3) float, metres, world joint positions
-    joint_names : (J,) str; joint_parents : (J,) int, -1 for the root
-    root_rotation : (T, 3, 3) float, the root's world orientation
-    k : int, poses to pick (the paper: 27)
-    frames : (T,) int, frame numbers (default 0..T-1)
+        The triangles.
+    joints : (T, J, 3) float, metres
+        World joint positions.
+    joint_names : sequence of str
+        J names.
+    joint_parents : (J,) int
+        Parent of each joint, -1 for the root (exactly one).
+    root_rotation : (T, 3, 3) float
+        The root's world orientation.
+    k : int
+        Poses to pick (the paper: 27).
+    frames : (T,) int, optional
+        Frame numbers (default 0..T-1).
     fps : float, frames per second
-    candidates : (T,) bool, frames allowed (default: every complete frame)
-    history_s : seconds before each pose at which to keep the skeleton (``Basis.joint_history``;
-        the rows of the sequence are taken as consecutive frames at ``fps``); the ``"cover"``
-        selection's motion features use the same lags
-    selection : ``"cover"`` (k-medoids over deformation and motion; of more than
-        ``COVER_FRAMES`` usable frames, an even subsample) or ``"extreme"`` (the paper's
-        farthest-point sampling)
-    seed : int, the k-medoids seed (``cover_poses``)
-    returns : Basis, the typical pose of those picked first, the others in farthest-point order
-    see also : clothcap.stages.retarget.capture_basis, cover_poses, farthest_poses
+        The sequence's frame rate.
+    candidates : (T,) bool, optional
+        Frames allowed (default: every complete frame).
+    history_s : tuple of float, seconds
+        Lags before each pose at which to keep the skeleton (``Basis.joint_history``; the rows
+        of the sequence are taken as consecutive frames at ``fps``); the ``"cover"`` selection's
+        motion features use the same lags.
+    selection : str
+        ``"cover"`` (k-medoids over deformation and motion; of more than ``COVER_FRAMES``
+        usable frames, an even subsample) or ``"extreme"`` (the paper's farthest-point
+        sampling).
+    seed : int
+        The k-medoids seed (``cover_poses``).
+
+    Returns
+    -------
+    Basis
+        The typical pose of those picked first, the others in farthest-point order.
+
+    Raises
+    ------
+    ClothcapError
+        When fewer than k usable frames are left to pick from.
+
+    See Also
+    --------
+    clothcap.stages.retarget.capture_basis, cover_poses, farthest_poses
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     joints = np.asarray(joints, dtype=np.float64)
@@ -342,7 +434,20 @@ def _typical(local: np.ndarray) -> int:
 
 # --------------------------------------------------------------------------- files
 def save_basis(basis: Basis, path: str | os.PathLike) -> Path:
-    """Write ``basis`` to ``path`` (compressed .npz) atomically."""
+    """Write ``basis`` to ``path`` (compressed .npz) atomically.
+
+    Parameters
+    ----------
+    basis : Basis
+        The example poses and their skeletons.
+    path : str or os.PathLike
+        The ``.npz`` file to write.
+
+    Returns
+    -------
+    Path
+        The path written.
+    """
     path = Path(path)
     with atomic_path(path, suffix=".npz") as tmp:
         np.savez_compressed(
@@ -368,7 +473,24 @@ def save_basis(basis: Basis, path: str | os.PathLike) -> Path:
 
 
 def load_basis(path: str | os.PathLike) -> Basis:
-    """Read and validate a basis file; raises ClothcapError naming the file and problem."""
+    """Read and validate a basis file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ``.npz`` basis file written by ``save_basis``.
+
+    Returns
+    -------
+    Basis
+        The basis (without joint history for files picked before it was kept).
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file and problem when it is unreadable, of another format or version, or
+        malformed.
+    """
     path = Path(path)
     arrays = _read_npz(path, "basis", BASIS_FORMAT)
     try:
@@ -404,8 +526,19 @@ def load_basis(path: str | os.PathLike) -> Basis:
 def save_skeleton(motion: Motion, path: str | os.PathLike, frames: np.ndarray) -> Path:
     """Write a skeleton's joint positions per frame (compressed .npz) atomically.
 
-    motion : Motion, one pose per frame of ``frames``
-    frames : (T,) int, the capture frame numbers of the poses
+    Parameters
+    ----------
+    motion : Motion
+        One pose per frame of ``frames``.
+    path : str or os.PathLike
+        The ``.npz`` file to write.
+    frames : (T,) int
+        The capture frame numbers of the poses.
+
+    Returns
+    -------
+    Path
+        The path written.
     """
     path = Path(path)
     frames = np.asarray(frames, dtype=np.int64)
@@ -427,7 +560,26 @@ def save_skeleton(motion: Motion, path: str | os.PathLike, frames: np.ndarray) -
 
 
 def load_skeleton(path: str | os.PathLike) -> tuple[Motion, np.ndarray]:
-    """Read a skeleton file: the Motion and its (T,) capture frame numbers."""
+    """Read a skeleton file written by ``save_skeleton``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.npz`` skeleton file.
+
+    Returns
+    -------
+    motion : Motion
+        The poses.
+    frames : (T,) int
+        Their capture frame numbers.
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file and problem when it is unreadable, of another format or version, its
+        joints do not start with ``REQUIRED_JOINTS``, or the frames do not match the poses.
+    """
     path = Path(path)
     arrays = _read_npz(path, "skeleton", SKELETON_FORMAT)
     try:

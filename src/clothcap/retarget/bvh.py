@@ -152,9 +152,16 @@ class Motion:
 def joint_map(names: Iterable[str]) -> dict[str, str]:
     """Canonical joint -> file joint name, by the supported convention matching most joints.
 
-    names : file joint names
-    Returns one entry per ``REQUIRED_JOINTS`` member found (case-insensitive); missing ones
-    are absent.
+    Parameters
+    ----------
+    names : iterable of str
+        File joint names.
+
+    Returns
+    -------
+    dict of str to str
+        One entry per ``REQUIRED_JOINTS`` member found (case-insensitive); missing ones are
+        absent.
     """
     return _best_convention([str(n) for n in names])[1]
 
@@ -164,13 +171,27 @@ def read_bvh(
 ) -> Motion:
     """Read a BVH clip: world joint positions (metres, z up) and the pelvis's orientation.
 
-    path : the .bvh file
-    unit : metres per file unit, a name in ``UNITS``, or ``"auto"`` (see the module docstring)
-    frames : which of the file's frames to keep (positive step); None keeps all. The fps is
-        divided by the step.
-    Raises ClothcapError naming the file if it does not parse, lacks ``REQUIRED_JOINTS`` (the
-    message lists the missing ones and the names found), or its leg chains are not hip ->
-    knee -> ankle.
+    Parameters
+    ----------
+    path : str or Path
+        The .bvh file.
+    unit : float or str
+        Metres per file unit, a name in ``UNITS``, or ``"auto"`` (see the module docstring).
+    frames : slice or None
+        Which of the file's frames to keep (positive step); None keeps all. The fps is divided
+        by the step.
+
+    Returns
+    -------
+    Motion
+        ``REQUIRED_JOINTS`` first, then the file's other joints.
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file if it does not parse, lacks ``REQUIRED_JOINTS`` (the message lists the
+        missing ones and the names found), or its leg chains are not hip -> knee -> ankle; or
+        when ``frames`` is not a slice with a positive step that selects some frames.
     """
     with warnings.catch_warnings():  # bvhio's own "import glm" warns; not ours to act on
         warnings.simplefilter("ignore", PendingDeprecationWarning)
@@ -246,9 +267,15 @@ def read_bvh(
 def leg_segments(motion: Motion) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The leg bones as start and end points.
 
-    motion : Motion with ``REQUIRED_JOINTS``
-    Returns ``thigh_l``, ``shin_l``, ``thigh_r``, ``shin_r`` -> ((T, 3), (T, 3)) float, metres:
-    hip -> knee and knee -> ankle.
+    Parameters
+    ----------
+    motion : Motion
+        With ``REQUIRED_JOINTS``.
+
+    Returns
+    -------
+    dict of str to ((T, 3) float, (T, 3) float), metres
+        ``thigh_l``, ``shin_l``, ``thigh_r``, ``shin_r``: hip -> knee and knee -> ankle.
     """
     out = {}
     for side, (hip, knee, ankle) in _LEGS.items():
@@ -261,10 +288,24 @@ def leg_segments(motion: Motion) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 def resample(motion: Motion, fps: float) -> Motion:
     """The motion at another frame rate, over the same time span from its first frame.
 
+    Positions are interpolated linearly, the root rotation by slerp.
+
+    Parameters
+    ----------
     motion : Motion
-    fps : float, frames per second of the result (e.g. a capture's 24)
-    Positions are interpolated linearly, the root rotation by slerp; the result has
-    ``floor((T - 1) * fps / motion.fps) + 1`` frames.
+        The motion, T frames.
+    fps : float, frames per second
+        Frame rate of the result (e.g. a capture's 24).
+
+    Returns
+    -------
+    Motion
+        ``floor((T - 1) * fps / motion.fps) + 1`` frames.
+
+    Raises
+    ------
+    ClothcapError
+        When ``fps`` is not a positive number.
     """
     fps = float(fps)
     if not (math.isfinite(fps) and fps > 0):

@@ -50,13 +50,24 @@ def attach_proxies(
 ) -> Proxies:
     """Join each joint to its nearest ring of cloth vertices by a fan of triangles.
 
-    faces : (M, 3) int, the cloth's triangles
-    meshes : (k, V, 3) float, metres, the basis meshes
-    joints : (k, P, 3) float, metres, each basis mesh's joint positions (same frame as it)
-    joint_names : (P,) str
-    n_attached : int >= 5, cloth vertices per proxy: those nearest the joint on average over
-        the basis meshes
-    returns : Proxies
+    Parameters
+    ----------
+    faces : (M, 3) int
+        The cloth's triangles.
+    meshes : (k, V, 3) float, metres
+        The basis meshes.
+    joints : (k, P, 3) float, metres
+        Each basis mesh's joint positions (same frame as it).
+    joint_names : sequence of str
+        P names.
+    n_attached : int
+        Cloth vertices per proxy, in [5, V]: those nearest the joint on average over the basis
+        meshes.
+
+    Returns
+    -------
+    Proxies
+        Proxy vertex ``V + p`` for joint p, its attached vertices and its fan of triangles.
     """
     faces = np.asarray(faces)
     meshes = np.asarray(meshes, dtype=np.float64)
@@ -93,9 +104,17 @@ def attach_proxies(
 def with_proxies(meshes: np.ndarray, joints: np.ndarray) -> np.ndarray:
     """Extended meshes: cloth vertices then the proxies.
 
+    Parameters
+    ----------
     meshes : (..., V, 3) float, metres
-    joints : (..., P, 3) float, metres, the proxied joints in ``Proxies.joint_names`` order
-    returns : (..., V + P, 3) float
+        Cloth meshes.
+    joints : (..., P, 3) float, metres
+        The proxied joints in ``Proxies.joint_names`` order.
+
+    Returns
+    -------
+    (..., V + P, 3) float, metres
+        The extended meshes.
     """
     return np.concatenate([np.asarray(meshes, float), np.asarray(joints, float)], axis=-2)
 
