@@ -20,10 +20,23 @@ import numpy as np
 def rgb_to_plane(rgb: np.ndarray, encoded: bool = True) -> np.ndarray:
     """Colour plane points of RGB colours.
 
-    rgb : (..., 3) float in [0, 1] (or uint8 in [0, 255]), sRGB-encoded
-    encoded : bool, False when ``rgb`` is already linear light
-    returns : (..., 2) float, ``(s cos h, s sin h)``, hue h and HSV saturation s in [0, 1]
-        of the linear-light colour
+    Parameters
+    ----------
+    rgb : (..., 3) float in [0, 1] or uint8 in [0, 255]
+        sRGB-encoded colours.
+    encoded : bool
+        False when ``rgb`` is already linear light.
+
+    Returns
+    -------
+    (..., 2) float
+        ``(s cos h, s sin h)``, hue h and HSV saturation s in [0, 1] of the linear-light
+        colour.
+
+    Examples
+    --------
+    >>> rgb_to_plane([1.0, 0.0, 0.0]).round(6).tolist()
+    [1.0, 0.0]
     """
     rgb = np.asarray(rgb)
     if rgb.shape[-1] != 3:
@@ -43,8 +56,17 @@ def rgb_to_plane(rgb: np.ndarray, encoded: bool = True) -> np.ndarray:
 def plane_to_rgb(plane: np.ndarray, value: float = 1.0) -> np.ndarray:
     """sRGB colours (in [0, 1]) of colour plane points at linear HSV value ``value``.
 
-    plane : (..., 2) float, points in the unit disk
-    returns : (..., 3) float in [0, 1], sRGB-encoded
+    Parameters
+    ----------
+    plane : (..., 2) float
+        Points in the unit disk (saturation is clipped to 1).
+    value : float
+        Linear-light HSV value, in [0, 1].
+
+    Returns
+    -------
+    (..., 3) float in [0, 1]
+        sRGB-encoded colours.
     """
     plane = np.asarray(plane, dtype=np.float64)
     hue = np.rad2deg(np.arctan2(plane[..., 1], plane[..., 0])) % 360.0
@@ -57,20 +79,49 @@ def plane_to_rgb(plane: np.ndarray, value: float = 1.0) -> np.ndarray:
 def plane_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Colour distance d(C_a, C_b): Euclidean distance between colour plane points.
 
-    a, b : (..., 2) float, broadcastable
-    returns : (...) float, in [0, 2]
+    Parameters
+    ----------
+    a, b : (..., 2) float
+        Colour plane points, broadcastable.
+
+    Returns
+    -------
+    (...) float in [0, 2]
+        The distances.
     """
     diff = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
     return np.hypot(diff[..., 0], diff[..., 1])
 
 
 def srgb_to_linear(srgb: np.ndarray) -> np.ndarray:
-    """Decode sRGB-encoded values in [0, 1] to linear light (IEC 61966-2-1)."""
+    """Decode sRGB-encoded values in [0, 1] to linear light (IEC 61966-2-1).
+
+    Parameters
+    ----------
+    srgb : array_like of float in [0, 1]
+        Encoded values, any shape.
+
+    Returns
+    -------
+    ndarray of float in [0, 1]
+        Linear light, same shape.
+    """
     srgb = np.asarray(srgb, dtype=np.float64)
     return np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
 
 
 def linear_to_srgb(linear: np.ndarray) -> np.ndarray:
-    """Encode linear light in [0, 1] as sRGB values in [0, 1] (IEC 61966-2-1)."""
+    """Encode linear light in [0, 1] as sRGB values in [0, 1] (IEC 61966-2-1).
+
+    Parameters
+    ----------
+    linear : array_like of float
+        Linear light, any shape (clipped to [0, 1]).
+
+    Returns
+    -------
+    ndarray of float in [0, 1]
+        Encoded values, same shape.
+    """
     linear = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
     return np.where(linear <= 0.0031308, linear * 12.92, 1.055 * linear ** (1 / 2.4) - 0.055)

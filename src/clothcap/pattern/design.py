@@ -85,7 +85,18 @@ class Pattern:
 
 
 def quantise_rgb(rgb: np.ndarray) -> np.ndarray:
-    """Round colours in [0, 1] to the 8-bit values a print file holds."""
+    """Round colours in [0, 1] to the 8-bit values a print file holds.
+
+    Parameters
+    ----------
+    rgb : array_like of float in [0, 1]
+        Colours, any shape.
+
+    Returns
+    -------
+    ndarray of float in [0, 1]
+        Multiples of 1/255, same shape.
+    """
     return np.round(np.asarray(rgb) * 255.0) / 255.0
 
 
@@ -98,12 +109,32 @@ def random_marker_colours(
 ) -> np.ndarray:
     """Random colour-plane points, uniform over the saturation annulus, with neighbours apart.
 
-    neighbours : (M, 3) int, edge neighbours (-1 for none)
-    min_neighbour_distance : float, required colour-plane distance between edge neighbours
-    returns : (M, 2) float colour-plane points
-
     Draws every colour at once, then redraws one end of every too-similar edge until none is
-    left (a randomised colouring; converges in a few rounds for distances up to ~0.5).
+    left (a randomised colouring; converges in a few rounds for distances up to ~0.5). Colours
+    pass through 8-bit sRGB, so the distance holds for the printed colours.
+
+    Parameters
+    ----------
+    neighbours : (M, 3) int
+        Edge neighbours (-1 for none).
+    min_neighbour_distance : float
+        Required colour-plane distance between edge neighbours, in [0, 1.2).
+    seed : int
+        Seed of the draw.
+    min_saturation : float
+        Inner radius of the annulus (HSV saturation).
+    max_rounds : int
+        Most rounds of redrawing.
+
+    Returns
+    -------
+    (M, 2) float
+        Colour-plane points.
+
+    Raises
+    ------
+    ClothcapError
+        When the distance is outside [0, 1.2), or no colouring is found in ``max_rounds``.
     """
     if not 0 <= min_neighbour_distance < 1.2:
         raise ClothcapError(
@@ -146,11 +177,36 @@ def new_pattern(
 ) -> Pattern:
     """Make a garment pattern from a template with random marker colours.
 
-    template : ``sheet`` (width_m, height_m), ``tube`` (circumference_m, length_m) or
-        ``pants`` (leg_circumference_m, leg_length_m, waist_height_m)
-    seed : int, seed of the colour draw; the same seed gives the identical pattern
-    min_neighbour_distance : float, colour-plane distance between edge neighbours
-    marker_edge_m : float, triangle edge in metres (template default if None)
+    Parameters
+    ----------
+    template : str
+        ``sheet`` (width_m, height_m), ``tube`` (circumference_m, length_m) or ``pants``
+        (leg_circumference_m, leg_length_m, waist_height_m).
+    seed : int
+        Seed of the colour draw; the same seed gives the identical pattern.
+    min_neighbour_distance : float
+        Colour-plane distance between edge neighbours.
+    marker_edge_m : float, metres, optional
+        Triangle edge (template default if None).
+    **size_m : float, metres
+        The template's sizes; the others take the template's defaults.
+
+    Returns
+    -------
+    Pattern
+        The garment, its sizes (defaults included), seed and printed and reference colours.
+
+    Raises
+    ------
+    ClothcapError
+        For an unknown template, a size it does not take or cannot make, or a neighbour
+        distance that cannot be met.
+
+    Examples
+    --------
+    >>> pattern = new_pattern("sheet", seed=1, width_m=0.3, height_m=0.3)
+    >>> pattern.garment.template
+    'sheet'
     """
     if template not in TEMPLATES:
         raise ClothcapError(

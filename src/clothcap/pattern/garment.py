@@ -182,7 +182,27 @@ def _check_size(name: str, value: float, edge: float, minimum: int) -> int:
 
 
 def sheet(width_m: float = 0.6, height_m: float = 0.57, marker_edge_m: float = 0.03) -> Garment:
-    """A flat rectangular sheet (the paper's cloth drop and table cloth), one panel."""
+    """A flat rectangular sheet (the paper's cloth drop and table cloth), one panel.
+
+    Parameters
+    ----------
+    width_m : float, metres
+        Width, at least 2 marker edges.
+    height_m : float, metres
+        Height, at least one row of triangles.
+    marker_edge_m : float, metres
+        Triangle edge.
+
+    Returns
+    -------
+    Garment
+        The sheet, centred at the origin in the z = 0 plane.
+
+    Raises
+    ------
+    ClothcapError
+        When a size is not a positive length or is too small.
+    """
     edge = _check_edge(marker_edge_m)
     cols = _check_size("width", width_m, edge, 2)
     rows = _check_size("height", height_m, edge * SQRT3_2, 1)
@@ -217,7 +237,27 @@ def _tube_rest(
 def tube(
     circumference_m: float = 0.36, length_m: float = 0.585, marker_edge_m: float = 0.006
 ) -> Garment:
-    """A sleeve: one panel whose two long edges are sewn together, rolled along +z."""
+    """A sleeve: one panel whose two long edges are sewn together, rolled along +z.
+
+    Parameters
+    ----------
+    circumference_m : float, metres
+        Circumference, at least 6 marker edges.
+    length_m : float, metres
+        Length, at least one row of triangles.
+    marker_edge_m : float, metres
+        Triangle edge.
+
+    Returns
+    -------
+    Garment
+        The tube, its panel period the circumference in whole edges.
+
+    Raises
+    ------
+    ClothcapError
+        When a size is not a positive length or is too small.
+    """
     edge = _check_edge(marker_edge_m)
     cols = _check_size("circumference", circumference_m, edge, 6)
     rows = _check_size("length", length_m, edge * SQRT3_2, 1)
@@ -239,6 +279,27 @@ def pants(
     The inner quarter of each leg's top ring is sewn to the other leg (the crotch seam); the
     remaining halves of both rings are sewn to the bottom ring of the waist tube, whose
     circumference is therefore 2 (n - k) edges for legs of n edges and a crotch of k.
+
+    Parameters
+    ----------
+    leg_circumference_m : float, metres
+        Circumference of each leg, at least 8 marker edges.
+    leg_length_m : float, metres
+        Length of each leg.
+    waist_height_m : float, metres
+        Height of the waist tube.
+    marker_edge_m : float, metres
+        Triangle edge.
+
+    Returns
+    -------
+    Garment
+        Panels ``leg_left``, ``leg_right`` and ``waist``.
+
+    Raises
+    ------
+    ClothcapError
+        When a size is not a positive length or is too small.
     """
     edge = _check_edge(marker_edge_m)
     n = _check_size("leg circumference", leg_circumference_m, edge, 8)
@@ -301,9 +362,20 @@ TEMPLATES = {"sheet": sheet, "tube": tube, "pants": pants}
 def face_neighbours(faces: np.ndarray) -> np.ndarray:
     """Edge neighbours of each triangle.
 
-    faces : (M, 3) int, vertex indices
-    returns : (M, 3) int; entry k is the face across edge (corner k, corner k+1), or -1 on a
-        boundary. Raises ClothcapError when an edge has more than two faces.
+    Parameters
+    ----------
+    faces : (M, 3) int
+        Vertex indices.
+
+    Returns
+    -------
+    (M, 3) int
+        Entry k is the face across edge (corner k, corner k+1), or -1 on a boundary.
+
+    Raises
+    ------
+    ClothcapError
+        When an edge has more than two faces.
     """
     faces = np.asarray(faces)
     m = len(faces)

@@ -22,7 +22,18 @@ VERSION = 1
 
 
 def pattern_to_dict(pattern: Pattern) -> dict:
-    """The JSON-ready dictionary of a pattern (see docs/formats.md)."""
+    """The JSON-ready dictionary of a pattern (see docs/formats.md).
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern.
+
+    Returns
+    -------
+    dict
+        Format and version, template, sizes, seed, panels, vertices and markers, as lists.
+    """
     g = pattern.garment
     return {
         "format": FORMAT,
@@ -55,13 +66,42 @@ def pattern_to_dict(pattern: Pattern) -> dict:
 
 
 def save_pattern(pattern: Pattern, path: str | os.PathLike) -> Path:
-    """Write ``pattern`` to ``path`` (JSON) atomically."""
+    """Write ``pattern`` to ``path`` (JSON) atomically.
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern.
+    path : str or os.PathLike
+        The JSON file to write.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     text = json.dumps(pattern_to_dict(pattern), separators=(",", ":"))
     return write_text_atomic(path, text)
 
 
 def load_pattern(path: str | os.PathLike) -> Pattern:
-    """Read and validate a pattern file; raises ClothcapError naming the file and problem."""
+    """Read and validate a pattern file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A JSON pattern file (docs/formats.md).
+
+    Returns
+    -------
+    Pattern
+        The pattern.
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file and problem when it is unreadable or malformed.
+    """
     path = Path(path)
     data = read_json(path, "pattern file")
     try:

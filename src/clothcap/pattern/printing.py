@@ -124,9 +124,23 @@ def shrink_triangles(corners: np.ndarray, offset_m: float) -> np.ndarray:
     The offset triangle is the triangle scaled about its incentre by ``1 - offset / r``
     (r its inradius).
 
+    Parameters
+    ----------
     corners : (M, 3, 2) float, metres
-    offset_m : float, metres, 0 <= offset < smallest inradius
-    returns : (M, 3, 2) float, metres
+        The triangles.
+    offset_m : float, metres
+        0 <= offset < smallest inradius.
+
+    Returns
+    -------
+    (M, 3, 2) float, metres
+        The shrunk triangles.
+
+    Raises
+    ------
+    ClothcapError
+        When the offset is not below the smallest inradius (the message gives the white gap,
+        twice the offset).
     """
     corners = np.asarray(corners, dtype=np.float64)
     if corners.ndim != 3 or corners.shape[1:] != (3, 2):
@@ -154,11 +168,27 @@ def layout_pattern(
 ) -> PrintLayout:
     """Lay a pattern's panels out flat, side by side, at true size.
 
+    Parameters
+    ----------
     pattern : Pattern
-    gap_m : float, metres, white gap between neighbouring printed triangles; default
-        ``DEFAULT_GAP_M`` or a tenth of the marker edge if that is smaller
-    margin_m : float, metres, clear space around the layout and between panels' marks
-    notch_spacing_m : float, metres, about how far apart numbered seam notches are
+        The pattern.
+    gap_m : float, metres, optional
+        White gap between neighbouring printed triangles; default ``DEFAULT_GAP_M`` or a tenth
+        of the marker edge if that is smaller.
+    margin_m : float, metres
+        Clear space around the layout and between panels' marks.
+    notch_spacing_m : float, metres
+        About how far apart numbered seam notches are.
+
+    Returns
+    -------
+    PrintLayout
+        The layout, coordinates in metres.
+
+    Raises
+    ------
+    ClothcapError
+        When a length is negative or not finite, or the gap leaves nothing of the markers.
     """
     if not isinstance(pattern, Pattern):
         raise TypeError("pattern must be a Pattern")
@@ -362,7 +392,25 @@ def _check_dpi(dpi: float) -> float:
 
 
 def image_size_px(layout: PrintLayout, dpi: float) -> tuple[int, int]:
-    """(width, height) in pixels of the layout's PNG at ``dpi``: the layout's size, rounded up."""
+    """(width, height) in pixels of the layout's PNG at ``dpi``: the layout's size, rounded up.
+
+    Parameters
+    ----------
+    layout : PrintLayout
+        The layout.
+    dpi : float, pixels per inch
+        The resolution.
+
+    Returns
+    -------
+    (width, height) int, pixels
+        The image size.
+
+    Raises
+    ------
+    ClothcapError
+        When ``dpi`` is not a positive number, or a side exceeds what PNG readers take.
+    """
     dpi = _check_dpi(dpi)
     w, h = (math.ceil(s / INCH_M * dpi - 1e-6) for s in layout.size_m)
     if max(w, h) > _MAX_PX:
@@ -381,8 +429,24 @@ def render_png(
     Pixel (row, col) covers layout x in [col, col + 1] * p and y in [h - row - 1, h - row] * p,
     p = 0.0254 / dpi metres, h the image height in pixels.
 
-    progress : optional tqdm-like wrapper, called as ``progress(iterable, total=n, desc=str)``
-    returns : (h, w, 3) uint8, sRGB
+    Parameters
+    ----------
+    layout : PrintLayout
+        The layout.
+    dpi : float, pixels per inch
+        The resolution.
+    progress : callable, optional
+        A tqdm-like wrapper, called as ``progress(iterable, total=n, desc=str)``.
+
+    Returns
+    -------
+    (h, w, 3) uint8
+        The image, sRGB.
+
+    Raises
+    ------
+    ClothcapError
+        When ``dpi`` is not a positive number or makes the image too large.
     """
     dpi = _check_dpi(dpi)
     w, h = image_size_px(layout, dpi)
@@ -453,7 +517,29 @@ def save_png(
     dpi: float = 150.0,
     progress: Callable[..., Iterable] | None = None,
 ) -> Path:
-    """Write the layout as an RGB PNG at ``dpi`` with its DPI recorded (pHYs), atomically."""
+    """Write the layout as an RGB PNG at ``dpi`` with its DPI recorded (pHYs), atomically.
+
+    Parameters
+    ----------
+    layout : PrintLayout
+        The layout.
+    path : str or os.PathLike
+        The PNG file to write.
+    dpi : float, pixels per inch
+        The resolution.
+    progress : callable, optional
+        A tqdm-like wrapper, called as ``progress(iterable, total=n, desc=str)``.
+
+    Returns
+    -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    ClothcapError
+        When ``dpi`` is not a positive number or makes the image too large.
+    """
     dpi = _check_dpi(dpi)
     # Bands pasted into Pillow's image directly: a 2 m layout at 150 DPI is ~220 MB of pixels.
     image = Image.new("RGB", image_size_px(layout, dpi), "white")
@@ -482,6 +568,30 @@ def pdf_tiles(
 
     Each tile is the page less ``margin_m`` on every side and a footer band; neighbouring
     tiles share ``overlap_m`` metres of the layout. Tiles holding nothing printed are left out.
+
+    Parameters
+    ----------
+    layout : PrintLayout
+        The layout.
+    page : str
+        Paper size, a key of ``PAGE_SIZES_M`` (``a4``, ``a3``, ``letter``).
+    margin_m : float, metres
+        Page margin on every side.
+    overlap_m : float, metres
+        Layout shared by neighbouring tiles.
+    landscape : bool
+        Turn the page.
+
+    Returns
+    -------
+    list of PdfTile
+        The tiles, in layout metres.
+
+    Raises
+    ------
+    ClothcapError
+        For an unknown page size, a margin that leaves no room, or an overlap outside
+        [0, tile size).
     """
     cw, ch = _tile_size_m(page, margin_m, landscape)
     if not np.isfinite(overlap_m) or not 0 <= overlap_m < min(cw, ch):
@@ -557,11 +667,38 @@ def save_pdf(
 ) -> Path:
     """Write the layout as a vector PDF at true scale, atomically.
 
-    single_page : one page exactly the layout's size (for a fabric printing service); else
-        tiles of ``page`` paper (``a4``, ``a3``, ``letter``) with ``margin_m`` margins, each
-        with registration crosses, the neighbours' edges (grey dashes inside the overlap), a
-        10 cm scale bar and a label naming its row, column, panels and extent.
-    progress : optional tqdm-like wrapper, called as ``progress(iterable, total=n, desc=str)``
+    Parameters
+    ----------
+    layout : PrintLayout
+        The layout.
+    path : str or os.PathLike
+        The PDF file to write.
+    page : str
+        Paper size of the tiles (``a4``, ``a3``, ``letter``).
+    margin_m : float, metres
+        Page margin of the tiles.
+    overlap_m : float, metres
+        Layout shared by neighbouring tiles.
+    single_page : bool
+        One page exactly the layout's size (for a fabric printing service); else tiles of
+        ``page`` paper with ``margin_m`` margins, each with registration crosses, the
+        neighbours' edges (grey dashes inside the overlap), a 10 cm scale bar and a label
+        naming its row, column, panels and extent.
+    landscape : bool
+        Turn the tiles' pages.
+    progress : callable, optional
+        A tqdm-like wrapper, called as ``progress(iterable, total=n, desc=str)``.
+
+    Returns
+    -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    ClothcapError
+        When a single page would exceed a PDF page's largest size, or the tiling settings are
+        invalid (``pdf_tiles``).
     """
     from reportlab.pdfgen.canvas import Canvas  # heavy: loaded only to write a PDF
 
@@ -694,7 +831,28 @@ def _draw_furniture(pdf, layout, tile: PdfTile, tiles, index: int, origin_m, mar
 
 # --------------------------------------------------------------------------- dispatch
 def print_format(path: str | os.PathLike) -> str:
-    """``"png"`` or ``"pdf"`` from a print file's extension; ClothcapError for anything else."""
+    """``"png"`` or ``"pdf"`` from a print file's extension.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The print file.
+
+    Returns
+    -------
+    str
+        ``"png"`` or ``"pdf"``.
+
+    Raises
+    ------
+    ClothcapError
+        For any other extension.
+
+    Examples
+    --------
+    >>> print_format("sleeve.PDF")
+    'pdf'
+    """
     suffix = Path(path).suffix.lower()
     if suffix not in (".png", ".pdf"):
         raise ClothcapError(
