@@ -19,7 +19,31 @@ def atomic_path(target: str | os.PathLike, suffix: str | None = None) -> Iterato
 
     The temporary name keeps the target's suffix (so writers that pick a format from the
     extension, like OpenCV or Pillow, still work) and ends in ``.tmp`` before it, e.g.
-    ``.frame.png.tmp-abc.png``. On an exception the temporary file is removed.
+    ``.frame.png.tmp-abc.png``. On an exception the temporary file is removed. The target's
+    folder is created if missing.
+
+    Parameters
+    ----------
+    target : str or os.PathLike
+        The file to write.
+    suffix : str, optional
+        Suffix of the temporary file (default the target's).
+
+    Yields
+    ------
+    Path
+        The temporary file to write to (created empty, with a plain ``open()``'s mode).
+
+    Raises
+    ------
+    OSError
+        When the folder or temporary file cannot be made, or the write or rename fails; the
+        error names ``target``, not the temporary file.
+
+    Examples
+    --------
+    >>> with atomic_path("out/frame.png") as tmp:  # doctest: +SKIP
+    ...     cv2.imwrite(str(tmp), image)
     """
     target = Path(target)
     suffix = target.suffix if suffix is None else suffix
@@ -57,12 +81,38 @@ def _name_target(exc: OSError, target: Path) -> None:
 
 
 def write_bytes_atomic(target: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``target`` atomically; returns the target path."""
+    """Write ``data`` to ``target`` atomically.
+
+    Parameters
+    ----------
+    target : str or os.PathLike
+        The file to write.
+    data : bytes
+        Its content.
+
+    Returns
+    -------
+    Path
+        The target path.
+    """
     with atomic_path(target) as tmp:
         tmp.write_bytes(data)
     return Path(target)
 
 
 def write_text_atomic(target: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``target`` atomically; returns the target path."""
+    """Write ``text`` (UTF-8) to ``target`` atomically.
+
+    Parameters
+    ----------
+    target : str or os.PathLike
+        The file to write.
+    text : str
+        Its content.
+
+    Returns
+    -------
+    Path
+        The target path.
+    """
     return write_bytes_atomic(target, text.encode("utf-8"))

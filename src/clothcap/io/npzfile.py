@@ -15,8 +15,23 @@ from clothcap.errors import ClothcapError
 def read_npz(path: str | os.PathLike, what: str) -> dict[str, np.ndarray]:
     """Every array of an ``.npz`` file (no pickles), read into memory.
 
-    what : str, what the file is, for the messages (``"mesh file"``):
-        ``PATH: mesh file not found``, ``PATH: not a readable mesh file (why)``
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.npz`` file.
+    what : str
+        What the file is, for the messages (``"mesh file"``): ``PATH: mesh file not found``,
+        ``PATH: not a readable mesh file (why)``.
+
+    Returns
+    -------
+    dict of str to ndarray
+        The arrays by name.
+
+    Raises
+    ------
+    ClothcapError
+        When the file is missing or not a readable ``.npz`` (or holds pickled objects).
     """
     path = Path(path)
     try:
