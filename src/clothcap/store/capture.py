@@ -123,8 +123,24 @@ def open_capture(root: str | os.PathLike, check_footage: bool = True) -> Capture
 
     Checks that capture.toml, calibration.toml and pattern.json read; that every camera has
     a calibration; and (``check_footage``) that every camera has footage, that image sizes
-    match the calibration and that frame counts agree. Raises ClothcapError naming what is
-    wrong.
+    match the calibration and that frame counts agree.
+
+    Parameters
+    ----------
+    root : str or os.PathLike
+        The capture folder.
+    check_footage : bool
+        Also check every camera's footage.
+
+    Returns
+    -------
+    Capture
+        The folder, its capture info, its cameras (in capture.toml's order) and its pattern.
+
+    Raises
+    ------
+    ClothcapError
+        Naming what is wrong.
     """
     root = Path(root)
     if not root.is_dir():
