@@ -46,7 +46,24 @@ VISIBLE_FRACTION = 0.5
 
 
 def load_truth(capture: Capture) -> dict:
-    """The arrays of ``truth/markers.npz`` and ``truth/visibility.npz``."""
+    """The arrays of ``truth/markers.npz`` and ``truth/visibility.npz``.
+
+    Parameters
+    ----------
+    capture : Capture
+        A synthetic capture (written by the studio).
+
+    Returns
+    -------
+    dict of str to ndarray
+        Both files' arrays by name (``frames``, ``marker_centres``, ``vertices``,
+        ``visible_fraction``, ...).
+
+    Raises
+    ------
+    ClothcapError
+        When either file is missing: evaluation needs a synthetic capture.
+    """
     root = capture.root / "truth"
     out = {}
     for name in ("markers.npz", "visibility.npz"):
@@ -59,9 +76,19 @@ def load_truth(capture: Capture) -> dict:
 
 
 def visible_markers(visible_fraction: np.ndarray, min_cameras: int = 2) -> np.ndarray:
-    """(T, M) bool: markers that ``min_cameras`` cameras each see at least half of.
+    """Markers that ``min_cameras`` cameras each see at least half of.
 
+    Parameters
+    ----------
     visible_fraction : (T, C, M) float
+        Visible fraction of each marker in each camera and frame.
+    min_cameras : int
+        Cameras that must each see ``VISIBLE_FRACTION`` of a marker.
+
+    Returns
+    -------
+    (T, M) bool
+        The visible markers.
     """
     return (np.asarray(visible_fraction) >= VISIBLE_FRACTION).sum(axis=1) >= min_cameras
 
@@ -69,10 +96,23 @@ def visible_markers(visible_fraction: np.ndarray, min_cameras: int = 2) -> np.nd
 def score_frame(result, true_centres: np.ndarray, visible: np.ndarray) -> dict:
     """Per-frame counts of one FrameResult against the truth.
 
+    A recovered marker further than ``MISLABEL_DISTANCE_M`` from its true centre counts as
+    mislabeled.
+
+    Parameters
+    ----------
+    result : FrameResult
+        One frame's identified markers.
     true_centres : (M, 3) float, metres
+        The frame's true marker centres.
     visible : (M,) bool
-    returns : dict of counts and sums (recovered, mislabeled, visible, visible_recovered,
-        sq_error_m2, n_correct, reprojection_sum)
+        The frame's visible markers (``visible_markers``).
+
+    Returns
+    -------
+    dict
+        Counts and sums: recovered, mislabeled, visible, visible_recovered, sq_error_m2,
+        n_correct, reprojection_sum.
     """
     ids = result.marker_ids
     err = np.linalg.norm(result.points - true_centres[ids], axis=1)
@@ -90,7 +130,28 @@ def score_frame(result, true_centres: np.ndarray, visible: np.ndarray) -> dict:
 
 
 def evaluate_acquisition(capture: Capture, results: dict) -> dict:
-    """The acquisition scores over the frames in ``results`` (frame -> FrameResult)."""
+    """The acquisition scores over the frames in ``results``.
+
+    Parameters
+    ----------
+    capture : Capture
+        A synthetic capture.
+    results : dict of int to FrameResult
+        Frame number -> its correspondence result.
+
+    Returns
+    -------
+    dict
+        frames_evaluated, markers_total, markers_recovered (mean per frame),
+        recovered_fraction, visible_markers, recovered_fraction_of_visible,
+        mislabeled_fraction, rmse_mm, reprojection_px_mean, markers_per_megapixel,
+        bits_needed, color_bits, strain_bits (None without budgets), seconds_per_frame.
+
+    Raises
+    ------
+    ClothcapError
+        When ``results`` is empty or the capture has no ground truth.
+    """
     if not results:
         raise ClothcapError(f"{capture.root / 'correspond'}: no acquisition results to evaluate")
     truth = load_truth(capture)
@@ -152,6 +213,26 @@ def evaluate_mesh(capture: Capture, results: dict, params=None) -> dict:
                                   the most rigid half of the vertex-frames, before and after
                                   smoothing
         rmse_flexible_before_mm/after_mm   error of the most flexible quarter
+
+    Parameters
+    ----------
+    capture : Capture
+        A synthetic capture.
+    results : dict of int to FrameResult
+        Frame number -> its correspondence result.
+    params : MeshParams, optional
+        The mesh stage's settings (defaults if None).
+
+    Returns
+    -------
+    dict
+        The scores above, with mesh_frames and hole_fraction_per_frame; the jitter and
+        flexible-region scores need 3 or more frames.
+
+    Raises
+    ------
+    ClothcapError
+        When ``results`` is empty or the capture has no ground truth.
     """
     if not results:
         raise ClothcapError(f"{capture.root / 'correspond'}: no acquisition results to evaluate")

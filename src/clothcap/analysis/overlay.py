@@ -34,14 +34,27 @@ def draw_overlay(
 ) -> np.ndarray:
     """Draw markers, links and identities on a camera image, enlarged ``scale`` times.
 
-    image : (H, W, 3) uint8 RGB (or (H, W) grey)
-    pixels : (n, 2) float, marker centres, pixels of ``image``
-    links : (k, 2) int, pairs of indices into ``pixels`` (marker-graph edges)
-    identities : (n,) int, marker identity or -1 when unidentified
-    scale : int, output enlargement so ids stay legible
-    radius_px : float, marker circle radius in pixels of ``image``
-    returns : (H * scale, W * scale, 3) uint8 RGB; identified markers green with their id,
-        unidentified magenta, links yellow
+    Parameters
+    ----------
+    image : (H, W, 3) or (H, W) uint8
+        RGB or grey camera image.
+    pixels : (n, 2) float, pixels
+        Marker centres, in pixels of ``image``.
+    links : (k, 2) int, optional
+        Pairs of indices into ``pixels`` (marker-graph edges).
+    identities : (n,) int, optional
+        Marker identity, or -1 when unidentified.
+    scale : int
+        Output enlargement, so ids stay legible.
+    radius_px : float, pixels
+        Marker circle radius, in pixels of ``image``.
+    show_ids : bool
+        Write each identified marker's id.
+
+    Returns
+    -------
+    (H * scale, W * scale, 3) uint8
+        RGB; identified markers green with their id, unidentified magenta, links yellow.
     """
     img = np.asarray(image)
     if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
@@ -121,7 +134,18 @@ def overlay_png(
     radius_px: float = 3.0,
     show_ids: bool = True,
 ) -> bytes:
-    """:func:`draw_overlay` encoded as PNG bytes (for ``build_report(overlays=...)``)."""
+    """:func:`draw_overlay` encoded as PNG bytes (for ``build_report(overlays=...)``).
+
+    Parameters
+    ----------
+    image, pixels, links, identities, scale, radius_px, show_ids
+        As in :func:`draw_overlay`.
+
+    Returns
+    -------
+    bytes
+        The PNG file.
+    """
     rgb = draw_overlay(
         image, pixels, links, identities, scale=scale, radius_px=radius_px, show_ids=show_ids
     )

@@ -42,8 +42,17 @@ def _label(key: str) -> str:
 def plot_per_frame(per_frame: Mapping[str, np.ndarray], fps: float | None = None) -> str:
     """One panel per series against frame number (e.g. recovered percentage, hole fraction).
 
-    per_frame : name -> (T,) float, one value per frame
-    fps : frames per second; when given a second axis shows seconds
+    Parameters
+    ----------
+    per_frame : mapping of str to (T,) float
+        Series name -> one value per frame (non-empty).
+    fps : float, frames per second, optional
+        When given a second axis shows seconds.
+
+    Returns
+    -------
+    str
+        The figure as SVG text.
     """
     if not per_frame:
         raise ValueError("per_frame is empty")
@@ -65,7 +74,15 @@ def plot_per_frame(per_frame: Mapping[str, np.ndarray], fps: float | None = None
 def plot_detections_per_camera(per_camera: Mapping[str, float | np.ndarray]) -> str:
     """Bars of the mean detections per camera, whiskers from the fewest to the most.
 
-    per_camera : camera name -> detections, a count or (T,) counts per frame
+    Parameters
+    ----------
+    per_camera : mapping of str to float or (T,) float
+        Camera name -> detections, a count or counts per frame (non-empty).
+
+    Returns
+    -------
+    str
+        The figure as SVG text.
     """
     if not per_camera:
         raise ValueError("per_camera is empty")
@@ -86,7 +103,17 @@ def plot_detections_per_camera(per_camera: Mapping[str, float | np.ndarray]) -> 
 def plot_reprojection_histogram(reprojection_px: np.ndarray, bins: int = 60) -> str:
     """Histogram of reprojection errors with the median and 95th percentile marked.
 
+    Parameters
+    ----------
     reprojection_px : (n,) float, pixels
+        The errors (non-finite ones are left out; some must be finite).
+    bins : int
+        Histogram bins.
+
+    Returns
+    -------
+    str
+        The figure as SVG text.
     """
     err = np.asarray(reprojection_px, dtype=np.float64).ravel()
     err = err[np.isfinite(err)]
@@ -106,12 +133,19 @@ def plot_reprojection_histogram(reprojection_px: np.ndarray, bins: int = 60) -> 
 def budget_rows(budget_iterations: Sequence[Mapping]) -> list[dict]:
     """The figure 6 quantities of each correspondence iteration, filled in.
 
-    budget_iterations : dicts with ``n_neighbours`` (N) and ``colour_bits`` (C), optionally
-        ``strain_bits`` (S), ``ambiguity_bits`` (A, else what ``information_bits`` leaves
-        out, else 0), ``information_bits`` (I, else ``(N + 1) C + S - A``) and ``label``;
-        other keys (e.g. the rest of ``asdict(IterationStats)``) are ignored
-    returns : dicts with label, n_neighbours, colour_bits, strain_bits, ambiguity_bits,
-        information_bits
+    Parameters
+    ----------
+    budget_iterations : sequence of mapping
+        Dicts with ``n_neighbours`` (N) and ``colour_bits`` (C), optionally ``strain_bits``
+        (S), ``ambiguity_bits`` (A, else what ``information_bits`` leaves out, else 0),
+        ``information_bits`` (I, else ``(N + 1) C + S - A``) and ``label``; other keys (e.g.
+        the rest of ``asdict(IterationStats)``) are ignored.
+
+    Returns
+    -------
+    list of dict
+        Per iteration: label, n_neighbours, colour_bits, strain_bits, ambiguity_bits,
+        information_bits.
     """
     rows = []
     for i, it in enumerate(budget_iterations):
@@ -145,8 +179,17 @@ def plot_information_budget(
 ) -> str:
     """Bits per iteration (paper figure 6): colour (N+1)C and strain S up, ambiguity A down.
 
-    budget_iterations : see :func:`budget_rows`
-    bits_needed : log2 M, drawn as the line the total must stay above
+    Parameters
+    ----------
+    budget_iterations : sequence of mapping
+        See :func:`budget_rows` (non-empty).
+    bits_needed : float, bits, optional
+        log2 M, drawn as the line the total must stay above.
+
+    Returns
+    -------
+    str
+        The figure as SVG text.
     """
     rows = budget_rows(budget_iterations)
     if not rows:
@@ -178,7 +221,15 @@ def plot_information_budget(
 def plot_stage_seconds(stage_seconds: Mapping[str, float]) -> str:
     """Horizontal bars of the wall-clock time spent in each stage.
 
-    stage_seconds : stage name -> seconds
+    Parameters
+    ----------
+    stage_seconds : mapping of str to float, seconds
+        Stage name -> seconds, finite and >= 0 (non-empty).
+
+    Returns
+    -------
+    str
+        The figure as SVG text.
     """
     if not stage_seconds:
         raise ValueError("stage_seconds is empty")
@@ -208,16 +259,35 @@ def plot_basis_poses(
 ) -> bytes:
     """A contact sheet of basis poses with their skeletons (the paper's figure 12), as PNG.
 
-    meshes : (k, V, 3) float, metres, each pose in its skeleton's root frame
+    Every pose is seen from the same three-quarter view (the typical pose's principal axes:
+    the longest one up) and at the same scale, the triangles shaded by their normals and drawn
+    back to front.
+
+    Parameters
+    ----------
+    meshes : (k, V, 3) float, metres
+        Each pose in its skeleton's root frame.
     faces : (M, 3) int
-    joints : (k, J, 3) float, metres, root frame; joint_parents : (J,) int, -1 for the root
-    frames : (k,) int, the capture frame of each pose (the panels' titles)
-    face_groups : (M,) int, optional, e.g. the pattern panel of each triangle (one colour each)
-    columns : int, panels per row
-    returns : PNG bytes. Every pose is seen from the same three-quarter view (the typical
-        pose's principal axes: the longest one up) and at the same scale, the triangles
-        shaded by their normals and drawn back to front.
-    see also : clothcap.retarget.basis.select_basis
+        The triangles.
+    joints : (k, J, 3) float, metres
+        Joint positions, root frame.
+    joint_parents : (J,) int
+        Parent of each joint, -1 for the root.
+    frames : (k,) int
+        The capture frame of each pose (the panels' titles).
+    face_groups : (M,) int, optional
+        E.g. the pattern panel of each triangle (one colour each).
+    columns : int
+        Panels per row.
+
+    Returns
+    -------
+    bytes
+        The PNG file.
+
+    See Also
+    --------
+    clothcap.retarget.basis.select_basis
     """
     meshes = np.asarray(meshes, dtype=np.float64)
     faces = np.asarray(faces)

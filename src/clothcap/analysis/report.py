@@ -82,30 +82,48 @@ def build_report(
 ) -> Path:
     """Write the capture report as one self-contained HTML file, atomically.
 
-    out_html : path of the .html to write
-    title : report title
-    summary : section 6.1 quantities: ``cameras``, ``resolution`` ((w, h) or str),
+    Parameters
+    ----------
+    out_html : str or Path
+        Path of the .html to write.
+    title : str
+        Report title (non-empty).
+    summary : mapping, optional
+        Section 6.1 quantities: ``cameras``, ``resolution`` ((w, h) or str),
         ``total_markers``, ``recovered`` (mean per frame), ``percentage``, ``bits_needed``,
         ``colour_bits``, ``strain_bits``, ``markers_per_megapixel`` (percentage, bits needed,
         cameras, resolution and markers per megapixel are derived when missing and the data
-        allows), ``ground_truth`` (name with unit -> error), ``fps`` (for the per-frame
-        time axis when there is no mesh), any other key -> extra row
-    per_frame : series name -> (T,) values per frame (e.g. recovered percentage, hole fraction)
-    per_camera : camera name -> detections, a count or (T,) counts per frame
-    reprojection_px : (n,) float, reprojection errors, pixels
-    budget_iterations : per iteration, dicts with ``n_neighbours``, ``colour_bits`` and
-        optionally ``strain_bits``, ``ambiguity_bits``, ``information_bits``, ``label``
-        (see analysis.plots.budget_rows)
-    stage_seconds : stage name -> seconds
-    overlays : (caption, PNG bytes) camera images with detections (see analysis.overlay)
-    mesh : ``vertices`` (T, V, 3) float metres (z up), ``faces`` (F, 3) int, ``flags`` (T, V)
-        uint8 (see FLAG_LEGEND), ``fps`` float; embedded as float32 up to FLOAT32_BYTES_LIMIT,
-        else int16, and every k-th frame only beyond MESH_BYTES_LIMIT (noted in the report);
-        optionally ``texture`` (h, w, 3) uint8 sRGB (row 0 the top) with ``face_uvs`` (F, 3, 2)
-        per face corner, v up (``clothcap.pattern.texture.pattern_texture``): the viewer then
-        shows the print on the cloth (embedded as PNG of at most TEXTURE_PIXELS_LIMIT pixels)
-    cameras : the rig; drawn as frusta in the viewer and listed in a table
-    returns : the written path
+        allows), ``ground_truth`` (name with unit -> error), ``fps`` (for the per-frame time
+        axis when there is no mesh), any other key -> extra row.
+    per_frame : mapping of str to (T,) float, optional
+        Series name -> values per frame (e.g. recovered percentage, hole fraction).
+    per_camera : mapping, optional
+        Camera name -> detections, a count or (T,) counts per frame.
+    reprojection_px : (n,) float, pixels, optional
+        Reprojection errors.
+    budget_iterations : sequence of mapping, optional
+        Per iteration, dicts with ``n_neighbours``, ``colour_bits`` and optionally
+        ``strain_bits``, ``ambiguity_bits``, ``information_bits``, ``label`` (see
+        analysis.plots.budget_rows).
+    stage_seconds : mapping of str to float, seconds, optional
+        Stage name -> seconds.
+    overlays : sequence of (str, bytes), optional
+        (caption, PNG bytes) camera images with detections (see analysis.overlay).
+    mesh : mapping, optional
+        ``vertices`` (T, V, 3) float metres (z up), ``faces`` (F, 3) int, ``flags`` (T, V)
+        uint8 (see FLAG_LEGEND), ``fps`` float; embedded as float32 up to
+        FLOAT32_BYTES_LIMIT, else int16, and every k-th frame only beyond MESH_BYTES_LIMIT
+        (noted in the report); optionally ``texture`` (h, w, 3) uint8 sRGB (row 0 the top)
+        with ``face_uvs`` (F, 3, 2) per face corner, v up
+        (``clothcap.pattern.texture.pattern_texture``): the viewer then shows the print on the
+        cloth (embedded as PNG of at most TEXTURE_PIXELS_LIMIT pixels).
+    cameras : CameraGroup, optional
+        The rig; drawn as frusta in the viewer and listed in a table.
+
+    Returns
+    -------
+    Path
+        The written path.
     """
     if not isinstance(title, str) or not title.strip():
         raise ValueError("title must be a non-empty string")
