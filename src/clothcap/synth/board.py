@@ -62,13 +62,36 @@ def board_poses(
 ) -> BoardPoses:
     """Random board poses, each seen whole by at least ``min_cameras`` cameras.
 
-    centre : (3,) float, metres, where the board's centre is waved around
-    spread_m : float, half-size of the box the board's centre is drawn in, metres
-    max_tilt_deg : float, how far the board's normal strays from the cameras it was turned to
-    approach : float in [0, 1), the board moves up to this fraction of the way towards the
-        camera it is turned to (near views fill the image and pin down the principal point)
-    floor_first : pose 0 lies on the floor, its frame the world frame (not counted as drawn)
-    returns : BoardPoses with ``n_views`` poses (plus the floor pose first)
+    Parameters
+    ----------
+    board : Board
+        The calibration board.
+    cameras : CameraGroup
+        The rig, at least ``min_cameras`` cameras.
+    n_views : int
+        Poses to draw, >= 0.
+    seed : int
+        Seed of the draw.
+    centre : (3,) float, metres
+        Where the board's centre is waved around.
+    spread_m : float, metres
+        Half-size of the box the board's centre is drawn in.
+    min_cameras : int
+        Cameras that must see each pose whole (``visible_cameras``).
+    max_tilt_deg : float, degrees
+        How far the board's normal strays from the cameras it was turned to.
+    approach : float in [0, 1)
+        The board moves up to this fraction of the way towards the camera it is turned to
+        (near views fill the image and pin down the principal point).
+    floor_first : bool
+        Pose 0 lies on the floor, its frame the world frame (not counted as drawn).
+    max_tries : int
+        Most candidate poses drawn.
+
+    Returns
+    -------
+    BoardPoses
+        ``n_views`` poses (plus the floor pose first).
     """
     if n_views < 0 or min_cameras < 1 or len(cameras) < min_cameras:
         raise ValueError("need n_views >= 0 and a rig of at least min_cameras cameras")
@@ -107,10 +130,26 @@ def board_poses(
 def visible_cameras(
     board: Board, cameras: CameraGroup, poses: BoardPoses, margin_px: float = 12.0
 ) -> np.ndarray:
-    """(n_views, n_cameras) bool: the camera sees the board's printed face whole.
+    """Which cameras see the board's printed face whole, per pose.
 
     The whole printed board, margin included, must project inside the image by ``margin_px``
     and face the camera at less than 70 degrees.
+
+    Parameters
+    ----------
+    board : Board
+        The calibration board.
+    cameras : CameraGroup
+        The rig.
+    poses : BoardPoses
+        The board's poses.
+    margin_px : float, pixels
+        Clearance from the image border.
+
+    Returns
+    -------
+    (n_views, n_cameras) bool
+        True where the camera sees the pose whole.
     """
     sq = board.square_m
     lo = -2 * sq
@@ -144,9 +183,25 @@ def render_board_view(
 ) -> np.ndarray:
     """One camera's image of the board at one pose.
 
-    rotation : (3,) float, Rodrigues vector, board to world
-    translation : (3,) float, metres, board to world
-    returns : (h, w, 3) uint8 RGB (grey)
+    Parameters
+    ----------
+    board : Board
+        The calibration board.
+    camera : Camera
+        The camera.
+    rotation : (3,) float
+        Rodrigues vector, board to world.
+    translation : (3,) float, metres
+        Board to world.
+    seed : int
+        Seed of the sensor noise.
+    rendering : Rendering
+        Supersampling, optical blur, noise and illumination.
+
+    Returns
+    -------
+    (h, w, 3) uint8
+        RGB image (grey).
     """
     rng = np.random.default_rng(seed)
     s = int(rendering.supersample)
@@ -217,7 +272,27 @@ def render_board_sequence(
 ):
     """Render every camera's image of every pose.
 
-    yields : (camera index, view index, (h, w, 3) uint8 image), camera by camera
+    Parameters
+    ----------
+    board : Board
+        The calibration board.
+    cameras : CameraGroup
+        The rig.
+    poses : BoardPoses
+        The board's poses.
+    seed : int
+        Seed of the sensor noise (each image gets its own, drawn from it).
+    rendering : Rendering
+        Supersampling, optical blur, noise and illumination.
+
+    Yields
+    ------
+    camera_index : int
+        The camera.
+    view_index : int
+        The pose.
+    image : (h, w, 3) uint8
+        Its image, camera by camera.
     """
     texture = board_image(board, 64)
     for ci, cam in enumerate(cameras):
@@ -247,8 +322,32 @@ def write_board_footage(
 ) -> Path:
     """Render a board sequence into ``root/footage/CAM/NNNNNN.png`` (the capture layout).
 
-    progress : optional callable(n) told after each image (e.g. a tqdm ``update``)
-    returns : the footage folder
+    Parameters
+    ----------
+    root : str or os.PathLike
+        The capture folder.
+    board : Board
+        The calibration board.
+    cameras : CameraGroup
+        The rig.
+    poses : BoardPoses
+        The board's poses, one frame each.
+    seed : int
+        Seed of the sensor noise.
+    rendering : Rendering
+        Supersampling, optical blur, noise and illumination.
+    progress : callable, optional
+        ``progress(n)``, told after each image (e.g. a tqdm ``update``).
+
+    Returns
+    -------
+    Path
+        The footage folder.
+
+    Raises
+    ------
+    OSError
+        When an image cannot be written.
     """
     footage = Path(root) / "footage"
     for ci, vi, img in render_board_sequence(board, cameras, poses, seed, rendering):

@@ -138,14 +138,33 @@ def simulate_drop(
     shifted by up to 3 cm (all drawn from ``seed``), its lowest point 2-4 cm above the cup's
     top; it touches the cup after about two frames and drapes to the floor within about ten.
 
-    pattern : Pattern of the ``sheet`` template
-    n_frames : int, output frames; frame 0 is the start, frame k at k / fps seconds
-    fps : float, output frames per second
-    seed : int, the same seed gives bit-identical output
-    timestep : float, seconds, MuJoCo's step, at most ``MAX_TIMESTEP_S``
-    progress : callable(done, total) or a tqdm-like object with ``update``
+    Parameters
+    ----------
+    pattern : Pattern
+        Of the ``sheet`` template.
+    n_frames : int
+        Output frames; frame 0 is the start, frame k at k / fps seconds.
+    fps : float, frames per second
+        Output frame rate.
+    seed : int
+        The same seed gives bit-identical output.
+    timestep : float, seconds
+        MuJoCo's step, at most ``MAX_TIMESTEP_S``.
+    progress : callable, optional
+        ``progress(done, total)``, or a tqdm-like object with ``update``.
     material : ClothMaterial
-    returns : ClothMotion with the cup as one ObstacleTrack and ``floor_z`` 0
+        The cloth's material.
+
+    Returns
+    -------
+    ClothMotion
+        With the cup as one ObstacleTrack and ``floor_z`` 0.
+
+    Raises
+    ------
+    ClothcapError
+        For a pattern of another template, or a non-positive ``n_frames`` or ``fps``, or a
+        timestep outside (0, ``MAX_TIMESTEP_S``].
     """
     garment = pattern.garment
     if garment.template != "sheet":
@@ -255,11 +274,27 @@ def simulate_sleeve(
     loose. Before frame 0 the sleeve settles on the straight arm for ``settle_s``. ``seed``
     draws the bend angle, the bending plane and the sleeve's roll about its axis.
 
-    pattern : Pattern of the ``tube`` template
-    n_frames, fps, seed, timestep, progress : as for ``simulate_drop``
+    Parameters
+    ----------
+    pattern : Pattern
+        Of the ``tube`` template.
+    n_frames, fps, seed, timestep, progress
+        As for ``simulate_drop``.
     material : ClothMaterial
-    settle_s : float, seconds of settling before frame 0
-    returns : ClothMotion with ``upper_arm`` and ``forearm`` ObstacleTracks, no floor
+        The cloth's material.
+    settle_s : float, seconds
+        Settling before frame 0.
+
+    Returns
+    -------
+    ClothMotion
+        With ``upper_arm`` and ``forearm`` ObstacleTracks, no floor.
+
+    Raises
+    ------
+    ClothcapError
+        For a pattern of another template, or a non-positive ``n_frames`` or ``fps``, or a
+        timestep outside (0, ``MAX_TIMESTEP_S``].
     """
     import mujoco  # heavy import (the simulator), only when simulating
 
@@ -354,12 +389,22 @@ def edge_strain(
 ) -> np.ndarray:
     """Largest edge strain of every frame.
 
-    rest_vertices : (V, 3) float, metres, the rest layout (edge rest lengths)
+    Parameters
+    ----------
+    rest_vertices : (V, 3) float, metres
+        The rest layout (edge rest lengths).
     faces : (M, 3) int
+        The triangles.
     vertices : (T, V, 3) float, metres
-    stretch_only : bool, only lengthening counts (``max(len / rest - 1, 0)``), as the
-        paper's strain constraint bounds stretch; otherwise ``|len / rest - 1|``
-    returns : (T,) float, dimensionless, the largest over the mesh's edges
+        The frames.
+    stretch_only : bool
+        Only lengthening counts (``max(len / rest - 1, 0)``), as the paper's strain constraint
+        bounds stretch; otherwise ``|len / rest - 1|``.
+
+    Returns
+    -------
+    (T,) float, dimensionless
+        The largest over the mesh's edges.
     """
     rest_vertices = np.asarray(rest_vertices, dtype=np.float64)
     faces = np.asarray(faces)
@@ -391,8 +436,20 @@ def penetration_depth(motion: ClothMotion) -> np.ndarray:
     Each obstacle mesh is convex (checked), so a point's depth is its distance to the
     nearest face plane when it is behind all of them.
 
+    Parameters
+    ----------
     motion : ClothMotion
-    returns : (T,) float, metres, 0 where no vertex is inside an obstacle
+        The simulated cloth and its obstacles.
+
+    Returns
+    -------
+    (T,) float, metres
+        0 where no vertex is inside an obstacle or below the floor.
+
+    Raises
+    ------
+    ClothcapError
+        When an obstacle is not convex in some frame.
     """
     vertices = np.asarray(motion.vertices, dtype=np.float64)
     if vertices.ndim != 3 or vertices.shape[2] != 3:

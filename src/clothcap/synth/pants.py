@@ -140,12 +140,29 @@ def studio_motion(
 ) -> Motion:
     """The part of a clip the studio films, resampled to the capture's frame rate.
 
-    motion : Motion (``read_bvh``)
-    n_frames : int, frames to keep from ``start_s`` on
+    Parameters
+    ----------
+    motion : Motion
+        The clip (``read_bvh``).
+    n_frames : int
+        Frames to keep from ``start_s`` on.
     fps : float, frames per second
-    in_place : bool, remove the pelvis's horizontal travel (every joint moves with it), so the
-        pelvis stays above where it starts
-    returns : Motion of ``n_frames`` poses
+        The capture's frame rate.
+    start_s : float, seconds
+        Where in the clip filming starts.
+    in_place : bool
+        Remove the pelvis's horizontal travel (every joint moves with it), so the pelvis stays
+        above where it starts.
+
+    Returns
+    -------
+    Motion
+        ``n_frames`` poses.
+
+    Raises
+    ------
+    ClothcapError
+        When the clip does not hold ``n_frames`` frames from ``start_s`` on.
     """
     clip = resample(motion, fps)
     first = int(round(start_s * fps))
@@ -165,10 +182,18 @@ def studio_motion(
 def pants_rest_shape(garment, *, passes: tuple[float, ...] = (0.05, 0.01, 0.002)) -> np.ndarray:
     """The pants' rest layout relaxed to the flat panels' edge lengths.
 
-    garment : the ``pants`` Garment
-    passes : weights of the pull towards the previous pass's shape (in marker edges), one
-        least-squares pass each; the small last one leaves edges within about 1% of flat
-    returns : (V, 3) float, metres; the legs hang along -z, the waist above
+    Parameters
+    ----------
+    garment : Garment
+        The ``pants`` garment.
+    passes : tuple of float
+        Weights of the pull towards the previous pass's shape (in marker edges), one
+        least-squares pass each; the small last one leaves edges within about 1% of flat.
+
+    Returns
+    -------
+    (V, 3) float, metres
+        The legs hang along -z, the waist above.
     """
     f = garment.faces
     edges = np.unique(
@@ -215,9 +240,17 @@ def floor_height(capsules: dict, material: ClothMaterial) -> float:
     clip's kneeling knee, 3 mm below z = 0 at frame 43, pushed hem vertices 4-7 mm below
     the floor). The floor lies that clearance below the body's lowest point instead.
 
-    capsules : ``leg_capsules`` of every pose the body takes
-    material : cloth.ClothMaterial
-    returns : float, metres, at most 0
+    Parameters
+    ----------
+    capsules : dict
+        ``leg_capsules`` of every pose the body takes.
+    material : ClothMaterial
+        The cloth's material (its collision radius and contact margin).
+
+    Returns
+    -------
+    float, metres
+        The floor's z, at most 0.
     """
     lowest = min(float(np.minimum(a[:, 2], b[:, 2]).min()) - r for a, b, r in capsules.values())
     return min(0.0, lowest - 2 * (material.radius_m + CONTACT_MARGIN_M))
@@ -226,8 +259,18 @@ def floor_height(capsules: dict, material: ClothMaterial) -> float:
 def leg_capsules(motion: Motion, legs: Legs = Legs()) -> dict[str, tuple]:
     """The body's capsules at every pose of ``motion``.
 
-    returns : name -> (start (T, 3), end (T, 3), radius metres) for ``thigh_l``, ``shin_l``,
-        ``thigh_r``, ``shin_r`` and ``hips``
+    Parameters
+    ----------
+    motion : Motion
+        With ``REQUIRED_JOINTS``.
+    legs : Legs
+        The body's capsule radii, metres.
+
+    Returns
+    -------
+    dict of str to (start, end, radius)
+        ``thigh_l``, ``shin_l``, ``thigh_r``, ``shin_r`` and ``hips`` -> start (T, 3) and end
+        (T, 3) float, metres, and radius, metres.
     """
     p = motion.positions
     return {
@@ -256,22 +299,39 @@ def simulate_pants(
 ):
     """Simulate the pants worn on legs that follow ``motion``.
 
-    pattern : Pattern of the ``pants`` template
-    motion : Motion with ``REQUIRED_JOINTS``, at ``fps`` (``studio_motion``), world metres
-    n_frames : int, output frames (default: all of the motion's); frame k is the clip's
-    fps : float, frames per second of the motion and of the output
-    seed : int, seeds a 0.05 mm jitter of the initial cloth (different seeds, different folds;
-        the same seed, identical output)
-    legs : Legs, the body's capsules
-    material : cloth.ClothMaterial (default ``PANTS_MATERIAL``)
-    floor : bool, a floor plane the cloth rests on (the driven legs ignore it), at z = 0 or
-        lower where the body comes near it (``floor_height``)
-    timestep : float, seconds, MuJoCo's step, at most ``cloth.MAX_TIMESTEP_S``
-    settle_s, blend_s : float, seconds of lead-in before frame 0: standing with straight legs
-        while the capsules grow to full size, then blending to the clip's first pose
-    progress : callable(done, total) or a tqdm-like object with ``update``
-    returns : ClothMotion, ``vertices`` (T, V, 3) metres in the pattern's vertex order, the
-        five capsules as ObstacleTracks, ``floor_z`` (None without the floor)
+    Parameters
+    ----------
+    pattern : Pattern
+        Of the ``pants`` template.
+    motion : Motion
+        With ``REQUIRED_JOINTS``, at ``fps`` (``studio_motion``), world metres.
+    n_frames : int, optional
+        Output frames (default: all of the motion's); frame k is the clip's.
+    fps : float, frames per second
+        Frame rate of the motion and of the output.
+    seed : int
+        Seeds a 0.05 mm jitter of the initial cloth (different seeds, different folds; the same
+        seed, identical output).
+    legs : Legs
+        The body's capsules.
+    material : ClothMaterial, optional
+        Default ``PANTS_MATERIAL``.
+    floor : bool
+        A floor plane the cloth rests on (the driven legs ignore it), at z = 0 or lower where
+        the body comes near it (``floor_height``).
+    timestep : float, seconds
+        MuJoCo's step, at most ``cloth.MAX_TIMESTEP_S``.
+    settle_s, blend_s : float, seconds
+        Lead-in before frame 0: standing with straight legs while the capsules grow to full
+        size, then blending to the clip's first pose.
+    progress : callable, optional
+        ``progress(done, total)``, or a tqdm-like object with ``update``.
+
+    Returns
+    -------
+    ClothMotion
+        ``vertices`` (T, V, 3) metres in the pattern's vertex order, the five capsules as
+        ObstacleTracks, ``floor_z`` (None without the floor).
     """
     import mujoco  # heavy import (the simulator), only when simulating
 
@@ -387,20 +447,46 @@ def make_pants_scene(
 
     Like ``scenes.make_scene`` (whose writer, ``studio.write_capture``, it uses), plus
     ``truth/skeleton.npz``: the skeleton's joint positions and root orientation at every frame
-    (``save_skeleton``). The
-    cameras are mounted sideways (``pants_rig``): the standing subject is taller than wide;
-    the studio has fill lights at knee height (``pants_lights``).
+    (``save_skeleton``). The cameras are mounted sideways (``pants_rig``): the standing
+    subject is taller than wide; the studio has fill lights at knee height (``pants_lights``).
 
-    out_dir : the capture folder (an earlier synthetic capture there is replaced)
-    bvh : the motion clip (default ``default_clip()``), ``unit`` its length unit
-    start_s, in_place : which part of the clip is filmed and how (``studio_motion``)
-    n_frames, n_cameras, size : defaults ``PANTS_SCENE`` (120 frames, 8 cameras, 640x480)
-    seed : seed of the pattern colours, the simulation, the rig and the sensor noise
-    noise, supersample, jpeg_quality, defocus_sigma_px, motion_blur : RenderOptions
-        (defaults: the renderer's)
-    cache_dir : reuse (or keep) the simulation there (``simulated_pants``)
-    workers : int, processes rendering frames in parallel
-    returns : Path of the capture folder
+    Parameters
+    ----------
+    out_dir : str or Path
+        The capture folder (an earlier synthetic capture there is replaced).
+    bvh : str or Path, optional
+        The motion clip (default ``default_clip()``).
+    unit : float or str
+        Its length unit (``read_bvh``).
+    start_s : float, seconds
+        Where in the clip filming starts (``studio_motion``).
+    in_place : bool
+        Keep the pelvis above where it starts (``studio_motion``).
+    n_frames, n_cameras, size : optional
+        Defaults ``PANTS_SCENE`` (120 frames, 8 cameras, 640x480).
+    seed : int
+        Seed of the pattern colours, the simulation, the rig and the sensor noise.
+    noise, supersample, jpeg_quality, defocus_sigma_px, motion_blur : optional
+        RenderOptions (defaults: the renderer's).
+    cache_dir : str or Path, optional
+        Reuse (or keep) the simulation there (``simulated_pants``).
+    progress : bool
+        Show progress bars.
+    force : bool
+        Write into a non-empty folder that is not a synthetic capture.
+    workers : int
+        Processes rendering frames in parallel.
+
+    Returns
+    -------
+    Path
+        The capture folder.
+
+    Raises
+    ------
+    ClothcapError
+        For a scene of no frames, cameras or pixels, ``workers < 1``, a folder that may not
+        be written, or an unreadable clip.
     """
     base = PANTS_SPEC
     spec = dataclasses.replace(
@@ -475,13 +561,27 @@ PANTS_COVERAGE = 0.99
 
 
 def pants_lights(target: np.ndarray, irradiance: float = 0.18):
-    """The pants studio's six point lights, 2 m around ``target``: three 2 m above the floor
-    (as ``studio.studio_lights``) and three fill lights at knee height (0.3 m) between them,
-    so that neither leg leaves the other in deep shadow; plus ambient light.
+    """The pants studio's six point lights, 2 m around ``target``, plus ambient light.
 
+    Three 2 m above the floor (as ``studio.studio_lights``) and three fill lights at knee
+    height (0.3 m) between them, so that neither leg leaves the other in deep shadow.
+
+    Parameters
+    ----------
     target : (3,) float, metres
-    irradiance : float, linear irradiance each light gives a surface at the target facing it
-    returns : Studio
+        The point the lights surround.
+    irradiance : float
+        Linear irradiance each light gives a surface at the target facing it.
+
+    Returns
+    -------
+    Studio
+        The lights.
+
+    Raises
+    ------
+    ClothcapError
+        When ``target`` is not a finite 3D point.
     """
     target = np.asarray(target, dtype=np.float64)
     if target.shape != (3,) or not np.isfinite(target).all():
@@ -512,9 +612,28 @@ def pants_rig(spec, cloth, seed: int, fill: float = 0.95, coverage: float = PANT
     camera of ``spec.size``: the same sensor and pixels, the picture turned a quarter. The
     rig's lenses have radial distortion only, which the turn leaves unchanged.
 
-    fill : float in (0, 1], share of the view's half-width and half-height framed
-    coverage : float in (0, 1], share of the vertex positions framed (1: every one)
-    returns : CameraGroup
+    Parameters
+    ----------
+    spec : SceneSpec
+        The scene (camera count, size, elevations).
+    cloth : ClothMotion
+        The simulated cloth the cameras frame.
+    seed : int
+        Seed of the rig's random choices (``studio.scene_rig``).
+    fill : float in (0, 1]
+        Share of the view's half-width and half-height framed.
+    coverage : float in (0, 1]
+        Share of the vertex positions framed (1: every one).
+
+    Returns
+    -------
+    CameraGroup
+        Landscape cameras of ``spec.size``.
+
+    Raises
+    ------
+    ClothcapError
+        When ``fill`` or ``coverage`` is outside (0, 1], or a lens has tangential distortion.
     """
     if not (0 < fill <= 1 and 0 < coverage <= 1):
         raise ClothcapError(f"fill and coverage must be in (0, 1], got {fill}, {coverage}")
@@ -559,8 +678,35 @@ def simulated_pants(
 
     The cache file holds the vertices, keyed by the parameters, ``SIMULATION_VERSION``, the
     body and material, and the source of ``clothcap.synth.cloth`` (whose helpers simulate);
-    the capsules are rebuilt from the skeleton. ``cache_dir`` None: no cache.
-    returns : (pattern, ClothMotion, skeleton Motion with one pose per frame)
+    the capsules are rebuilt from the skeleton.
+
+    Parameters
+    ----------
+    cache_dir : str or Path or None
+        Folder of the cache; None: no cache.
+    n_frames : int
+        Frames simulated.
+    seed : int
+        Seed of the pattern colours and of the simulation.
+    start_s : float, seconds
+        Where in the clip filming starts (``studio_motion``).
+    bvh : str or Path, optional
+        The motion clip (default ``default_clip()``).
+    unit : float or str
+        Its length unit (``read_bvh``).
+    in_place : bool
+        Keep the pelvis above where it starts (``studio_motion``).
+    progress : callable, optional
+        Passed to ``simulate_pants``.
+
+    Returns
+    -------
+    pattern : Pattern
+        The pants pattern.
+    cloth : ClothMotion
+        The simulated cloth.
+    skeleton : Motion
+        One pose per frame.
     """
     clip_path = default_clip() if bvh is None else Path(bvh)
     fps = PANTS_SCENE["fps"]

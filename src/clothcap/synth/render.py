@@ -165,10 +165,28 @@ def printed_cloth(
 ) -> PrintedCloth:
     """The printed cloth of ``pattern`` at ``vertices``.
 
-    vertices : (V, 3) float, metres, in garment vertex order (or any order ``faces`` indexes)
-    faces : (M, 3) int, defaults to the garment's faces
-    gap_fraction : float in [0, 0.5), white gap between printed triangles over the edge
-    fabric_albedo : float, linear albedo of the white fabric; ink multiplies it
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern (its printed colours).
+    vertices : (V, 3) float, metres
+        In garment vertex order (or any order ``faces`` indexes).
+    faces : (M, 3) int, optional
+        Defaults to the garment's faces.
+    gap_fraction : float in [0, 0.5)
+        White gap between printed triangles, over the edge.
+    fabric_albedo : float
+        Linear albedo of the white fabric; ink multiplies it.
+
+    Returns
+    -------
+    PrintedCloth
+        The cloth to render.
+
+    Raises
+    ------
+    ClothcapError
+        When ``gap_fraction`` is outside [0, 0.5).
     """
     faces = pattern.garment.faces if faces is None else np.asarray(faces)
     vertices = np.asarray(vertices, dtype=np.float64)
@@ -254,7 +272,26 @@ class ViewRays:
 
 
 def view_rays(camera: Camera, supersample: int = 2) -> ViewRays:
-    """The eye rays of every pixel of ``camera``, ``supersample`` x ``supersample`` each."""
+    """The eye rays of every pixel of ``camera``, ``supersample`` x ``supersample`` each.
+
+    Parameters
+    ----------
+    camera : Camera
+        The camera (distortion included).
+    supersample : int
+        Samples per pixel side, >= 1.
+
+    Returns
+    -------
+    ViewRays
+        The camera centre, the (h, w, s^2, 3) float32 sample directions and the (h, w, 3)
+        pixel-centre directions (unit vectors).
+
+    Raises
+    ------
+    ClothcapError
+        When ``supersample`` is not a positive integer.
+    """
     s = int(supersample)
     if s < 1:
         raise ClothcapError(f"supersample must be a positive integer, got {supersample}")
@@ -483,15 +520,33 @@ def render_view(
 ) -> Render:
     """Render what ``camera`` sees of ``geometry``.
 
-    camera : Camera, its size, intrinsics, distortion and pose
-    geometry : SceneGeometry at the frame instant (gives the marker-id image)
-    studio : Studio, lights and surroundings
+    Parameters
+    ----------
+    camera : Camera
+        Its size, intrinsics, distortion and pose.
+    geometry : SceneGeometry
+        At the frame instant (gives the marker-id image).
+    studio : Studio
+        Lights and surroundings.
     options : RenderOptions
-    seed : int, seed of the sensor noise
-    rays : ViewRays of this camera and ``options.supersample`` (computed if None)
-    shutter : SceneGeometry sequence over the open shutter (motion blur); sub-pixel sample j
-        is traced in ``shutter[j % len(shutter)]``; empty = ``geometry`` for all samples
-    returns : Render
+        Supersampling, noise, defocus, exposure and JPEG encoding.
+    seed : int
+        Seed of the sensor noise.
+    rays : ViewRays, optional
+        Of this camera and ``options.supersample`` (computed if None).
+    shutter : sequence of SceneGeometry
+        Geometry over the open shutter (motion blur); sub-pixel sample j is traced in
+        ``shutter[j % len(shutter)]``; empty = ``geometry`` for all samples.
+
+    Returns
+    -------
+    Render
+        The sRGB image, its marker-id image and the JPEG file when requested.
+
+    Raises
+    ------
+    ClothcapError
+        When ``shutter`` holds more than ``supersample^2`` instants.
     """
     s = options.supersample
     w, h = camera.size
@@ -574,10 +629,21 @@ def projected_marker_area(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pixel area of each marker's triangle seen from its front, and whether it faces us.
 
+    Parameters
+    ----------
+    camera : Camera
+        The camera.
     vertices : (V, 3) float, metres
+        The cloth's vertices.
     faces : (M, 3) int
-    returns : area (M,) float, pixels (0 when back-facing, behind the camera or entirely
-        outside the image); front_facing (M,) bool
+        The markers' triangles.
+
+    Returns
+    -------
+    area : (M,) float, pixels
+        0 when back-facing, behind the camera or entirely outside the image.
+    front_facing : (M,) bool
+        True where the printed front faces the camera.
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     p = vertices[faces]
@@ -595,7 +661,25 @@ def projected_marker_area(
 
 
 def marker_pixel_counts(marker_ids: np.ndarray, n_markers: int) -> np.ndarray:
-    """(M,) int32: pixels of each marker in a marker-id image (-1 = none)."""
+    """Pixels of each marker in a marker-id image.
+
+    Parameters
+    ----------
+    marker_ids : int array
+        A marker-id image (-1 = none), any shape.
+    n_markers : int
+        M.
+
+    Returns
+    -------
+    (M,) int32
+        Pixel counts.
+
+    Examples
+    --------
+    >>> marker_pixel_counts(np.array([[0, 0, -1], [2, 0, -1]]), 3).tolist()
+    [3, 0, 1]
+    """
     ids = np.asarray(marker_ids).ravel()
     return np.bincount(ids[ids >= 0], minlength=n_markers)[:n_markers].astype(np.int32)
 
@@ -609,8 +693,20 @@ def unoccluded_marker_pixels(
     intersected with the marker's triangle alone, and counted when it hits the printed front
     area, exactly as the marker-id image does but without occlusion. Back-facing markers and
     markers behind the camera count 0.
-    rays : ViewRays of ``camera`` (only ``centres`` is used; computed if None)
-    returns : (M,) int32, pixels
+
+    Parameters
+    ----------
+    camera : Camera
+        The camera.
+    cloth : PrintedCloth
+        The cloth.
+    rays : ViewRays, optional
+        Of ``camera`` (only ``centres`` is used; computed if None).
+
+    Returns
+    -------
+    (M,) int32, pixels
+        The counts.
     """
     w, h = camera.size
     centres = view_rays(camera, 1).centres if rays is None else rays.centres

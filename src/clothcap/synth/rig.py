@@ -33,20 +33,44 @@ def ring_rig(
 ) -> CameraGroup:
     """Cameras evenly around a vertical axis through ``target``, each looking at it.
 
-    n_cameras : int, number of cameras, named ``{prefix}0``, ``{prefix}1``, ...
-    target : (3,) float, metres, the point every camera looks at (world z up)
-    radius_m : float or sequence of float, horizontal distance of the cameras from the axis,
-        metres, cycled over the cameras
-    heights_m : float or sequence of float, camera heights (world z, metres), cycled over the
-        cameras, so two values make two interleaved rings
+    Parameters
+    ----------
+    n_cameras : int
+        Number of cameras, named ``{prefix}0``, ``{prefix}1``, ...
+    target : (3,) float, metres
+        The point every camera looks at (world z up).
+    radius_m : float or sequence of float, metres
+        Horizontal distance of the cameras from the axis, cycled over the cameras.
+    heights_m : float or sequence of float, metres
+        Camera heights (world z), cycled over the cameras, so two values make two interleaved
+        rings.
     size : (width, height) int, pixels
-    fov_x_deg : float, horizontal field of view of the undistorted camera, degrees
-    azimuth0_deg : float, azimuth of camera 0, degrees
-    jitter_deg : float, seeded uniform jitter of each azimuth, degrees
-    k1_range, k2_range : (low, high) float, seeded uniform radial distortion coefficients
-    principal_jitter_px : float, seeded uniform offset of the principal point, pixels
-    seed : int, seed of every random choice
-    returns : CameraGroup
+        Image size.
+    fov_x_deg : float, degrees
+        Horizontal field of view of the undistorted camera.
+    azimuth0_deg : float, degrees
+        Azimuth of camera 0.
+    jitter_deg : float, degrees
+        Seeded uniform jitter of each azimuth.
+    k1_range, k2_range : (low, high) float
+        Seeded uniform radial distortion coefficients.
+    principal_jitter_px : float, pixels
+        Seeded uniform offset of the principal point.
+    seed : int
+        Seed of every random choice.
+    prefix : str
+        Camera name prefix.
+
+    Returns
+    -------
+    CameraGroup
+        The cameras.
+
+    Examples
+    --------
+    >>> rig = ring_rig(4, (0.0, 0.0, 1.0), radius_m=2.5, heights_m=(1.0, 2.0))
+    >>> rig.names
+    ['cam0', 'cam1', 'cam2', 'cam3']
     """
     target = np.asarray(target, dtype=np.float64)
     heights = np.atleast_1d(np.asarray(heights_m, dtype=np.float64))
