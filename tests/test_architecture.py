@@ -7,6 +7,7 @@ its reason on the line or the line above."""
 from __future__ import annotations
 
 import ast
+import importlib.util
 from functools import cache
 from pathlib import Path
 
@@ -248,3 +249,23 @@ def test_benchmarks_import_nothing_from_the_tests():
             helpers += [n for n in names if n.startswith("_") and not n.startswith("__")]
             bad += [f"{path.name}:{node.lineno} imports {n}" for n in helpers]
     assert bad == []
+
+
+def _numpydoc_gaps():
+    """``tools/numpydoc_gaps.py``'s ``gaps`` (tools/ is not a package: loaded by path)."""
+    spec = importlib.util.spec_from_file_location(
+        "numpydoc_gaps", ROOT / "tools" / "numpydoc_gaps.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.gaps
+
+
+def test_every_public_function_documents_its_parameters():
+    # issue 15: the public API renders as documentation; a public function (in its module's
+    # __all__, cli/ aside) that takes arguments has a numpydoc Parameters section.
+    gaps = _numpydoc_gaps()()
+    missing = [f"{module}: {', '.join(names)}" for module, names in gaps.items()]
+    assert missing == [], "public functions without a numpydoc Parameters section:\n" + (
+        "\n".join(missing)
+    )

@@ -1,39 +1,64 @@
 """List the public functions (in their module's ``__all__``) whose docstring has no numpydoc
-``Parameters`` section: the docstrings issue 15 still asks to convert.
+``Parameters`` section: the docstrings issue 15 asked to convert.
 
     python tools/numpydoc_gaps.py
+
+``tests/test_architecture.py`` runs ``gaps()`` and fails when it finds any.
 """
 
 import ast
 import collections
+import re
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parent.parent / "src" / "clothcap"
 
+#: A numpydoc section header: the title on its own line, underlined by dashes.
+_PARAMETERS = re.compile(r"^[ \t]*Parameters[ \t]*\n[ \t]*-{3,}[ \t]*$", re.MULTILINE)
+
+
+def _public_names(tree: ast.Module) -> set[str] | None:
+    """The module's ``__all__``, or None when it has none (then every name without a leading
+    underscore is public)."""
+    for node in tree.body:
+        targets = getattr(node, "targets", [])
+        if isinstance(node, ast.Assign) and any(getattr(t, "id", "") == "__all__" for t in targets):
+            return set(ast.literal_eval(node.value))
+    return None
+
+
+def _takes_arguments(node: ast.FunctionDef) -> bool:
+    """Whether the function has any parameter (positional, keyword-only, ``*args`` or
+    ``**kwargs``)."""
+    a = node.args
+    return bool(a.posonlyargs or a.args or a.kwonlyargs or a.vararg or a.kwarg)
+
 
 def gaps() -> dict[str, list[str]]:
-    """Module path -> names of its public functions that take arguments but document no
-    ``Parameters`` section (cli/ left out: click documents its commands)."""
+    """Public functions that take arguments but document no ``Parameters`` section.
+
+    cli/ is left out: click documents its commands.
+
+    Returns
+    -------
+    dict of str to list of str
+        Module path (relative to ``src/``) -> names of its undocumented public functions, in
+        file order; empty when every public function has the section.
+    """
     out = collections.defaultdict(list)
     for path in sorted(SRC.rglob("*.py")):
         if "cli" in path.relative_to(SRC).parts:
             continue
-        tree = ast.parse(path.read_text())
-        public = None
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        public = _public_names(tree)
         for node in tree.body:
-            targets = getattr(node, "targets", [])
-            if isinstance(node, ast.Assign) and any(
-                getattr(t, "id", "") == "__all__" for t in targets
-            ):
-                public = set(ast.literal_eval(node.value))
-        for node in tree.body:
-            if not isinstance(node, ast.FunctionDef) or node.name.startswith("_"):
+            if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
                 continue
-            if public is not None and node.name not in public:
+            if node.name.startswith("_") or (public is not None and node.name not in public):
                 continue
-            if node.args.args and "Parameters" not in (ast.get_docstring(node) or ""):
+            if _takes_arguments(node) and not _PARAMETERS.search(ast.get_docstring(node) or ""):
                 out[str(path.relative_to(SRC.parent))].append(node.name)
-    return out
+    return dict(out)
 
 
 if __name__ == "__main__":
