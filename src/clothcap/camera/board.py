@@ -34,11 +34,18 @@ CHARUCO_FORM = (
 class Board:
     """A planar calibration board.
 
-    kind : ``chessboard`` or ``charuco``
-    columns, rows : int, inner corners (chessboard) or squares (charuco) along x and y
-    square_m : float, side of a square, metres
-    marker_m : float, side of an ArUco marker, metres (charuco only)
-    dictionary : str, OpenCV ArUco dictionary name, e.g. ``DICT_4X4_50`` (charuco only)
+    Attributes
+    ----------
+    kind : {"chessboard", "charuco"}
+        The board's kind.
+    columns, rows : int
+        Inner corners (chessboard) or squares (charuco) along x and y.
+    square_m : float, metres
+        Side of a square.
+    marker_m : float, metres
+        Side of an ArUco marker (charuco only).
+    dictionary : str
+        OpenCV ArUco dictionary name, e.g. ``DICT_4X4_50`` (charuco only).
     """
 
     kind: str
@@ -106,9 +113,12 @@ class Board:
 class BoardDetection:
     """Board corners found in one image.
 
-    ids : (k,) int, corner ids (rows of ``Board.object_points``), increasing
-    pixels : (k, 2) float, positions, pixels (OpenCV convention: (0, 0) is the top-left pixel's
-        centre)
+    Attributes
+    ----------
+    ids : (k,) int
+        Corner ids (rows of ``Board.object_points``), increasing.
+    pixels : (k, 2) float, pixels
+        Positions (OpenCV convention: (0, 0) is the top-left pixel's centre).
     """
 
     ids: np.ndarray
@@ -119,8 +129,12 @@ class BoardDetection:
 class BoardPoses:
     """Board poses, board frame to world.
 
-    rotations : (n, 3) float, Rodrigues vectors, board to world
-    translations : (n, 3) float, metres, board to world (where corner 0 is)
+    Attributes
+    ----------
+    rotations : (n, 3) float
+        Rodrigues vectors, board to world.
+    translations : (n, 3) float, metres
+        Board to world (where corner 0 is).
     """
 
     rotations: np.ndarray

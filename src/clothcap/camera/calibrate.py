@@ -54,12 +54,20 @@ FLOOR_ROTATION = np.diag([1.0, -1.0, -1.0])
 class Intrinsics:
     """One camera calibrated on its own (``cv2.calibrateCamera``).
 
-    matrix : (3, 3) float, K, pixels
-    distortions : (5,) float, [k1, k2, p1, p2, k3] (OpenCV's default model, which this fits)
-    rms : float, reprojection RMS, pixels
-    views : (k,) int, the views used
+    Attributes
+    ----------
+    matrix : (3, 3) float, pixels
+        Intrinsics K.
+    distortions : (5,) float
+        [k1, k2, p1, p2, k3] (OpenCV's default model, which this fits).
+    rms : float, pixels
+        Reprojection RMS.
+    views : (k,) int
+        The views used.
     view_rms : (k,) float, pixels
-    rotations, translations : (k, 3) float, board to camera (Rodrigues; metres)
+        Reprojection RMS of each view used.
+    rotations, translations : (k, 3) float
+        Board to camera per view used: Rodrigues vectors, and metres.
     """
 
     matrix: np.ndarray

@@ -30,16 +30,28 @@ from clothcap.io.atomic import atomic_path, write_text_atomic
 class CalibrationReport:
     """How well the rig fits its observations.
 
+    Attributes
+    ----------
     cameras : tuple of str
-    intrinsic_rms : (C,) float, each camera calibrated alone, pixels
-    camera_rms : (C,) float, after the bundle adjustment, pixels
-    rms : float, all observations after the bundle adjustment, pixels
-    view_rms : (C, V) float, per camera and view, pixels (NaN: board not seen)
-    flagged : tuple of (camera, view label, rms px): views that fit far worse than the rest
-    skipped : tuple of str, images in which no board was found
-    n_views : (C,) int, views in which each camera found the board
-    spacing_m : (mean, std) metres, of neighbouring corners triangulated from the cameras
-    world : str, how the world frame was chosen
+        Camera names.
+    intrinsic_rms : (C,) float, pixels
+        Each camera calibrated alone.
+    camera_rms : (C,) float, pixels
+        After the bundle adjustment.
+    rms : float, pixels
+        All observations after the bundle adjustment.
+    view_rms : (C, V) float, pixels
+        Per camera and view (NaN: board not seen).
+    flagged : tuple of (str, str, float)
+        (camera, view label, rms pixels) of the views that fit far worse than the rest.
+    skipped : tuple of str
+        Images in which no board was found.
+    n_views : (C,) int
+        Views in which each camera found the board.
+    spacing_m : (mean, std) float, metres
+        Spacing of neighbouring corners triangulated from the cameras.
+    world : str
+        How the world frame was chosen.
     """
 
     cameras: tuple[str, ...]
@@ -132,9 +144,14 @@ class CalibrationReport:
 class RigCalibration:
     """The result: the rig, the board poses it was fitted to, and how well it fits.
 
-    cameras : CameraGroup, in the world frame, metres
-    board_poses : BoardPoses, board to world, one per view (NaN where no camera saw it)
+    Attributes
+    ----------
+    cameras : CameraGroup
+        The rig, in the world frame (metres).
+    board_poses : BoardPoses
+        Board to world, one per view (NaN where no camera saw it).
     report : CalibrationReport
+        How well the rig fits.
     """
 
     cameras: CameraGroup

@@ -49,13 +49,21 @@ def distortion_count_problem(count: int) -> str | None:
 class Camera:
     """One calibrated camera.
 
+    Attributes
+    ----------
     name : str
+        The camera's name (unique in its group).
     size : (width, height) int, pixels
-    matrix : (3, 3) float, intrinsics K, pixels
-    distortions : (n,) float, OpenCV's coefficients, n in ``DISTORTION_COUNTS``
-        ([k1, k2, p1, p2, k3] for n = 5; see the module docstring)
-    rotation : (3,) float, Rodrigues vector, world to camera
-    translation : (3,) float, metres, world to camera
+        Image size.
+    matrix : (3, 3) float, pixels
+        Intrinsics K.
+    distortions : (n,) float
+        OpenCV's coefficients, n in ``DISTORTION_COUNTS`` ([k1, k2, p1, p2, k3] for n = 5; see
+        the module docstring).
+    rotation : (3,) float
+        Rodrigues vector, world to camera.
+    translation : (3,) float, metres
+        World to camera.
     """
 
     name: str
@@ -155,7 +163,15 @@ class Camera:
 
 @dataclass(frozen=True)
 class CameraGroup:
-    """A calibrated rig: the cameras of one capture, in one world frame (metres)."""
+    """A calibrated rig: the cameras of one capture, in one world frame (metres).
+
+    Attributes
+    ----------
+    cameras : tuple of Camera
+        The cameras, with distinct names; indexable by position or name.
+    metadata : dict or None
+        Free-form ``[metadata]`` of the calibration file.
+    """
 
     cameras: tuple[Camera, ...]
     metadata: dict | None = None

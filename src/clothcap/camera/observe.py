@@ -26,12 +26,20 @@ from clothcap.io.footage import IMAGE_EXTS, VIDEO_EXTS, read_image, read_video_f
 class BoardObservations:
     """Board corners seen by the cameras of a rig over a sequence of synchronized views.
 
-    cameras : tuple of str, camera names
-    sizes : tuple of (width, height) int, pixels, one per camera
-    views : tuple of str, a label per view (frame number or image name)
-    camera, view, corner : (n,) int, which camera saw which corner id in which view
-    pixels : (n, 2) float, where, pixels
-    skipped : tuple of str, images (``CAM/VIEW``) in which no board was found
+    Attributes
+    ----------
+    cameras : tuple of str
+        Camera names.
+    sizes : tuple of (width, height) int, pixels
+        One per camera.
+    views : tuple of str
+        A label per view (frame number or image name).
+    camera, view, corner : (n,) int
+        Which camera saw which corner id in which view.
+    pixels : (n, 2) float, pixels
+        Where.
+    skipped : tuple of str
+        Images (``CAM/VIEW``) in which no board was found.
     """
 
     cameras: tuple[str, ...]
@@ -177,10 +185,16 @@ def observations_from_detections(
 class BoardFootage:
     """Synchronized board images or videos, one source per camera.
 
+    Attributes
+    ----------
     cameras : tuple of str
-    views : tuple of str, view labels (image file stems, or video frame numbers)
-    sources : tuple, per camera a dict view label -> image path, or a video path
-    step : int, every step-th video frame is a view
+        Camera names.
+    views : tuple of str
+        View labels (image file stems, or video frame numbers).
+    sources : tuple
+        Per camera a dict view label -> image path, or a video path.
+    step : int
+        Every step-th video frame is a view.
     """
 
     cameras: tuple[str, ...]
