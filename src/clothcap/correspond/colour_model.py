@@ -26,10 +26,16 @@ class ColourCandidates:
 
     Pairs are sorted by image marker, then pattern marker.
 
-    rows : (p,) int, image marker i
-    cols : (p,) int, pattern marker j
-    affinity : (p,) float, c_ij in (gate, 1]
+    Attributes
+    ----------
+    rows : (p,) int
+        Image marker i.
+    cols : (p,) int
+        Pattern marker j.
+    affinity : (p,) float
+        c_ij in (gate, 1].
     n_image, n_markers : int
+        n and M.
     """
 
     rows: np.ndarray

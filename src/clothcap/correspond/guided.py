@@ -29,27 +29,41 @@ from clothcap.detect.blobs import colour_plane
 class GuidedParams:
     """Settings of guided detection.
 
-    min_coverage, max_coverage : a pixel's colour, projected on the ray from white through the
-        reference colour, lies between these fractions of the reference (blends with the gap
-        or background lie below 1; noise reaches above)
-    max_offset : largest colour-plane distance of a pixel from that ray (colour-plane units)
-    value_floor : float in [0, 1], darker pixels (HSV value) are not marker pixels
-    owned_sigma : a pixel within this Mahalanobis distance of a detected blob (its ellipse
-        metric; a triangle's corners lie at 2.8) and of its colour by the two tests above
-        belongs to that blob
-    min_pixels : smallest region kept, pixels
-    slack_px : added to the search radius (pixel quantisation of the prediction), pixels
-    max_radius_px : largest search radius, pixels
-    min_saturation : references less saturated than this have no usable colour ray
-    min_detected_views : a point is reconstructed only with this many views from detected
-        blobs besides its guided ones
-    max_shift_edges : a point reconstructed with guided views is discarded when it lies
-        further than this many marker edges from its predicted centre
-    sigma_scale : the colour affinities of guided markers (``blend_affinity``) use the colour
-        model's sigma times this
-    max_facing_cos : a marker is looked for only in cameras whose eye ray meets its printed
-        side (normal from its known neighbours) at a cosine below this (0: facing the
-        camera; the correspondence's own test allows more, for noisy normals)
+    Attributes
+    ----------
+    min_coverage, max_coverage : float
+        A pixel's colour, projected on the ray from white through the reference colour, lies
+        between these fractions of the reference (blends with the gap or background lie below 1;
+        noise reaches above).
+    max_offset : float, colour-plane units
+        Largest colour-plane distance of a pixel from that ray.
+    value_floor : float in [0, 1]
+        Darker pixels (HSV value) are not marker pixels.
+    owned_sigma : float
+        A pixel within this Mahalanobis distance of a detected blob (its ellipse metric; a
+        triangle's corners lie at 2.8) and of its colour by the two tests above belongs to that
+        blob.
+    min_pixels : int, pixels
+        Smallest region kept.
+    slack_px : float, pixels
+        Added to the search radius (pixel quantisation of the prediction).
+    max_radius_px : float, pixels
+        Largest search radius.
+    min_saturation : float
+        References less saturated than this have no usable colour ray.
+    min_detected_views : int
+        A point is reconstructed only with this many views from detected blobs besides its
+        guided ones.
+    max_shift_edges : float
+        A point reconstructed with guided views is discarded when it lies further than this many
+        marker edges from its predicted centre.
+    sigma_scale : float
+        The colour affinities of guided markers (``blend_affinity``) use the colour model's
+        sigma times this.
+    max_facing_cos : float
+        A marker is looked for only in cameras whose eye ray meets its printed side (normal from
+        its known neighbours) at a cosine below this (0: facing the camera; the correspondence's
+        own test allows more, for noisy normals).
     """
 
     min_coverage: float = 0.35
@@ -85,12 +99,19 @@ class GuidedParams:
 class GuidedMarkers:
     """Image markers found by guided detection in one image.
 
-    request : (g,) int, the search (row of ``predicted_px``) each marker answers
-    centres : (g, 2) float, pixels; coverage-weighted centroid of the region (distorted image,
-        pixel (0, 0) the centre of the top-left pixel)
-    colours : (g, 2) float, coverage-weighted mean colour of the region, colour-plane point
-    ellipses : (g, 2, 2) float, pixels^2; weighted covariance of the region
+    Attributes
+    ----------
+    request : (g,) int
+        The search (row of ``predicted_px``) each marker answers.
+    centres : (g, 2) float, pixels
+        Coverage-weighted centroid of the region (distorted image, pixel (0, 0) the centre of
+        the top-left pixel).
+    colours : (g, 2) float
+        Coverage-weighted mean colour of the region, colour-plane point.
+    ellipses : (g, 2, 2) float, pixels^2
+        Weighted covariance of the region.
     areas : (g,) int, pixels
+        The region's size.
     """
 
     request: np.ndarray

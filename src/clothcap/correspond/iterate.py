@@ -56,50 +56,70 @@ TRIANGLE_ROTATIONS = 3
 class CorrespondParams:
     """Parameters of the correspondence loop (defaults are the paper's where it gives one).
 
-    schedule : neighbours N per iteration (paper: 3, 2, 1, 0)
-    threshold_base : the threshold is ``threshold_base ** (N + 1)`` (paper: 1e-5)
-    colour_gate : colour affinities below this are eliminated up front (paper section 4,
-        "Color Processing"); equal to the N = 0 threshold
-    max_strain : largest strain of cloth (paper: 0.2, after Provot 1995)
-    strain_tolerance_edges : slack added to strain distance tests for measurement noise, in
-        marker edges (lets a marker already known in 3D be found again in another view)
-    strain_radius_edges : rest distances are tabulated up to this many marker edges
-    strain_neighbours : the ray-distance test of a candidate uses its this many nearest known
-        markers on the cloth (within ``strain_radius_edges``)
-    prune_radius_edges : cloth neighbours within this many marker edges take part in 3D
-        strain pruning
-    max_reprojection_px : views reprojecting further are dropped (paper: 2 pixels)
-    min_views : views needed to reconstruct a marker (paper: 2)
-    backface_min_cos : the cloth is printed on one side: a candidate or a view whose eye ray
-        meets the marker's back (normal from its known neighbours) at a cosine above this is
-        excluded; None for cloth printed on both sides (not in the paper)
-    occlusion_margin_edges : a view of a reconstructed marker is dropped when a known marker
-        that is not its cloth neighbour covers its image centre and lies this many marker
-        edges nearer the camera; None disables (not in the paper)
-    strain_bits_samples : unidentified image markers sampled per iteration to measure the
-        strain bits S against all M identities
-    colour_bits_samples : Monte Carlo samples for the colour bits C
-    seed : seed of those two samples
-    proximity_radius_edges : after the schedule, a proximity pass (not in the paper; None
-        skips it): an unlabelled image marker is a candidate for an unrecovered identity j
-        when its eye ray passes within this many marker edges of where j's recovered cloth
-        neighbours put it (``predicted_centres``), and for a recovered one when it passes as
-        near its point (such candidates only compete: they are never labelled); then strain,
-        facing and the threshold rule (N = 0) decide as in the schedule
-    proximity_fit_edges : the prediction is fitted to the ``strain_neighbours`` nearest known
-        markers within this many marker edges on the cloth (nearer: less curvature bias)
-    proximity_sigma_scale : the proximity pass's colour affinities use sigma times this:
-        geometry has narrowed the identities to a few, so colour need only tell those apart
-        (shaded and small markers stray several sigma from their reference colour)
-    guided : GuidedParams, or None to skip guided detection (not in the paper; needs the
-        images): in the proximity pass, each unrecovered identity with a prediction is looked
-        for in every camera that has no colour-matching image marker near it, facing it and
-        not hidden behind a known marker, within ``proximity_radius_edges`` of the predicted
-        centre (``clothcap.correspond.guided``); the regions found are image markers whose
-        colour affinity is measured to the blends of the reference colour with the white gap
-        (``blend_affinity``), and compete like the detected ones; a point made with them
-        needs ``guided.min_detected_views`` detected views and must lie within
-        ``guided.max_shift_edges`` of its prediction
+    Attributes
+    ----------
+    schedule : tuple of int
+        Neighbours N per iteration (paper: 3, 2, 1, 0).
+    threshold_base : float
+        The threshold is ``threshold_base ** (N + 1)`` (paper: 1e-5).
+    colour_gate : float
+        Colour affinities below this are eliminated up front (paper section 4, "Color
+        Processing"); equal to the N = 0 threshold.
+    max_strain : float
+        Largest strain of cloth (paper: 0.2, after Provot 1995).
+    strain_tolerance_edges : float
+        Slack added to strain distance tests for measurement noise, in marker edges (lets a
+        marker already known in 3D be found again in another view).
+    strain_radius_edges : float
+        Rest distances are tabulated up to this many marker edges.
+    strain_neighbours : int
+        The ray-distance test of a candidate uses its this many nearest known markers on the
+        cloth (within ``strain_radius_edges``).
+    prune_radius_edges : float
+        Cloth neighbours within this many marker edges take part in 3D strain pruning.
+    max_reprojection_px : float
+        Views reprojecting further are dropped (paper: 2 pixels).
+    min_views : int
+        Views needed to reconstruct a marker (paper: 2).
+    backface_min_cos : float or None
+        The cloth is printed on one side: a candidate or a view whose eye ray meets the marker's
+        back (normal from its known neighbours) at a cosine above this is excluded; None for
+        cloth printed on both sides (not in the paper).
+    occlusion_margin_edges : float or None
+        A view of a reconstructed marker is dropped when a known marker that is not its cloth
+        neighbour covers its image centre and lies this many marker edges nearer the camera;
+        None disables (not in the paper).
+    strain_bits_samples : int
+        Unidentified image markers sampled per iteration to measure the strain bits S against
+        all M identities.
+    colour_bits_samples : int
+        Monte Carlo samples for the colour bits C.
+    seed : int
+        Seed of those two samples.
+    proximity_radius_edges : float or None
+        After the schedule, a proximity pass (not in the paper; None skips it): an unlabelled
+        image marker is a candidate for an unrecovered identity j when its eye ray passes within
+        this many marker edges of where j's recovered cloth neighbours put it
+        (``predicted_centres``), and for a recovered one when it passes as near its point (such
+        candidates only compete: they are never labelled); then strain, facing and the threshold
+        rule (N = 0) decide as in the schedule.
+    proximity_fit_edges : float
+        The prediction is fitted to the ``strain_neighbours`` nearest known markers within this
+        many marker edges on the cloth (nearer: less curvature bias).
+    proximity_sigma_scale : float
+        The proximity pass's colour affinities use sigma times this: geometry has narrowed the
+        identities to a few, so colour need only tell those apart (shaded and small markers
+        stray several sigma from their reference colour).
+    guided : GuidedParams or None
+        None skips guided detection (not in the paper; needs the images): in the proximity
+        pass, each unrecovered identity with a prediction is looked for in every camera that has
+        no colour-matching image marker near it, facing it and not hidden behind a known marker,
+        within ``proximity_radius_edges`` of the predicted centre
+        (``clothcap.correspond.guided``); the regions found are image markers whose colour
+        affinity is measured to the blends of the reference colour with the white gap
+        (``blend_affinity``), and compete like the detected ones; a point made with them needs
+        ``guided.min_detected_views`` detected views and must lie within
+        ``guided.max_shift_edges`` of its prediction.
     """
 
     schedule: tuple[int, ...] = (3, 2, 1, 0)

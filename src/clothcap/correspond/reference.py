@@ -34,11 +34,17 @@ from clothcap.pattern.design import Pattern
 class ReferenceMeasurement:
     """What ``measure_reference_colours`` found.
 
-    reference_plane : (M, 2) float, measured colour-plane reference per marker (the printed
-        colour's point where a marker was never observed)
-    sigma : float, pooled colour noise sigma, colour-plane units
-    observations : (M,) int, how many images observed each marker
-    identified : (C,) int, markers identified per image
+    Attributes
+    ----------
+    reference_plane : (M, 2) float
+        Measured colour-plane reference per marker (the printed colour's point where a marker
+        was never observed).
+    sigma : float, colour-plane units
+        Pooled colour noise sigma.
+    observations : (M,) int
+        How many images observed each marker.
+    identified : (C,) int
+        Markers identified per image.
     """
 
     reference_plane: np.ndarray

@@ -15,23 +15,40 @@ import numpy as np
 class IterationStats:
     """What one iteration of the loop did.
 
-    n_neighbours : N
-    threshold : ``threshold_base ** (N + 1)``
-    candidates : candidate pairs above the threshold before the strain test
-    strain_excluded : of those, pairs the ray-distance test excluded
-    facing_excluded : of the rest, pairs whose eye ray would see the marker's unprinted back
-    matched : image markers newly labelled
-    pruned_reprojection : labels dropped because their view reprojected too far
-    pruned_strain : 3D points discarded by strain pruning
-    pruned_visibility : labels dropped because their view would see the marker's back or a
-        known marker in front hides it
-    reconstructed : 3D points after the iteration
-    labelled : labelled image markers after the iteration (all cameras)
-    strain_bits : S, ``-log2`` of the fraction of identities strain leaves (0 before any point
-        is known)
-    information_bits : I = (N + 1) C + S - A
-    proximity : True for the proximity pass (candidates from predicted 3D positions)
-    guided : image markers added by guided detection (all cameras)
+    Attributes
+    ----------
+    n_neighbours : int
+        N.
+    threshold : float
+        ``threshold_base ** (N + 1)``.
+    candidates : int
+        Candidate pairs above the threshold before the strain test.
+    strain_excluded : int
+        Of those, pairs the ray-distance test excluded.
+    facing_excluded : int
+        Of the rest, pairs whose eye ray would see the marker's unprinted back.
+    matched : int
+        Image markers newly labelled.
+    pruned_reprojection : int
+        Labels dropped because their view reprojected too far.
+    pruned_strain : int
+        3D points discarded by strain pruning.
+    pruned_visibility : int
+        Labels dropped because their view would see the marker's back or a known marker in front
+        hides it.
+    reconstructed : int
+        3D points after the iteration.
+    labelled : int
+        Labelled image markers after the iteration (all cameras).
+    strain_bits : float, bits
+        S: ``-log2`` of the fraction of identities strain leaves (0 before any point is
+        known).
+    information_bits : float, bits
+        I = (N + 1) C + S - A.
+    proximity : bool
+        True for the proximity pass (candidates from predicted 3D positions).
+    guided : int
+        Image markers added by guided detection (all cameras).
     """
 
     n_neighbours: int
@@ -55,14 +72,24 @@ class IterationStats:
 class FrameBudget:
     """The information budget of a frame, as the paper measures it (section 6.1 table).
 
-    n_markers : M
-    bits_needed : log2 M
-    sigma : the colour model's sigma the frame was matched with
-    sigma_measured : sigma estimated from this frame's final matches (NaN if too few)
-    colour_bits : C under the Gaussian model with ``sigma_measured`` (``sigma`` if NaN)
-    strain_bits : S of the last iteration
-    recovered : reconstructed markers
-    recovered_fraction : recovered / M
+    Attributes
+    ----------
+    n_markers : int
+        M.
+    bits_needed : float, bits
+        log2 M.
+    sigma : float, colour-plane units
+        The colour model's sigma the frame was matched with.
+    sigma_measured : float, colour-plane units
+        Sigma estimated from this frame's final matches (NaN if too few).
+    colour_bits : float, bits
+        C under the Gaussian model with ``sigma_measured`` (``sigma`` if NaN).
+    strain_bits : float, bits
+        S of the last iteration.
+    recovered : int
+        Reconstructed markers.
+    recovered_fraction : float
+        recovered / M.
     """
 
     n_markers: int
@@ -79,20 +106,30 @@ class FrameBudget:
 class FrameResult:
     """Correspondence and reconstruction of one frame.
 
-    frame : int, absolute frame number (-1 if not given)
-    camera_names : tuple of C str
-    marker_ids : (r,) int, identities of the recovered markers, increasing
+    Attributes
+    ----------
+    frame : int
+        Absolute frame number (-1 if not given).
+    camera_names : tuple of str
+        The C cameras' names.
+    marker_ids : (r,) int
+        Identities of the recovered markers, increasing.
     points : (r, 3) float, metres
-    reprojection_px : (r,) float, pixels, mean over the point's views
-    observations : (r, C) int, the image marker of each view used, -1 where unused
-    labels : tuple of C arrays (n_c + g_c,) int, identity of every image marker (-1 none):
-        the n_c detected, then the g_c found by guided detection; only labels of
-        reconstructed markers are kept
+        Their reconstructed centres.
+    reprojection_px : (r,) float, pixels
+        Mean over the point's views.
+    observations : (r, C) int
+        The image marker of each view used, -1 where unused.
+    labels : tuple of C arrays (n_c + g_c,) int
+        Identity of every image marker (-1 none): the n_c detected, then the g_c found by guided
+        detection; only labels of reconstructed markers are kept.
     iterations : tuple of IterationStats
-    budget : FrameBudget
-    guided : tuple of C arrays (g_c, 2) float, pixels; centres of the image markers guided
-        detection added (image markers n_c, n_c + 1, ... of ``labels`` and ``observations``);
-        empty tuple when it did not run
+        What each iteration of the loop did.
+    budget : FrameBudget or None
+        The frame's information budget, when measured.
+    guided : tuple of C arrays (g_c, 2) float, pixels
+        Centres of the image markers guided detection added (image markers n_c, n_c + 1, ... of
+        ``labels`` and ``observations``); empty tuple when it did not run.
     """
 
     frame: int

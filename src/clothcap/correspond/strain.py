@@ -39,11 +39,18 @@ class RestDistances:
     A CSR table: the pairs of marker ``a`` are ``indices[indptr[a]:indptr[a + 1]]`` at
     ``distances_m[...]``, nearest first; every marker is paired with itself at distance 0.
 
-    n_markers : int, M
-    limit_m : float, metres; pairs further apart on the cloth are not stored
+    Attributes
+    ----------
+    n_markers : int
+        M.
+    limit_m : float, metres
+        Pairs further apart on the cloth are not stored.
     indptr : (M + 1,) int
-    indices : (p,) int, the other marker of each pair
+        Start of each marker's pairs in ``indices``.
+    indices : (p,) int
+        The other marker of each pair.
     distances_m : (p,) float, metres
+        The rest distance of each pair.
     """
 
     n_markers: int
