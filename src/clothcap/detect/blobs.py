@@ -43,47 +43,66 @@ from clothcap.pattern.colour import srgb_to_linear
 class DetectParams:
     """Settings of marker detection and image-neighbour linking.
 
-    pixel_distances : tuple of float, increasing; colour-plane distances below which
-        4-neighbouring pixels join a stage-1 region, one detection pass each
-    saturation_floor : float, pixels of lower colour-plane saturation are not marker pixels
-    value_floor : float in [0, 1], pixels of lower HSV value (too dark for a hue) are not
-        marker pixels
-    min_seed_area : int, pixels; smaller stage-1 regions seed nothing
-    seed_saturation_floor : float, pixels whose mean colour over their 3x3 neighbourhood is
-        less saturated seed no stage-1 region (not in the paper; 0 disables): a grey floor's
-        noise lifts single pixels above ``saturation_floor``, but its 3x3 mean is the floor's
-        tint (about 0.1), while printed colours are at least 0.3 saturated
-    regrow_distance : float, colour-plane distance of a blob pixel from the ray through its
-        seed's mean colour (and between the mean colours of two touching blobs)
-    blob_coverage : float in (0, 1], a blob pixel's colour lies within ``1 - blob_coverage``
-        of its blob's mean colour along the mean colour's ray
-    regrow_radius_px : float, pixels; how far beyond its seed a blob may regrow
-    min_area, max_area : int, pixels; blob size limits
-    small_min_area : int or None, pixels; a last pass (not in the paper; None skips it) over
-        the pixels no earlier pass explained, at ``small_pixel_distance``, in which a single
-        pixel (also any local maximum of saturation) seeds a region and blobs down to this
-        size (or ``min_area`` if less) count: small or steeply turned markers, whose every
-        pixel touches a blurred edge, leave no larger seeds. A blob of this pass is a fragment
-        of an earlier blob, not a marker, when its centre lies within ``fragment_sigma`` of
-        it in the earlier blob's ellipse metric (inside that marker), or within
-        ``fragment_sigma_same_colour`` and of its colour or a blend of it with the gap and a
-        neighbour (printed neighbours differ in colour)
-    small_pixel_distance : float, the small-marker pass's stage-1 pixel distance
-    small_saturation_floor : float, the small-marker pass's blobs are at least this saturated
-        (printed colours are; the blotches of a tinted background or floor just above
-        ``saturation_floor`` are not)
-    fragment_sigma, fragment_sigma_same_colour : float, Mahalanobis distances (ellipse
-        standard deviations; the centres of adjacent markers are about 2.8 apart)
-    link_candidates : int, nearest markers (in pixels) examined per marker when voting
-    link_votes : int, links each marker votes for (the paper's three closest)
-    ellipse_ratio : float >= 1, largest axis-length ratio between two ellipses still similar
-    max_link_sigma : float, largest link length in the voting marker's ellipse metric
-        (Mahalanobis distance, ellipse standard deviations)
-    min_link_colour_distance : float, linked markers closer in colour conflict with the
-        printed pattern (printed neighbours are dissimilar); 0 disables
-    link_samples : int, pixels sampled along a link for the colour check; 0 disables
-    link_colour_tolerance : float, colour-plane distance a sampled pixel may lie from the
-        blends of the white gap with the two markers' colours
+    Attributes
+    ----------
+    pixel_distances : tuple of float
+        Increasing colour-plane distances below which 4-neighbouring pixels join a stage-1
+        region, one detection pass each.
+    saturation_floor : float
+        Pixels of lower colour-plane saturation are not marker pixels.
+    value_floor : float in [0, 1]
+        Pixels of lower HSV value (too dark for a hue) are not marker pixels.
+    min_seed_area : int, pixels
+        Smaller stage-1 regions seed nothing.
+    seed_saturation_floor : float
+        Pixels whose mean colour over their 3x3 neighbourhood is less saturated seed no stage-1
+        region (not in the paper; 0 disables): a grey floor's noise lifts single pixels above
+        ``saturation_floor``, but its 3x3 mean is the floor's tint (about 0.1), while printed
+        colours are at least 0.3 saturated.
+    regrow_distance : float
+        Colour-plane distance of a blob pixel from the ray through its seed's mean colour (and
+        between the mean colours of two touching blobs).
+    blob_coverage : float in (0, 1]
+        A blob pixel's colour lies within ``1 - blob_coverage`` of its blob's mean colour along
+        the mean colour's ray.
+    regrow_radius_px : float, pixels
+        How far beyond its seed a blob may regrow.
+    min_area, max_area : int, pixels
+        Blob size limits.
+    small_min_area : int or None, pixels
+        A last pass (not in the paper; None skips it) over the pixels no earlier pass explained,
+        at ``small_pixel_distance``, in which a single pixel (also any local maximum of
+        saturation) seeds a region and blobs down to this size (or ``min_area`` if less) count:
+        small or steeply turned markers, whose every pixel touches a blurred edge, leave no
+        larger seeds. A blob of this pass is a fragment of an earlier blob, not a marker, when
+        its centre lies within ``fragment_sigma`` of it in the earlier blob's ellipse metric
+        (inside that marker), or within ``fragment_sigma_same_colour`` and of its colour or a
+        blend of it with the gap and a neighbour (printed neighbours differ in colour).
+    small_pixel_distance : float
+        The small-marker pass's stage-1 pixel distance.
+    small_saturation_floor : float
+        The small-marker pass's blobs are at least this saturated (printed colours are; the
+        blotches of a tinted background or floor just above ``saturation_floor`` are not).
+    fragment_sigma, fragment_sigma_same_colour : float
+        Mahalanobis distances (ellipse standard deviations; the centres of adjacent markers are
+        about 2.8 apart).
+    link_candidates : int
+        Nearest markers (in pixels) examined per marker when voting.
+    link_votes : int
+        Links each marker votes for (the paper's three closest).
+    ellipse_ratio : float >= 1
+        Largest axis-length ratio between two ellipses still similar.
+    max_link_sigma : float
+        Largest link length in the voting marker's ellipse metric (Mahalanobis distance, ellipse
+        standard deviations).
+    min_link_colour_distance : float
+        Linked markers closer in colour conflict with the printed pattern (printed neighbours
+        are dissimilar); 0 disables.
+    link_samples : int
+        Pixels sampled along a link for the colour check; 0 disables.
+    link_colour_tolerance : float
+        Colour-plane distance a sampled pixel may lie from the blends of the white gap with the
+        two markers' colours.
     """
 
     pixel_distances: tuple[float, ...] = (0.05, 0.12, 0.3)
@@ -165,13 +184,20 @@ DEFAULT_PARAMS = DetectParams()
 class ImageMarkers:
     """The markers detected in one image.
 
-    centres : (n, 2) float, pixels; sub-pixel blob centres in the distorted image, pixel
-        (0, 0) the centre of the top-left pixel
-    colours : (n, 2) float, mean colour of each blob's core (its pixels more saturated than
-        the blob's mean) as a colour-plane point
-    ellipses : (n, 2, 2) float, pixels^2; covariance of each blob (its fitted ellipse)
+    Attributes
+    ----------
+    centres : (n, 2) float, pixels
+        Sub-pixel blob centres in the distorted image, pixel (0, 0) the centre of the top-left
+        pixel.
+    colours : (n, 2) float
+        Mean colour of each blob's core (its pixels more saturated than the blob's mean) as a
+        colour-plane point.
+    ellipses : (n, 2, 2) float, pixels^2
+        Covariance of each blob (its fitted ellipse).
     areas : (n,) int, pixels
-    links : (k, 2) int, image-neighbour links ``i < j`` kept after voting and colour check
+        Each blob's size.
+    links : (k, 2) int
+        Image-neighbour links ``i < j`` kept after voting and colour check.
     """
 
     centres: np.ndarray
