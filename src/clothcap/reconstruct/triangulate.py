@@ -37,9 +37,14 @@ __all__ = [
 class Reconstruction:
     """Triangulated markers.
 
-    points : (r, 3) float, metres; NaN for discarded rows
-    reprojection_px : (r, C) float, pixels, per view; NaN where the view is not used
-    used : (r, C) bool, the views each point was triangulated from
+    Attributes
+    ----------
+    points : (r, 3) float, metres
+        NaN for discarded rows.
+    reprojection_px : (r, C) float, pixels
+        Per view; NaN where the view is not used.
+    used : (r, C) bool
+        The views each point was triangulated from.
     """
 
     points: np.ndarray
