@@ -46,10 +46,16 @@ FILL_NONE, FILL_LINEAR, FILL_MESHIK = 0, 1, 2
 class HoleRegion:
     """One hole of one frame, cut out with its ring.
 
-    vertices : (r,) int, the region's vertex ids (hole and ring), sorted
-    hole : (h,) int, the missing vertex ids
-    ring : (c,) int, the known vertex ids around the hole (the MeshIK constraints)
-    faces : (f,) int, ids of the garment triangles with all corners in the region
+    Attributes
+    ----------
+    vertices : (r,) int
+        The region's vertex ids (hole and ring), sorted.
+    hole : (h,) int
+        The missing vertex ids.
+    ring : (c,) int
+        The known vertex ids around the hole (the MeshIK constraints).
+    faces : (f,) int
+        Ids of the garment triangles with all corners in the region.
     """
 
     vertices: np.ndarray

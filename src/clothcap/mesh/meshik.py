@@ -129,15 +129,24 @@ def _skew(v: np.ndarray) -> np.ndarray:
 class MeshIK:
     """A triangle mesh with k example poses, ready to be posed by point constraints.
 
-    rest_vertices : (n, 3) float, metres; the rest mesh the deformation gradients refer to
-    faces : (m, 3) int, triangles
-    examples : (k, n, 3) float, metres; example poses with the rest mesh's connectivity
-    example_polar : optional (rotations, stretches), each (k, m, 3, 3): the examples'
-        deformation gradients already split (``polar_decomposition(deformation_gradients(
-        ...))``), to skip recomputing them
+    Parameters
+    ----------
+    rest_vertices : (n, 3) float, metres
+        The rest mesh the deformation gradients refer to.
+    faces : (m, 3) int
+        The triangles.
+    examples : (k, n, 3) float, metres
+        Example poses with the rest mesh's connectivity.
+    example_polar : (rotations, stretches), each (k, m, 3, 3) float, optional
+        The examples' deformation gradients already split
+        (``polar_decomposition(deformation_gradients(...))``), to skip recomputing them.
 
-    Attributes: ``rotation_logs`` (k, m, 3) radians and ``stretches`` (k, m, 3, 3), the
-    examples' deformation gradients split by polar decomposition.
+    Attributes
+    ----------
+    rotation_logs : (k, m, 3) float, radians
+        The examples' rotations (``rotation_logs``, continuous over the mesh).
+    stretches : (k, m, 3, 3) float
+        The examples' symmetric stretches.
     """
 
     def __init__(
@@ -343,6 +352,13 @@ class MeshIKSystem:
     """MeshIK with a fixed constraint set: G_free^T G_free factored once (sparse Cholesky).
 
     Built by ``MeshIK.constrain``; ``solve`` may be called for many constraint positions.
+
+    Parameters
+    ----------
+    ik : MeshIK
+        The mesh and its examples.
+    constraint_ids : (c,) int
+        Distinct constrained vertex indices, c >= 1 (one per connected component at least).
     """
 
     def __init__(self, ik: MeshIK, constraint_ids: np.ndarray):

@@ -29,20 +29,33 @@ __all__ = ["MeshParams", "MeshSequence", "process_sequence", "smoothing_note"]
 class MeshParams:
     """Mesh-processing settings.
 
-    smoothness : float, meshing regulariser weight (``vertices_from_centres``)
-    min_markers : int, recovered adjacent markers a vertex needs to count as observed
-    ring : int, rings of known vertices around a hole used as MeshIK constraints (paper: 2)
-    n_examples : int, example frames per hole picked from the sequence (besides the rest pose)
-    meshik_passes : int, MeshIK passes over the sequence (the first replaces the linear fill,
-        the next ones refine with the previous pass's fills as examples)
-    smooth : bool, apply flexibility-preserving smoothing
-    neighbourhood_size : int, points in each vertex's rigid region (paper: about 25)
-    sigma_frames : float, temporal Gaussian width on rigid regions, frames
-    rigidity_scale_m : float, metres per frame; non-rigid motion that halves the width
-    noise_floor_m : float or None, metres per frame; None estimates it from the sequence
-    min_smooth_frames : int or None, runs of valid frames shorter than this are left
-        unsmoothed (``MeshSequence.unsmoothed_frames``); None: the Gaussian's whole window,
-        ``2 ceil(3 sigma_frames) + 1`` (11 frames); see ``flexibility_preserving_smooth``
+    Attributes
+    ----------
+    smoothness : float
+        Meshing regulariser weight (``vertices_from_centres``).
+    min_markers : int
+        Recovered adjacent markers a vertex needs to count as observed.
+    ring : int
+        Rings of known vertices around a hole used as MeshIK constraints (paper: 2).
+    n_examples : int
+        Example frames per hole picked from the sequence (besides the rest pose).
+    meshik_passes : int
+        MeshIK passes over the sequence (the first replaces the linear fill, the next ones
+        refine with the previous pass's fills as examples).
+    smooth : bool
+        Apply flexibility-preserving smoothing.
+    neighbourhood_size : int
+        Points in each vertex's rigid region (paper: about 25).
+    sigma_frames : float, frames
+        Temporal Gaussian width on rigid regions.
+    rigidity_scale_m : float, metres per frame
+        Non-rigid motion that halves the width.
+    noise_floor_m : float or None, metres per frame
+        None estimates it from the sequence.
+    min_smooth_frames : int or None
+        Runs of valid frames shorter than this are left unsmoothed
+        (``MeshSequence.unsmoothed_frames``); None: the Gaussian's whole window, ``2 ceil(3
+        sigma_frames) + 1`` (11 frames); see ``flexibility_preserving_smooth``.
 
     The smoothing defaults (1.5 frames, 1 mm per frame) were chosen on the studio's 48-frame
     drop (``clothcap evaluate``): rigid-region jitter 0.378 -> 0.156 mm per frame^2 with the
@@ -78,14 +91,21 @@ class MeshParams:
 class MeshSequence:
     """A mesh sequence with the garment's static connectivity.
 
-    faces : (M, 3) int, the garment's triangles (one per marker)
-    vertices : (T, V, 3) float, metres; NaN in skipped frames
-    observed : (T, V) bool, vertex placed from recovered markers
-    filled_by : (T, V) uint8, ``FILL_NONE`` (observed, or skipped), ``FILL_LINEAR``,
-        ``FILL_MESHIK``
-    skipped_frames : (S,) int, frames with no recovered marker and nothing to fill them from
-    unsmoothed_frames : (U,) int, frames left unsmoothed although smoothing was on: their
-        run of valid frames is shorter than ``MeshParams.smooth_min_run`` (a short clip)
+    Attributes
+    ----------
+    faces : (M, 3) int
+        The garment's triangles (one per marker).
+    vertices : (T, V, 3) float, metres
+        NaN in skipped frames.
+    observed : (T, V) bool
+        Vertex placed from recovered markers.
+    filled_by : (T, V) uint8
+        ``FILL_NONE`` (observed, or skipped), ``FILL_LINEAR``, ``FILL_MESHIK``.
+    skipped_frames : (S,) int
+        Frames with no recovered marker and nothing to fill them from.
+    unsmoothed_frames : (U,) int
+        Frames left unsmoothed although smoothing was on: their run of valid frames is shorter
+        than ``MeshParams.smooth_min_run`` (a short clip).
     """
 
     faces: np.ndarray

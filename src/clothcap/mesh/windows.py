@@ -59,9 +59,14 @@ __all__ = [
 class Window:
     """One window of frame indices (half-open ranges).
 
-    core : (a, b), the frames this window produces
-    fill : frames hole filling sees (core plus the example margin)
-    smooth : frames smoothing sees (core plus the Gaussian's reach)
+    Attributes
+    ----------
+    core : (a, b) int
+        The frames this window produces.
+    fill : (a, b) int
+        Frames hole filling sees (core plus the example margin).
+    smooth : (a, b) int
+        Frames smoothing sees (core plus the Gaussian's reach).
     """
 
     core: tuple[int, int]
