@@ -27,15 +27,24 @@ MIN_SATURATION = 0.3
 class Pattern:
     """A printed garment: geometry, neighbours and colours of its M markers.
 
-    garment : Garment, the triangle mesh (faces, panels, flat layout, rest layout)
-    params : dict, the template's size parameters (metres)
-    seed : int, the seed of the colour draw
-    min_neighbour_distance : float, colour-plane distance every edge neighbour pair exceeds
-    neighbours : (M, 3) int, marker across each edge of a marker (across seams too), -1 none
-    printed_rgb : (M, 3) float in [0, 1], sRGB colour sent to the printer
-    reference_plane : (M, 2) float, colour-plane point the cameras see (initially printed)
-    colour_sigma : float or None, the colour model's noise sigma (colour-plane units),
-        estimated by ``pattern measure``
+    Attributes
+    ----------
+    garment : Garment
+        The triangle mesh (faces, panels, flat layout, rest layout).
+    params : dict of str to float, metres
+        The template's size parameters.
+    seed : int
+        The seed of the colour draw.
+    min_neighbour_distance : float
+        Colour-plane distance every edge neighbour pair exceeds.
+    neighbours : (M, 3) int
+        Marker across each edge of a marker (across seams too), -1 none.
+    printed_rgb : (M, 3) float in [0, 1]
+        sRGB colour sent to the printer.
+    reference_plane : (M, 2) float
+        Colour-plane point the cameras see (initially printed).
+    colour_sigma : float or None, colour-plane units
+        The colour model's noise sigma, estimated by ``pattern measure``.
     """
 
     garment: Garment

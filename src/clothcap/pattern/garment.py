@@ -25,15 +25,26 @@ SQRT3_2 = np.sqrt(3.0) / 2.0
 class Garment:
     """A garment's triangle mesh and its panels.
 
-    template : str, the template name (``sheet``, ``tube``, ``pants``)
-    marker_edge_m : float, triangle edge length in metres
-    panel_names : tuple of str, one per panel
-    panel_period_m : (P,) float, metres; the circumference of a panel sewn to itself (0 if not)
-    faces : (M, 3) int, vertex indices per marker, counter-clockwise in the panel's flat layout
-    face_panel : (M,) int, panel index per marker
-    face_uv : (M, 3, 2) float, metres; each marker's corners in its panel's flat layout
-    rest_vertices : (V, 3) float, metres; a 3D rest layout (flat sheet, rolled tube, ...)
-    seam_vertices : (V,) bool, vertices where panel edges were sewn together
+    Attributes
+    ----------
+    template : str
+        The template name (``sheet``, ``tube``, ``pants``).
+    marker_edge_m : float, metres
+        Triangle edge length.
+    panel_names : tuple of str
+        One per panel.
+    panel_period_m : (P,) float, metres
+        The circumference of a panel sewn to itself (0 if not).
+    faces : (M, 3) int
+        Vertex indices per marker, counter-clockwise in the panel's flat layout.
+    face_panel : (M,) int
+        Panel index per marker.
+    face_uv : (M, 3, 2) float, metres
+        Each marker's corners in its panel's flat layout.
+    rest_vertices : (V, 3) float, metres
+        A 3D rest layout (flat sheet, rolled tube, ...).
+    seam_vertices : (V,) bool
+        Vertices where panel edges were sewn together.
     """
 
     template: str

@@ -56,7 +56,19 @@ _BAND_ROWS = 1024
 
 @dataclass(frozen=True)
 class LayoutText:
-    """A text label: baseline start (left) or baseline centre (centre), metres."""
+    """A text label of a print layout.
+
+    Attributes
+    ----------
+    x_m, y_m : float, metres
+        The baseline's start (``align`` left) or centre (``align`` centre).
+    text : str
+        The label.
+    size_pt : float, points
+        Font size.
+    align : {"left", "centre"}
+        Which point of the baseline ``x_m, y_m`` is.
+    """
 
     x_m: float
     y_m: float
@@ -69,22 +81,39 @@ class LayoutText:
 class PrintLayout:
     """A pattern laid out flat for printing; all coordinates metres, x right, y up.
 
-    size_m : (width, height) of the layout
-    panel_names : tuple of str, one per panel
-    panel_boxes_m : (P, 4) float, each panel's triangles' box (x0, y0, x1, y1)
-    marker_corners_m : (M, 3, 2) float, printed triangles (shrunk by the gap)
-    marker_edges_m : (M, 3, 2) float, the triangles before shrinking (the markers' edges)
-    marker_rgb : (M, 3) float in [0, 1], printed sRGB colours
-    gap_m : float, white gap between neighbouring printed triangles
-    seam_pairs : (Q, 2, 2) int, per seam edge pair, per side: (marker, corner k) of the edge
-        (corner k, corner k+1); the two sides are one edge of the sewn garment
-    seam_group : (Q,) int, index into ``seam_names`` (the seam letter)
-    seam_names : tuple of str, ``"A: leg_left - waist"``, ...
-    notch_pair : (N,) int, the seam pair each notch sits on
-    notch_labels : tuple of str, ``"A1"``, ...: equal labels on both sides sew together
-    dashed_lines_m : (D, 2, 2) float, seam lines
-    solid_lines_m : (S, 2, 2) float, notches and the scale bar
-    texts : tuple of LayoutText, panel names, notch labels, legend
+    Attributes
+    ----------
+    size_m : (width, height) float, metres
+        The layout's size.
+    panel_names : tuple of str
+        One per panel.
+    panel_boxes_m : (P, 4) float, metres
+        Each panel's triangles' box (x0, y0, x1, y1).
+    marker_corners_m : (M, 3, 2) float, metres
+        Printed triangles (shrunk by the gap).
+    marker_edges_m : (M, 3, 2) float, metres
+        The triangles before shrinking (the markers' edges).
+    marker_rgb : (M, 3) float in [0, 1]
+        Printed sRGB colours.
+    gap_m : float, metres
+        White gap between neighbouring printed triangles.
+    seam_pairs : (Q, 2, 2) int
+        Per seam edge pair, per side: (marker, corner k) of the edge (corner k, corner k+1); the
+        two sides are one edge of the sewn garment.
+    seam_group : (Q,) int
+        Index into ``seam_names`` (the seam letter).
+    seam_names : tuple of str
+        ``"A: leg_left - waist"``, ...
+    notch_pair : (N,) int
+        The seam pair each notch sits on.
+    notch_labels : tuple of str
+        ``"A1"``, ...: equal labels on both sides sew together.
+    dashed_lines_m : (D, 2, 2) float, metres
+        Seam lines.
+    solid_lines_m : (S, 2, 2) float, metres
+        Notches and the scale bar.
+    texts : tuple of LayoutText
+        Panel names, notch labels, legend.
     """
 
     size_m: tuple[float, float]
@@ -106,7 +135,17 @@ class PrintLayout:
 
 @dataclass(frozen=True)
 class PdfTile:
-    """One PDF page's part of the layout: rows count from the layout's top, metres."""
+    """One PDF page's part of the layout.
+
+    Attributes
+    ----------
+    row, col : int
+        The tile's place; rows count from the layout's top.
+    n_rows, n_cols : int
+        Tiles of the whole layout.
+    x0_m, y0_m, x1_m, y1_m : float, metres
+        The part of the layout the tile shows (x right, y up).
+    """
 
     row: int
     col: int

@@ -29,10 +29,15 @@ DEFAULT_TEXTURE_DPI = 30.0
 class PatternTexture:
     """The printed pattern as an image and the garment's UVs on it.
 
-    image : (h, w, 3) uint8, sRGB; row 0 is the top of the print
-    face_uvs : (M, 3, 2) float in [0, 1], per face corner (``garment.faces`` order), OpenGL
-        convention (v up from the image's bottom row)
-    dpi : float, pixels per inch of the image at true size
+    Attributes
+    ----------
+    image : (h, w, 3) uint8
+        sRGB; row 0 is the top of the print.
+    face_uvs : (M, 3, 2) float in [0, 1]
+        Per face corner (``garment.faces`` order), OpenGL convention (v up from the image's
+        bottom row).
+    dpi : float, pixels per inch
+        Resolution of the image at true size.
     """
 
     image: np.ndarray
