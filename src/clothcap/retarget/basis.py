@@ -83,19 +83,32 @@ COVER_FRAMES = 4000
 class Basis:
     """Extreme poses of a garment with the skeleton poses they were captured in.
 
-    faces : (M, 3) int, the garment's triangles
-    meshes : (k, V, 3) float, metres, each pose in its skeleton's root frame
+    Attributes
+    ----------
+    faces : (M, 3) int
+        The garment's triangles.
+    meshes : (k, V, 3) float, metres
+        Each pose in its skeleton's root frame.
     joint_names : (J,) str
-    joint_parents : (J,) int, each joint's parent (an earlier index), -1 for the one root
-    joints : (k, J, 3) float, metres, root frame (the root at the origin)
-    frames : (k,) int, the capture frame numbers the poses come from
-    root_position : (k, 3) float, metres, world position of the root
-    root_rotation : (k, 3, 3) float, world orientation of the root (root frame -> world)
-    fps : float, frames per second of the capture
-    history_lags : (L,) int or None, frames before each pose at which ``joint_history`` holds
-        the skeleton (None: a basis without history, as files from before it had)
-    joint_history : (k, L, J, 3) float or None, metres: the joints ``history_lags`` frames
-        before each pose (clamped at the capture's first frame), each in its own root frame
+        The skeleton's joints.
+    joint_parents : (J,) int
+        Each joint's parent (an earlier index), -1 for the one root.
+    joints : (k, J, 3) float, metres
+        Root frame (the root at the origin).
+    frames : (k,) int
+        The capture frame numbers the poses come from.
+    root_position : (k, 3) float, metres
+        World position of the root.
+    root_rotation : (k, 3, 3) float
+        World orientation of the root (root frame -> world).
+    fps : float, frames per second
+        The capture's frame rate.
+    history_lags : (L,) int or None
+        Frames before each pose at which ``joint_history`` holds the skeleton (None: a basis
+        without history, as files from before it had).
+    joint_history : (k, L, J, 3) float or None, metres
+        The joints ``history_lags`` frames before each pose (clamped at the capture's
+        first frame), each in its own root frame.
     """
 
     faces: np.ndarray

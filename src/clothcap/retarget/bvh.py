@@ -109,15 +109,23 @@ _LEGS = {"l": ("hip_l", "knee_l", "ankle_l"), "r": ("hip_r", "knee_r", "ankle_r"
 class Motion:
     """A skeletal motion clip in the clothcap world.
 
-    joint_names : (J,) str, ``REQUIRED_JOINTS`` first, then the file's other joints under their
-        file names
-    positions : (T, J, 3) float, metres, world joint positions (z up)
-    root_rotation : (T, 3, 3) float, the pelvis's orientation: a rest-pose offset ``d`` from the
-        pelvis (clothcap axes, metres) is at ``positions[t, 0] + root_rotation[t] @ d``
+    Attributes
+    ----------
+    joint_names : (J,) str
+        ``REQUIRED_JOINTS`` first, then the file's other joints under their file names.
+    positions : (T, J, 3) float, metres
+        World joint positions (z up).
+    root_rotation : (T, 3, 3) float
+        The pelvis's orientation: a rest-pose offset ``d`` from the pelvis (clothcap axes,
+        metres) is at ``positions[t, 0] + root_rotation[t] @ d``.
     fps : float, frames per second
-    source : str, the file read
-    metres_per_unit : float, the unit the file was read in
-    file_joint_names : (J,) str, each joint's name in the file (empty: same as joint_names)
+        The clip's frame rate.
+    source : str
+        The file read.
+    metres_per_unit : float, metres
+        The unit the file was read in, metres per file unit.
+    file_joint_names : (J,) str
+        Each joint's name in the file (empty: same as joint_names).
     """
 
     joint_names: tuple[str, ...]

@@ -23,10 +23,16 @@ __all__ = ["Proxies", "attach_proxies", "with_proxies"]
 class Proxies:
     """Joints inserted into a cloth mesh as extra vertices.
 
-    joint_names : (P,) str, the proxied joints; proxy p is vertex ``n_cloth_vertices + p``
-    n_cloth_vertices : int, V, vertices of the cloth mesh
-    attached : (P, a) int, the cloth vertices each proxy is joined to
-    faces : (F, 3) int, the proxies' triangles, vertex ids of the extended mesh (V + P)
+    Attributes
+    ----------
+    joint_names : (P,) str
+        The proxied joints; proxy p is vertex ``n_cloth_vertices + p``.
+    n_cloth_vertices : int
+        V, vertices of the cloth mesh.
+    attached : (P, a) int
+        The cloth vertices each proxy is joined to.
+    faces : (F, 3) int
+        The proxies' triangles, vertex ids of the extended mesh (V + P).
     """
 
     joint_names: tuple[str, ...]

@@ -61,11 +61,18 @@ PRIOR_WIDTH = 0.5
 class RetargetResult:
     """An animated garment driven by a skeleton.
 
-    vertices : (T, V, 3) float, metres, world
+    Attributes
+    ----------
+    vertices : (T, V, 3) float, metres
+        World positions of the garment's vertices.
     faces : (M, 3) int
-    weights : (T, k) float, MeshIK's example weights per frame
-    seconds : (T,) float, wall time of each frame's solve
+        The garment's triangles.
+    weights : (T, k) float
+        MeshIK's example weights per frame.
+    seconds : (T,) float, seconds
+        Wall time of each frame's solve.
     fps : float, frames per second
+        The motion's frame rate.
     """
 
     vertices: np.ndarray
@@ -78,28 +85,6 @@ class RetargetResult:
 class Retargeter:
     """MeshIK over a basis extended with joint proxies, constrained at the proxies.
 
-    basis : Basis
-    proxy_joints : names of the joints to proxy (default: every joint but the root; for the
-        leg skeleton the hips, knees and ankles, the paper's six joints of figure 11)
-    n_attached : int, cloth vertices joined to each proxy (about two rings of the pants)
-    locality : float >= 0, optional prior on MeshIK's weights (``weight_penalty``): the energy
-        gains locality * A * sum_i w_i^2 (d_i^2 - min d^2) / L^2, A the mesh's area, d_i the
-        RMS distance of basis pose i's proxies from the frame's, L the skeleton's RMS proxy
-        distance from the root. MeshIK's energy alone cannot tell cloth states with similar
-        joints apart; the prior favours basis poses whose skeleton is near. Default 0, the
-        paper's MeshIK: on the studio pants it gave no consistent gain (walk 24.6 -> 23.6 /
-        22.2 mm at 0.5 / 2, hop 23.1 -> 23.3 / 26.1 mm).
-    pose_prior : float >= 0, weight of the pose-space prior (module docstring) relative to the
-        mesh's area; 0 is the paper's MeshIK. A basis without ``joint_history`` needs 0.
-    prior_width : float > 0, the prior's kernel width in median nearest-neighbour feature
-        distances of the basis poses
-
-    Attributes: ``proxies`` (Proxies), ``ik`` (MeshIK over the extended meshes, rest mesh the
-    basis's first pose), ``system`` (its factored system constrained at the proxies),
-    ``bone_lengths`` (J,) metres, the basis skeleton's mean bone lengths, ``area`` m^2, the
-    extended rest mesh's, ``history_s`` (L,) seconds of the basis's joint history (None
-    without one) and ``prior_sigma`` metres, the prior's kernel width.
-
     ``solve_local`` is ``MeshIKSystem.solve`` (Gauss-Newton on the weights from the given
     start: ``retarget`` gives the prior's weights, or the previous frame's without it),
     stopping when an iteration lowers the energy by less than ``tolerance`` (relative):
@@ -107,6 +92,47 @@ class Retargeter:
     iteration, limits it). Studio pants with the prior, eight draws: tolerance 1e-3 (at most
     20 iterations), 1e-2 (10) or the default 2e-2 (5) gave the same RMSE to 0.1 mm, with
     4.3-5.2, 3.5-4.2 and 3.1-3.7 iterations per frame.
+
+    Parameters
+    ----------
+    basis : Basis
+        The example poses and their skeletons.
+    proxy_joints : sequence of str, optional
+        Names of the joints to proxy (default: every joint but the root; for the leg
+        skeleton the hips, knees and ankles, the paper's six joints of figure 11).
+    n_attached : int
+        Cloth vertices joined to each proxy (about two rings of the pants).
+    locality : float >= 0
+        Optional prior on MeshIK's weights (``weight_penalty``): the energy gains
+        locality * A * sum_i w_i^2 (d_i^2 - min d^2) / L^2, A the mesh's area, d_i the RMS
+        distance of basis pose i's proxies from the frame's, L the skeleton's RMS proxy
+        distance from the root. MeshIK's energy alone cannot tell cloth states with similar
+        joints apart; the prior favours basis poses whose skeleton is near. Default 0, the
+        paper's MeshIK: on the studio pants it gave no consistent gain (walk 24.6 -> 23.6 /
+        22.2 mm at 0.5 / 2, hop 23.1 -> 23.3 / 26.1 mm).
+    pose_prior : float >= 0
+        Weight of the pose-space prior (module docstring) relative to the mesh's area; 0 is
+        the paper's MeshIK. A basis without ``joint_history`` needs 0.
+    prior_width : float > 0
+        The prior's kernel width in median nearest-neighbour feature distances of the basis
+        poses.
+
+    Attributes
+    ----------
+    proxies : Proxies
+        The joint proxies.
+    ik : MeshIK
+        MeshIK over the extended meshes, rest mesh the basis's first pose.
+    system : MeshIKSystem
+        Its factored system constrained at the proxies.
+    bone_lengths : (J,) float, metres
+        The basis skeleton's mean bone lengths.
+    area : float, m^2
+        The extended rest mesh's area.
+    history_s : (L,) float, seconds, or None
+        Lags of the basis's joint history (None without one).
+    prior_sigma : float, metres
+        The prior's kernel width.
     """
 
     def __init__(
