@@ -55,13 +55,22 @@ FLAG_FILLED_MESHIK = 3
 class ExportedSequence:
     """An animated triangle mesh read back from an export.
 
-    vertices : (T, V, 3) float32, metres, clothcap world (z up)
-    faces : (F, 3) int64 or None (point caches have no faces)
-    frames : (T,) float64 frame numbers, or None if the format has none
-    times_s : (T,) float64 seconds, or None if the format has none
-    fps : float or None, frames per second if the file records it
-    flags : (T, V) uint8 or None if the format or file has none
-    uvs : (F, 3, 2) float32 per face corner (OpenGL convention, v up) or None
+    Attributes
+    ----------
+    vertices : (T, V, 3) float32, metres
+        Clothcap world (z up).
+    faces : (F, 3) int64 or None
+        The triangles (None: point caches have no faces).
+    frames : (T,) float64 or None
+        Frame numbers; None if the format has none.
+    times_s : (T,) float64 or None, seconds
+        Frame times; None if the format has none.
+    fps : float or None, frames per second
+        The frame rate, if the file records it.
+    flags : (T, V) uint8 or None
+        Per-vertex flags; None if the format or file has none.
+    uvs : (F, 3, 2) float32 or None
+        Texture coordinates per face corner (OpenGL convention, v up).
     """
 
     vertices: np.ndarray
