@@ -26,13 +26,22 @@ VERSION = 1
 class CaptureInfo:
     """capture.toml: what a capture holds.
 
+    Attributes
+    ----------
     name : str
+        The capture's name.
     fps : float, frames per second
-    first_frame : int, number of the first frame
+        The footage's frame rate.
+    first_frame : int
+        Number of the first frame.
     n_frames : int
-    cameras : tuple of str, camera names in calibration order
-    footage : ``images`` or ``video``
-    extra : dict, free-form tables (e.g. ``[synthetic]`` scene parameters)
+        Number of frames.
+    cameras : tuple of str
+        Camera names in calibration order.
+    footage : {"images", "video"}
+        How each camera's footage is stored.
+    extra : dict
+        Free-form tables (e.g. ``[synthetic]`` scene parameters).
     """
 
     name: str
