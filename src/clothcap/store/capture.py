@@ -49,10 +49,16 @@ __all__ = ["Capture", "open_capture"]
 class Capture:
     """An opened, validated capture folder.
 
+    Attributes
+    ----------
     root : Path
+        The capture folder.
     info : CaptureInfo
-    calibration : CameraGroup, ordered as ``info.cameras``
+        Its capture.toml.
+    calibration : CameraGroup
+        Ordered as ``info.cameras``.
     pattern : Pattern
+        Its pattern.json.
     """
 
     root: Path
