@@ -54,11 +54,18 @@ from clothcap.store.results import frame_complete, matching_detections
 class AcquireSummary:
     """What ``acquire_capture`` did.
 
-    frames : list of int, the frames asked for
-    computed : list of int, frames processed in this run (the rest were already complete)
-    problems : dict frame -> list of str, cameras that were missing, unreadable or blank
-    seconds_per_frame : dict frame -> float, wall time of each processed frame
-    warnings : list of str, doubts about the whole run (e.g. a pattern that does not match)
+    Attributes
+    ----------
+    frames : list of int
+        The frames asked for.
+    computed : list of int
+        Frames processed in this run (the rest were already complete).
+    problems : dict of int to list of str
+        Frame -> the cameras that were missing, unreadable or blank.
+    seconds_per_frame : dict of int to float, seconds
+        Wall time of each processed frame.
+    warnings : list of str
+        Doubts about the whole run (e.g. a pattern that does not match).
     """
 
     frames: list[int]

@@ -19,10 +19,16 @@ from clothcap.store.lock import capture_lock
 class Measurement:
     """What ``measure_capture`` found.
 
-    reference : ReferenceMeasurement from the flat images (reference colours, flat sigma)
-    sigma : the colour-model sigma written to the pattern (colour-plane units)
-    sigma_flat : sigma of the flat images alone (camera noise only)
-    frame_sigmas : per bootstrap frame, the sigma of its final matches
+    Attributes
+    ----------
+    reference : ReferenceMeasurement
+        From the flat images (reference colours, flat sigma).
+    sigma : float, colour-plane units
+        The colour-model sigma written to the pattern.
+    sigma_flat : float, colour-plane units
+        Sigma of the flat images alone (camera noise only).
+    frame_sigmas : tuple of float
+        Per bootstrap frame, the sigma of its final matches.
     """
 
     reference: ReferenceMeasurement
