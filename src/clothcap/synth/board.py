@@ -32,11 +32,18 @@ FLOOR_ROTATION = np.diag([1.0, -1.0, -1.0])
 class Rendering:
     """Noise and optics of a rendered view (defaults: a decent machine-vision camera).
 
-    supersample : int, subpixels per pixel side
-    blur_px : float, sigma of the optical blur, pixels
-    read_noise : float, sigma of the additive noise, grey levels (of 255)
-    shot_noise : float, sigma of the signal-dependent noise at full white, grey levels
-    light : (2,) float, range of the per-view illumination (1 = the white square at 255 * 0.9)
+    Attributes
+    ----------
+    supersample : int
+        Subpixels per pixel side.
+    blur_px : float, pixels
+        Sigma of the optical blur.
+    read_noise : float, grey levels (of 255)
+        Sigma of the additive noise.
+    shot_noise : float, grey levels
+        Sigma of the signal-dependent noise at full white.
+    light : (2,) float
+        Range of the per-view illumination (1 = the white square at 255 * 0.9).
     """
 
     supersample: int = 3

@@ -63,10 +63,16 @@ _ARM_RGB = (0.55, 0.34, 0.24)
 class ObstacleTrack:
     """A rigid part an obstacle is made of, as a closed convex triangle mesh per frame.
 
+    Attributes
+    ----------
     name : str
-    faces : (F, 3) int, counter-clockwise seen from outside
-    vertices : (T, Vo, 3) float, metres, per output frame
-    rgb : (3,) float, albedo, linear RGB in [0, 1]
+        The part's name (e.g. ``cup``, ``forearm``).
+    faces : (F, 3) int
+        Counter-clockwise seen from outside.
+    vertices : (T, Vo, 3) float, metres
+        Per output frame.
+    rgb : (3,) float
+        Albedo, linear RGB in [0, 1].
     """
 
     name: str
@@ -79,11 +85,16 @@ class ObstacleTrack:
 class ClothMotion:
     """A simulated clip.
 
-    vertices : (T, V, 3) float64, metres, garment vertices per output frame, in the order of
-        ``garment.rest_vertices``
+    Attributes
+    ----------
+    vertices : (T, V, 3) float64, metres
+        Garment vertices per output frame, in the order of ``garment.rest_vertices``.
     obstacles : tuple of ObstacleTrack
-    fps : float, output frames per second
-    floor_z : float or None, height of the floor plane in metres, None without a floor
+        The rigid parts the cloth collides with.
+    fps : float, frames per second
+        Output frame rate.
+    floor_z : float or None, metres
+        Height of the floor plane, None without a floor.
     """
 
     vertices: np.ndarray
@@ -96,14 +107,23 @@ class ClothMotion:
 class ClothMaterial:
     """The cloth as a MuJoCo shell.
 
-    young_pa : float, Pa; with ``thickness_m`` it sets the membrane stiffness (3000 N/m by
-        default, about 1% stretch under the scenes' loads)
-    thickness_m : float, metres; bending rigidity grows with its cube
+    Attributes
+    ----------
+    young_pa : float, Pa
+        Young's modulus; with ``thickness_m`` it sets the membrane stiffness (3000 N/m by
+        default, about 1% stretch under the scenes' loads).
+    thickness_m : float, metres
+        Bending rigidity grows with its cube.
     poisson : float in [0, 0.5)
-    damping_s : float, seconds, Rayleigh damping of the elastic forces
-    density_kg_m2 : float, kg per square metre of cloth
-    friction : float, sliding friction against obstacles and floor
-    radius_m : float, metres, the collision half-thickness of the cloth
+        Poisson's ratio.
+    damping_s : float, seconds
+        Rayleigh damping of the elastic forces.
+    density_kg_m2 : float, kg per square metre
+        Mass per area of cloth.
+    friction : float
+        Sliding friction against obstacles and floor.
+    radius_m : float, metres
+        The collision half-thickness of the cloth.
     """
 
     young_pa: float = 3e6

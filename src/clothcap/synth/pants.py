@@ -103,10 +103,16 @@ _PELVIS, _HIP_L, _KNEE_L, _ANKLE_L, _HIP_R, _KNEE_R, _ANKLE_R = range(7)
 class Legs:
     """The wearer's body as capsules, metres.
 
-    thigh_radius_m, shin_radius_m : leg capsules (hip to knee, knee to ankle)
-    hips_radius_m : the capsule from one hip joint to the other
-    waist_above_pelvis_m : height of the waist's top edge above the pelvis joint
-    rgb : albedo of the skin, linear RGB
+    Attributes
+    ----------
+    thigh_radius_m, shin_radius_m : float, metres
+        Leg capsules (hip to knee, knee to ankle).
+    hips_radius_m : float, metres
+        The capsule from one hip joint to the other.
+    waist_above_pelvis_m : float, metres
+        Height of the waist's top edge above the pelvis joint.
+    rgb : (3,) float
+        Albedo of the skin, linear RGB.
     """
 
     thigh_radius_m: float = 0.05

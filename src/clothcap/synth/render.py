@@ -41,8 +41,12 @@ _SMOOTH_COS = 0.5
 class PointLight:
     """A point light.
 
+    Attributes
+    ----------
     position_m : (3,) float, metres
-    intensity : (3,) float, linear RGB irradiance on a surface 1 m away facing the light
+        Where the light is.
+    intensity : (3,) float
+        Linear RGB irradiance on a surface 1 m away facing the light.
     """
 
     position_m: np.ndarray
@@ -53,8 +57,12 @@ class PointLight:
 class DirectionalLight:
     """A distant light.
 
-    direction : (3,) float, unit vector from the scene towards the light
-    irradiance : (3,) float, linear RGB irradiance on a surface facing the light
+    Attributes
+    ----------
+    direction : (3,) float
+        Unit vector from the scene towards the light.
+    irradiance : (3,) float
+        Linear RGB irradiance on a surface facing the light.
     """
 
     direction: np.ndarray
@@ -65,11 +73,18 @@ class DirectionalLight:
 class Studio:
     """The lights and the unlit surroundings.
 
-    lights : tuple of PointLight / DirectionalLight
-    ambient : (3,) float, linear RGB irradiance reaching every surface (no shadows)
-    background_rgb : (3,) float, linear RGB radiance where a ray hits nothing
-    floor_rgb : (3,) float, linear albedo of the floor plane
-    floor_half_size_m : float, the floor is a square of twice this side around the origin
+    Attributes
+    ----------
+    lights : tuple of PointLight or DirectionalLight
+        The lights.
+    ambient : (3,) float
+        Linear RGB irradiance reaching every surface (no shadows).
+    background_rgb : (3,) float
+        Linear RGB radiance where a ray hits nothing.
+    floor_rgb : (3,) float
+        Linear albedo of the floor plane.
+    floor_half_size_m : float, metres
+        The floor is a square of twice this side around the origin.
     """
 
     lights: tuple
@@ -85,10 +100,16 @@ class Studio:
 class Surface:
     """A uniformly coloured triangle mesh (a cup, an arm).
 
+    Attributes
+    ----------
     name : str
+        The prop's name.
     vertices : (n, 3) float, metres
+        Its vertices.
     faces : (f, 3) int
-    rgb : (3,) float, linear albedo
+        Its triangles.
+    rgb : (3,) float
+        Linear albedo.
     """
 
     name: str
@@ -101,12 +122,19 @@ class Surface:
 class PrintedCloth:
     """The cloth with its printed pattern.
 
+    Attributes
+    ----------
     vertices : (V, 3) float, metres
-    faces : (M, 3) int, one triangle per marker; the printed (front) side is the one
-        ``cross(v1 - v0, v2 - v0)`` points to
-    printed_albedo : (M, 3) float, linear albedo of each marker's ink
-    fabric_albedo : (3,) float, linear albedo of the unprinted fabric (gaps and back side)
-    gap_fraction : float, width of the white gap between printed triangles over the edge
+        The cloth's vertices.
+    faces : (M, 3) int
+        One triangle per marker; the printed (front) side is the one ``cross(v1 - v0, v2 - v0)``
+        points to.
+    printed_albedo : (M, 3) float
+        Linear albedo of each marker's ink.
+    fabric_albedo : (3,) float
+        Linear albedo of the unprinted fabric (gaps and back side).
+    gap_fraction : float
+        Width of the white gap between printed triangles over the edge.
     """
 
     vertices: np.ndarray
@@ -134,9 +162,14 @@ class PrintedCloth:
 class SceneGeometry:
     """Everything a ray can hit at one instant.
 
+    Attributes
+    ----------
     cloth : PrintedCloth
-    surfaces : tuple of Surface, the props
-    floor_z : float or None, height of the floor plane (metres), None for no floor
+        The printed cloth.
+    surfaces : tuple of Surface
+        The props.
+    floor_z : float or None, metres
+        Height of the floor plane, None for no floor.
     """
 
     cloth: PrintedCloth
@@ -211,17 +244,25 @@ def printed_cloth(
 class RenderOptions:
     """How a camera forms its image.
 
-    supersample : int, s x s stratified samples per pixel (anti-aliasing) where a pixel may
-        hold an edge (its surface, marker, gap or shadow differs from a neighbour's; the
-        rest are shaded once at their centre); 1 = pixel centres only
-    noise_sigma : float, Gaussian read noise, fraction of full scale (linear)
-    full_well : float, electrons at full scale for shot noise (variance = signal / full_well);
-        0 for none
-    defocus_sigma_px : float, Gaussian blur of the optics, pixels (0 = sharp)
-    motion_blur : float, fraction of the frame interval the shutter is open (used by the
-        scene writer, which passes the geometry across the shutter to ``render_view``)
-    exposure : float, scale of scene radiance onto the sensor's full scale
-    jpeg_quality : int in [1, 100] or None; the camera delivers JPEG at this quality
+    Attributes
+    ----------
+    supersample : int
+        s x s stratified samples per pixel (anti-aliasing) where a pixel may hold an edge (its
+        surface, marker, gap or shadow differs from a neighbour's; the rest are shaded once at
+        their centre); 1 = pixel centres only.
+    noise_sigma : float
+        Gaussian read noise, fraction of full scale (linear).
+    full_well : float
+        Electrons at full scale for shot noise (variance = signal / full_well); 0 for none.
+    defocus_sigma_px : float, pixels
+        Gaussian blur of the optics (0 = sharp).
+    motion_blur : float
+        Fraction of the frame interval the shutter is open (used by the scene writer, which
+        passes the geometry across the shutter to ``render_view``).
+    exposure : float
+        Scale of scene radiance onto the sensor's full scale.
+    jpeg_quality : int in [1, 100] or None
+        The camera delivers JPEG at this quality.
     """
 
     supersample: int = 2
@@ -247,9 +288,14 @@ class RenderOptions:
 class Render:
     """One rendered view.
 
-    image : (h, w, 3) uint8, sRGB, as the camera delivers it (after JPEG if requested)
-    marker_ids : (h, w) int32, marker whose printed front hits the pixel-centre ray, or -1
-    encoded : bytes or None, the JPEG file when ``jpeg_quality`` is set
+    Attributes
+    ----------
+    image : (h, w, 3) uint8
+        sRGB, as the camera delivers it (after JPEG if requested).
+    marker_ids : (h, w) int32
+        Marker whose printed front hits the pixel-centre ray, or -1.
+    encoded : bytes or None
+        The JPEG file when ``jpeg_quality`` is set.
     """
 
     image: np.ndarray
@@ -261,9 +307,14 @@ class Render:
 class ViewRays:
     """A camera's eye rays, reusable across frames (undistorting is the slow part).
 
-    origin : (3,) float, metres, the camera centre
-    samples : (h, w, s*s, 3) float32, unit directions of the sub-pixel samples
-    centres : (h, w, 3) float32, unit directions through the pixel centres
+    Attributes
+    ----------
+    origin : (3,) float, metres
+        The camera centre.
+    samples : (h, w, s*s, 3) float32
+        Unit directions of the sub-pixel samples.
+    centres : (h, w, 3) float32
+        Unit directions through the pixel centres.
     """
 
     origin: np.ndarray
