@@ -251,21 +251,31 @@ def test_benchmarks_import_nothing_from_the_tests():
     assert bad == []
 
 
+@cache
 def _numpydoc_gaps():
-    """``tools/numpydoc_gaps.py``'s ``gaps`` (tools/ is not a package: loaded by path)."""
-    spec = importlib.util.spec_from_file_location(
-        "numpydoc_gaps", ROOT / "tools" / "numpydoc_gaps.py"
-    )
+    """``tools/numpydoc_gaps.py`` (tools/ is not a package: loaded by path)."""
+    path = ROOT / "tools" / "numpydoc_gaps.py"
+    spec = importlib.util.spec_from_file_location("numpydoc_gaps", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module.gaps
+    return module
 
 
 def test_every_public_function_documents_its_parameters():
     # issue 15: the public API renders as documentation; a public function (in its module's
     # __all__, cli/ aside) that takes arguments has a numpydoc Parameters section.
-    gaps = _numpydoc_gaps()()
+    gaps = _numpydoc_gaps().gaps()
     missing = [f"{module}: {', '.join(names)}" for module, names in gaps.items()]
     assert missing == [], "public functions without a numpydoc Parameters section:\n" + (
+        "\n".join(missing)
+    )
+
+
+def test_every_public_class_documents_its_fields():
+    # A public dataclass has a numpydoc Attributes (or Parameters) section; a public class
+    # whose constructor takes arguments documents them in a Parameters section.
+    gaps = _numpydoc_gaps().class_gaps()
+    missing = [f"{module}: {', '.join(names)}" for module, names in gaps.items()]
+    assert missing == [], "public classes without a numpydoc Attributes/Parameters section:\n" + (
         "\n".join(missing)
     )
