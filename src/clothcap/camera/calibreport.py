@@ -34,6 +34,8 @@ class CalibrationReport:
     ----------
     cameras : tuple of str
         Camera names.
+    views : tuple of str
+        A label per view (frame number or image name).
     intrinsic_rms : (C,) float, pixels
         Each camera calibrated alone.
     camera_rms : (C,) float, pixels
@@ -52,6 +54,10 @@ class CalibrationReport:
         Spacing of neighbouring corners triangulated from the cameras.
     world : str
         How the world frame was chosen.
+    square_m : float, metres
+        Side of the board's squares; when > 0 the summary gives the corner spacing in squares.
+    extra : dict
+        Free-form further entries (empty unless a caller adds some; not in ``to_dict``).
     """
 
     cameras: tuple[str, ...]

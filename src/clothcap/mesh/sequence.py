@@ -57,6 +57,8 @@ class MeshParams:
         (``MeshSequence.unsmoothed_frames``); None: the Gaussian's whole window, ``2 ceil(3
         sigma_frames) + 1`` (11 frames); see ``flexibility_preserving_smooth``.
 
+    Notes
+    -----
     The smoothing defaults (1.5 frames, 1 mm per frame) were chosen on the studio's 48-frame
     drop (``clothcap evaluate``): rigid-region jitter 0.378 -> 0.156 mm per frame^2 with the
     most flexible quarter's error unchanged (1.042 -> 1.043 mm); the earlier 3 frames / 2 mm
