@@ -282,7 +282,8 @@ def save_colmap(cameras: CameraGroup, folder: str | os.PathLike) -> Path:
     ----------
     cameras : CameraGroup
         The rig to write: camera ``i`` becomes COLMAP camera and image ``i + 1`` (model OPENCV,
-        or FULL_OPENCV when k4..k6 are set), all in one rig and one frame posed by camera 0.
+        or FULL_OPENCV when any of k3..k6 is set), all in one rig and one frame posed by
+        camera 0.
     folder : str or os.PathLike
         The folder to write ``cameras.txt``, ``images.txt``, ``rigs.txt``, ``frames.txt`` and
         ``points3D.txt`` into; created if missing.
