@@ -634,7 +634,7 @@ def pants_rig(spec, cloth, seed: int, fill: float = 0.95, coverage: float = PANT
     Returns
     -------
     CameraGroup
-        Landscape cameras of ``spec.size``.
+        The cameras, each of ``spec.size``.
 
     Raises
     ------
