@@ -32,7 +32,8 @@ def match_threshold(n_neighbours: int, base: float = THRESHOLD_BASE) -> float:
     Returns
     -------
     float
-        The threshold, exact in decimal for a power-of-ten ``base``.
+        The threshold (computed through log10, so that base 1e-5 gives exactly 1e-20,
+        1e-15, ...).
 
     Examples
     --------
