@@ -338,6 +338,12 @@ def simulate_pants(
     ClothMotion
         ``vertices`` (T, V, 3) metres in the pattern's vertex order, the five capsules as
         ObstacleTracks, ``floor_z`` (None without the floor).
+
+    Raises
+    ------
+    ClothcapError
+        For a pattern of another template, a motion without ``REQUIRED_JOINTS`` first or at
+        another frame rate, ``n_frames`` outside [1, T], or a bad clip length or timestep.
     """
     import mujoco  # heavy import (the simulator), only when simulating
 

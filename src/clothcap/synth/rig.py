@@ -66,6 +66,13 @@ def ring_rig(
     CameraGroup
         The cameras.
 
+    Raises
+    ------
+    ClothcapError
+        For no cameras, a target that is not a finite 3D point, a radius that is not
+        positive or a height that is not finite, a field of view outside [1, 170) degrees or
+        an image side under 8 pixels.
+
     Examples
     --------
     >>> rig = ring_rig(4, (0.0, 0.0, 1.0), radius_m=2.5, heights_m=(1.0, 2.0))
