@@ -330,6 +330,12 @@ def evaluate_retarget(
         scored frames, ``top`` to ``bottom``: on pants the hems swing most) and
         ``retarget_rmse_mm_by_panel`` (the pattern's panels, when the mesh is the garment's);
         and per scored frame, ``frames`` and ``retarget_frame_rmse_mm``.
+
+    Raises
+    ------
+    ClothcapError
+        When the ground truth is unreadable or does not match the capture's frames or vertices,
+        or every frame of the capture is in the basis (nothing left to score).
     """
     path = Path(basis_file) if basis_file is not None else basis_path(capture.root)
     basis = load_basis(path)
