@@ -100,6 +100,11 @@ def calibrate_intrinsics(
     -------
     Intrinsics
         OpenCV's 5-coefficient model, with the board's pose in each view used.
+
+    Raises
+    ------
+    ClothcapError
+        When the board was found in fewer than ``min_views`` views.
     """
     obs = observations
     name = obs.cameras[camera]
@@ -155,6 +160,11 @@ def chain_extrinsics(
     (C, 3) float ndarray, (C, 3) float ndarray
         Rotations (Rodrigues) and translations, root frame to each camera. ClothcapError
         naming the cameras not linked to the others by shared views.
+
+    Raises
+    ------
+    ClothcapError
+        When some cameras share no board view with the root camera or any camera linked to it.
     """
     C = len(intrinsics)
     poses = [
@@ -248,6 +258,12 @@ def calibrate_rig(
     -------
     RigCalibration
         Cameras in the order of ``observations.cameras``.
+
+    Raises
+    ------
+    ClothcapError
+        When the floor board's view fits badly in every camera (choose another with
+        ``--world floor:VIEW``), or a camera cannot be calibrated or linked to the rig.
     """
     obs = observations
     C = len(obs.cameras)
