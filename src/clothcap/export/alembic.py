@@ -143,6 +143,12 @@ def read_alembic(path: str | os.PathLike) -> ExportedSequence:
     Returns
     -------
     ExportedSequence in clothcap conventions, ``uvs`` from the ``uv`` param if present
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is missing, not a readable Alembic archive, holds no PolyMesh or
+        no triangle mesh, or its uv param is not face-varying.
     """
     path = Path(path)
     if not path.is_file():

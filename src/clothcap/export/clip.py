@@ -92,6 +92,11 @@ def check_vertices(vertices: ArrayLike) -> np.ndarray:
     Returns
     -------
     (T, V, 3) float32, C-contiguous
+
+    Raises
+    ------
+    ClothcapError
+        When the array is not (T, V, 3) with T, V >= 1, not numeric, or not finite in float32.
     """
     v = np.asarray(vertices)
     if v.ndim != 3 or v.shape[2] != 3 or v.shape[0] < 1 or v.shape[1] < 1:
@@ -115,6 +120,11 @@ def check_faces(faces: ArrayLike, n_vertices: int) -> np.ndarray:
     Returns
     -------
     (F, 3) int64, C-contiguous
+
+    Raises
+    ------
+    ClothcapError
+        When the array is not (F, 3) integer indices of the vertices, F >= 1.
     """
     f = np.asarray(faces)
     if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] < 1:
@@ -138,6 +148,11 @@ def check_fps(fps) -> float:
     Returns
     -------
     float
+
+    Raises
+    ------
+    ClothcapError
+        When ``fps`` is not a positive finite number.
     """
     try:
         fps = float(fps)
@@ -159,6 +174,11 @@ def check_flags(flags: ArrayLike | None, shape: tuple[int, int]) -> np.ndarray |
     Returns
     -------
     (T, V) uint8, or None
+
+    Raises
+    ------
+    ClothcapError
+        When the flags are not (T, V) integers in 0..255.
     """
     if flags is None:
         return None
@@ -183,6 +203,11 @@ def check_uvs(uvs: ArrayLike | None, n_faces: int) -> np.ndarray | None:
     Returns
     -------
     (F, 3, 2) float32, or None
+
+    Raises
+    ------
+    ClothcapError
+        When the uvs are not (F, 3, 2) finite numbers.
     """
     if uvs is None:
         return None
@@ -208,6 +233,11 @@ def check_texture(texture: ArrayLike | None, uvs: ArrayLike | None) -> np.ndarra
     Returns
     -------
     (h, w, 3) uint8, C-contiguous, or None
+
+    Raises
+    ------
+    ClothcapError
+        When a texture comes without uvs, or is not an (h, w, 3) uint8 image.
     """
     if texture is None:
         return None
@@ -229,6 +259,11 @@ def check_start_frame(start_frame) -> int:
     Returns
     -------
     int
+
+    Raises
+    ------
+    ClothcapError
+        When ``start_frame`` is not an integer.
     """
     if isinstance(start_frame, bool) or not isinstance(start_frame, int | np.integer):
         raise ClothcapError(f"start_frame must be an integer, got {start_frame!r}")

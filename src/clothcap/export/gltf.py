@@ -73,6 +73,11 @@ def export_gltf(
     LINEAR ``weights`` channel has weight 1 on frame t's target at time t, so a player
     interpolates linearly between frames, and its keys span exactly the clip's times (a
     player's frame range). ``scene.extras.clothcap`` records fps and the start frame.
+
+    Raises
+    ------
+    ClothcapError
+        When the clip has more frames than the glTF export's limit (one morph target per frame).
     """
     path = check_suffix(path, "glb")
     v, f, fps, flags, name, start = check_clip(vertices, faces, fps, flags, name, start_frame)
@@ -222,6 +227,12 @@ def read_gltf(path: str | os.PathLike) -> ExportedSequence:
     ExportedSequence: frame t's vertices are ``base + weights[t] @ targets`` in float32, as a
     player computes them, converted back to z up; split seam vertices are merged back into
     clothcap vertices and ``uvs`` (per face corner, v up) come from ``TEXCOORD_0``
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is missing, not a readable .glb, or holds no mesh with a binary
+        buffer.
     """
     path = Path(path)
     if not path.is_file():

@@ -248,6 +248,12 @@ def read_obj_sequence(folder: str | os.PathLike) -> ExportedSequence:
     Returns
     -------
     ExportedSequence, with ``uvs`` per face corner if the files have ``vt`` lines
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it holds other or malformed lines, or its faces or vertex count
+        differ from the first frame's.
     """
     files, frames = _sequence_files(Path(folder), "obj")
     vertices, faces, uvs, fps = [], None, None, None
@@ -287,6 +293,12 @@ def read_ply_sequence(folder: str | os.PathLike) -> ExportedSequence:
     Returns
     -------
     ExportedSequence, with ``flags`` if every file has the ``flags`` property
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is not a binary little-endian PLY triangle mesh of the size its
+        header gives, or its vertex count differs from the first frame's.
     """
     files, frames = _sequence_files(Path(folder), "ply")
     vertices, flags, faces, fps = [], [], None, None

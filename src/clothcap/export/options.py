@@ -71,6 +71,11 @@ def check_export_name(name) -> str:
     Returns
     -------
     str, ``name`` unchanged
+
+    Raises
+    ------
+    ClothcapError
+        When the name is empty, not text, holds control characters or is too long.
     """
     if not isinstance(name, str) or not name.strip():
         raise ClothcapError(f"an export name must be non-empty text, got {name!r}")
@@ -128,6 +133,11 @@ def format_key(fmt) -> str:
     Returns
     -------
     str, a key of ``FORMATS``
+
+    Raises
+    ------
+    ClothcapError
+        For an unknown format.
     """
     key = FORMAT_ALIASES.get(str(fmt).lower(), str(fmt).lower())
     if key not in FORMATS:
@@ -151,6 +161,11 @@ def default_export_path(folder: str | os.PathLike, fmt: str, name: str) -> Path:
     Returns
     -------
     Path
+
+    Raises
+    ------
+    ClothcapError
+        When the name does not name a file inside the folder.
     """
     key, stem = format_key(fmt), export_file_stem(name)
     path = Path(folder) / (f"{stem}_{key}" if key in SEQUENCE_FORMATS else f"{stem}.{key}")
@@ -171,6 +186,13 @@ def check_export_options(fmt, name, out: str | os.PathLike | None = None) -> tup
     Returns
     -------
     (key, name) : the format's ``FORMATS`` key and the name unchanged
+
+    Raises
+    ------
+    ClothcapError
+        For an unknown format or a bad name, an output of the wrong suffix, a file where the
+        format writes a folder or the other way round, or an output whose parent is not a
+        folder.
     """
     key, name = format_key(fmt), check_export_name(name)
     if out is not None:
@@ -201,6 +223,11 @@ def check_suffix(path: str | os.PathLike, key: str) -> Path:
     Returns
     -------
     Path, ``path``
+
+    Raises
+    ------
+    ClothcapError
+        When the path does not end in one of the format's suffixes.
     """
     path, suffixes = Path(path), _SUFFIXES[key]
     if path.suffix.lower() not in suffixes:

@@ -68,6 +68,12 @@ def read_pc2(path: str | os.PathLike) -> ExportedSequence:
     Returns
     -------
     ExportedSequence, ``frames`` = startFrame + i * sampleRate, no faces, times or fps
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is too short, not a PC2 file, or its size does not match its
+        header.
     """
     path = Path(path)
     data = _read_bytes(path, "PC2")
@@ -130,6 +136,11 @@ def read_mdd(path: str | os.PathLike) -> ExportedSequence:
     Returns
     -------
     ExportedSequence, ``times_s`` from the file (float32 seconds), no faces, frames or fps
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is too short or its size does not match its header.
     """
     path = Path(path)
     data = _read_bytes(path, "MDD")

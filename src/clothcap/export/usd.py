@@ -64,6 +64,11 @@ def export_usd(
     The stage has ``upAxis = Z`` and ``metersPerUnit = 1``, so points are clothcap coordinates
     unchanged; the mesh is ``rightHanded`` (counter-clockwise), ``subdivisionScheme = none``
     and double-sided; ``startTimeCode``/``endTimeCode`` span the frames exactly.
+
+    Raises
+    ------
+    ClothcapError
+        When USD could not write the stage.
     """
     path = check_suffix(path, "usd")
     v, f, fps, flags, name, start = check_clip(vertices, faces, fps, flags, name, start_frame)
@@ -173,6 +178,12 @@ def read_usd(path: str | os.PathLike) -> ExportedSequence:
     Returns
     -------
     ExportedSequence, with ``uvs`` from ``primvars:st`` (per face corner) if present
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is missing, USD cannot open it, it holds no UsdGeom.Mesh or no
+        triangle mesh, or its ``primvars:st`` is not faceVarying.
     """
     path = Path(path)
     if not path.is_file():
