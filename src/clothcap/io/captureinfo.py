@@ -103,6 +103,12 @@ def load_capture_info(root: str | os.PathLike) -> CaptureInfo:
     -------
     CaptureInfo
         ClothcapError naming the file if it is missing, not TOML or malformed.
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is unreadable or malformed, its footage kind is neither ``images``
+        nor ``video``, or it lacks fps > 0, n_frames >= 1 or a camera.
     """
     path = Path(root) / "capture.toml"
     doc = read_toml(

@@ -43,6 +43,11 @@ def read_image(path: str | os.PathLike, *, require_colour: bool = True) -> np.nd
     (h, w, 3) uint8 ndarray
         RGB. ClothcapError naming the file if it is unreadable (or greyscale when colour
         is required).
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is unreadable or corrupt, or greyscale.
     """
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
@@ -66,6 +71,11 @@ def read_video_frame(path: str | os.PathLike, index: int) -> np.ndarray:
     -------
     (h, w, 3) uint8 ndarray
         RGB. ClothcapError naming the file if it is unreadable or has no such frame.
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when the video is unreadable or has no such frame.
     """
     cap = cv2.VideoCapture(str(path))
     try:
@@ -128,6 +138,11 @@ def video_shape(path: str | os.PathLike) -> tuple[int, int, int]:
     (int, int, int)
         Width and height, pixels, and the number of frames. ClothcapError naming the file
         if it does not open.
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when the video is unreadable.
     """
     cap = cv2.VideoCapture(str(path))
     try:
@@ -154,6 +169,11 @@ def image_header(path: str | os.PathLike) -> tuple[tuple[int, int], str]:
     ((int, int), str)
         (width, height), pixels, and Pillow's mode (``RGB``, ``L``, ...; see
         ``GREY_MODES``). ClothcapError naming the file if it is not an image.
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is unreadable or corrupt.
     """
     try:
         with Image.open(path) as im:

@@ -39,6 +39,11 @@ def read_toml(
     -------
     dict, the parsed document
 
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is missing or not readable TOML.
+
     Examples
     --------
     >>> read_toml("missing.toml", "capture file")  # doctest: +SKIP
@@ -74,6 +79,11 @@ def read_json(
     Returns
     -------
     the parsed document (a dict for the capture's files)
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is missing or not readable JSON.
     """
     path = Path(path)
     try:
