@@ -387,6 +387,11 @@ def retarget_motion(
     Returns
     -------
     RetargetResult
+
+    Raises
+    ------
+    ClothcapError
+        When the motion lacks joints the basis needs.
     """
     missing = [n for n in basis.joint_names if n not in motion.joint_names]
     if missing:
