@@ -68,6 +68,11 @@ def export_capture(
     -------
     Path written. The formats that carry UVs get the pattern's flat layout as the UV map, and
     those that carry a texture get the printed pattern (``clothcap.pattern.texture``).
+
+    Raises
+    ------
+    ClothcapError
+        When the mesh's faces are not the pattern's garment faces (remesh with ``--force``).
     """
     name = capture.info.name if name is None else name
     key, name = check_export_options(fmt, name, out)

@@ -73,6 +73,12 @@ def capture_skeleton(
     -------
     Motion
         One pose per capture frame (``capture.info.frames``).
+
+    Raises
+    ------
+    ClothcapError
+        When the capture has no skeleton and none is given, the skeleton file lacks poses of some
+        frames, or the motion clip does not cover the capture's frames from the offset.
     """
     info = capture.info
     if bvh is None:
@@ -131,6 +137,12 @@ def capture_basis(
     -------
     Basis
         Of the ``REQUIRED_JOINTS`` skeleton.
+
+    Raises
+    ------
+    ClothcapError
+        When the capture has no mesh sequence (or one of another length), ``min_observed`` is
+        outside [0, 1], or the skeleton's poses do not match the capture's frames.
     """
     path = Path(mesh_file) if mesh_file is not None else Path(capture.root) / "mesh/meshes.npz"
     if not path.exists():
@@ -202,6 +214,11 @@ def retarget_capture(
     -------
     (Path, RetargetResult)
         The path written and the retargeted garment.
+
+    Raises
+    ------
+    ClothcapError
+        When the capture has no basis (``clothcap retarget basis`` makes it).
     """
     key = format_key(fmt)
     path = Path(basis_file) if basis_file is not None else basis_path(capture.root)
@@ -235,6 +252,11 @@ def basis_retargeter(basis: Basis, path: str | os.PathLike, pose_prior: float) -
     Returns
     -------
     Retargeter
+
+    Raises
+    ------
+    ClothcapError
+        When the pose prior is asked for but the basis has no skeleton history.
     """
     if pose_prior > 0 and basis.joint_history is None:
         raise ClothcapError(

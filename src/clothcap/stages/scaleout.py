@@ -82,6 +82,11 @@ def dask_client(workers: int, scheduler: str | None = None) -> Iterator[object]:
     Returns
     -------
     context manager yielding the ``distributed.Client``
+
+    Raises
+    ------
+    ClothcapError
+        When ``workers`` is under 1, or the scheduler cannot be reached.
     """
     from distributed import Client, LocalCluster  # heavy: only with a cluster
 
