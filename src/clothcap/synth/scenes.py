@@ -117,6 +117,13 @@ def make_scene(
     Path
         The capture folder.
 
+    Raises
+    ------
+    ClothcapError
+        For an unknown scene, a motion clip or simulation cache given to a scene other than
+        pants, a scene of no frames, cameras or pixels, ``workers < 1``, more markers than 16-bit
+        id images hold, a marker edge given to pants, or a folder that may not be written.
+
     Examples
     --------
     >>> make_scene("drop", "captures/drop", n_frames=12, progress=False)  # doctest: +SKIP
