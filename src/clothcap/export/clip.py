@@ -55,13 +55,22 @@ FLAG_FILLED_MESHIK = 3
 class ExportedSequence:
     """An animated triangle mesh read back from an export.
 
-    vertices : (T, V, 3) float32, metres, clothcap world (z up)
-    faces : (F, 3) int64 or None (point caches have no faces)
-    frames : (T,) float64 frame numbers, or None if the format has none
-    times_s : (T,) float64 seconds, or None if the format has none
-    fps : float or None, frames per second if the file records it
-    flags : (T, V) uint8 or None if the format or file has none
-    uvs : (F, 3, 2) float32 per face corner (OpenGL convention, v up) or None
+    Attributes
+    ----------
+    vertices : (T, V, 3) float32, metres
+        Clothcap world (z up).
+    faces : (F, 3) int64 or None
+        The triangles (None: point caches have no faces).
+    frames : (T,) float64 or None
+        Frame numbers; None if the format has none.
+    times_s : (T,) float64 or None, seconds
+        Frame times; None if the format has none.
+    fps : float or None, frames per second
+        The frame rate, if the file records it.
+    flags : (T, V) uint8 or None
+        Per-vertex flags; None if the format or file has none.
+    uvs : (F, 3, 2) float32 or None
+        Texture coordinates per face corner (OpenGL convention, v up).
     """
 
     vertices: np.ndarray
@@ -83,6 +92,11 @@ def check_vertices(vertices: ArrayLike) -> np.ndarray:
     Returns
     -------
     (T, V, 3) float32, C-contiguous
+
+    Raises
+    ------
+    ClothcapError
+        When the array is not (T, V, 3) with T, V >= 1, not numeric, or not finite in float32.
     """
     v = np.asarray(vertices)
     if v.ndim != 3 or v.shape[2] != 3 or v.shape[0] < 1 or v.shape[1] < 1:
@@ -106,6 +120,11 @@ def check_faces(faces: ArrayLike, n_vertices: int) -> np.ndarray:
     Returns
     -------
     (F, 3) int64, C-contiguous
+
+    Raises
+    ------
+    ClothcapError
+        When the array is not (F, 3) integer indices of the vertices, F >= 1.
     """
     f = np.asarray(faces)
     if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] < 1:
@@ -129,6 +148,11 @@ def check_fps(fps) -> float:
     Returns
     -------
     float
+
+    Raises
+    ------
+    ClothcapError
+        When ``fps`` is not a positive finite number.
     """
     try:
         fps = float(fps)
@@ -150,6 +174,11 @@ def check_flags(flags: ArrayLike | None, shape: tuple[int, int]) -> np.ndarray |
     Returns
     -------
     (T, V) uint8, or None
+
+    Raises
+    ------
+    ClothcapError
+        When the flags are not (T, V) integers in 0..255.
     """
     if flags is None:
         return None
@@ -174,6 +203,11 @@ def check_uvs(uvs: ArrayLike | None, n_faces: int) -> np.ndarray | None:
     Returns
     -------
     (F, 3, 2) float32, or None
+
+    Raises
+    ------
+    ClothcapError
+        When the uvs are not (F, 3, 2) finite numbers.
     """
     if uvs is None:
         return None
@@ -199,6 +233,11 @@ def check_texture(texture: ArrayLike | None, uvs: ArrayLike | None) -> np.ndarra
     Returns
     -------
     (h, w, 3) uint8, C-contiguous, or None
+
+    Raises
+    ------
+    ClothcapError
+        When a texture comes without uvs, or is not an (h, w, 3) uint8 image.
     """
     if texture is None:
         return None
@@ -220,6 +259,11 @@ def check_start_frame(start_frame) -> int:
     Returns
     -------
     int
+
+    Raises
+    ------
+    ClothcapError
+        When ``start_frame`` is not an integer.
     """
     if isinstance(start_frame, bool) or not isinstance(start_frame, int | np.integer):
         raise ClothcapError(f"start_frame must be an integer, got {start_frame!r}")

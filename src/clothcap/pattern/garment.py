@@ -25,15 +25,26 @@ SQRT3_2 = np.sqrt(3.0) / 2.0
 class Garment:
     """A garment's triangle mesh and its panels.
 
-    template : str, the template name (``sheet``, ``tube``, ``pants``)
-    marker_edge_m : float, triangle edge length in metres
-    panel_names : tuple of str, one per panel
-    panel_period_m : (P,) float, metres; the circumference of a panel sewn to itself (0 if not)
-    faces : (M, 3) int, vertex indices per marker, counter-clockwise in the panel's flat layout
-    face_panel : (M,) int, panel index per marker
-    face_uv : (M, 3, 2) float, metres; each marker's corners in its panel's flat layout
-    rest_vertices : (V, 3) float, metres; a 3D rest layout (flat sheet, rolled tube, ...)
-    seam_vertices : (V,) bool, vertices where panel edges were sewn together
+    Attributes
+    ----------
+    template : str
+        The template name (``sheet``, ``tube``, ``pants``).
+    marker_edge_m : float, metres
+        Triangle edge length.
+    panel_names : tuple of str
+        One per panel.
+    panel_period_m : (P,) float, metres
+        The circumference of a panel sewn to itself (0 if not).
+    faces : (M, 3) int
+        Vertex indices per marker, counter-clockwise in the panel's flat layout.
+    face_panel : (M,) int
+        Panel index per marker.
+    face_uv : (M, 3, 2) float, metres
+        Each marker's corners in its panel's flat layout.
+    rest_vertices : (V, 3) float, metres
+        A 3D rest layout (flat sheet, rolled tube, ...).
+    seam_vertices : (V,) bool
+        Vertices where panel edges were sewn together.
     """
 
     template: str
@@ -182,7 +193,27 @@ def _check_size(name: str, value: float, edge: float, minimum: int) -> int:
 
 
 def sheet(width_m: float = 0.6, height_m: float = 0.57, marker_edge_m: float = 0.03) -> Garment:
-    """A flat rectangular sheet (the paper's cloth drop and table cloth), one panel."""
+    """A flat rectangular sheet (the paper's cloth drop and table cloth), one panel.
+
+    Parameters
+    ----------
+    width_m : float, metres
+        Width, at least 2 marker edges.
+    height_m : float, metres
+        Height, at least one row of triangles.
+    marker_edge_m : float, metres
+        Triangle edge.
+
+    Returns
+    -------
+    Garment
+        The sheet, centred at the origin in the z = 0 plane.
+
+    Raises
+    ------
+    ClothcapError
+        When a size is not a positive length or is too small.
+    """
     edge = _check_edge(marker_edge_m)
     cols = _check_size("width", width_m, edge, 2)
     rows = _check_size("height", height_m, edge * SQRT3_2, 1)
@@ -217,7 +248,27 @@ def _tube_rest(
 def tube(
     circumference_m: float = 0.36, length_m: float = 0.585, marker_edge_m: float = 0.006
 ) -> Garment:
-    """A sleeve: one panel whose two long edges are sewn together, rolled along +z."""
+    """A sleeve: one panel whose two long edges are sewn together, rolled along +z.
+
+    Parameters
+    ----------
+    circumference_m : float, metres
+        Circumference, at least 6 marker edges.
+    length_m : float, metres
+        Length, at least one row of triangles.
+    marker_edge_m : float, metres
+        Triangle edge.
+
+    Returns
+    -------
+    Garment
+        The tube, its panel period the circumference in whole edges.
+
+    Raises
+    ------
+    ClothcapError
+        When a size is not a positive length or is too small.
+    """
     edge = _check_edge(marker_edge_m)
     cols = _check_size("circumference", circumference_m, edge, 6)
     rows = _check_size("length", length_m, edge * SQRT3_2, 1)
@@ -239,6 +290,27 @@ def pants(
     The inner quarter of each leg's top ring is sewn to the other leg (the crotch seam); the
     remaining halves of both rings are sewn to the bottom ring of the waist tube, whose
     circumference is therefore 2 (n - k) edges for legs of n edges and a crotch of k.
+
+    Parameters
+    ----------
+    leg_circumference_m : float, metres
+        Circumference of each leg, at least 8 marker edges.
+    leg_length_m : float, metres
+        Length of each leg.
+    waist_height_m : float, metres
+        Height of the waist tube.
+    marker_edge_m : float, metres
+        Triangle edge.
+
+    Returns
+    -------
+    Garment
+        Panels ``leg_left``, ``leg_right`` and ``waist``.
+
+    Raises
+    ------
+    ClothcapError
+        When a size is not a positive length or is too small.
     """
     edge = _check_edge(marker_edge_m)
     n = _check_size("leg circumference", leg_circumference_m, edge, 8)
@@ -301,9 +373,20 @@ TEMPLATES = {"sheet": sheet, "tube": tube, "pants": pants}
 def face_neighbours(faces: np.ndarray) -> np.ndarray:
     """Edge neighbours of each triangle.
 
-    faces : (M, 3) int, vertex indices
-    returns : (M, 3) int; entry k is the face across edge (corner k, corner k+1), or -1 on a
-        boundary. Raises ClothcapError when an edge has more than two faces.
+    Parameters
+    ----------
+    faces : (M, 3) int
+        Vertex indices.
+
+    Returns
+    -------
+    (M, 3) int
+        Entry k is the face across edge (corner k, corner k+1), or -1 on a boundary.
+
+    Raises
+    ------
+    ClothcapError
+        When an edge has more than two faces.
     """
     faces = np.asarray(faces)
     m = len(faces)
