@@ -86,15 +86,17 @@ def clip():
 #: clip (benchmarks/penetration.py) no vertex went below the floor; before the floor made room
 #: under the kneeling knee (and the contacts had the cloth's stiffness), 1.6-9.1 mm below it.
 MAX_FLOOR_DEPTH_M = PANTS_MATERIAL.radius_m
-#: How deep a vertex of the 4-frame capture (standing, slow) may lie inside the legs: the
-#: collision radius plus the soft contacts' give under the cloth's tension where it is pulled
-#: tight over the thigh. Perturbed runs of its simulation (jitter, step, seed; by this
-#: measure): 1.5-3.2 mm (before the contacts had the cloth's stiffness: 6.2 mm, issue 14). In
-#: the clip's kicks cloth passes 10-16 mm into the legs for a frame or two (see ``pants``'
-#: module notes): not bounded here.
+#: How deep a vertex of the 4-frame capture (standing, slow) may lie inside the legs (the
+#: convex meshes' depth): the collision radius plus the soft contacts' give under the cloth's
+#: tension where it is pulled tight over the thigh. Perturbed runs of its simulation (jitter,
+#: step, seed; by this measure): 1.5-3.2 mm (before the contacts had the cloth's stiffness:
+#: 6.2 mm, issue 14).
 MAX_LEG_DEPTH_M = 0.006
-#: How deep a vertex may lie inside the legs over the 120-frame studio clip, kicks included.
-MAX_KICK_DEPTH_M = PANTS_MATERIAL.radius_m
+#: How deep a vertex may lie inside the legs (the exact capsules) over the 120-frame studio
+#: clip, kicks included: half the collision radius. Perturbed runs (benchmarks/penetration.py
+#: base, jitter, seed1, step35): at most 0.2 mm; before the frames' steps followed the body's
+#: speed (``pants.body_substeps``), 10.7-16.7 mm in the kicks.
+MAX_KICK_DEPTH_M = PANTS_MATERIAL.radius_m / 2
 
 
 def _edges(faces):
@@ -194,12 +196,12 @@ def test_pants_stay_out_of_the_legs_through_the_kicks(clip):
     _, cloth, motion = clip
     capsules = pants_module.leg_capsules(motion)
     depth = np.max([_capsule_depth(cloth.vertices, *c) for c in capsules.values()], axis=0)
-    # The kicks are fast (the body's surface at up to 7 m/s: the clip's fastest frame takes
-    # about 100 steps), so the test sees the contacts where tunnelling would happen...
+    # The kicks are fast (the body's surface at up to 7.7 m/s: the clip's fastest frame takes
+    # 107 steps), so the test sees the contacts where tunnelling would happen...
     steps = pants_module.body_substeps(capsules, 11)
     assert steps.max() > 5 * 11
     # ...and no cloth vertex (its collision sphere's centre) lies deeper inside a leg than
-    # the collision radius on any frame (before issue 14's substeps: 10-17 mm in the kicks).
+    # half the collision radius on any frame (before issue 14's substeps: 10-17 mm).
     assert depth.max() < MAX_KICK_DEPTH_M, depth.max(axis=1)
 
 

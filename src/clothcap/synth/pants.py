@@ -14,11 +14,16 @@ grow to full size, blends to the clip's first pose, and then plays the clip. The
 on a floor at z = 0 (in the clip's crouch the hems reach it), or lower where the clip kneels:
 the driven body pushes with any force, so cloth caught between a knee and the floor needs
 room (``floor_height``; the default clip's left knee reaches 3 mm below z = 0, and the floor
-lies at -13 mm). The cloth's contacts reach 5 mm (collision radius and margin) and a step
-is 3.8 ms, so cloth faster than about 1.3 m/s towards a surface can pass into it within a
-step before its contact acts: in the clip's kicks, hems whipping into the shins at 4-5 m/s and
-the thigh sweeping into the cloth at 3 m/s sink vertices 10-17 mm into the legs for a frame
-or two before the contacts push them out (not fixed: docs/reliability.md).
+lies at -13 mm). The cloth's contacts reach 5 mm (collision radius and margin), and MuJoCo
+finds a contact only at the start of a step: at the cloth's 3.8 ms step the clip's kicks
+(the body's surface at up to 7.7 m/s, 29 mm a step) landed the legs around cloth that had
+been out of reach, and vertices passed 10-17 mm into them (issue 14). The body's motion is
+known in advance, so each frame takes as many steps as keep every point of the capsules'
+surfaces within the contact margin (3 mm) of where it was a step before (``body_substeps``:
+11 steps in a slow frame, 107 in the fastest kick), with contacts as stiff as
+that step allows (a time constant of 4 ms instead of two 3.8 ms steps): cloth meeting a
+surface at speed v sinks about 0.37 v times the time constant past where the contact
+starts pushing.
 
 By default the clip is played in place (``studio_motion``): the pelvis's horizontal travel is
 removed, as on a treadmill, so that a fixed camera ring sees the garment at full resolution.
@@ -377,7 +382,8 @@ def simulate_pants(
         A floor plane the cloth rests on (the driven legs ignore it), at z = 0 or lower where
         the body comes near it (``floor_height``).
     timestep : float, seconds
-        MuJoCo's step, at most ``cloth.MAX_TIMESTEP_S``.
+        MuJoCo's longest step, at most ``cloth.MAX_TIMESTEP_S``; frames where the body moves
+        fast take shorter ones (``body_substeps``).
     settle_s, blend_s : float, seconds
         Lead-in before frame 0: standing with straight legs while the capsules grow to full
         size, then blending to the clip's first pose.
