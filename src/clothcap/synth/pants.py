@@ -323,6 +323,11 @@ def body_substeps(capsules: dict, n_sub: int, max_sweep_m: float = MAX_SWEEP_M) 
     -------
     numpy.ndarray
         (T - 1,) int, the steps from frame k to frame k + 1.
+
+    Raises
+    ------
+    ClothcapError
+        For ``max_sweep_m`` not positive or ``n_sub`` below 1.
     """
     if not max_sweep_m > 0 or int(n_sub) < 1:
         raise ClothcapError(f"need max_sweep_m > 0 and n_sub >= 1, got {max_sweep_m}, {n_sub}")
