@@ -423,9 +423,11 @@ def test_pose_prior_and_cover_basis_retarget_the_studio_motion_closer_than_the_p
     # 3.47 ms step): the paper's method 23.1-36.0, the extreme poses with the prior 20.9-30.0,
     # this basis with the prior 15.8-19.2, the nearest basis pose placed by the root
     # 55.8-74.3. Ratios: paper / placed 0.40-0.62, this / paper 0.49-0.70,
-    # this / extreme-with-prior 0.59-0.77. A MeshIK that did not follow the skeleton would
-    # stay near the placed poses (ratio ~1); a prior or basis that did not help would stay
-    # near the paper's.
+    # this / extreme-with-prior 0.59-0.77. After the pants' kicks took shorter steps (issue 14),
+    # over four (the studio walk, a 1e-9 m jitter, seed 1's jitter, a 3.47 ms step): 26.8-36.7,
+    # 21.0-30.5, 17.2-19.6, 56.1-64.2; ratios 0.42-0.65, 0.47-0.73, 0.58-0.82.
+    # A MeshIK that did not follow the skeleton would stay near the placed poses (ratio ~1);
+    # a prior or basis that did not help would stay near the paper's.
     assert paper_rmse < 0.75 * _rmse_mm(placed, truth[rows])
     assert rmse < 0.8 * paper_rmse
     assert rmse < 0.9 * extreme_rmse
