@@ -1,13 +1,17 @@
 """The clothcap command: --help everywhere, one-line errors, no tracebacks."""
 
+import inspect
 import subprocess
 import sys
+from pathlib import Path
 
 import click
 import pytest
 from click.testing import CliRunner
 
 from clothcap.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _all_commands(group, prefix=()):
@@ -79,6 +83,29 @@ def test_command_table_imports_none_of_the_library():
     assert proc.stdout.strip() == "[]"
 
 
+#: What ``--help`` may not load: the numerical, vision, simulation, mesh, JIT, cluster and USD
+#: libraries (each --help stays near 0.1 s instead of 1-2 s).
+_HEAVY = ("numpy", "scipy", "cv2", "mujoco", "trimesh", "numba", "dask", "pxr", "matplotlib")
+
+
+def test_help_of_every_command_imports_no_heavy_library():
+    # one process builds every --help, as click shows them (defaults and choices included)
+    code = f"""
+import sys
+from click.testing import CliRunner
+from tests.test_cli import _all_commands
+from clothcap.cli import main
+for path in [(), *_all_commands(main)]:
+    result = CliRunner().invoke(main, [*path, "--help"])
+    assert result.exit_code == 0, (path, result.output)
+print(sorted(m for m in sys.modules if m.split(".")[0] in {_HEAVY!r}))
+"""
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
+    )
+    assert proc.stdout.strip() == "[]"
+
+
 @pytest.mark.parametrize("path", list(_all_commands(main)), ids=" ".join)
 def test_frames_is_a_range_and_n_frames_a_count(path):
     command = main
@@ -91,18 +118,33 @@ def test_frames_is_a_range_and_n_frames_a_count(path):
             assert isinstance(param.type, click.IntRange), path
 
 
+def _parameter_default(function, name):
+    return inspect.signature(function).parameters[name].default
+
+
 def test_library_defaults_are_the_library_s(tmp_path):
     from clothcap.cli.options import LibraryDefault
-    from clothcap.retarget.retarget import POSE_PRIOR
-    from clothcap.stages.mesh import MESH_WINDOW_FRAMES
+    from clothcap.retarget.retarget import Retargeter
+    from clothcap.stages.acquire import acquire_capture
+    from clothcap.stages.mesh import mesh_capture
+    from clothcap.synth.render import RenderOptions
+    from clothcap.synth.scenes import make_scene
+    from clothcap.workflow import run_capture
 
     ctx = click.Context(main)
     run = main.commands["run"]
     (window,) = [p for p in run.params if p.name == "mesh_window"]
     assert isinstance(window.default, LibraryDefault)
-    assert window.get_default(ctx) == MESH_WINDOW_FRAMES
+    # the command line shows the defaults the library's functions take
+    assert window.get_default(ctx) == _parameter_default(mesh_capture, "window_frames")
+    assert window.get_default(ctx) == _parameter_default(run_capture, "mesh_window")
     evaluate = main.commands["retarget"].commands["evaluate"]
     (prior,) = [p for p in evaluate.params if p.name == "pose_prior"]
-    assert prior.get_default(ctx) == POSE_PRIOR
+    assert prior.get_default(ctx) == _parameter_default(Retargeter, "pose_prior")
+    (noise,) = [p for p in main.commands["synth"].params if p.name == "noise"]
+    assert noise.get_default(ctx) == _parameter_default(make_scene, "noise")
+    assert noise.get_default(ctx) == RenderOptions().noise_sigma
+    (workers,) = [p for p in main.commands["acquire"].params if p.name == "workers"]
+    assert workers.get_default(ctx) == _parameter_default(acquire_capture, "workers")
     with pytest.raises(AttributeError):
-        LibraryDefault("clothcap.stages.mesh", "NO_SUCH_DEFAULT")()
+        LibraryDefault("clothcap.stages.defaults", "NO_SUCH_DEFAULT")()

@@ -17,12 +17,13 @@ from clothcap.io.atomic import write_text_atomic
 from clothcap.store.capture import open_capture
 from clothcap.store.layout import evaluation_path
 from clothcap.store.results import load_results
+from clothcap.synth.defaults import DEMO_WORKERS
 from clothcap.synth.scenes import make_scene
 from clothcap.workflow import run_capture
 
 
 def run_demo(
-    out: str | os.PathLike, *, n_frames: int | None = None, workers: int = 2
+    out: str | os.PathLike, *, n_frames: int | None = None, workers: int = DEMO_WORKERS
 ) -> Iterator[str]:
     """The demo: synth drop, then ``run_capture`` and the ground-truth scores.
 

@@ -16,9 +16,10 @@ from clothcap.export import check_export_options
 from clothcap.io.atomic import write_text_atomic
 from clothcap.progress import progress_bar
 from clothcap.stages.acquire import acquire_capture
+from clothcap.stages.defaults import ACQUIRE_WORKERS, MESH_WINDOW_FRAMES
 from clothcap.stages.export import export_capture
 from clothcap.stages.measure import measure_capture
-from clothcap.stages.mesh import MESH_WINDOW_FRAMES, mesh_capture
+from clothcap.stages.mesh import mesh_capture
 from clothcap.store.capture import Capture, open_capture
 from clothcap.store.layout import mesh_path, timings_path
 from clothcap.store.results import load_json
@@ -30,7 +31,7 @@ RUN_STAGES = ("measure", "acquire", "mesh", "export", "report")
 def run_capture(
     capture: Capture,
     *,
-    workers: int = 1,
+    workers: int = ACQUIRE_WORKERS,
     scheduler: str | None = None,
     export_format: str = "usd",
     mesh_window: int | None = MESH_WINDOW_FRAMES,

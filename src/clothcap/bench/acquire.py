@@ -9,13 +9,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from clothcap.bench.defaults import ACQUIRE_FRAMES
 from clothcap.bench.scenes import ACQUIRE_SCENES, peak_rss_mb, prepare_scene
 from clothcap.correspond.iterate import CorrespondParams, correspond_frame
 from clothcap.correspond.strain import rest_distances
 from clothcap.detect import detect_frame
 
 
-def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
+def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1) -> dict:
     """Seconds per frame (median) of detection + correspondence + reconstruction, one core.
 
     Parameters

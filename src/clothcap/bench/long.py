@@ -14,12 +14,14 @@ from pathlib import Path
 
 import psutil
 
+from clothcap.bench.defaults import LONG_FRAMES, LONG_RENDERED, LONG_TIMED_FRAMES, LONG_WORKERS
 from clothcap.bench.scenes import prepare_scene
 from clothcap.correspond.framefile import load_frame_meta, load_frame_result, save_frame_result
 from clothcap.detect import load_detections, save_detections
 from clothcap.errors import ClothcapError
 from clothcap.io.captureinfo import CaptureInfo, save_capture_info
 from clothcap.stages.acquire import acquire_job, acquire_settings, plan_frame
+from clothcap.stages.defaults import MESH_WINDOW_FRAMES
 from clothcap.store.capture import Capture, open_capture
 from clothcap.store.fingerprints import default_acquire_settings
 from clothcap.store.layout import detections_path, frame_result_path
@@ -149,12 +151,12 @@ def _rss(process) -> int:
 
 def bench_long(
     cache: Path,
-    n_frames: int = 1000,
+    n_frames: int = LONG_FRAMES,
     *,
-    rendered: int = 4,
-    timed_frames: int = 16,
-    workers: tuple[int, ...] = (1, 2),
-    window: int = 48,
+    rendered: int = LONG_RENDERED,
+    timed_frames: int = LONG_TIMED_FRAMES,
+    workers: tuple[int, ...] = LONG_WORKERS,
+    window: int = MESH_WINDOW_FRAMES,
     whole_frames: int | None = None,
 ) -> dict:
     """Throughput and peak memory on a long pants-scale capture.

@@ -6,13 +6,14 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from clothcap.bench.defaults import MESH_FRAMES
 from clothcap.bench.scenes import ACQUIRE_SCENES, peak_rss_mb, prepare_scene
 from clothcap.mesh import MeshParams, process_sequence
 from clothcap.stages.acquire import acquire_capture
 from clothcap.store.results import load_results
 
 
-def bench_mesh(cache: Path, n_frames: int = 12) -> dict:
+def bench_mesh(cache: Path, n_frames: int = MESH_FRAMES) -> dict:
     """Per-frame mesh processing time (meshing, filling, smoothing) on acquired frames.
 
     Parameters

@@ -10,6 +10,7 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from clothcap.bench.defaults import RETARGET_FRAMES, RETARGET_POSES
 from clothcap.retarget.basis import LEG_PARENTS, load_basis, select_basis
 from clothcap.retarget.bvh import REQUIRED_JOINTS
 from clothcap.retarget.retarget import POSE_PRIOR, Retargeter, retarget
@@ -24,8 +25,8 @@ def bench_retarget(
     cache: str | os.PathLike,
     *,
     capture: str | os.PathLike | None = None,
-    n_frames: int = 48,
-    n_poses: int = 27,
+    n_frames: int = RETARGET_FRAMES,
+    n_poses: int = RETARGET_POSES,
     pose_prior: float = POSE_PRIOR,
 ) -> dict:
     """Milliseconds per retargeted frame (median) for the pants, on one core.

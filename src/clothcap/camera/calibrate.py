@@ -32,6 +32,7 @@ from clothcap.camera.calibreport import (
     RigCalibration,
     calibration_report,
 )
+from clothcap.camera.defaults import CALIBRATION_MIN_VIEWS, CALIBRATION_WORLD
 from clothcap.camera.model import Camera, CameraGroup
 from clothcap.camera.observe import (
     BoardObservations,
@@ -218,8 +219,8 @@ def _initial_board_poses(
 def calibrate_rig(
     board: Board,
     observations: BoardObservations,
-    world: str = "floor",
-    min_views: int = 4,
+    world: str = CALIBRATION_WORLD,
+    min_views: int = CALIBRATION_MIN_VIEWS,
     drop_bad_views: bool = True,
 ) -> RigCalibration:
     """Calibrate every camera and the rig from board observations.

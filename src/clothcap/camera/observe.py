@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from clothcap.camera.board import Board, BoardDetection, detect_board
+from clothcap.camera.defaults import BOARD_FOOTAGE_STEP
 from clothcap.errors import ClothcapError
 from clothcap.io.captureinfo import load_capture_info
 from clothcap.io.footage import IMAGE_EXTS, VIDEO_EXTS, read_image, read_video_frames, video_shape
@@ -205,7 +206,7 @@ class BoardFootage:
                 yield ci, vi, image
 
 
-def read_board_footage(root: str | os.PathLike, step: int = 1) -> BoardFootage:
+def read_board_footage(root: str | os.PathLike, step: int = BOARD_FOOTAGE_STEP) -> BoardFootage:
     """Find the board footage of a capture folder or of a plain folder.
 
     A capture (``capture.toml``) uses ``footage/`` and its cameras; otherwise ``root/footage``

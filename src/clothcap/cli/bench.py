@@ -26,9 +26,9 @@ def bench() -> None:
     """Benchmarks: print JSON with medians of time per frame and peak memory."""
 
 
-def _bench_default(bench_module: str, param: str) -> LibraryDefault:
-    """The default of ``clothcap.bench.MODULE.bench_MODULE``'s parameter ``param``."""
-    return LibraryDefault(f"clothcap.bench.{bench_module}", f"bench_{bench_module}", param)
+def _bench_default(name: str, shown: Callable | None = None) -> LibraryDefault:
+    """The benchmarks' default ``name`` (``clothcap.bench.defaults``)."""
+    return LibraryDefault("clothcap.bench.defaults", name, shown)
 
 
 def _scene_options(bench_module: str) -> Callable:
@@ -37,7 +37,9 @@ def _scene_options(bench_module: str) -> Callable:
     def decorate(fn: Callable) -> Callable:
         fn = cache_option("Folder for the benchmark captures (made once).")(fn)
         return n_frames_option(
-            "Frames per benchmark scene.", default=_bench_default(bench_module, "n_frames"), min=2
+            "Frames per benchmark scene.",
+            default=_bench_default(f"{bench_module.upper()}_FRAMES"),
+            min=2,
         )(fn)
 
     return decorate
@@ -62,26 +64,24 @@ def bench_mesh_cmd(n_frames: int, cache: Path) -> None:
 
 
 @bench.command("long")
-@n_frames_option("Capture length.", default=_bench_default("long", "n_frames"))
+@n_frames_option("Capture length.", default=_bench_default("LONG_FRAMES"))
 @click.option(
     "--rendered",
     type=click.IntRange(min=1),
-    default=_bench_default("long", "rendered"),
+    default=_bench_default("LONG_RENDERED"),
     show_default=True,
     help="Distinct frames rendered and cycled through the capture.",
 )
 @click.option(
     "--timed-frames",
     type=click.IntRange(min=1),
-    default=_bench_default("long", "timed_frames"),
+    default=_bench_default("LONG_TIMED_FRAMES"),
     show_default=True,
     help="Frames acquisition is timed on, per worker count.",
 )
 @click.option(
     "--workers",
-    default=LibraryDefault(
-        "clothcap.bench.long", "bench_long", "workers", shown=lambda v: ",".join(map(str, v))
-    ),
+    default=_bench_default("LONG_WORKERS", shown=lambda v: ",".join(map(str, v))),
     show_default=True,
     help="Worker counts to time acquisition with, comma-separated.",
 )
@@ -122,11 +122,11 @@ def bench_long_cmd(n_frames, rendered, timed_frames, workers, window, whole_fram
     help="A capture with retarget/basis.npz and a skeleton [default: the pants simulation, "
     "its basis picked from the simulated cloth].",
 )
-@n_frames_option("Frames to retarget.", default=_bench_default("retarget", "n_frames"))
+@n_frames_option("Frames to retarget.", default=_bench_default("RETARGET_FRAMES"))
 @click.option(
     "--poses",
     type=click.IntRange(min=1),
-    default=_bench_default("retarget", "n_poses"),
+    default=_bench_default("RETARGET_POSES"),
     show_default=True,
 )
 @cache_option("Folder for the pants simulation (made once).")

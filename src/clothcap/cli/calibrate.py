@@ -30,7 +30,7 @@ from clothcap.cli.options import LibraryDefault, check_writable
 )
 @click.option(
     "--world",
-    default=LibraryDefault("clothcap.camera.calibrate", "calibrate_rig", "world"),
+    default=LibraryDefault("clothcap.camera.defaults", "CALIBRATION_WORLD"),
     show_default=True,
     help="World frame: floor (the board in the first view lies on the floor: origin at its "
     "corner 0, z up), floor:VIEW (that view), or camera:NAME.",
@@ -45,14 +45,14 @@ from clothcap.cli.options import LibraryDefault, check_writable
 @click.option(
     "--step",
     type=click.IntRange(min=1),
-    default=LibraryDefault("clothcap.camera.observe", "read_board_footage", "step"),
+    default=LibraryDefault("clothcap.camera.defaults", "BOARD_FOOTAGE_STEP"),
     show_default=True,
     help="Use every STEP-th video frame.",
 )
 @click.option(
     "--min-views",
     type=click.IntRange(min=3),
-    default=LibraryDefault("clothcap.camera.calibrate", "calibrate_rig", "min_views"),
+    default=LibraryDefault("clothcap.camera.defaults", "CALIBRATION_MIN_VIEWS"),
     show_default=True,
     help="Views each camera must find the board in.",
 )

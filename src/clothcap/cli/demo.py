@@ -23,7 +23,7 @@ from clothcap.cli.options import LibraryDefault, n_frames_option, workers_option
 @n_frames_option("Frames of the drop scene [scene default: 48].")
 @workers_option(
     "Processes for rendering and acquisition.",
-    default=LibraryDefault("clothcap.demo", "run_demo", "workers"),
+    default=LibraryDefault("clothcap.synth.defaults", "DEMO_WORKERS"),
 )
 def demo(out: Path, n_frames, workers: int) -> None:
     """Run the pipeline end to end on the built-in synthetic drop scene.

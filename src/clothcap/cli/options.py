@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import importlib
-import inspect
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -40,44 +39,36 @@ __all__ = [
 
 
 class LibraryDefault:
-    """A default defined in the library: ``module.name``, or its parameter ``param``.
+    """A default defined in the library: the constant ``name`` of a ``defaults`` module.
 
     Click calls it for the value and prints ``str()`` of it in ``--help``; both import the
-    module then, not when the command line is assembled.
+    module then, not when the command line is assembled. The ``defaults`` modules
+    (``clothcap.stages.defaults``, ...) import nothing, so ``--help`` imports no algorithm.
 
     Parameters
     ----------
     module : str
-        Module holding the default, e.g. ``"clothcap.stages.mesh"``.
+        Module holding the default, e.g. ``"clothcap.stages.defaults"``.
     name : str
-        A constant there, or (with ``param``) a function or class.
-    param : str, optional
-        Take the default of this parameter of ``name`` instead.
+        The constant there, which the library's functions take as their default.
     shown : callable, optional
         Turns the value into what the command line takes (e.g. a tuple into ``"1,2"``).
     """
 
     def __init__(
-        self,
-        module: str,
-        name: str,
-        param: str | None = None,
-        shown: Callable[[object], object] | None = None,
+        self, module: str, name: str, shown: Callable[[object], object] | None = None
     ) -> None:
-        self.module, self.name, self.param, self.shown = module, name, param, shown
+        self.module, self.name, self.shown = module, name, shown
 
     def __call__(self) -> object:
         value = getattr(importlib.import_module(self.module), self.name)
-        if self.param is not None:
-            value = inspect.signature(value).parameters[self.param].default
         return value if self.shown is None else self.shown(value)
 
     def __str__(self) -> str:
         return str(self())
 
     def __repr__(self) -> str:
-        where = f"{self.module}.{self.name}"
-        return where if self.param is None else f"{where}({self.param}=...)"
+        return f"{self.module}.{self.name}"
 
 
 class LibraryChoice(click.Choice):
@@ -109,8 +100,8 @@ class LibraryChoice(click.Choice):
 
 def _export_formats() -> tuple[str, ...]:
     """Every export format and alias, from ``clothcap.export``."""
-    # imported here, not at the top: --help of the other commands needs no NumPy
-    from clothcap.export import FORMAT_ALIASES, FORMATS
+    # imported here, not at the top: clothcap --help imports no library module
+    from clothcap.export.options import FORMAT_ALIASES, FORMATS
 
     return (*FORMATS, *FORMAT_ALIASES)
 
@@ -137,7 +128,7 @@ name_option = click.option(
 pose_prior_option = click.option(
     "--pose-prior",
     type=click.FloatRange(min=0),
-    default=LibraryDefault("clothcap.retarget.retarget", "POSE_PRIOR"),
+    default=LibraryDefault("clothcap.retarget.defaults", "POSE_PRIOR"),
     show_default=True,
     help="Weight of the pose-space prior on MeshIK's weights (0: the paper's MeshIK).",
 )
@@ -189,7 +180,7 @@ def mesh_window_option(flag: str, help: str, min: int = 0) -> Callable:
     return click.option(
         flag,
         type=click.IntRange(min=min),
-        default=LibraryDefault("clothcap.stages.mesh", "MESH_WINDOW_FRAMES"),
+        default=LibraryDefault("clothcap.stages.defaults", "MESH_WINDOW_FRAMES"),
         show_default=True,
         help=help,
     )

@@ -28,7 +28,7 @@ def pattern() -> None:
 )
 @seed_option(
     "Seed of the colour draw.",
-    default=LibraryDefault("clothcap.pattern.design", "new_pattern", "seed"),
+    default=LibraryDefault("clothcap.pattern.defaults", "PATTERN_SEED"),
 )
 @click.option(
     "--marker-edge",
@@ -39,7 +39,7 @@ def pattern() -> None:
 @click.option(
     "--min-distance",
     type=float,
-    default=LibraryDefault("clothcap.pattern.design", "new_pattern", "min_neighbour_distance"),
+    default=LibraryDefault("clothcap.pattern.defaults", "MIN_NEIGHBOUR_DISTANCE"),
     show_default=True,
     help="Minimum colour-plane distance between edge neighbours.",
 )

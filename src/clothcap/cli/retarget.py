@@ -20,9 +20,9 @@ from clothcap.cli.options import (
 # Each command imports the library inside its function: clothcap --help imports none of it.
 
 
-def _basis_default(param: str) -> LibraryDefault:
-    """The default of ``capture_basis``'s parameter ``param``."""
-    return LibraryDefault("clothcap.stages.retarget", "capture_basis", param)
+def _stage_default(name: str) -> LibraryDefault:
+    """The stages' default ``name`` (``clothcap.stages.defaults``)."""
+    return LibraryDefault("clothcap.stages.defaults", name)
 
 
 class _DefaultGroup(click.Group):
@@ -50,14 +50,14 @@ def retarget_group() -> None:
 @click.option(
     "--poses",
     type=click.IntRange(min=1),
-    default=_basis_default("k"),
+    default=_stage_default("BASIS_POSES"),
     show_default=True,
     help="Basis poses.",
 )
 @click.option(
     "--min-observed",
     type=click.FloatRange(0, 1),
-    default=_basis_default("min_observed"),
+    default=_stage_default("BASIS_MIN_OBSERVED"),
     show_default=True,
     help="Least fraction of observed (not hole-filled) vertices a frame needs to be picked.",
 )
@@ -71,19 +71,19 @@ def retarget_group() -> None:
 @click.option(
     "--offset",
     type=int,
-    default=LibraryDefault("clothcap.stages.retarget", "capture_skeleton", "offset"),
+    default=LibraryDefault("clothcap.stages.defaults", "SKELETON_OFFSET"),
     show_default=True,
     help="BVH frame at the first capture frame.",
 )
 @click.option(
     "--selection",
     type=click.Choice(["cover", "extreme"]),
-    default=_basis_default("selection"),
+    default=_stage_default("BASIS_SELECTION"),
     show_default=True,
     help="cover: k-medoids over the cloth's deformation and the skeleton's motion; extreme: "
     "the paper's farthest-point sampling of the deformation.",
 )
-@seed_option("Seed of the k-medoids.", default=_basis_default("seed"))
+@seed_option("Seed of the k-medoids.", default=_stage_default("BASIS_SEED"))
 def retarget_basis(
     capture: Path, poses: int, min_observed: float, skeleton, unit, offset, selection, seed
 ) -> None:

@@ -24,11 +24,6 @@ from clothcap.cli.options import (
 # Each command imports the library inside its function: clothcap --help imports none of it.
 
 
-def _acquire_default(param: str) -> LibraryDefault:
-    """The default of ``acquire_capture``'s parameter ``param``."""
-    return LibraryDefault("clothcap.stages.acquire", "acquire_capture", param)
-
-
 @click.command("info")
 @capture_argument
 def info(capture: Path) -> None:
@@ -62,7 +57,7 @@ def info(capture: Path) -> None:
 @frame_range_option
 @workers_option(
     "Frames processed in parallel (worker processes of a local Dask cluster).",
-    default=_acquire_default("workers"),
+    default=LibraryDefault("clothcap.stages.defaults", "ACQUIRE_WORKERS"),
 )
 @scheduler_option(
     "Run the frames on this Dask scheduler's workers instead (they must see CAPTURE "
@@ -77,7 +72,7 @@ def info(capture: Path) -> None:
 @click.option(
     "--method",
     type=click.Choice(["extended", "paper"]),
-    default=LibraryDefault("clothcap.stages.acquire", "acquire_params", "method"),
+    default=LibraryDefault("clothcap.stages.defaults", "ACQUIRE_METHOD"),
     show_default=True,
     help="'paper': the paper's detection and correspondence alone (appendix A, sections 3-4); "
     "'extended' adds small-marker detection, proximity correspondence and guided detection.",
@@ -181,7 +176,7 @@ def export(capture: Path, fmt: str, out, name) -> None:
 @capture_argument
 @workers_option(
     "Frames acquired in parallel (worker processes of a local Dask cluster).",
-    default=LibraryDefault("clothcap.workflow", "run_capture", "workers"),
+    default=LibraryDefault("clothcap.stages.defaults", "ACQUIRE_WORKERS"),
 )
 @scheduler_option("Acquire on this Dask scheduler's workers [env: DASK_SCHEDULER_ADDRESS].")
 @mesh_window_option(

@@ -20,9 +20,9 @@ from clothcap.errors import ClothcapError
 # Each command imports the library inside its function: clothcap --help imports none of it.
 
 
-def _scene_default(param: str) -> LibraryDefault:
-    """The default of ``make_scene``'s parameter ``param``."""
-    return LibraryDefault("clothcap.synth.scenes", "make_scene", param)
+def _scene_default(name: str) -> LibraryDefault:
+    """The studio's default ``name`` (``clothcap.synth.defaults``), as ``make_scene``'s."""
+    return LibraryDefault("clothcap.synth.defaults", name)
 
 
 @click.command("synth")
@@ -76,7 +76,7 @@ def _scene_default(param: str) -> LibraryDefault:
 @click.option(
     "--noise",
     type=click.FloatRange(min=0),
-    default=_scene_default("noise"),
+    default=_scene_default("NOISE_SIGMA"),
     show_default=True,
     help="Gaussian read-noise sigma, fraction of full scale (shot noise is added).",
 )
@@ -88,30 +88,31 @@ def _scene_default(param: str) -> LibraryDefault:
     help="Write the footage as JPEG of quality Q instead of PNG.",
 )
 @seed_option(
-    "Seed of the pattern, the simulation, the rig and the noise.", default=_scene_default("seed")
+    "Seed of the pattern, the simulation, the rig and the noise.",
+    default=_scene_default("SCENE_SEED"),
 )
 @click.option(
     "--supersample",
     type=click.IntRange(1, 8),
-    default=_scene_default("supersample"),
+    default=_scene_default("SUPERSAMPLE"),
     show_default=True,
     help="Anti-aliasing: SxS samples per pixel at edges (1 = off).",
 )
 @click.option(
     "--defocus",
     type=click.FloatRange(min=0),
-    default=_scene_default("defocus_sigma_px"),
+    default=_scene_default("DEFOCUS_SIGMA_PX"),
     show_default=True,
     help="Gaussian defocus blur sigma, pixels.",
 )
 @click.option(
     "--motion-blur",
     type=click.FloatRange(0, 1),
-    default=_scene_default("motion_blur"),
+    default=_scene_default("MOTION_BLUR"),
     show_default=True,
     help="Shutter open time as a fraction of the frame interval.",
 )
-@workers_option("Processes rendering frames in parallel.", default=_scene_default("workers"))
+@workers_option("Processes rendering frames in parallel.", default=_scene_default("RENDER_WORKERS"))
 @force_option("Write into a non-empty folder that is not a synthetic capture.")
 def synth(
     scene,

@@ -3,8 +3,10 @@
 One module per family of formats (``usd``, ``alembic``, ``pointcache`` for PC2 and MDD,
 ``meshfiles`` for the OBJ and PLY sequences, ``gltf``); ``options`` holds the format table and
 the checks on an export's format, name and path; ``clip`` the checks of the arrays every
-exporter takes and ``ExportedSequence``, what every reader gives back. This package sits over
-``mesh``, ``pattern`` and ``io``; the export stage (the capture store's side) calls it.
+exporter takes and ``ExportedSequence``, what every reader gives back; ``dispatch``
+``export_mesh_sequence`` and ``read_mesh_sequence``, one call for every format. This package
+sits over ``mesh``, ``pattern`` and ``io``; the export stage (the capture store's side) calls
+it.
 
 Every exporter takes plain arrays: ``vertices`` (T, V, 3) float, metres, in the clothcap world
 (z up); ``faces`` (F, 3) int, counter-clockwise seen from the front; ``fps`` frames per second.
@@ -28,6 +30,9 @@ Each ``read_*`` function reads a file written here back into an ``ExportedSequen
 clothcap conventions (z up, counter-clockwise faces); the tests use them with the formats' own
 libraries (pxr, alembic3d, pygltflib).
 
+The names of ``__all__`` are imported on first use (PEP 562): the command line's ``--help``
+reads ``options.FORMATS`` without loading NumPy or the format libraries.
+
 Examples
 --------
 >>> import numpy as np
@@ -40,42 +45,42 @@ array([0., 1.])
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
+import importlib
+from typing import TYPE_CHECKING
 
-from numpy.typing import ArrayLike
-
-from clothcap.export.alembic import export_alembic, read_alembic
-from clothcap.export.clip import (
-    FLAG_FILLED_LINEAR,
-    FLAG_FILLED_MESHIK,
-    FLAG_OBSERVED,
-    FLAG_UNKNOWN,
-    ExportedSequence,
-)
-from clothcap.export.gltf import GLTF_MAX_FRAMES, export_gltf, read_gltf
-from clothcap.export.meshfiles import (
-    export_obj_sequence,
-    export_ply_sequence,
-    read_obj_sequence,
-    read_ply_sequence,
-)
-from clothcap.export.options import (
-    FLAG_FORMATS,
-    FORMAT_ALIASES,
-    FORMATS,
-    SEQUENCE_FORMATS,
-    TEXTURE_FORMATS,
-    UV_FORMATS,
-    check_export_name,
-    check_export_options,
-    default_export_path,
-    export_file_stem,
-    export_identifier,
-    format_key,
-)
-from clothcap.export.pointcache import export_mdd, export_pc2, read_mdd, read_pc2
-from clothcap.export.usd import export_usd, read_usd, texture_file
+if TYPE_CHECKING:
+    from clothcap.export.alembic import export_alembic, read_alembic
+    from clothcap.export.clip import (
+        FLAG_FILLED_LINEAR,
+        FLAG_FILLED_MESHIK,
+        FLAG_OBSERVED,
+        FLAG_UNKNOWN,
+        ExportedSequence,
+    )
+    from clothcap.export.dispatch import export_mesh_sequence, read_mesh_sequence
+    from clothcap.export.gltf import GLTF_MAX_FRAMES, export_gltf, read_gltf
+    from clothcap.export.meshfiles import (
+        export_obj_sequence,
+        export_ply_sequence,
+        read_obj_sequence,
+        read_ply_sequence,
+    )
+    from clothcap.export.options import (
+        FLAG_FORMATS,
+        FORMAT_ALIASES,
+        FORMATS,
+        SEQUENCE_FORMATS,
+        TEXTURE_FORMATS,
+        UV_FORMATS,
+        check_export_name,
+        check_export_options,
+        default_export_path,
+        export_file_stem,
+        export_identifier,
+        format_key,
+    )
+    from clothcap.export.pointcache import export_mdd, export_pc2, read_mdd, read_pc2
+    from clothcap.export.usd import export_usd, read_usd, texture_file
 
 __all__ = [
     "FLAG_FILLED_LINEAR",
@@ -115,76 +120,49 @@ __all__ = [
     "texture_file",
 ]
 
-
-def export_mesh_sequence(
-    path: str | os.PathLike,
-    fmt: str,
-    vertices: ArrayLike,
-    faces: ArrayLike,
-    fps: float,
-    flags: ArrayLike | None = None,
-    *,
-    name: str = "cloth",
-    start_frame: int = 0,
-    uvs: ArrayLike | None = None,
-    texture: ArrayLike | None = None,
-) -> Path:
-    """Export a mesh sequence in format ``fmt`` (a key of ``FORMATS``, or alembic/gltf/usda/usdc).
-
-    Parameters
-    ----------
-    path : the file, or for ``obj`` and ``ply`` the folder, to write
-    fmt : the format
-    vertices, faces, fps : the clip (see the module docstring)
-    flags : (T, V) uint8 or None; dropped by formats not in ``FLAG_FORMATS``
-    name : str, the export's name (any text; ``check_export_name``)
-    start_frame : int, the first frame's number
-    uvs : (F, 3, 2) or None, per face corner, v up; written by the ``UV_FORMATS``
-    texture : (h, w, 3) uint8 or None; written by the ``TEXTURE_FORMATS`` (needs ``uvs``)
-
-    Returns
-    -------
-    Path, the path written
-    """
-    key = format_key(fmt)
-    if key == "pc2":
-        return export_pc2(path, vertices, fps, start_frame=start_frame)
-    if key == "mdd":
-        return export_mdd(path, vertices, fps, start_frame=start_frame)
-    common = {"name": name, "start_frame": start_frame, "uvs": uvs}
-    if key == "obj":
-        return export_obj_sequence(path, vertices, faces, fps, texture=texture, **common)
-    if key == "ply":
-        return export_ply_sequence(
-            path, vertices, faces, fps, flags=flags, name=name, start_frame=start_frame
-        )
-    if key == "abc":
-        return export_alembic(path, vertices, faces, fps, flags=flags, **common)
-    writer = {"usd": export_usd, "glb": export_gltf}[key]
-    return writer(path, vertices, faces, fps, flags=flags, texture=texture, **common)
-
-
-def read_mesh_sequence(path: str | os.PathLike, fmt: str) -> ExportedSequence:
-    """Read back an export of format ``fmt`` (as ``export_mesh_sequence`` names them).
-
-    Parameters
-    ----------
-    path : the file, or folder for obj/ply
-    fmt : the format
-
-    Returns
-    -------
-    ExportedSequence
-    """
-    return _READERS[format_key(fmt)](path)
-
-
-_READERS = {
-    "usd": read_usd,
-    "abc": read_alembic,
-    "pc2": read_pc2,
-    "mdd": read_mdd,
-    "obj": read_obj_sequence,
-    "ply": read_ply_sequence,
-    "glb": read_gltf,
+#: The module of each name of ``__all__``.
+_HOME = {
+    "export_alembic": "alembic",
+    "read_alembic": "alembic",
+    "ExportedSequence": "clip",
+    "FLAG_FILLED_LINEAR": "clip",
+    "FLAG_FILLED_MESHIK": "clip",
+    "FLAG_OBSERVED": "clip",
+    "FLAG_UNKNOWN": "clip",
+    "export_mesh_sequence": "dispatch",
+    "read_mesh_sequence": "dispatch",
+    "GLTF_MAX_FRAMES": "gltf",
+    "export_gltf": "gltf",
+    "read_gltf": "gltf",
+    "export_obj_sequence": "meshfiles",
+    "export_ply_sequence": "meshfiles",
+    "read_obj_sequence": "meshfiles",
+    "read_ply_sequence": "meshfiles",
+    "FLAG_FORMATS": "options",
+    "FORMATS": "options",
+    "FORMAT_ALIASES": "options",
+    "SEQUENCE_FORMATS": "options",
+    "TEXTURE_FORMATS": "options",
+    "UV_FORMATS": "options",
+    "check_export_name": "options",
+    "check_export_options": "options",
+    "default_export_path": "options",
+    "export_file_stem": "options",
+    "export_identifier": "options",
+    "format_key": "options",
+    "export_mdd": "pointcache",
+    "export_pc2": "pointcache",
+    "read_mdd": "pointcache",
+    "read_pc2": "pointcache",
+    "export_usd": "usd",
+    "read_usd": "usd",
+    "texture_file": "usd",
 }
+
+
+def __getattr__(name: str) -> object:
+    if name not in _HOME:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{_HOME[name]}"), name)
+    globals()[name] = value
+    return value

@@ -16,6 +16,7 @@ import numpy as np
 
 from clothcap.errors import ClothcapError
 from clothcap.pattern.colour import plane_distance, plane_to_rgb, rgb_to_plane
+from clothcap.pattern.defaults import MIN_NEIGHBOUR_DISTANCE, PATTERN_SEED
 from clothcap.pattern.garment import TEMPLATES, Garment, face_neighbours
 
 #: Default lower bound on colour-plane saturation: near-white markers would vanish into the
@@ -139,8 +140,8 @@ def random_marker_colours(
 
 def new_pattern(
     template: str,
-    seed: int = 0,
-    min_neighbour_distance: float = 0.4,
+    seed: int = PATTERN_SEED,
+    min_neighbour_distance: float = MIN_NEIGHBOUR_DISTANCE,
     marker_edge_m: float | None = None,
     **size_m: float,
 ) -> Pattern:

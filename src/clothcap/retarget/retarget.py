@@ -37,6 +37,7 @@ from clothcap.retarget.basis import (
     to_root_frame,
 )
 from clothcap.retarget.bvh import Motion, conform_bones
+from clothcap.retarget.defaults import POSE_PRIOR
 from clothcap.retarget.proxies import Proxies, attach_proxies, with_proxies
 
 __all__ = [
@@ -49,8 +50,6 @@ __all__ = [
 ]
 
 
-#: Default weight of the pose-space prior (``Retargeter``), relative to the mesh's area.
-POSE_PRIOR = 0.03
 #: Default kernel width of the prior, in median nearest-neighbour distances of the basis poses.
 #: Studio pants, "cover" basis, mean held-out RMSE over five simulations: 0.35 and 0.5 gave
 #: 15.6 mm, 0.25 16.1 mm, 0.7 18.0 mm, 1.0 20.5 mm (issue 5's notes).

@@ -36,6 +36,7 @@ from clothcap.errors import ClothcapError
 from clothcap.io.atomic import write_text_atomic
 from clothcap.io.footage import GREYSCALE
 from clothcap.progress import progress_bar
+from clothcap.stages.defaults import ACQUIRE_METHOD, ACQUIRE_WORKERS
 from clothcap.stages.scaleout import run_frames, scheduler_address
 from clothcap.store.capture import Capture, open_capture
 from clothcap.store.fingerprints import (
@@ -298,7 +299,7 @@ def acquire_settings(job: AcquireJob) -> dict:
 ACQUIRE_METHODS = ("extended", "paper")
 
 
-def acquire_params(method: str = "extended"):
+def acquire_params(method: str = ACQUIRE_METHOD):
     """The detection and correspondence parameters of an acquisition method.
 
     Parameters
@@ -324,7 +325,7 @@ def acquire_capture(
     capture: Capture,
     frames: Iterable[int] | None = None,
     *,
-    workers: int = 1,
+    workers: int = ACQUIRE_WORKERS,
     scheduler: str | None = None,
     sigma: float | None = None,
     detect_params: DetectParams | None = None,

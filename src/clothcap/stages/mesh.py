@@ -17,16 +17,13 @@ from clothcap.errors import ClothcapError
 from clothcap.mesh import MeshParams, MeshSequence, load_mesh_sequence, save_mesh_sequence
 from clothcap.mesh.windows import process_windows
 from clothcap.progress import progress_bar
+from clothcap.stages.defaults import MESH_MARGIN_FRAMES, MESH_WINDOW_FRAMES
 from clothcap.store.capture import Capture
 from clothcap.store.fingerprints import frame_key, mesh_inputs, mesh_settings, stored_inputs
 from clothcap.store.layout import frame_result_path, mesh_parts_folder, mesh_path
 from clothcap.store.lock import capture_lock, remove_stale_temporaries
 from clothcap.store.parts import PartFolder
 from clothcap.store.results import check_results_current
-
-#: Default mesh windows: 48 frames (2 s at 24 fps) with 24 frames of examples either side.
-MESH_WINDOW_FRAMES = 48
-MESH_MARGIN_FRAMES = 24
 
 
 def mesh_capture(

@@ -22,6 +22,13 @@ from clothcap.mesh import load_mesh_sequence
 from clothcap.retarget.basis import LEG_PARENTS, Basis, load_basis, load_skeleton, select_basis
 from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion, read_bvh, resample
 from clothcap.retarget.retarget import POSE_PRIOR, Retargeter, RetargetResult, retarget_motion
+from clothcap.stages.defaults import (
+    BASIS_MIN_OBSERVED,
+    BASIS_POSES,
+    BASIS_SEED,
+    BASIS_SELECTION,
+    SKELETON_OFFSET,
+)
 from clothcap.store.capture import Capture
 
 __all__ = [
@@ -54,7 +61,7 @@ def capture_skeleton(
     bvh: str | os.PathLike | None = None,
     *,
     unit: float | str = "auto",
-    offset: int = 0,
+    offset: int = SKELETON_OFFSET,
 ) -> Motion:
     """The skeleton pose at every frame of a capture, resampled to its frame rate.
 
@@ -103,13 +110,13 @@ def capture_skeleton(
 
 def capture_basis(
     capture: Capture,
-    k: int = 27,
+    k: int = BASIS_POSES,
     *,
     skeleton: Motion | None = None,
-    min_observed: float = 0.0,
+    min_observed: float = BASIS_MIN_OBSERVED,
     mesh_file: str | os.PathLike | None = None,
-    selection: str = "cover",
-    seed: int = 0,
+    selection: str = BASIS_SELECTION,
+    seed: int = BASIS_SEED,
 ) -> Basis:
     """Pick ``k`` example poses of a capture's mesh sequence (``mesh/meshes.npz``).
 

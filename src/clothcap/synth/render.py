@@ -28,6 +28,7 @@ from clothcap.camera.model import Camera
 from clothcap.errors import ClothcapError
 from clothcap.pattern.colour import linear_to_srgb, srgb_to_linear
 from clothcap.pattern.design import Pattern
+from clothcap.synth.defaults import NOISE_SIGMA, SUPERSAMPLE
 
 #: Shadow-ray origins are pushed this far off the surface (metres) to miss their own triangle.
 SHADOW_EPSILON_M = 2e-4
@@ -206,8 +207,8 @@ class RenderOptions:
     jpeg_quality : int in [1, 100] or None; the camera delivers JPEG at this quality
     """
 
-    supersample: int = 2
-    noise_sigma: float = 0.003
+    supersample: int = SUPERSAMPLE
+    noise_sigma: float = NOISE_SIGMA
     full_well: float = 2000.0
     defocus_sigma_px: float = 0.0
     motion_blur: float = 0.0

@@ -26,6 +26,14 @@ from clothcap.errors import ClothcapError
 from clothcap.pattern.design import new_pattern
 from clothcap.progress import progress_bar
 from clothcap.synth import cloth
+from clothcap.synth.defaults import (
+    DEFOCUS_SIGMA_PX,
+    MOTION_BLUR,
+    NOISE_SIGMA,
+    RENDER_WORKERS,
+    SCENE_SEED,
+    SUPERSAMPLE,
+)
 from clothcap.synth.pants import PANTS_SPEC, make_pants_scene
 from clothcap.synth.render import RenderOptions
 from clothcap.synth.studio import (
@@ -70,15 +78,15 @@ def make_scene(
     n_cameras: int | None = None,
     size: tuple[int, int] | None = None,
     marker_edge_m: float | None = None,
-    noise: float = RenderOptions.noise_sigma,
+    noise: float = NOISE_SIGMA,
     jpeg_quality: int | None = None,
-    seed: int = 0,
+    seed: int = SCENE_SEED,
     progress: bool = True,
     force: bool = False,
-    supersample: int = RenderOptions.supersample,
-    defocus_sigma_px: float = 0.0,
-    motion_blur: float = 0.0,
-    workers: int = 1,
+    supersample: int = SUPERSAMPLE,
+    defocus_sigma_px: float = DEFOCUS_SIGMA_PX,
+    motion_blur: float = MOTION_BLUR,
+    workers: int = RENDER_WORKERS,
     bvh: str | Path | None = None,
     unit: float | str = "auto",
     sim_cache: str | Path | None = None,
