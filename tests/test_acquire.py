@@ -127,7 +127,7 @@ def test_acquisition_resumes_and_skips_complete_frames(drop, tmp_path):
 
 def test_missing_camera_image_is_processed_with_the_other_cameras(drop, tmp_path):
     root = fresh_copy(drop.root, tmp_path / "c")
-    cam = open_capture(root).cameras[0]
+    cam = open_capture(root).camera_names[0]
     (root / "footage" / cam / "000041.png").unlink()
     cap = open_capture(root, check_footage=False)
     summary = acquire_capture(cap, [41], progress=False)
@@ -139,7 +139,7 @@ def test_missing_camera_image_is_processed_with_the_other_cameras(drop, tmp_path
 
 def test_frame_where_nothing_is_found_yields_an_empty_result(drop, tmp_path):
     root = fresh_copy(drop.root, tmp_path / "c")
-    for cam in open_capture(root).cameras:
+    for cam in open_capture(root).camera_names:
         path = root / "footage" / cam / "000042.png"
         cv2.imwrite(str(path), np.zeros(cv2.imread(str(path)).shape, np.uint8))
     cap = open_capture(root)

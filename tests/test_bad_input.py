@@ -58,7 +58,7 @@ def scratch(acquired, tmp_path_factory):
 
 
 def _image(root: Path, cam_index: int, frame: int) -> Path:
-    cameras = open_capture(root, check_footage=False).cameras
+    cameras = open_capture(root, check_footage=False).camera_names
     return root / "footage" / cameras[cam_index] / f"{frame:06d}.png"
 
 
@@ -130,7 +130,7 @@ def test_camera_that_dropped_frames_refuses_the_capture(cap):
 def test_video_shorter_than_the_others_refuses_the_capture(cap):
     info = (cap / "capture.toml").read_text()
     (cap / "capture.toml").write_text(info.replace('footage = "images"', 'footage = "video"'))
-    for c, cam in enumerate(open_capture(cap, check_footage=False).cameras):
+    for c, cam in enumerate(open_capture(cap, check_footage=False).camera_names):
         video = cap / "footage" / f"{cam}.avi"
         writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 24, (320, 240))
         for f in range(12 if c != 1 else 9):

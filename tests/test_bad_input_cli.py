@@ -218,7 +218,7 @@ def test_run_recomputes_what_is_stale_and_then_every_reader_accepts_it(cap):
 
 
 def test_changed_image_makes_its_frame_stale_for_export(cap):
-    image = cap / "footage" / open_capture(cap).cameras[1] / "000005.png"
+    image = cap / "footage" / open_capture(cap).camera_names[1] / "000005.png"
     image.write_bytes(image.read_bytes())  # new modification time: a new image as far as known
     os.utime(image, ns=(1, 1))
     _error(_cli("export", cap), "1 frame(s) (5)", "run 'clothcap acquire")
@@ -238,7 +238,7 @@ def test_mesh_of_other_results_is_refused_by_export_and_report(cap):
 
 # --------------------------------------------------------------------------- corrupt detections
 def test_corrupt_detection_file_is_recomputed_by_acquire_and_named_by_report(cap):
-    path = detections_path(cap, open_capture(cap).cameras[0], 4)
+    path = detections_path(cap, open_capture(cap).camera_names[0], 4)
     path.write_bytes(path.read_bytes()[:200])
     _error(_cli("report", cap), path, "run 'clothcap acquire")
     result = _cli("acquire", cap)

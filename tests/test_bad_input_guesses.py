@@ -42,7 +42,7 @@ def cap(acquired, tmp_path):
 
 
 def _image(root: Path, cam_index: int, frame: int) -> Path:
-    cameras = open_capture(root, check_footage=False).cameras
+    cameras = open_capture(root, check_footage=False).camera_names
     return root / "footage" / cameras[cam_index] / f"{frame:06d}.png"
 
 
@@ -55,7 +55,7 @@ def _set_distortions(root: Path, cam: int, values) -> None:
 
 
 def _distortions(root: Path, cam: int) -> list:
-    return open_capture(root, check_footage=False).calibration[cam].distortions.tolist()
+    return open_capture(root, check_footage=False).cameras[cam].distortions.tolist()
 
 
 # --------------------------------------------------------------------------- lens models
@@ -71,10 +71,10 @@ def test_calibration_with_8_coefficients_is_used_whole(cap):
     after = load_frame_result(frame_result_path(cap, 3)).points
     np.testing.assert_allclose(after, before, rtol=0, atol=1e-9)
     # A rational lens whose k4..k6 are not 0 projects differently: they are used.
-    cams = open_capture(cap, check_footage=False).calibration
+    cams = open_capture(cap, check_footage=False).cameras
     lens = [*five, 0.02, -0.01, 0.005]
     _set_distortions(cap, 1, lens)
-    moved = open_capture(cap, check_footage=False).calibration[1]
+    moved = open_capture(cap, check_footage=False).cameras[1]
     assert moved.distortions.tolist() == lens
     assert np.abs(moved.project(after) - cams[1].project(after)).max() > 0.01
 

@@ -17,8 +17,8 @@ def test_frames_of_a_long_capture_take_the_results_of_their_twins_and_are_up_to_
     source = open_capture(tiny_capture(12))
     capture = long_capture(source, tmp_path / "long", 15)
     assert capture.info.n_frames == 15
-    assert capture.frame_path(capture.cameras[0], 13).resolve() == (
-        source.frame_path(source.cameras[0], 1).resolve()
+    assert capture.frame_path(capture.camera_names[0], 13).resolve() == (
+        source.frame_path(source.camera_names[0], 1).resolve()
     )
     acquire_capture(capture, range(12), progress=False)
     assert _reuse_results(capture, range(12)) == 3

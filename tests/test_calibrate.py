@@ -51,10 +51,10 @@ def _rig():
     )
 
 
-def _poses(rig):
+def _poses(cameras):
     return board_poses(
         BOARD,
-        rig,
+        cameras,
         60,
         seed=1,
         centre=(0.24, -0.15, 0.6),
@@ -66,8 +66,8 @@ def _poses(rig):
 @pytest.fixture(scope="module")
 def studio_footage():
     """A 5-camera rig and its rendered board sequence (61 views), cached under .cache/."""
-    rig = _rig()
-    poses = _poses(rig)
+    cameras = _rig()
+    poses = _poses(cameras)
     key = json.dumps(
         {
             "v": 1,
@@ -75,14 +75,16 @@ def studio_footage():
             "board": BOARD.describe(),
             "rot": np.round(poses.rotations, 12).tolist(),
             "t": np.round(poses.translations, 12).tolist(),
-            "cams": [[c.matrix.tolist(), c.distortions.tolist(), c.rotation.tolist()] for c in rig],
+            "cams": [
+                [c.matrix.tolist(), c.distortions.tolist(), c.rotation.tolist()] for c in cameras
+            ],
         }
     )
     root = ROOT / ".cache" / "calibrate" / hashlib.sha1(key.encode()).hexdigest()[:16]
     if not (root / "done").exists():
-        write_board_footage(root, BOARD, rig, poses, seed=0)
+        write_board_footage(root, BOARD, cameras, poses, seed=0)
         (root / "done").write_text("rendered\n")
-    return rig, poses, root
+    return cameras, poses, root
 
 
 @pytest.fixture(scope="module")
@@ -187,22 +189,22 @@ def test_synthetic_rig_camera_centres_within_1mm_and_rotations_within_0_05_degre
 ):
     # World frame from the floor board (view 0), which lies exactly on the true world's
     # floor with corner 0 at the origin: no alignment is fitted.
-    rig, poses, root = studio_footage
+    cameras, poses, root = studio_footage
     footage = read_board_footage(root)
-    assert footage.cameras == tuple(rig.names) and len(footage.views) == len(poses)
-    obs = observe_board(BOARD, footage.cameras, footage.views, footage.images())
+    assert footage.camera_names == tuple(cameras.names) and len(footage.views) == len(poses)
+    obs = observe_board(BOARD, footage.camera_names, footage.views, footage.images())
     # The board is found in most views that show it whole (the rest: small, steep or blurred),
     # and where it is found every corner is where the truth puts it.
-    assert obs.seen().sum() >= 0.8 * visible_cameras(BOARD, rig, poses).sum()
+    assert obs.seen().sum() >= 0.8 * visible_cameras(BOARD, cameras, poses).sum()
     truth = np.zeros_like(obs.pixels)
     corners = poses.corners(BOARD)
-    for c, cam in enumerate(rig):
+    for c, cam in enumerate(cameras):
         rows = obs.camera == c
         truth[rows] = cam.project(corners[obs.view[rows], obs.corner[rows]])
     err = np.linalg.norm(obs.pixels - truth, axis=1)
     assert err.max() < 0.6 and np.sqrt(np.mean(err**2)) < 0.1
     cal = calibrate_rig(BOARD, obs, world="floor")
-    est, truth = cal.cameras, rig
+    est, truth = cal.cameras, cameras
     centre_mm = [
         1000 * np.linalg.norm(e.centre - t.centre) for e, t in zip(est, truth, strict=True)
     ]
@@ -268,7 +270,7 @@ def test_a_camera_sharing_no_view_with_the_others_is_named(stereo_observations):
     V = len(obs.views)
     right = obs.camera == 1
     three = type(obs)(
-        obs.cameras + ("lonely",),
+        obs.camera_names + ("lonely",),
         obs.sizes + (obs.sizes[1],),
         obs.views + tuple(f"x{v}" for v in obs.views),
         np.concatenate([obs.camera, np.full(right.sum(), 2)]),
@@ -287,7 +289,9 @@ def test_bad_views_are_flagged_and_left_out_of_the_fit(stereo_observations):
     rows = (obs.camera == 1) & (obs.view == STEREO_IDS.index("05"))
     pixels = obs.pixels.copy()
     pixels[rows] += rng.normal(0, 3.0, (rows.sum(), 2))  # a misdetected board
-    bad = type(obs)(obs.cameras, obs.sizes, obs.views, obs.camera, obs.view, obs.corner, pixels)
+    bad = type(obs)(
+        obs.camera_names, obs.sizes, obs.views, obs.camera, obs.view, obs.corner, pixels
+    )
     cal = calibrate_rig(board, bad, world="camera:left")
     assert [(c, v) for c, v, _ in cal.report.flagged] == [("right", "05")]
     assert cal.report.flagged[0][2] > 2.0
@@ -327,9 +331,9 @@ def test_calibrate_command_writes_the_calibration_and_the_report(tmp_path):
     args = ["calibrate", str(src), "--board", "chessboard:9x6:1", "--world", "camera:left"]
     res = CliRunner().invoke(main, [*args, "--out", str(out), "--report", str(report)])
     assert res.exit_code == 0, res.output
-    group = read_calibration(out)
-    assert group.names == ["left", "right"]
-    assert abs(np.linalg.norm(group["right"].translation) - 3.34) < 0.05
+    cameras = read_calibration(out)
+    assert cameras.names == ["left", "right"]
+    assert abs(np.linalg.norm(cameras["right"].translation) - 3.34) < 0.05
     doc = json.loads((report / "report.json").read_text())
     assert doc["rms_px"] <= 0.45 and [c["name"] for c in doc["cameras"]] == ["left", "right"]
     assert set(doc["view_rms_px"]["right"]) == set(STEREO_IDS)
@@ -360,7 +364,7 @@ def test_footage_of_a_capture_follows_its_cameras_and_videos_give_every_step_th_
     src.rename(cap / "footage")
     save_capture_info(CaptureInfo("board", 24.0, 0, 13, ("right", "left")), cap)
     footage = read_board_footage(cap)
-    assert footage.cameras == ("right", "left") and footage.views == tuple(STEREO_IDS)
+    assert footage.camera_names == ("right", "left") and footage.views == tuple(STEREO_IDS)
     assert footage.n_images == 26
 
     videos = tmp_path / "videos"
@@ -373,7 +377,7 @@ def test_footage_of_a_capture_follows_its_cameras_and_videos_give_every_step_th_
             writer.write(cv2.imread(str(STEREO / f"{side}{i}.jpg")))
         writer.release()
     footage = read_board_footage(videos, step=2)
-    assert footage.cameras == ("left", "right")
+    assert footage.camera_names == ("left", "right")
     assert footage.views == ("000000", "000002", "000004", "000006", "000008", "000010", "000012")
     seen = [(c, v, img.shape) for c, v, img in footage.images()]
     assert seen == [(c, v, (480, 640, 3)) for c in (0, 1) for v in range(7)]

@@ -40,10 +40,10 @@ def test_projection_matrix_agrees_with_projection_without_distortion():
 
 
 def test_calibration_round_trips_exactly(tmp_path, camera):
-    group = CameraGroup((camera, look_at("cam1", [-1, 1, 1], [0, 0, 0])), {"note": "test"})
-    back = load_calibration(save_calibration(group, tmp_path / "calibration.toml"))
+    cameras = CameraGroup((camera, look_at("cam1", [-1, 1, 1], [0, 0, 0])), {"note": "test"})
+    back = load_calibration(save_calibration(cameras, tmp_path / "calibration.toml"))
     assert back.names == ["cam0", "cam1"]
-    for a, b in zip(group, back, strict=True):
+    for a, b in zip(cameras, back, strict=True):
         assert a.size == b.size
         for field in ("matrix", "distortions", "rotation", "translation"):
             np.testing.assert_array_equal(getattr(a, field), getattr(b, field))

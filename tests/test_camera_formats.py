@@ -51,24 +51,24 @@ def _max_pixel_difference(a: CameraGroup, b: CameraGroup) -> float:
 
 @pytest.mark.parametrize("name", ["rig.toml", "rig.yaml", "rig.yml", "rig.xml", "colmap"])
 def test_every_format_holds_the_same_cameras(tmp_path, name):
-    rig = _rig()
-    path = write_calibration(rig, tmp_path / name)
+    cameras = _rig()
+    path = write_calibration(cameras, tmp_path / name)
     back = read_calibration(path)
-    assert _max_pixel_difference(rig, back) < 1e-9
-    for p, q in zip(rig, back, strict=True):
+    assert _max_pixel_difference(cameras, back) < 1e-9
+    for p, q in zip(cameras, back, strict=True):
         assert np.allclose(p.centre, q.centre, atol=1e-12)
         assert np.allclose(p.distortions, q.distortions, atol=1e-15)
 
 
 def test_opencv_file_holds_K_D_R_T_and_image_size_in_opencv_conventions(tmp_path):
-    rig = _rig()
-    path = save_opencv(rig, tmp_path / "rig.yaml")
+    cameras = _rig()
+    path = save_opencv(cameras, tmp_path / "rig.yaml")
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     assert int(fs.getNode("camera_count").real()) == 3
     names = fs.getNode("camera_names")
-    assert [names.at(i).string() for i in range(names.size())] == rig.names
+    assert [names.at(i).string() for i in range(names.size())] == cameras.names
     node = fs.getNode("cam_1")
-    cam = rig[1]
+    cam = cameras[1]
     assert node.getNode("name").string() == "cam1"
     assert node.getNode("image_size").mat().ravel().tolist() == [656, 480]  # width, height
     assert np.allclose(node.getNode("K").mat(), cam.matrix)
@@ -91,21 +91,21 @@ def test_opencv_sample_calibration_layout_reads_as_one_camera(tmp_path):
     fs.write("camera_matrix", K)
     fs.write("distortion_coefficients", np.array([[-0.28, 0.07, 0.001, -0.0001, 0.05]]))
     fs.release()
-    group = read_calibration(path)
-    assert group.names == ["out_camera_data"] and group[0].size == (640, 480)
-    assert np.allclose(group[0].matrix, K) and np.allclose(group[0].translation, 0)
+    cameras = read_calibration(path)
+    assert cameras.names == ["out_camera_data"] and cameras[0].size == (640, 480)
+    assert np.allclose(cameras[0].matrix, K) and np.allclose(cameras[0].translation, 0)
 
 
 def test_colmap_principal_point_is_half_a_pixel_from_opencvs(tmp_path):
-    rig = _rig()
-    folder = save_colmap(rig, tmp_path / "model")
+    cameras = _rig()
+    folder = save_colmap(cameras, tmp_path / "model")
     rows = [
         line.split()
         for line in (folder / "cameras.txt").read_text().splitlines()
         if not line.startswith("#")
     ]
     assert [r[1] for r in rows] == ["OPENCV", "FULL_OPENCV", "OPENCV"]  # k3 != 0 needs FULL
-    for r, cam in zip(rows, rig, strict=True):
+    for r, cam in zip(rows, cameras, strict=True):
         fx, fy, cx, cy = map(float, r[4:8])
         assert (int(r[2]), int(r[3])) == cam.size
         assert np.isclose(cx, cam.matrix[0, 2] + 0.5) and np.isclose(cy, cam.matrix[1, 2] + 0.5)
@@ -116,7 +116,7 @@ def test_colmap_principal_point_is_half_a_pixel_from_opencvs(tmp_path):
         if line and not line.startswith("#")
     ]
     assert [r[9] for r in images] == ["cam0/000000.png", "cam1/000000.png", "cam2/000000.png"]
-    for r, cam in zip(images, rig, strict=True):
+    for r, cam in zip(images, cameras, strict=True):
         w, x, y, z = map(float, r[1:5])
         R = cv2.Rodrigues(cam.rotation)[0]
         # Hamilton quaternion (w, x, y, z), world to camera.
@@ -132,11 +132,11 @@ def test_colmap_principal_point_is_half_a_pixel_from_opencvs(tmp_path):
 
 def test_colmap_reads_our_model_and_projects_every_point_where_we_do(tmp_path):
     pycolmap = pytest.importorskip("pycolmap")
-    rig = _rig()
-    rec = pycolmap.Reconstruction(str(save_colmap(rig, tmp_path / "model")))
+    cameras = _rig()
+    rec = pycolmap.Reconstruction(str(save_colmap(cameras, tmp_path / "model")))
     assert len(rec.rigs) == 1 and len(rec.frames) == 1 and len(rec.images) == 3
     for image in rec.images.values():
-        cam = rig[image.name.split("/")[0]]
+        cam = cameras[image.name.split("/")[0]]
         pose = image.cam_from_world()
         px = np.array([rec.cameras[image.camera_id].img_from_cam(pose * p) for p in POINTS])
         assert np.allclose(px - 0.5, cam.project(POINTS), atol=1e-9)  # COLMAP's pixel origin
@@ -144,12 +144,12 @@ def test_colmap_reads_our_model_and_projects_every_point_where_we_do(tmp_path):
     out = tmp_path / "colmap-written"
     out.mkdir()
     rec.write_text(str(out))
-    assert _max_pixel_difference(rig, load_colmap(out)) < 1e-9
+    assert _max_pixel_difference(cameras, load_colmap(out)) < 1e-9
 
 
 def test_colmap_rig_is_posed_by_the_first_frame_that_holds_every_camera(tmp_path):
-    rig = _rig()
-    folder = save_colmap(rig, tmp_path / "model")
+    cameras = _rig()
+    folder = save_colmap(cameras, tmp_path / "model")
     # Prepend another frame, in which only camera 1 was exposed, posed elsewhere.
     images = (folder / "images.txt").read_text().splitlines()
     extra = "9 1.0 0.0 0.0 0.0 5.0 5.0 5.0 1 cam0/000001.png"
@@ -159,7 +159,7 @@ def test_colmap_rig_is_posed_by_the_first_frame_that_holds_every_camera(tmp_path
     frames = (folder / "frames.txt").read_text().splitlines()
     frames.insert(3, "2 1 1.0 0.0 0.0 0.0 5.0 5.0 5.0 1 CAMERA 1 9")
     (folder / "frames.txt").write_text("\n".join(frames) + "\n")
-    assert _max_pixel_difference(rig, load_colmap(folder)) < 1e-9
+    assert _max_pixel_difference(cameras, load_colmap(folder)) < 1e-9
 
 
 def test_bad_calibration_files_name_the_file_and_the_problem(tmp_path):
@@ -187,8 +187,8 @@ def test_bad_calibration_files_name_the_file_and_the_problem(tmp_path):
 
 
 def test_convert_command_chains_all_three_formats(tmp_path):
-    rig = _rig()
-    write_calibration(rig, tmp_path / "a.toml")
+    cameras = _rig()
+    write_calibration(cameras, tmp_path / "a.toml")
     runner = CliRunner()
     for src, dst in [("a.toml", "b.yaml"), ("b.yaml", "c"), ("c", "d.toml")]:
         res = runner.invoke(
@@ -196,7 +196,7 @@ def test_convert_command_chains_all_three_formats(tmp_path):
         )
         assert res.exit_code == 0, res.output
         assert "3 cameras (cam0, cam1, cam2)" in res.output
-    assert _max_pixel_difference(rig, read_calibration(tmp_path / "d.toml")) < 1e-9
+    assert _max_pixel_difference(cameras, read_calibration(tmp_path / "d.toml")) < 1e-9
     res = runner.invoke(
         main, ["calibration", "convert", str(tmp_path / "a.toml"), str(tmp_path / "e.txt")]
     )
@@ -220,12 +220,12 @@ def _lens_rig(n: int) -> CameraGroup:
 
 @pytest.mark.parametrize("name", ["rig.toml", "rig.yaml", "rig.yml", "rig.xml", "colmap"])
 def test_rational_lens_of_8_coefficients_round_trips_through_every_format(tmp_path, name):
-    rig = _lens_rig(8)
-    back = read_calibration(write_calibration(rig, tmp_path / name))
-    for p, q in zip(rig, back, strict=True):
+    cameras = _lens_rig(8)
+    back = read_calibration(write_calibration(cameras, tmp_path / name))
+    for p, q in zip(cameras, back, strict=True):
         assert q.distortions.shape == (8,)
         np.testing.assert_allclose(q.distortions, p.distortions, rtol=0, atol=1e-15)
-    assert _max_pixel_difference(rig, back) < 1e-9
+    assert _max_pixel_difference(cameras, back) < 1e-9
     if name == "colmap":
         rows = (tmp_path / name / "cameras.txt").read_text().splitlines()
         assert [r.split()[1] for r in rows if not r.startswith("#")] == ["FULL_OPENCV"] * 3
@@ -234,11 +234,11 @@ def test_rational_lens_of_8_coefficients_round_trips_through_every_format(tmp_pa
 @pytest.mark.parametrize("n", [12, 14])
 @pytest.mark.parametrize("name", ["rig.toml", "rig.yaml", "rig.xml"])
 def test_thin_prism_and_tilted_lenses_round_trip_through_toml_and_opencv(tmp_path, name, n):
-    rig = _lens_rig(n)
-    back = read_calibration(write_calibration(rig, tmp_path / name))
-    for p, q in zip(rig, back, strict=True):
+    cameras = _lens_rig(n)
+    back = read_calibration(write_calibration(cameras, tmp_path / name))
+    for p, q in zip(cameras, back, strict=True):
         np.testing.assert_allclose(q.distortions, p.distortions, rtol=0, atol=1e-15)
-    assert _max_pixel_difference(rig, back) < 1e-9
+    assert _max_pixel_difference(cameras, back) < 1e-9
 
 
 @pytest.mark.parametrize("n", [12, 14])
@@ -250,19 +250,19 @@ def test_colmap_refuses_a_lens_it_cannot_hold_and_writes_nothing(tmp_path, n):
     assert ("tau_x, tau_y" in msg) == (n == 14) and "no COLMAP camera model holds" in msg
     assert not (tmp_path / "model").exists()
     # Terms that are all zero are the same lens in a shorter model: that COLMAP can hold.
-    rig = CameraGroup(
+    cameras = CameraGroup(
         tuple(dataclasses.replace(c, distortions=[*LENS[:8], *[0.0] * (n - 8)]) for c in _rig())
     )
-    back = load_colmap(save_colmap(rig, tmp_path / "zeros"))
-    assert _max_pixel_difference(rig, back) < 1e-9
+    back = load_colmap(save_colmap(cameras, tmp_path / "zeros"))
+    assert _max_pixel_difference(cameras, back) < 1e-9
 
 
 def test_colmap_projects_a_rational_lens_where_we_do(tmp_path):
     pycolmap = pytest.importorskip("pycolmap")
-    rig = _lens_rig(8)
-    rec = pycolmap.Reconstruction(str(save_colmap(rig, tmp_path / "model")))
+    cameras = _lens_rig(8)
+    rec = pycolmap.Reconstruction(str(save_colmap(cameras, tmp_path / "model")))
     for image in rec.images.values():
-        cam = rig[image.name.split("/")[0]]
+        cam = cameras[image.name.split("/")[0]]
         pose = image.cam_from_world()
         px = np.array([rec.cameras[image.camera_id].img_from_cam(pose * p) for p in POINTS])
         assert np.allclose(px - 0.5, cam.project(POINTS), atol=1e-9)
@@ -296,9 +296,13 @@ def test_opencv_file_with_a_count_opencv_has_no_model_for_is_refused(tmp_path, f
 
 
 def test_negative_focal_length_in_opencv_and_colmap_files_is_named(tmp_path):
-    rig = _rig()
+    cameras = _rig()
     bad = CameraGroup(
-        (rig[0], dataclasses.replace(rig[1], matrix=rig[1].matrix * [[-1], [1], [1]]), rig[2])
+        (
+            cameras[0],
+            dataclasses.replace(cameras[1], matrix=cameras[1].matrix * [[-1], [1], [1]]),
+            cameras[2],
+        )
     )
     for name, where in (("rig.yaml", "cam_1 (camera 'cam1')"), ("colmap", "image 2")):
         path = write_calibration(bad, tmp_path / name)

@@ -16,10 +16,10 @@ from clothcap.store.capture import open_capture
 
 def _make_capture(root, n_frames=3, cams=("cam0", "cam1"), size=(64, 48), video=False):
     root.mkdir(parents=True, exist_ok=True)
-    group = CameraGroup(
+    cameras = CameraGroup(
         tuple(look_at(c, [1 + i, 1, 1], [0, 0, 0], size=size) for i, c in enumerate(cams))
     )
-    save_calibration(group, root / "calibration.toml")
+    save_calibration(cameras, root / "calibration.toml")
     save_pattern(new_pattern("sheet"), root / "pattern.json")
     info = CaptureInfo(
         "t",
@@ -54,7 +54,7 @@ def _make_capture(root, n_frames=3, cams=("cam0", "cam1"), size=(64, 48), video=
 
 def test_valid_capture_opens_and_reads_frames(tmp_path):
     cap = open_capture(_make_capture(tmp_path / "c"))
-    assert cap.cameras == ("cam0", "cam1")
+    assert cap.camera_names == ("cam0", "cam1")
     assert list(cap.info.frames) == [10, 11, 12]
     assert cap.info.extra == {"synthetic": {"seed": 1}}
     assert cap.read_frame("cam1", 12).shape == (48, 64, 3)

@@ -84,7 +84,7 @@ def cluster(tmp_path_factory):
 
 
 def _assert_same_acquisition(a: Path, b: Path, frames) -> None:
-    cameras = open_capture(a).cameras
+    cameras = open_capture(a).camera_names
     for f in frames:
         ra, rb = (
             load_frame_result(frame_result_path(a, f)),

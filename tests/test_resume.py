@@ -108,7 +108,7 @@ def _assert_same_outputs(a: Path, b: Path) -> None:
         for name in ("marker_ids", "points", "reprojection_px", "observations"):
             assert np.array_equal(getattr(ra, name), getattr(rb, name)), (f, name)
         assert all(np.array_equal(x, y) for x, y in zip(ra.labels, rb.labels, strict=True))
-        for c in cap.cameras:
+        for c in cap.camera_names:
             da = load_detections(detections_path(a, c, f))
             db = load_detections(detections_path(b, c, f))
             assert np.array_equal(da.centres, db.centres) and np.array_equal(da.links, db.links)
@@ -162,7 +162,7 @@ def test_stale_temporary_files_are_removed_and_never_loaded(reference, tmp_path)
     # What a writer killed mid-write leaves: a temporary name holding garbage.
     junk = [
         root / "correspond" / ".000003.npz.tmp-dead.npz",
-        root / "detect" / open_capture(root).cameras[0] / ".000003.npz.tmp-dead.npz",
+        root / "detect" / open_capture(root).camera_names[0] / ".000003.npz.tmp-dead.npz",
         root / "mesh" / ".meshes.npz.tmp-dead.npz",
     ]
     for p in junk:
@@ -200,8 +200,8 @@ def test_changed_sigma_recomputes_correspondence_but_reuses_detections(reference
 def test_new_calibration_recomputes_every_frame(reference, tmp_path):
     root = copy_capture(reference, tmp_path / "cap")
     list(run_capture(open_capture(root), mesh_window=WINDOW, progress=False))
-    group = load_calibration(root / "calibration.toml")
-    cam = group.cameras[1]
+    cameras = load_calibration(root / "calibration.toml")
+    cam = cameras.cameras[1]
     moved = type(cam)(
         name=cam.name,
         size=cam.size,
@@ -210,8 +210,8 @@ def test_new_calibration_recomputes_every_frame(reference, tmp_path):
         rotation=cam.rotation,
         translation=cam.translation + np.array([0.001, 0.0, 0.0]),
     )
-    cams = tuple(moved if c.name == cam.name else c for c in group.cameras)
-    save_calibration(type(group)(cams, group.metadata), root / "calibration.toml")
+    cams = tuple(moved if c.name == cam.name else c for c in cameras.cameras)
+    save_calibration(type(cameras)(cams, cameras.metadata), root / "calibration.toml")
     assert acquire_capture(open_capture(root), progress=False).computed == list(range(12))
 
 

@@ -110,8 +110,8 @@ def test_pants_studio_has_about_3000_markers_and_8_cameras_at_640x480(studio):
     cap = studio[0]
     # Paper 6.1: 3060 markers, 8 cameras at 640x480.
     assert 2900 <= cap.pattern.n_markers <= 3200
-    assert len(cap.calibration) == 8
-    assert all(cam.size == (640, 480) for cam in cap.calibration)
+    assert len(cap.cameras) == 8
+    assert all(cam.size == (640, 480) for cam in cap.cameras)
 
 
 def test_relaxed_rest_shape_has_the_flat_panels_edge_lengths():
@@ -234,7 +234,7 @@ def test_synth_pants_cli_writes_a_capture_with_the_skeleton(studio, tmp_path):
     assert result.exit_code == 0, result.output
     assert "pants, 4 frames x 2 cameras, 3096 markers" in result.output
     small = open_capture(out)
-    assert [c.size for c in small.calibration] == [(160, 120)] * 2
+    assert [c.size for c in small.cameras] == [(160, 120)] * 2
     assert small.info.extra["synthetic"]["clip"] == "131_01.bvh"
     assert len(list((out / "footage" / "cam1").glob("*.png"))) == 4
     assert small.read_flat("cam0")  # the flat cloth, for ``pattern measure``
@@ -282,7 +282,7 @@ def test_flat_shots_identify_every_panel_of_the_pants_with_true_ids(studio):
     with np.load(cap.root / "truth" / "flat.npz") as z:
         truth_ids, shot_cams = z["ids"], z["cameras"]
     seen, wrong, total = [], 0, 0
-    for cam in list(cap.calibration)[:2]:
+    for cam in list(cap.cameras)[:2]:
         shots = np.flatnonzero(shot_cams == cam.name)
         for k, image in zip(shots, cap.read_flat(cam.name), strict=True):
             ids, colours = identify_flat_markers(cap.pattern, cam, image)
@@ -305,7 +305,7 @@ def test_flat_shots_identify_every_panel_of_the_pants_with_true_ids(studio):
         assert np.isin(members, seen).mean() > 0.98, g.panel_names[panel]
     # The pants of another colour draw are not these: nothing is identified.
     other = new_pattern("pants", seed=4, marker_edge_m=PANTS_MARKER_EDGE_M, **PANTS_SIZE_M)
-    cam = cap.calibration[0]
+    cam = cap.cameras[0]
     assert all(len(identify_flat_markers(other, cam, im)[0]) == 0 for im in cap.read_flat(cam.name))
 
 
@@ -342,10 +342,10 @@ def studio_visibility():
     path = ROOT / ".cache" / "tests" / f"pants-visibility-{key}.npz"
     pattern, cloth, _ = simulated_pants(ROOT / ".cache" / "pants")
     if not path.exists():
-        rig = pants_rig(SCENES["pants"], cloth, 0)
+        cameras = pants_rig(SCENES["pants"], cloth, 0)
         points = cloth.vertices.reshape(-1, 3)
         studio = pants_lights((points.min(axis=0) + points.max(axis=0)) / 2)
-        rays = [view_rays(cam, 1) for cam in rig]
+        rays = [view_rays(cam, 1) for cam in cameras]
         visible, expected = [], []
         for t in VISIBILITY_FRAMES:
             geometry = SceneGeometry(
@@ -357,11 +357,11 @@ def studio_visibility():
                 cloth.floor_z,
             )
             options = RenderOptions(supersample=1)
-            for cam, r in zip(rig, rays, strict=True):
+            for cam, r in zip(cameras, rays, strict=True):
                 ids = render_view(cam, geometry, studio, options, rays=r).marker_ids
                 visible.append(marker_pixel_counts(ids, pattern.n_markers))
                 expected.append(unoccluded_marker_pixels(cam, geometry.cloth, r))
-        shape = (len(VISIBILITY_FRAMES), len(rig), pattern.n_markers)
+        shape = (len(VISIBILITY_FRAMES), len(cameras), pattern.n_markers)
         path.parent.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(
             path,

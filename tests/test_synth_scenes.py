@@ -59,12 +59,12 @@ def _ids(path: Path) -> np.ndarray:
 
 def test_open_capture_succeeds_on_a_generated_scene(clip):
     cap = open_capture(clip)
-    assert cap.info.n_frames == 3 and len(cap.cameras) == 2
+    assert cap.info.n_frames == 3 and len(cap.camera_names) == 2
     assert cap.info.extra["synthetic"]["scene"] == "drop"
     assert cap.pattern.n_markers == 858
-    img = cap.read_frame(cap.cameras[0], 0)
+    img = cap.read_frame(cap.camera_names[0], 0)
     assert img.shape == (480, 640, 3) and img.dtype == np.uint8
-    assert all(len(cap.read_flat(c)) == 1 for c in cap.cameras)  # one flat shot each
+    assert all(len(cap.read_flat(c)) == 1 for c in cap.camera_names)  # one flat shot each
 
 
 def test_true_marker_centre_projects_onto_centroid_of_its_id_pixels(clip):
@@ -74,7 +74,7 @@ def test_true_marker_centre_projects_onto_centroid_of_its_id_pixels(clip):
     m = cap.pattern.n_markers
     errors = []
     for t, frame in enumerate(truth["frames"]):
-        for c, cam in enumerate(cap.calibration):
+        for c, cam in enumerate(cap.cameras):
             ids = _ids(clip / "truth" / "ids" / cam.name / f"{frame:06d}.png")
             # Unoccluded and front-facing: (nearly) all of the printed area is seen, and big
             # enough that the pixel grid does not move its centroid.
@@ -111,7 +111,7 @@ def test_visibility_counts_the_id_images_and_fractions_stay_in_range(clip):
     m = cap.pattern.n_markers
     assert vis["visible_pixels"].shape == (3, 2, m)
     for t, frame in enumerate(truth["frames"]):
-        for c, cam in enumerate(cap.cameras):
+        for c, cam in enumerate(cap.camera_names):
             ids = _ids(clip / "truth" / "ids" / cam / f"{frame:06d}.png")
             counts = np.bincount(ids[ids >= 0], minlength=m)
             assert np.array_equal(counts, vis["visible_pixels"][t, c])
@@ -128,8 +128,8 @@ def test_flat_shot_shows_every_marker_in_its_printed_colour(clip):
     cap = open_capture(clip)
     flat = np.load(clip / "truth" / "flat.npz")
     m = cap.pattern.n_markers
-    assert list(flat["cameras"]) == list(cap.cameras)
-    for c, cam in enumerate(cap.cameras):
+    assert list(flat["cameras"]) == list(cap.camera_names)
+    for c, cam in enumerate(cap.camera_names):
         (image,), ids = cap.read_flat(cam), flat["ids"][c]
         # Interior pixels: the 3x3 neighbourhood holds one marker.
         same = np.ones(ids.shape, bool)
@@ -144,7 +144,7 @@ def test_flat_shot_shows_every_marker_in_its_printed_colour(clip):
         d = plane_distance(rgb_to_plane(rgb / n[:, None]), rgb_to_plane(cap.pattern.printed_rgb))
         assert np.median(d) < 0.04 and d.max() < 0.15
         # The flat cloth faces the camera: its corners project inside the image.
-        px = cap.calibration[cam].project(flat["corners"][c].reshape(-1, 3))
+        px = cap.cameras[cam].project(flat["corners"][c].reshape(-1, 3))
         assert px.min() >= 0 and (px.max(axis=0) < [640, 480]).all()
 
 
@@ -179,9 +179,9 @@ def test_cli_lists_the_scenes():
 
 def test_ring_rig_looks_at_the_target_with_small_seeded_distortion():
     target = np.array([0.1, -0.2, 0.3])
-    rig = ring_rig(6, target, radius_m=1.2, heights_m=(0.8, 1.4), seed=3)
-    assert rig.names == [f"cam{i}" for i in range(6)]
-    for i, cam in enumerate(rig):
+    cameras = ring_rig(6, target, radius_m=1.2, heights_m=(0.8, 1.4), seed=3)
+    assert cameras.names == [f"cam{i}" for i in range(6)]
+    for i, cam in enumerate(cameras):
         # The target is on the optical axis, near the (jittered) principal point.
         px = cam.project(target[None])[0]
         assert np.abs(px - cam.matrix[:2, 2]).max() < 1e-6
@@ -191,6 +191,6 @@ def test_ring_rig_looks_at_the_target_with_small_seeded_distortion():
     again = ring_rig(6, target, radius_m=1.2, heights_m=(0.8, 1.4), seed=3)
     other = ring_rig(6, target, radius_m=1.2, heights_m=(0.8, 1.4), seed=4)
     assert all(
-        np.array_equal(a.distortions, b.distortions) for a, b in zip(rig, again, strict=True)
+        np.array_equal(a.distortions, b.distortions) for a, b in zip(cameras, again, strict=True)
     )
-    assert not np.array_equal(rig[0].distortions, other[0].distortions)
+    assert not np.array_equal(cameras[0].distortions, other[0].distortions)

@@ -98,7 +98,7 @@ def report_capture(
             texture = pattern_texture(capture.pattern, TEXTURE_DPI)
             mesh.update(texture=texture.image, face_uvs=texture.face_uvs)
     per_camera: dict = {}
-    for cam in capture.cameras:
+    for cam in capture.camera_names:
         counts = []
         for f in frames:
             p = detections_path(root, cam, f)
@@ -108,7 +108,7 @@ def report_capture(
     overlays = []
     chosen = frames[:: max(1, len(frames) // max(n_overlays, 1))][:n_overlays] if frames else []
     for f in chosen:
-        for c, cam in enumerate(capture.cameras[:2]):
+        for c, cam in enumerate(capture.camera_names[:2]):
             p = detections_path(root, cam, f)
             if not p.exists():
                 continue
@@ -147,7 +147,7 @@ def report_capture(
         stage_seconds=timings or None,
         overlays=overlays or None,
         mesh=mesh,
-        cameras=capture.calibration,
+        cameras=capture.cameras,
     )
 
 

@@ -109,7 +109,7 @@ def evaluate_acquisition(capture: Capture, results: dict) -> dict:
     n_frames = len(results)
     recovered = totals["recovered"] / n_frames
     secs = _seconds_per_frame(capture)
-    sizes = [cam.size for cam in capture.calibration]
+    sizes = [cam.size for cam in capture.cameras]
     return {
         "frames_evaluated": n_frames,
         "markers_total": m,

@@ -42,7 +42,7 @@ def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1)
         detect_s, correspond_s, total_s, cpu_s, detect_cpu_s = [], [], [], [], []
         for _ in range(repeats):
             for frame in capture.info.frames:
-                images = [capture.read_frame(c, frame) for c in capture.cameras]
+                images = [capture.read_frame(c, frame) for c in capture.camera_names]
                 c0 = time.process_time()
                 t0 = time.perf_counter()
                 markers = [detect_frame(img) for img in images]
@@ -50,7 +50,7 @@ def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1)
                 c1 = time.process_time()
                 correspond_frame(
                     capture.pattern,
-                    capture.calibration,
+                    capture.cameras,
                     markers,
                     sigma=capture.pattern.colour_sigma,
                     params=params,
@@ -66,7 +66,7 @@ def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1)
                 total_s.append(t2 - t0)
         out[name] = {
             "markers": capture.pattern.n_markers,
-            "cameras": len(capture.cameras),
+            "cameras": len(capture.camera_names),
             "frames_timed": len(total_s),
             "seconds_per_frame_median": float(np.median(total_s)),
             # CPU seconds of this (single-threaded) process: the figure to quote on a busy machine
@@ -75,7 +75,9 @@ def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1)
             "correspond_cpu_seconds_median": float(np.median(np.subtract(cpu_s, detect_cpu_s))),
             "detect_seconds_median": float(np.median(detect_s)),
             "correspond_seconds_median": float(np.median(correspond_s)),
-            "detect_ms_per_image_median": 1000 * float(np.median(detect_s)) / len(capture.cameras),
+            "detect_ms_per_image_median": 1000
+            * float(np.median(detect_s))
+            / len(capture.camera_names),
         }
     out["peak_rss_mb"] = peak_rss_mb()
     return out

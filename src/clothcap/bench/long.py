@@ -58,14 +58,14 @@ def long_capture(source: Capture, root: Path, n_frames: int) -> Capture:
         shutil.copy2(source.root / name, tmp / name)
     shutil.copytree(source.root / "flat", tmp / "flat")
     src = list(source.info.frames)
-    for cam in source.cameras:
+    for cam in source.camera_names:
         (tmp / "footage" / cam).mkdir(parents=True)
         for i in range(n_frames):
             image = source.frame_path(cam, src[i % len(src)]).resolve()
             (tmp / "footage" / cam / f"{i:06d}{image.suffix}").symlink_to(image)
     info = source.info
     save_capture_info(
-        CaptureInfo(f"{info.name}-long", info.fps, 0, n_frames, info.cameras, "images"), tmp
+        CaptureInfo(f"{info.name}-long", info.fps, 0, n_frames, info.camera_names, "images"), tmp
     )
     tmp.rename(root)
     return open_capture(root)
@@ -78,7 +78,9 @@ def _reuse_results(capture: Capture, computed: range) -> int:
     sigma = capture.pattern.colour_sigma
     job = acquire_job(capture, sigma)
     settings, default = acquire_settings(job), default_acquire_settings(capture)
-    period = len({p.resolve() for p in (capture.root / "footage" / capture.cameras[0]).iterdir()})
+    period = len(
+        {p.resolve() for p in (capture.root / "footage" / capture.camera_names[0]).iterdir()}
+    )
     n = 0
     for f in capture.info.frames:
         if f in computed:
@@ -87,7 +89,7 @@ def _reuse_results(capture: Capture, computed: range) -> int:
         if frame_complete(capture.root, f, inputs, settings, default):
             continue
         twin = computed.start + (f - computed.start) % period
-        for cam, dfp in zip(capture.cameras, detect_inputs, strict=True):
+        for cam, dfp in zip(capture.camera_names, detect_inputs, strict=True):
             det = load_detections(detections_path(capture.root, cam, twin))
             save_detections(detections_path(capture.root, cam, f), det, inputs=dfp)
         path = frame_result_path(capture.root, twin)
@@ -201,7 +203,7 @@ def bench_long(
     timed = range(0, min(timed_frames, n_frames))
     out: dict = {
         "markers": capture.pattern.n_markers,
-        "cameras": len(capture.cameras),
+        "cameras": len(capture.camera_names),
         "frames": n_frames,
         "distinct_frames": rendered,
         "acquire": {},

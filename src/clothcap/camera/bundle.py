@@ -169,7 +169,7 @@ def bundle_adjust(
     """
     obs = observations
     views = np.flatnonzero(np.all(np.isfinite(brd_r), axis=1))
-    layout = _Layout(len(obs.cameras), fixed, views)
+    layout = _Layout(len(obs.camera_names), fixed, views)
     slot_of_view = np.full(len(obs.views), -1)
     slot_of_view[views] = np.arange(len(views))
     slot = slot_of_view[obs.view]
@@ -236,7 +236,7 @@ def view_rms(
         intr, cam_r, cam_t, brd_r, brd_t, board.object_points[obs.corner], obs.camera, obs.view
     )
     err2 = np.sum((px - obs.pixels) ** 2, axis=1)
-    shape = (len(obs.cameras), len(obs.views))
+    shape = (len(obs.camera_names), len(obs.views))
     sums, counts = np.zeros(shape), np.zeros(shape)
     np.add.at(sums, (obs.camera, obs.view), err2)
     np.add.at(counts, (obs.camera, obs.view), 1)

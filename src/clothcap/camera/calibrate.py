@@ -85,7 +85,7 @@ def calibrate_intrinsics(
     board : Board
     observations : BoardObservations
     camera : int
-        Index into ``observations.cameras``.
+        Index into ``observations.camera_names``.
     min_views : int
         Fewer usable views is an error naming the camera.
 
@@ -95,7 +95,7 @@ def calibrate_intrinsics(
         OpenCV's 5-coefficient model, with the board's pose in each view used.
     """
     obs = observations
-    name = obs.cameras[camera]
+    name = obs.camera_names[camera]
     mine = obs.camera == camera
     views = np.unique(obs.view[mine])
     if len(views) < min_views:
@@ -127,7 +127,7 @@ def calibrate_intrinsics(
 
 
 def chain_extrinsics(
-    intrinsics: Sequence[Intrinsics], cameras: Sequence[str], root: int
+    intrinsics: Sequence[Intrinsics], camera_names: Sequence[str], root: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """Camera poses relative to camera ``root`` from the board poses each camera saw.
 
@@ -138,7 +138,7 @@ def chain_extrinsics(
     ----------
     intrinsics : sequence of Intrinsics
         One per camera, with the board poses it saw.
-    cameras : sequence of str
+    camera_names : sequence of str
         Camera names (for the error).
     root : int
         The camera whose frame the poses are in.
@@ -163,10 +163,10 @@ def chain_extrinsics(
             shared[a, b] = shared[b, a] = len(poses[a].keys() & poses[b].keys())
     n_parts, labels = connected_components(shared > 0, directed=False)
     if n_parts > 1:
-        lonely = [cameras[c] for c in range(C) if labels[c] != labels[root]]
+        lonely = [camera_names[c] for c in range(C) if labels[c] != labels[root]]
         raise ClothcapError(
             f"camera(s) {', '.join(lonely)} share no board view with camera "
-            f"{cameras[root]!r} or any camera linked to it; film the board so that every "
+            f"{camera_names[root]!r} or any camera linked to it; film the board so that every "
             "camera sees it together with another"
         )
     weights = np.where(shared > 0, 1.0 / np.maximum(shared, 1), 0.0)
@@ -240,15 +240,15 @@ def calibrate_rig(
     Returns
     -------
     RigCalibration
-        Cameras in the order of ``observations.cameras``.
+        Cameras in the order of ``observations.camera_names``.
     """
     obs = observations
-    C = len(obs.cameras)
+    C = len(obs.camera_names)
     kind, _, arg = world.partition(":")
     root, floor_view = _world_choice(obs, world)
     _check_view_counts(obs, min_views)
     intrinsics = [calibrate_intrinsics(board, obs, c, min_views) for c in range(C)]
-    cam_r, cam_t = chain_extrinsics(intrinsics, obs.cameras, root)
+    cam_r, cam_t = chain_extrinsics(intrinsics, obs.camera_names, root)
     brd_r, brd_t = _initial_board_poses(intrinsics, cam_r, cam_t, len(obs.views))
     intr0 = np.array(
         [
@@ -284,7 +284,7 @@ def calibrate_rig(
         world_text = f"camera {arg}"
     cams = tuple(
         Camera(
-            name=obs.cameras[c],
+            name=obs.camera_names[c],
             size=obs.sizes[c],
             matrix=np.array([[intr[c, 0], 0, intr[c, 2]], [0, intr[c, 1], intr[c, 3]], [0, 0, 1]]),
             distortions=intr[c, 4:9],
@@ -313,13 +313,14 @@ def _world_choice(obs: BoardObservations, world: str) -> tuple[int, int | None]:
     """The camera that fixes the gauge and, for a floor world, the floor board's view."""
     kind, _, arg = world.partition(":")
     if kind == "camera":
-        if arg not in obs.cameras:
+        if arg not in obs.camera_names:
             raise ClothcapError(
-                f"--world camera:{arg}: no camera {arg!r}; the cameras are {', '.join(obs.cameras)}"
+                f"--world camera:{arg}: no camera {arg!r}; "
+                f"the cameras are {', '.join(obs.camera_names)}"
             )
-        return obs.cameras.index(arg), None
+        return obs.camera_names.index(arg), None
     if kind == "floor":
-        root = int(np.argmax(np.bincount(obs.camera, minlength=len(obs.cameras))))
+        root = int(np.argmax(np.bincount(obs.camera, minlength=len(obs.camera_names))))
         return root, _floor_view(obs, arg, obs.seen())
     raise ClothcapError(f"--world {world!r}: expected floor, floor:VIEW or camera:NAME")
 
@@ -327,10 +328,12 @@ def _world_choice(obs: BoardObservations, world: str) -> tuple[int, int | None]:
 def _check_view_counts(obs: BoardObservations, min_views: int) -> None:
     """ClothcapError naming the cameras that found the board in fewer than ``min_views``."""
     seen = obs.seen()
-    short = [n for n, k in zip(obs.cameras, seen.sum(1), strict=True) if k < min_views]
+    short = [n for n, k in zip(obs.camera_names, seen.sum(1), strict=True) if k < min_views]
     if short:
         counts = ", ".join(
-            f"{n} ({int(k)})" for n, k in zip(obs.cameras, seen.sum(1), strict=True) if n in short
+            f"{n} ({int(k)})"
+            for n, k in zip(obs.camera_names, seen.sum(1), strict=True)
+            if n in short
         )
         raise ClothcapError(
             f"camera(s) {counts} found the board in fewer than {min_views} views; "

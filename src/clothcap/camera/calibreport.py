@@ -30,7 +30,7 @@ from clothcap.io.atomic import atomic_path, write_text_atomic
 class CalibrationReport:
     """How well the rig fits its observations.
 
-    cameras : tuple of str
+    camera_names : tuple of str
     intrinsic_rms : (C,) float, each camera calibrated alone, pixels
     camera_rms : (C,) float, after the bundle adjustment, pixels
     rms : float, all observations after the bundle adjustment, pixels
@@ -42,7 +42,7 @@ class CalibrationReport:
     world : str, how the world frame was chosen
     """
 
-    cameras: tuple[str, ...]
+    camera_names: tuple[str, ...]
     views: tuple[str, ...]
     intrinsic_rms: np.ndarray
     camera_rms: np.ndarray
@@ -66,7 +66,7 @@ class CalibrationReport:
             view_rms_px.
         """
         cams = []
-        for i, name in enumerate(self.cameras):
+        for i, name in enumerate(self.camera_names):
             cams.append(
                 {
                     "name": name,
@@ -81,7 +81,7 @@ class CalibrationReport:
                 for v in range(len(self.views))
                 if np.isfinite(self.view_rms[c, v])
             }
-            for c, cam in enumerate(self.cameras)
+            for c, cam in enumerate(self.camera_names)
         }
         return {
             "world": self.world,
@@ -106,9 +106,9 @@ class CalibrationReport:
         """
         lines = [
             f"world frame: {self.world}",
-            f"bundle RMS {self.rms:.3f} px over {len(self.cameras)} cameras",
+            f"bundle RMS {self.rms:.3f} px over {len(self.camera_names)} cameras",
         ]
-        for i, name in enumerate(self.cameras):
+        for i, name in enumerate(self.camera_names):
             lines.append(
                 f"  {name}: {int(self.n_views[i])} views, alone {self.intrinsic_rms[i]:.3f} px, "
                 f"in the rig {self.camera_rms[i]:.3f} px"
@@ -197,7 +197,7 @@ def calibration_report(
     fit : BoardObservations
         The observations the rig was fitted to (``observations`` without the flagged views).
     cameras : CameraGroup
-        The calibrated rig, in the order of ``observations.cameras``.
+        The calibrated rig, in the order of ``observations.camera_names``.
     poses : BoardPoses
         The fitted board poses, one per view (NaN where no pose was fitted).
     intrinsic_rms : (C,) float ndarray
@@ -240,15 +240,15 @@ def calibration_report(
         fit.view,
     )
     err2 = np.sum((px - fit.pixels) ** 2, axis=1)
-    C = len(obs.cameras)
+    C = len(obs.camera_names)
     per_cam = np.bincount(fit.camera, weights=err2, minlength=C)
     n_cam = np.bincount(fit.camera, minlength=C)
     bad = np.argwhere(flagged)
-    flagged_list = tuple((obs.cameras[c], obs.views[v], float(rms[c, v])) for c, v in bad)
+    flagged_list = tuple((obs.camera_names[c], obs.views[v], float(rms[c, v])) for c, v in bad)
     d = corner_spacing(board, fit, cameras)
     spacing = (float(d.mean()), float(d.std())) if len(d) else (float("nan"), float("nan"))
     return CalibrationReport(
-        cameras=obs.cameras,
+        camera_names=obs.camera_names,
         views=obs.views,
         intrinsic_rms=np.asarray(intrinsic_rms, dtype=np.float64),
         camera_rms=np.sqrt(per_cam / np.maximum(n_cam, 1)),

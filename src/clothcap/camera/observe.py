@@ -27,7 +27,7 @@ from clothcap.io.footage import IMAGE_EXTS, VIDEO_EXTS, read_image, read_video_f
 class BoardObservations:
     """Board corners seen by the cameras of a rig over a sequence of synchronized views.
 
-    cameras : tuple of str, camera names
+    camera_names : tuple of str, camera names
     sizes : tuple of (width, height) int, pixels, one per camera
     views : tuple of str, a label per view (frame number or image name)
     camera, view, corner : (n,) int, which camera saw which corner id in which view
@@ -35,7 +35,7 @@ class BoardObservations:
     skipped : tuple of str, images (``CAM/VIEW``) in which no board was found
     """
 
-    cameras: tuple[str, ...]
+    camera_names: tuple[str, ...]
     sizes: tuple[tuple[int, int], ...]
     views: tuple[str, ...]
     camera: np.ndarray
@@ -48,19 +48,19 @@ class BoardObservations:
         n = len(self.camera)
         if not (len(self.view) == len(self.corner) == len(self.pixels) == n):
             raise ValueError("camera, view, corner and pixels must have one row per corner")
-        if len(self.sizes) != len(self.cameras):
+        if len(self.sizes) != len(self.camera_names):
             raise ValueError("need one image size per camera")
 
     def seen(self) -> np.ndarray:
         """(n_cameras, n_views) bool: the camera found the board in the view."""
-        out = np.zeros((len(self.cameras), len(self.views)), bool)
+        out = np.zeros((len(self.camera_names), len(self.views)), bool)
         out[self.camera, self.view] = True
         return out
 
     def subset(self, keep: np.ndarray) -> BoardObservations:
         """The observations (rows) where ``keep`` (n,) bool is true."""
         return BoardObservations(
-            self.cameras,
+            self.camera_names,
             self.sizes,
             self.views,
             self.camera[keep],
@@ -73,7 +73,7 @@ class BoardObservations:
 
 def observe_board(
     board: Board,
-    cameras: Sequence[str],
+    camera_names: Sequence[str],
     views: Sequence[str],
     images: Iterable[tuple[int, int, np.ndarray]],
     progress: Callable[[int], object] | None = None,
@@ -83,7 +83,7 @@ def observe_board(
     Parameters
     ----------
     board : Board
-    cameras : sequence of str
+    camera_names : sequence of str
         Camera names.
     views : sequence of str
         View labels (frame numbers or image names).
@@ -98,8 +98,8 @@ def observe_board(
         The corners found; images without a board are listed in ``skipped``. ClothcapError
         if a camera's images differ in size or a camera has none.
     """
-    cameras, views = tuple(cameras), tuple(str(v) for v in views)
-    sizes: list[tuple[int, int] | None] = [None] * len(cameras)
+    camera_names, views = tuple(camera_names), tuple(str(v) for v in views)
+    sizes: list[tuple[int, int] | None] = [None] * len(camera_names)
     dets: list[tuple[int, int, BoardDetection]] = []
     skipped = []
     for ci, vi, image in images:
@@ -108,25 +108,25 @@ def observe_board(
             sizes[ci] = size
         elif sizes[ci] != size:
             raise ClothcapError(
-                f"camera {cameras[ci]!r}: image {views[vi]} is {size[0]}x{size[1]}, "
+                f"camera {camera_names[ci]!r}: image {views[vi]} is {size[0]}x{size[1]}, "
                 f"earlier ones are {sizes[ci][0]}x{sizes[ci][1]}"
             )
         det = detect_board(board, image)
         if det is None:
-            skipped.append(f"{cameras[ci]}/{views[vi]}")
+            skipped.append(f"{camera_names[ci]}/{views[vi]}")
         else:
             dets.append((ci, vi, det))
         if progress is not None:
             progress(1)
-    missing = [c for c, s in zip(cameras, sizes, strict=True) if s is None]
+    missing = [c for c, s in zip(camera_names, sizes, strict=True) if s is None]
     if missing:
         raise ClothcapError(f"camera(s) {', '.join(missing)} have no images")
-    return observations_from_detections(board, cameras, sizes, views, dets, skipped)
+    return observations_from_detections(board, camera_names, sizes, views, dets, skipped)
 
 
 def observations_from_detections(
     board: Board,
-    cameras: Sequence[str],
+    camera_names: Sequence[str],
     sizes: Sequence[tuple[int, int]],
     views: Sequence[str],
     detections: Iterable[tuple[int, int, BoardDetection]],
@@ -137,7 +137,7 @@ def observations_from_detections(
     Parameters
     ----------
     board : Board
-    cameras : sequence of str
+    camera_names : sequence of str
         Camera names.
     sizes : sequence of (int, int)
         Each camera's image (width, height), pixels.
@@ -163,7 +163,7 @@ def observations_from_detections(
     if not cam:
         raise ClothcapError(f"the board {board.describe()} was found in none of the images")
     return BoardObservations(
-        tuple(cameras),
+        tuple(camera_names),
         tuple((int(w), int(h)) for w, h in sizes),
         tuple(str(v) for v in views),
         np.concatenate(cam),
@@ -178,13 +178,13 @@ def observations_from_detections(
 class BoardFootage:
     """Synchronized board images or videos, one source per camera.
 
-    cameras : tuple of str
+    camera_names : tuple of str, camera names
     views : tuple of str, view labels (image file stems, or video frame numbers)
     sources : tuple, per camera a dict view label -> image path, or a video path
     step : int, every step-th video frame is a view
     """
 
-    cameras: tuple[str, ...]
+    camera_names: tuple[str, ...]
     views: tuple[str, ...]
     sources: tuple
     step: int = 1
@@ -233,7 +233,7 @@ def read_board_footage(root: str | os.PathLike, step: int = BOARD_FOOTAGE_STEP) 
         raise ValueError("step must be >= 1")
     wanted = None
     if (root / "capture.toml").exists():
-        wanted = load_capture_info(root).cameras
+        wanted = load_capture_info(root).camera_names
         folder = root / "footage"
     else:
         folder = root / "footage" if (root / "footage").is_dir() else root

@@ -77,7 +77,7 @@ def calibrate(source, board, out, world, report_dir, step, min_views) -> None:
             check_writable(path, option)
     footage = read_board_footage(source, step=step)
     with tqdm(total=footage.n_images, desc="finding the board", unit="image") as bar:
-        obs = observe_board(brd, footage.cameras, footage.views, footage.images(), bar.update)
+        obs = observe_board(brd, footage.camera_names, footage.views, footage.images(), bar.update)
     cal = calibrate_rig(brd, obs, world=world, min_views=min_views)
     out = out if out is not None else source / "calibration.toml"
     write_calibration(cal.cameras, out)
@@ -104,6 +104,6 @@ def calibration_convert(src, dst) -> None:
     from clothcap.camera.formats import read_calibration, write_calibration
 
     check_writable(dst, "DST")
-    group = read_calibration(src)
-    write_calibration(group, dst)
-    click.echo(f"{dst}: {len(group)} cameras ({', '.join(group.names)})")
+    cameras = read_calibration(src)
+    write_calibration(cameras, dst)
+    click.echo(f"{dst}: {len(cameras)} cameras ({', '.join(cameras.names)})")

@@ -36,7 +36,7 @@ def info(capture: Path) -> None:
         f"{cap.root}: capture {i.name!r}, {i.n_frames} frames at {i.fps:g} fps "
         f"(frames {i.first_frame}..{i.first_frame + i.n_frames - 1}), footage: {i.footage}"
     )
-    for cam in cap.calibration:
+    for cam in cap.cameras:
         c = cam.centre
         click.echo(
             f"  {cam.name}: {cam.size[0]}x{cam.size[1]} px, f = {cam.matrix[0, 0]:.1f} px, "

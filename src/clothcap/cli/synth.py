@@ -182,7 +182,7 @@ def synth(
     )
     cap = open_capture(path)
     click.echo(
-        f"{path}: {scene}, {cap.info.n_frames} frames x {len(cap.cameras)} cameras, "
+        f"{path}: {scene}, {cap.info.n_frames} frames x {len(cap.camera_names)} cameras, "
         f"{cap.pattern.n_markers} markers, {time.perf_counter() - start:.1f} s"
     )
 

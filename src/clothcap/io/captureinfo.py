@@ -30,7 +30,7 @@ class CaptureInfo:
     fps : float, frames per second
     first_frame : int, number of the first frame
     n_frames : int
-    cameras : tuple of str, camera names in calibration order
+    camera_names : tuple of str, camera names in calibration order
     footage : ``images`` or ``video``
     extra : dict, free-form tables (e.g. ``[synthetic]`` scene parameters)
     """
@@ -39,7 +39,7 @@ class CaptureInfo:
     fps: float
     first_frame: int
     n_frames: int
-    cameras: tuple[str, ...]
+    camera_names: tuple[str, ...]
     footage: str = "images"
     extra: dict = field(default_factory=dict)
 
@@ -71,7 +71,7 @@ def save_capture_info(info: CaptureInfo, root: str | os.PathLike) -> Path:
         f"fps = {float(info.fps)!r}",
         f"first_frame = {int(info.first_frame)}",
         f"n_frames = {int(info.n_frames)}",
-        f"cameras = {json.dumps(list(info.cameras))}",
+        f"cameras = {json.dumps(list(info.camera_names))}",
         f'footage = "{info.footage}"',
     ]
     for table, values in info.extra.items():
@@ -116,7 +116,7 @@ def load_capture_info(root: str | os.PathLike) -> CaptureInfo:
             fps=float(cap["fps"]),
             first_frame=_integer(cap["first_frame"], "first_frame"),
             n_frames=_integer(cap["n_frames"], "n_frames"),
-            cameras=tuple(str(c) for c in cap["cameras"]),
+            camera_names=tuple(str(c) for c in cap["cameras"]),
             footage=str(cap.get("footage", "images")),
             extra={k: v for k, v in doc.items() if k != "capture"},
         )
@@ -124,7 +124,7 @@ def load_capture_info(root: str | os.PathLike) -> CaptureInfo:
         raise ClothcapError(f"{path}: malformed capture description ({exc})") from None
     if info.footage not in ("images", "video"):
         raise ClothcapError(f"{path}: footage must be 'images' or 'video', not {info.footage!r}")
-    if not (info.fps > 0 and info.n_frames >= 1 and info.cameras):
+    if not (info.fps > 0 and info.n_frames >= 1 and info.camera_names):
         raise ClothcapError(f"{path}: needs fps > 0, n_frames >= 1 and at least one camera")
     return info
 

@@ -201,7 +201,7 @@ def plan_frame(capture: Capture, job: AcquireJob, frame: int) -> tuple[str, tupl
     detect_inputs : tuple of (str or None)
         Each camera's detection file's, in calibration order (None: no image).
     """
-    stamps = [footage_stamp(capture, c, frame) for c in capture.cameras]
+    stamps = [footage_stamp(capture, c, frame) for c in capture.camera_names]
     detect = repr(job.detect_params)
     return (
         frame_inputs(job.inputs, frame, stamps),
@@ -222,7 +222,7 @@ def _acquire_frame(
     markers, problems, views, images = [], [], [], []
     # Guided detection (CorrespondParams.guided) looks at the images again.
     guided = job.correspond_params.guided is not None
-    for cam, dfp in zip(capture.calibration, detect_inputs, strict=True):
+    for cam, dfp in zip(capture.cameras, detect_inputs, strict=True):
         path = detections_path(capture.root, cam.name, frame)
         det = matching_detections(path, dfp) if job.reuse_detections else None
         image = None
@@ -253,7 +253,7 @@ def _acquire_frame(
         views.append(cam.name)
     result = correspond_frame(
         capture.pattern,
-        capture.calibration,
+        capture.cameras,
         markers,
         sigma=job.sigma,
         params=job.correspond_params,

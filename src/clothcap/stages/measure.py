@@ -59,7 +59,7 @@ def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measureme
 
 def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
     cams, images = [], []
-    for cam in capture.calibration:
+    for cam in capture.cameras:
         for img in capture.read_flat(cam.name):
             cams.append(cam)
             images.append(img)
@@ -82,12 +82,12 @@ def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
     sigmas = []
     for frame in picks:
         markers = []
-        for cam in capture.calibration:
+        for cam in capture.cameras:
             try:
                 markers.append(detect_frame(capture.read_frame(cam.name, frame)))
             except ClothcapError:
                 markers.append(None)
-        res = correspond_frame(pattern, capture.calibration, markers, sigma=generous, frame=frame)
+        res = correspond_frame(pattern, capture.cameras, markers, sigma=generous, frame=frame)
         # The colour errors of the reconstructed (strain- and reprojection-checked) matches.
         d = [
             np.hypot(*(det.colours[lab >= 0] - ref.reference_plane[lab[lab >= 0]]).T)

@@ -51,18 +51,19 @@ class Capture:
 
     root : Path
     info : CaptureInfo
-    calibration : CameraGroup, ordered as ``info.cameras``
+    cameras : CameraGroup, ordered as ``info.camera_names``
     pattern : Pattern
     """
 
     root: Path
     info: CaptureInfo
-    calibration: CameraGroup
+    cameras: CameraGroup
     pattern: Pattern
 
     @property
-    def cameras(self) -> tuple[str, ...]:
-        return self.info.cameras
+    def camera_names(self) -> tuple[str, ...]:
+        """The cameras' names, in ``cameras``' order (``info.camera_names``)."""
+        return self.info.camera_names
 
     def stage_dir(self, stage: str) -> Path:
         """The folder a pipeline stage writes into (created on demand)."""
@@ -131,13 +132,13 @@ def open_capture(root: str | os.PathLike, check_footage: bool = True) -> Capture
         raise ClothcapError(f"{root}: no such capture folder")
     info = load_capture_info(root)
     cameras = load_calibration(root / "calibration.toml")
-    missing = [c for c in info.cameras if c not in cameras.names]
+    missing = [c for c in info.camera_names if c not in cameras.names]
     if missing:
         raise ClothcapError(
             f"{root / 'calibration.toml'}: no calibration for camera(s) {', '.join(missing)} "
             "named in capture.toml"
         )
-    cameras = CameraGroup(tuple(cameras[c] for c in info.cameras), cameras.metadata)
+    cameras = CameraGroup(tuple(cameras[c] for c in info.camera_names), cameras.metadata)
     pattern = load_pattern(root / "pattern.json")
     capture = Capture(root, info, cameras, pattern)
     if check_footage:
@@ -147,7 +148,7 @@ def open_capture(root: str | os.PathLike, check_footage: bool = True) -> Capture
 
 def _check_footage(capture: Capture) -> None:
     info, root = capture.info, capture.root
-    for cam in capture.calibration:
+    for cam in capture.cameras:
         if info.footage == "video":
             path = capture.video_path(cam.name)
             if path is None:

@@ -71,7 +71,7 @@ def acquire_inputs_of(capture: Capture, sigma: float, detect: str, correspond: s
     p, g = capture.pattern, capture.pattern.garment
     cameras = [
         (c.name, tuple(c.size), c.matrix, c.distortions, c.rotation, c.translation)
-        for c in capture.calibration
+        for c in capture.cameras
     ]
     pattern = (g.faces, g.face_uv, g.face_panel, g.panel_period_m, g.rest_vertices)
     pattern += (float(g.marker_edge_m), p.neighbours, p.reference_plane, p.printed_rgb)
@@ -183,7 +183,7 @@ def result_inputs(capture: Capture, frame: int, run: dict, cache: dict) -> str |
         return None
     if key not in cache:
         cache[key] = acquire_inputs_of(capture, *key)
-    stamps = [footage_stamp(capture, c, frame) for c in capture.cameras]
+    stamps = [footage_stamp(capture, c, frame) for c in capture.camera_names]
     return frame_inputs(cache[key], frame, stamps)
 
 

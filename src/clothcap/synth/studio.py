@@ -479,7 +479,7 @@ def write_capture(
         fps=float(motion.fps),
         first_frame=int(first_frame),
         n_frames=n_frames,
-        cameras=tuple(cameras.names),
+        camera_names=tuple(cameras.names),
         footage="images",
         extra={"synthetic": synthetic},
     )
