@@ -30,6 +30,7 @@ from clothcap.mesh import (
     process_sequence,
 )
 from clothcap.pattern import new_pattern
+from clothcap.progress import RecordedProgress
 
 
 def run(markers: int, frames: int, seed: int = 0) -> None:
@@ -50,16 +51,13 @@ def run(markers: int, frames: int, seed: int = 0) -> None:
         i = np.flatnonzero(~hidden)
         ids.append(i)
         pts.append(centres[t, i] + rng.normal(0, 0.001, (len(i), 3)))
-    stamps: list[tuple[str, float, float]] = []
-
-    def progress(stage: str, done: int, total: int) -> None:
-        stamps.append((stage, time.perf_counter(), time.process_time()))
-
+    phases = RecordedProgress()
     t0 = (time.perf_counter(), time.process_time())
-    seq = process_sequence(pattern, ids, pts, params=MeshParams(), progress=progress)
+    seq = process_sequence(pattern, ids, pts, params=MeshParams(), progress=phases)
     prev = t0
     per_stage: dict[str, list[tuple[float, float]]] = {}
-    for stage, wall, cpu in stamps:
+    for phase, _, wall, cpu in phases.records:
+        stage = phase.removeprefix("mesh: ")
         per_stage.setdefault(stage, []).append((wall - prev[0], cpu - prev[1]))
         prev = (wall, cpu)
     print(f"sheet, {g.n_markers} markers, {g.n_vertices} vertices, {frames} frames")

@@ -33,6 +33,7 @@ from clothcap.mesh.meshing import (
 from clothcap.mesh.sequence import smoothing_note
 from clothcap.mesh.smooth import non_rigidity, smoothing_window, unsmoothed_frames
 from clothcap.pattern import new_pattern
+from clothcap.progress import RecordedProgress
 
 
 @pytest.fixture(scope="module")
@@ -374,12 +375,12 @@ def test_process_sequence_meshes_fills_and_smooths_a_sleeve(tube, tmp_path):
     )
     ids = [np.flatnonzero(h) for h in hidden]
     pts = [c[i] + rng.normal(0, 0.0005, (len(i), 3)) for c, i in zip(centres, ids, strict=True)]
-    calls = []
-    seq = process_sequence(
-        tube, ids, pts, params=MeshParams(), progress=lambda *a: calls.append(a[0])
-    )
+    phases = RecordedProgress()
+    seq = process_sequence(tube, ids, pts, params=MeshParams(), progress=phases)
     assert seq.vertices.shape == truth.shape and np.isfinite(seq.vertices).all()
-    assert {"meshing", "linear fill", "smoothing"} <= set(calls)
+    assert {"mesh: meshing", "mesh: linear fill", "mesh: smoothing"} <= {
+        phase for phase, *_ in phases.records
+    }
     holes = ~seq.observed
     assert holes.any() and np.all(seq.filled_by[holes] == FILL_MESHIK)
     assert np.all(seq.filled_by[seq.observed] == FILL_NONE)

@@ -20,6 +20,7 @@ from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
 from clothcap.pattern.design import new_pattern
 from clothcap.pattern.garment import face_neighbours
+from clothcap.progress import RecordedProgress
 from clothcap.synth.cloth import (
     CUP_HEIGHT_M,
     CUP_RADIUS_M,
@@ -220,9 +221,9 @@ def _dihedral_deg(garment, vertices: np.ndarray, per_face: bool = False) -> np.n
 
 # --------------------------------------------------------------------------- seeds, input
 def test_same_seed_gives_identical_drop_and_a_different_seed_another(drop):
-    calls = []
-    again = _simulate({**DROP, "n_frames": 8}, progress=lambda done, total: calls.append(done))
-    assert calls == list(range(1, 9))
+    frames = RecordedProgress()
+    again = _simulate({**DROP, "n_frames": 8}, progress=frames)
+    assert [done for _, done, *_ in frames.records] == list(range(1, 9))
     np.testing.assert_array_equal(again.vertices, drop.vertices[:8])
     other = _simulate({**DROP, "n_frames": 8, "seed": 1})
     assert np.abs(other.vertices - drop.vertices[:8]).max() > 0.01

@@ -9,6 +9,7 @@ from pathlib import Path
 from clothcap.bench.defaults import MESH_FRAMES
 from clothcap.bench.scenes import ACQUIRE_SCENES, peak_rss_mb, prepare_scene
 from clothcap.mesh import MeshParams, process_sequence
+from clothcap.progress import RecordedProgress
 from clothcap.stages.acquire import acquire_capture
 from clothcap.store.results import load_results
 
@@ -35,23 +36,16 @@ def bench_mesh(cache: Path, n_frames: int = MESH_FRAMES) -> dict:
         frames = sorted(results)
         ids = [results[f].marker_ids for f in frames]
         pts = [results[f].points for f in frames]
-        stamps: list[tuple[str, float]] = []
+        phases = RecordedProgress()
         c0 = time.process_time()
         t0 = time.perf_counter()
-        seq = process_sequence(
-            capture.pattern,
-            ids,
-            pts,
-            params=MeshParams(),
-            progress=lambda stage, done, total, log=stamps: log.append(
-                (stage, time.perf_counter())
-            ),
-        )
+        seq = process_sequence(capture.pattern, ids, pts, params=MeshParams(), progress=phases)
         total = time.perf_counter() - t0
         cpu = time.process_time() - c0
         per_stage: dict[str, float] = {}
         prev = t0
-        for stage, t in stamps:
+        for phase, _, t, _ in phases.records:
+            stage = phase.removeprefix("mesh: ")
             per_stage[stage] = per_stage.get(stage, 0.0) + (t - prev)
             prev = t
         out[name] = {

@@ -10,7 +10,7 @@ calibration (``clothcap.camera.calibrate``).
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +21,7 @@ from clothcap.camera.defaults import BOARD_FOOTAGE_STEP
 from clothcap.errors import ClothcapError
 from clothcap.io.captureinfo import load_capture_info
 from clothcap.io.footage import IMAGE_EXTS, VIDEO_EXTS, read_image, read_video_frames, video_shape
+from clothcap.progress import Progress, advance
 
 
 @dataclass(frozen=True)
@@ -76,7 +77,7 @@ def observe_board(
     camera_names: Sequence[str],
     views: Sequence[str],
     images: Iterable[tuple[int, int, np.ndarray]],
-    progress: Callable[[int], object] | None = None,
+    progress: Progress | None = None,
 ) -> BoardObservations:
     """Find the board in every image of a synchronized sequence.
 
@@ -89,8 +90,8 @@ def observe_board(
         View labels (frame numbers or image names).
     images : iterable of (int, int, ndarray)
         (camera index, view index, (h, w[, 3]) uint8 image) triples, in any order.
-    progress : callable or None
-        Told after each image (e.g. a tqdm ``update``).
+    progress : Progress or None
+        Told of each image (``clothcap.progress``).
 
     Returns
     -------
@@ -116,8 +117,7 @@ def observe_board(
             skipped.append(f"{camera_names[ci]}/{views[vi]}")
         else:
             dets.append((ci, vi, det))
-        if progress is not None:
-            progress(1)
+        advance(progress)
     missing = [c for c, s in zip(camera_names, sizes, strict=True) if s is None]
     if missing:
         raise ClothcapError(f"camera(s) {', '.join(missing)} have no images")

@@ -63,21 +63,20 @@ def calibrate(source, board, out, world, report_dir, step, min_views) -> None:
     camera (matched by file name) or one video per camera. Images without the board are
     skipped and listed; views that fit far worse than the rest are flagged and left out.
     """
-    from tqdm import tqdm
-
     from clothcap.camera.board import parse_board
     from clothcap.camera.calibrate import calibrate_rig
     from clothcap.camera.calibreport import write_report
     from clothcap.camera.formats import write_calibration
     from clothcap.camera.observe import observe_board, read_board_footage
+    from clothcap.progress import progress_bar
 
     brd = parse_board(board)
     for path, option in ((out, "--out"), (report_dir, "--report")):
         if path is not None:
             check_writable(path, option)
     footage = read_board_footage(source, step=step)
-    with tqdm(total=footage.n_images, desc="finding the board", unit="image") as bar:
-        obs = observe_board(brd, footage.camera_names, footage.views, footage.images(), bar.update)
+    with progress_bar(footage.n_images, "finding the board", "image") as bar:
+        obs = observe_board(brd, footage.camera_names, footage.views, footage.images(), bar)
     cal = calibrate_rig(brd, obs, world=world, min_views=min_views)
     out = out if out is not None else source / "calibration.toml"
     write_calibration(cal.cameras, out)

@@ -122,10 +122,6 @@ def pattern_new(template, out, seed, marker_edge, min_distance, sizes) -> None:
 )
 def pattern_print(pattern_file, out, dpi, gap_mm, page, overlap_mm, landscape, single_page) -> None:
     """Write PATTERN_FILE's panels at true physical size, ready to print on fabric or paper."""
-    import functools
-
-    from tqdm import tqdm
-
     from clothcap.pattern import load_pattern
     from clothcap.pattern.printing import (
         image_size_px,
@@ -135,37 +131,41 @@ def pattern_print(pattern_file, out, dpi, gap_mm, page, overlap_mm, landscape, s
         save_pdf,
         save_png,
     )
+    from clothcap.progress import progress_bar
 
     kind = print_format(out)
     check_writable(out, "--out")
     gap_m = None if gap_mm is None else gap_mm * 1e-3
     layout = layout_pattern(load_pattern(pattern_file), gap_m=gap_m)
-    progress = functools.partial(tqdm, leave=False, disable=None)
+    overlap_m = overlap_mm * 1e-3
+    unit = "band" if kind == "png" else "page"
+    # a bar on a terminal only, as before: the command prints its summary line
+    with progress_bar(None, "print", unit, in_logs=False, leave=False) as progress:
+        if kind == "png":
+            save_png(layout, out, dpi=dpi, progress=progress)
+        else:
+            save_pdf(
+                layout,
+                out,
+                page=page,
+                overlap_m=overlap_m,
+                single_page=single_page,
+                landscape=landscape,
+                progress=progress,
+            )
     w_mm, h_mm = (s * 1e3 for s in layout.size_m)
     if kind == "png":
         w_px, h_px = image_size_px(layout, dpi)
-        save_png(layout, out, dpi=dpi, progress=progress)
         click.echo(f"{out}: {w_mm:.1f} x {h_mm:.1f} mm, {w_px} x {h_px} pixels at {dpi:g} DPI")
+    elif single_page:
+        click.echo(f"{out}: 1 page of {w_mm:.1f} x {h_mm:.1f} mm")
     else:
-        overlap_m = overlap_mm * 1e-3
-        save_pdf(
-            layout,
-            out,
-            page=page,
-            overlap_m=overlap_m,
-            single_page=single_page,
-            landscape=landscape,
-            progress=progress,
+        tiles = pdf_tiles(layout, page, overlap_m=overlap_m, landscape=landscape)
+        click.echo(
+            f"{out}: {w_mm:.1f} x {h_mm:.1f} mm on {len(tiles)} {page.upper()} "
+            f"page(s), {tiles[0].n_rows} rows x {tiles[0].n_cols} columns, "
+            f"overlap {overlap_mm:g} mm"
         )
-        if single_page:
-            click.echo(f"{out}: 1 page of {w_mm:.1f} x {h_mm:.1f} mm")
-        else:
-            tiles = pdf_tiles(layout, page, overlap_m=overlap_m, landscape=landscape)
-            click.echo(
-                f"{out}: {w_mm:.1f} x {h_mm:.1f} mm on {len(tiles)} {page.upper()} "
-                f"page(s), {tiles[0].n_rows} rows x {tiles[0].n_cols} columns, "
-                f"overlap {overlap_mm:g} mm"
-            )
 
 
 @pattern.command("measure")

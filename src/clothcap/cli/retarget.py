@@ -153,21 +153,16 @@ def retarget_run(
     """
     import statistics
 
-    from tqdm import tqdm
-
+    from clothcap.progress import progress_bar
     from clothcap.stages.retarget import retarget_capture
     from clothcap.store.capture import open_capture
 
     check_writable(out, "--out")
     cap = open_capture(capture, check_footage=False)
-    with tqdm(desc="retarget", unit="frame", disable=None, leave=False) as bar:
-
-        def progress(done: int, total: int) -> None:
-            bar.total = total
-            bar.update(done - bar.n)
-
+    # a bar on a terminal only, as before: the command prints its summary line
+    with progress_bar(None, "retarget", "frame", in_logs=False, leave=False) as bar:
         path, result = retarget_capture(
-            cap, bvh, out, fmt=fmt, unit=unit, fps=fps, progress=progress, pose_prior=pose_prior
+            cap, bvh, out, fmt=fmt, unit=unit, fps=fps, progress=bar, pose_prior=pose_prior
         )
     ms = 1000 * statistics.median(result.seconds.tolist())
     click.echo(

@@ -12,7 +12,6 @@ examples, as the paper iterates.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +23,7 @@ from clothcap.mesh.facegraph import face_tree
 from clothcap.mesh.meshik import MeshIK, polar_decomposition
 from clothcap.mesh.meshing import vertex_adjacency
 from clothcap.pattern.garment import Garment
+from clothcap.progress import Progress, advance, start_phase
 
 __all__ = [
     "FILL_LINEAR",
@@ -359,7 +359,7 @@ def fill_sequence(
     ring: int = 2,
     n_examples: int = 8,
     meshik_passes: int = 2,
-    progress: Callable[[str, int, int], None] | None = None,
+    progress: Progress | None = None,
     frame_times: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fill every hole of a mesh sequence: linearly, then by MeshIK passes.
@@ -372,7 +372,8 @@ def fill_sequence(
     ring : int, rings of known vertices around a hole used as constraints
     n_examples : int, examples per hole taken from the sequence (the rest pose is one more)
     meshik_passes : int, passes over the sequence (each uses the previous pass's fills)
-    progress : called as ``progress(stage, done, total)`` per frame
+    progress : Progress or None, told of each frame of each phase (``mesh: linear fill``,
+        ``mesh: MeshIK pass 1``, ...)
     frame_times : (T,) float, distinct times of the frames (default 0 .. T-1); examples are
         ranked nearest in time, an empty frame blends the valid frames nearest before and
         after it in time (lets a window of a sequence carry extra example frames)
@@ -404,13 +405,13 @@ def fill_sequence(
         for t in range(t_count)
     ]
 
+    start_phase(progress, t_count, "mesh: linear fill")
     for t in range(t_count):
         for region in regions[t]:
             if len(region.ring):
                 state[t, region.hole] = linear_fill(garment, state[t], region)
                 filled_by[t, region.hole] = FILL_LINEAR
-        if progress:
-            progress("linear fill", t + 1, t_count)
+        advance(progress)
 
     # A complete basis needs no refinement: one pass.
     passes = min(meshik_passes, 1) if basis is not None else meshik_passes
@@ -433,6 +434,7 @@ def fill_sequence(
                 for i in (0, 1)
             )
 
+        start_phase(progress, t_count, f"mesh: MeshIK pass {p + 1}")
         for t in range(t_count):
             for r, region in enumerate(regions[t]):
                 if len(region.ring) == 0:
@@ -464,8 +466,7 @@ def fill_sequence(
                 if np.isfinite(hole).all():
                     state[t, region.hole] = hole
                     filled_by[t, region.hole] = FILL_MESHIK
-            if progress:
-                progress(f"MeshIK pass {p + 1}", t + 1, t_count)
+            advance(progress)
 
     if basis is None and passes > 0:
         _fill_never_observed(garment, state, filled_by, observed, ring)

@@ -6,7 +6,7 @@ garment's static connectivity; ``clothcap mesh`` calls it on the acquisition's o
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,6 +21,7 @@ from clothcap.mesh.smooth import (
     unsmoothed_frames,
 )
 from clothcap.pattern.design import Pattern
+from clothcap.progress import Progress, advance, start_phase
 
 __all__ = ["MeshParams", "MeshSequence", "process_sequence", "smoothing_note"]
 
@@ -107,7 +108,7 @@ def process_sequence(
     *,
     params: MeshParams = MeshParams(),
     basis: np.ndarray | None = None,
-    progress: Callable[[str, int, int], None] | None = None,
+    progress: Progress | None = None,
     frame_times: np.ndarray | None = None,
 ) -> MeshSequence:
     """Mesh, fill and smooth a capture's identified markers.
@@ -118,7 +119,8 @@ def process_sequence(
     params : MeshParams
     basis : (k, V, 3) float, metres, optional complete example poses for hole filling (the
         paper's extreme poses); by default examples come from the sequence itself
-    progress : called as ``progress(stage, done, total)``
+    progress : Progress or None, told of each phase (``mesh: meshing``, the hole filling's,
+        ``mesh: smoothing``)
     frame_times : (T,) float, distinct frame times for hole filling (``fill_sequence``)
     returns : MeshSequence
     """
@@ -138,6 +140,7 @@ def process_sequence(
             ids, pts = ids.astype(np.int64), pts.reshape(0, 3)
         ids_per_frame.append(ids)
         pts_per_frame.append(pts)
+    start_phase(progress, t_count, "mesh: meshing")
     try:
         vertices, observed = vertices_from_centres_sequence(
             garment.faces,
@@ -149,8 +152,7 @@ def process_sequence(
         )
     except ValueError as exc:
         raise ClothcapError(str(exc)) from None
-    if progress:
-        progress("meshing", t_count, t_count)
+    advance(progress, t_count)
     filled, filled_by, skipped = fill_sequence(
         garment,
         vertices,
@@ -164,6 +166,7 @@ def process_sequence(
     )
     unsmoothed = np.zeros(0, np.int64)
     if params.smooth:
+        start_phase(progress, t_count, "mesh: smoothing")
         valid = np.isfinite(filled).all(axis=(1, 2))
         unsmoothed = unsmoothed_frames(valid, params.smooth_min_run)
         nbr = neighbourhoods(garment.faces, garment.rest_vertices, params.neighbourhood_size)
@@ -179,8 +182,7 @@ def process_sequence(
             ),
             min_run_frames=params.smooth_min_run,
         )
-        if progress:
-            progress("smoothing", t_count, t_count)
+        advance(progress, t_count)
     filled_by[observed] = FILL_NONE
     return MeshSequence(garment.faces.copy(), filled, observed, filled_by, skipped, unsmoothed)
 

@@ -44,6 +44,7 @@ from clothcap.mesh.smooth import (
     unsmoothed_frames,
 )
 from clothcap.pattern.design import Pattern
+from clothcap.progress import Progress, advance, start_phase
 
 __all__ = [
     "MemoryStore",
@@ -146,7 +147,7 @@ def process_windows(
     margin_frames: int = 24,
     library_frames: int = 16,
     store: PartStore | None = None,
-    progress: Callable[[str, int, int], None] | None = None,
+    progress: Progress | None = None,
 ) -> tuple[MeshSequence, str]:
     """Mesh, fill and smooth a sequence window by window (module docstring).
 
@@ -160,7 +161,8 @@ def process_windows(
     margin_frames : int, frames either side of a core that hole filling takes examples from
     library_frames : int, most frames of the example library (0: none)
     store : PartStore for the parts (a MemoryStore if None)
-    progress : called as ``progress(stage, done, total)`` per window
+    progress : Progress or None, told of each window of each phase (``mesh: hole filling``,
+        ``mesh: noise floor``, ``mesh: smoothing``)
     returns : MeshSequence, and the fingerprint of everything it was made from
     """
     params = MeshParams() if params is None else params
@@ -173,12 +175,13 @@ def process_windows(
     fill_params = replace(params, smooth=False)
     library = np.zeros(0, np.int64)
     if len(windows) > 1 and library_frames > 0:
+        start_phase(progress, 1, "mesh: example library")
         library = _example_library(pattern, load_frames, windows, params, library_frames)
-        if progress:
-            progress("example library", 1, 1)
+        advance(progress)
 
     fill_inputs = []
-    for k, w in enumerate(windows):
+    start_phase(progress, len(windows), "mesh: hole filling")
+    for w in windows:
         extra = library[(library < w.fill[0]) | (library >= w.fill[1])]
         keys = tuple(frame_keys[w.fill[0] : w.fill[1]]) + tuple(frame_keys[i] for i in extra)
         inputs = _digest(base, w, tuple(extra.tolist()), keys)
@@ -203,8 +206,7 @@ def process_windows(
                     "skipped": skipped + w.fill[0],
                 },
             )
-        if progress:
-            progress("hole filling", k + 1, len(windows))
+        advance(progress)
 
     filled = _FilledFrames(windows, fill_inputs, store)
     if not params.smooth:
@@ -224,7 +226,8 @@ def process_windows(
     if floor is None:
         floor = _noise_floor(windows, filled, nbr, progress, g, load_frames)
     smooth_inputs = []
-    for k, w in enumerate(windows):
+    start_phase(progress, len(windows), "mesh: smoothing")
+    for w in windows:
         used = tuple(fill_inputs[j] for j in filled.overlapping(*w.smooth))
         inputs = _digest(base, w, float(floor), used)
         smooth_inputs.append(inputs)
@@ -242,8 +245,7 @@ def process_windows(
             )
             a, b = w.core[0] - w.smooth[0], w.core[1] - w.smooth[0]
             store.put(f"smooth-{w.name}", inputs, {"vertices": out[a:b]})
-        if progress:
-            progress("smoothing", k + 1, len(windows))
+        advance(progress)
     fills = [store.get(f"fill-{w.name}", fill_inputs[k]) for k, w in enumerate(windows)]
     smooth = [store.get(f"smooth-{w.name}", smooth_inputs[k]) for k, w in enumerate(windows)]
     seq = replace(_assemble(g.faces, fills, smooth, t_count), unsmoothed_frames=unsmoothed)
@@ -311,7 +313,9 @@ def _fully_recovered(garment, load_frames, lo: int, hi: int) -> np.ndarray:
     return fully_recovered_vertices(garment.faces, garment.n_vertices, ids, pts)
 
 
-def _noise_floor(windows, filled: _FilledFrames, nbr, progress, garment, load_frames) -> float:
+def _noise_floor(
+    windows, filled: _FilledFrames, nbr, progress: Progress | None, garment, load_frames
+) -> float:
     """The whole sequence's smoothing noise floor from the filled cores.
 
     Non-rigid motion needs a frame's neighbours only, so each core's motion is computed with
@@ -319,7 +323,8 @@ def _noise_floor(windows, filled: _FilledFrames, nbr, progress, garment, load_fr
     """
     pooled = []
     t_count = windows[-1].core[1]
-    for k, w in enumerate(windows):
+    start_phase(progress, len(windows), "mesh: noise floor")
+    for w in windows:
         lo, hi = max(0, w.core[0] - 1), min(t_count, w.core[1] + 1)
         x, valid = filled.frames(lo, hi)
         measured = _fully_recovered(garment, load_frames, lo, hi)
@@ -332,8 +337,7 @@ def _noise_floor(windows, filled: _FilledFrames, nbr, progress, garment, load_fr
             # whole sequence has, and holds the same neighbours of it: the same motion.
             core = slice(max(a, w.core[0] - lo) - a, min(b, w.core[1] - lo) - a)
             pooled.append(motion[core].ravel())
-        if progress:
-            progress("noise floor", k + 1, len(windows))
+        advance(progress)
     pooled = np.concatenate(pooled or [np.zeros(0)])
     pooled = pooled[np.isfinite(pooled)]  # regions too little measured to align
     return float(np.percentile(pooled, 10)) if pooled.size else 0.0

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +25,7 @@ from PIL import Image, PngImagePlugin
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
 from clothcap.pattern.design import Pattern
+from clothcap.progress import Progress, advance, start_phase
 
 INCH_M = 0.0254
 POINT_M = INCH_M / 72.0
@@ -374,14 +374,14 @@ def image_size_px(layout: PrintLayout, dpi: float) -> tuple[int, int]:
 
 
 def render_png(
-    layout: PrintLayout, dpi: float = 150.0, progress: Callable[..., Iterable] | None = None
+    layout: PrintLayout, dpi: float = 150.0, progress: Progress | None = None
 ) -> np.ndarray:
     """Rasterise a layout at ``dpi``, antialiased.
 
     Pixel (row, col) covers layout x in [col, col + 1] * p and y in [h - row - 1, h - row] * p,
     p = 0.0254 / dpi metres, h the image height in pixels.
 
-    progress : optional tqdm-like wrapper, called as ``progress(iterable, total=n, desc=str)``
+    progress : Progress or None, told of each band rendered (phase ``rendering``)
     returns : (h, w, 3) uint8, sRGB
     """
     dpi = _check_dpi(dpi)
@@ -392,7 +392,7 @@ def render_png(
     return image
 
 
-def _bands(layout: PrintLayout, dpi: float, progress):
+def _bands(layout: PrintLayout, dpi: float, progress: Progress | None):
     """Yield (first row, (rows, w, 3) uint8) bands of the image, top to bottom.
 
     One matplotlib figure, band tall, holds every artist; each band moves its y limits and
@@ -408,8 +408,7 @@ def _bands(layout: PrintLayout, dpi: float, progress):
     p = INCH_M / dpi
     rows = min(_BAND_ROWS, h)
     starts = range(0, h, rows)
-    if progress is not None:
-        starts = progress(starts, total=len(starts), desc="rendering")
+    start_phase(progress, len(starts), "rendering")
     rc = {"lines.scale_dashes": False, "font.family": "DejaVu Sans", "text.antialiased": True}
     with matplotlib.rc_context(rc):
         # Half a pixel extra: Agg truncates the canvas size, so it stays exactly w x rows.
@@ -445,13 +444,14 @@ def _bands(layout: PrintLayout, dpi: float, progress):
             if rgba.shape[:2] != (rows, w):
                 raise RuntimeError(f"Agg canvas is {rgba.shape[:2]}, expected {(rows, w)}")
             yield r0, rgba[: min(rows, h - r0), :, :3].copy()
+            advance(progress)
 
 
 def save_png(
     layout: PrintLayout,
     path: str | os.PathLike,
     dpi: float = 150.0,
-    progress: Callable[..., Iterable] | None = None,
+    progress: Progress | None = None,
 ) -> Path:
     """Write the layout as an RGB PNG at ``dpi`` with its DPI recorded (pHYs), atomically."""
     dpi = _check_dpi(dpi)
@@ -553,7 +553,7 @@ def save_pdf(
     overlap_m: float = 0.01,
     single_page: bool = False,
     landscape: bool = False,
-    progress: Callable[..., Iterable] | None = None,
+    progress: Progress | None = None,
 ) -> Path:
     """Write the layout as a vector PDF at true scale, atomically.
 
@@ -561,7 +561,7 @@ def save_pdf(
         tiles of ``page`` paper (``a4``, ``a3``, ``letter``) with ``margin_m`` margins, each
         with registration crosses, the neighbours' edges (grey dashes inside the overlap), a
         10 cm scale bar and a label naming its row, column, panels and extent.
-    progress : optional tqdm-like wrapper, called as ``progress(iterable, total=n, desc=str)``
+    progress : Progress or None, told of each page written (phase ``pages``)
     """
     from reportlab.pdfgen.canvas import Canvas  # heavy: loaded only to write a PDF
 
@@ -579,17 +579,18 @@ def save_pdf(
         page_m = _page_size_m(page, landscape)
         origin_m = (margin_m, margin_m + _FOOTER_M)
     k = 1.0 / POINT_M
-    items = tiles if progress is None else progress(tiles, total=len(tiles), desc="pages")
+    start_phase(progress, len(tiles), "pages")
     with atomic_path(path) as tmp:
         pdf = Canvas(str(tmp), pagesize=(page_m[0] * k, page_m[1] * k), pageCompression=1)
         pdf.setTitle("clothcap pattern print")
         pdf.setAuthor("clothcap")
         pdf.setSubject(f"{width * 1e3:.1f} x {height * 1e3:.1f} mm at 1:1")
-        for i, tile in enumerate(items):
+        for i, tile in enumerate(tiles):
             _draw_tile(pdf, layout, tile, origin_m, clip=not single_page)
             if not single_page:
                 _draw_furniture(pdf, layout, tile, tiles, i, origin_m, margin_m, overlap_m)
             pdf.showPage()
+            advance(progress)
         pdf.save()
     return Path(path)
 

@@ -23,13 +23,13 @@ third of a second (``motion_features``), as the cloth's state depends on the rec
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from clothcap.errors import ClothcapError
 from clothcap.mesh.meshik import MeshIK
+from clothcap.progress import Progress, advance, start_phase
 from clothcap.retarget.basis import (
     Basis,
     from_root_frame,
@@ -268,7 +268,7 @@ def retarget(
     conform: bool = True,
     retargeter: Retargeter | None = None,
     max_iterations: int | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Progress | None = None,
     solve_frames: np.ndarray | None = None,
 ) -> RetargetResult:
     """Animate the basis's garment with a skeleton's motion.
@@ -289,8 +289,8 @@ def retarget(
     max_iterations : int, optional
         MeshIK Gauss-Newton iterations per frame at most (None: as
         ``Retargeter.solve_local``).
-    progress : callable, optional
-        Called as ``progress(done, total)`` after each frame.
+    progress : Progress, optional
+        Told of each frame solved (``clothcap.progress``).
     solve_frames : (T,) bool, optional
         The frames to solve (default all); the others only give the motion before the
         solved ones (the pose prior's features).
@@ -325,6 +325,7 @@ def retarget(
     weights = np.empty((t_count, basis.n_poses))
     seconds = np.empty(t_count)
     w = None
+    start_phase(progress, t_count)
     for t, row in enumerate(rows):
         start = time.perf_counter()
         prior = None if features is None else rt.prior_weights(features[row])
@@ -336,8 +337,7 @@ def retarget(
         )
         seconds[t] = time.perf_counter() - start
         weights[t] = w
-        if progress:
-            progress(t + 1, t_count)
+        advance(progress)
     world = from_root_frame(out, origin[rows], root_rotation[rows])
     return RetargetResult(world, basis.faces.copy(), weights, seconds, float(fps))
 

@@ -101,19 +101,8 @@ def mesh_capture(
                     pts.append(np.zeros((0, 3)))
             return ids, pts
 
-        bar: list = [None, None]  # the current stage's name and tqdm bar: one bar at a time
-
-        def report(stage: str, done: int, total: int) -> None:
-            if not progress:
-                return
-            if bar[0] != stage:
-                if bar[1] is not None:
-                    bar[1].close()
-                bar[0] = stage
-                bar[1] = progress_bar(total, f"mesh: {stage}", "window")
-            bar[1].n = done
-            bar[1].refresh()
-
+        # one display, reset at each phase of the processing ("mesh: hole filling", ...)
+        bar = progress_bar(None, "mesh", "window", enabled=progress)
         store = PartFolder(mesh_parts_folder(root), force=force)
         try:
             seq, _ = process_windows(
@@ -124,11 +113,10 @@ def mesh_capture(
                 window_frames=window_frames,
                 margin_frames=margin_frames,
                 store=store,
-                progress=report,
+                progress=bar,
             )
         finally:
-            if bar[1] is not None:
-                bar[1].close()
+            bar.close()
         save_mesh_sequence(seq, out, inputs=seq_inputs)
         store.prune()
     return seq

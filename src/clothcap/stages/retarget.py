@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +18,7 @@ import numpy as np
 from clothcap.errors import ClothcapError
 from clothcap.export import export_mesh_sequence, format_key
 from clothcap.mesh import load_mesh_sequence
+from clothcap.progress import Progress
 from clothcap.retarget.basis import LEG_PARENTS, Basis, load_basis, load_skeleton, select_basis
 from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion, read_bvh, resample
 from clothcap.retarget.retarget import POSE_PRIOR, Retargeter, RetargetResult, retarget_motion
@@ -179,7 +179,7 @@ def retarget_capture(
     unit: float | str = "auto",
     fps: float | None = None,
     basis_file: str | os.PathLike | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Progress | None = None,
     pose_prior: float = POSE_PRIOR,
 ) -> tuple[Path, RetargetResult]:
     """Animate a capture's basis with a BVH clip and export the mesh sequence.
@@ -200,8 +200,8 @@ def retarget_capture(
         Frames per second of the result (default: the capture's).
     basis_file : str or path, optional
         The basis (default ``basis_path(capture.root)``).
-    progress : callable, optional
-        Called as ``progress(done, total)`` after each frame.
+    progress : Progress, optional
+        Told of each frame retargeted (``clothcap.progress``).
     pose_prior : float
         The pose-space prior's weight (``Retargeter``; 0: the paper's MeshIK).
 

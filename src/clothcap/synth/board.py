@@ -23,6 +23,7 @@ import numpy as np
 from clothcap.camera.board import Board, BoardPoses, board_image, rotation_matrices
 from clothcap.camera.model import Camera, CameraGroup
 from clothcap.io.atomic import atomic_path
+from clothcap.progress import Progress, advance
 
 # The board frame of a board lying face up on the floor, in world coordinates (z up).
 FLOOR_ROTATION = np.diag([1.0, -1.0, -1.0])
@@ -243,11 +244,11 @@ def write_board_footage(
     poses: BoardPoses,
     seed: int,
     rendering: Rendering = Rendering(),
-    progress=None,
+    progress: Progress | None = None,
 ) -> Path:
     """Render a board sequence into ``root/footage/CAM/NNNNNN.png`` (the capture layout).
 
-    progress : optional callable(n) told after each image (e.g. a tqdm ``update``)
+    progress : Progress or None, told of each image written (``clothcap.progress``)
     returns : the footage folder
     """
     footage = Path(root) / "footage"
@@ -257,8 +258,7 @@ def write_board_footage(
         with atomic_path(path) as tmp:
             if not cv2.imwrite(str(tmp), img[..., 0]):
                 raise OSError(f"{path}: could not write image")
-        if progress is not None:
-            progress(1)
+        advance(progress)
     return footage
 
 

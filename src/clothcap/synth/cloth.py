@@ -21,7 +21,6 @@ collision radius plus the 3 mm contact margin that catches fast cloth a step ear
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +29,7 @@ from scipy.spatial.transform import Rotation
 
 from clothcap.errors import ClothcapError
 from clothcap.pattern.design import Pattern
+from clothcap.progress import Progress, advance
 
 __all__ = [
     "ClothMaterial",
@@ -129,7 +129,7 @@ def simulate_drop(
     seed: int = 0,
     *,
     timestep: float = 0.002,
-    progress: Callable | None = None,
+    progress: Progress | None = None,
     material: ClothMaterial = DROP_MATERIAL,
 ) -> ClothMotion:
     """Drop a sheet onto a cup standing on the floor.
@@ -143,7 +143,7 @@ def simulate_drop(
     fps : float, output frames per second
     seed : int, the same seed gives bit-identical output
     timestep : float, seconds, MuJoCo's step, at most ``MAX_TIMESTEP_S``
-    progress : callable(done, total) or a tqdm-like object with ``update``
+    progress : Progress or None, told of each frame simulated (``clothcap.progress``)
     material : ClothMaterial
     returns : ClothMotion with the cup as one ObstacleTrack and ``floor_z`` 0
     """
@@ -239,7 +239,7 @@ def simulate_sleeve(
     seed: int = 0,
     *,
     timestep: float = 0.002,
-    progress: Callable | None = None,
+    progress: Progress | None = None,
     material: ClothMaterial = SLEEVE_MATERIAL,
     settle_s: float = 0.25,
 ) -> ClothMotion:
@@ -496,7 +496,16 @@ def _build(garment, start, geoms: str, material: ClothMaterial, dt: float, pins,
     return model, data, used
 
 
-def _run(model, data, n_frames: int, n_sub: int, progress, drive=None, first_step=0, record=None):
+def _run(
+    model,
+    data,
+    n_frames: int,
+    n_sub: int,
+    progress: Progress | None,
+    drive=None,
+    first_step=0,
+    record=None,
+):
     """Step the model; flex vertices (T, n_used, 3) at each frame (frame 0: the start).
 
     ``drive(step)`` runs before every step. A frame holds the state at its time: ``mj_step``
@@ -520,7 +529,7 @@ def _run(model, data, n_frames: int, n_sub: int, progress, drive=None, first_ste
             raise ClothcapError(f"the cloth simulation diverged at frame {frame}")
         if record is not None:
             record(frame)
-        _report(progress, frame + 1, n_frames)
+        advance(progress)
     return out
 
 
@@ -534,15 +543,6 @@ def _all_vertices(garment, start: np.ndarray, used: np.ndarray, frames: np.ndarr
         _, near = cKDTree(start[used]).query(start[unused])
         out[:, unused] = frames[:, near] + (start[unused] - start[used][near])
     return out
-
-
-def _report(progress, done: int, total: int) -> None:
-    if progress is None:
-        return
-    if hasattr(progress, "update"):
-        progress.update(1)
-    else:
-        progress(done, total)
 
 
 # --------------------------------------------------------------------------- geometry

@@ -33,7 +33,6 @@ import dataclasses
 import hashlib
 import json
 import os
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,7 +45,7 @@ from clothcap.camera.model import CameraGroup
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
 from clothcap.pattern.design import Pattern, new_pattern
-from clothcap.progress import progress_bar
+from clothcap.progress import Progress, progress_bar
 from clothcap.retarget.basis import save_skeleton
 from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion, conform_bones, read_bvh, resample
 from clothcap.synth import cloth as cloth_module
@@ -252,7 +251,7 @@ def simulate_pants(
     timestep: float = 0.004,
     settle_s: float = 0.5,
     blend_s: float = 0.5,
-    progress: Callable | None = None,
+    progress: Progress | None = None,
 ):
     """Simulate the pants worn on legs that follow ``motion``.
 
@@ -269,7 +268,7 @@ def simulate_pants(
     timestep : float, seconds, MuJoCo's step, at most ``cloth.MAX_TIMESTEP_S``
     settle_s, blend_s : float, seconds of lead-in before frame 0: standing with straight legs
         while the capsules grow to full size, then blending to the clip's first pose
-    progress : callable(done, total) or a tqdm-like object with ``update``
+    progress : Progress or None, told of each frame simulated (``clothcap.progress``)
     returns : ClothMotion, ``vertices`` (T, V, 3) metres in the pattern's vertex order, the
         five capsules as ObstacleTracks, ``floor_z`` (None without the floor)
     """
@@ -553,7 +552,7 @@ def simulated_pants(
     bvh: str | Path | None = None,
     unit: float | str = "auto",
     in_place: bool = True,
-    progress: Callable | None = None,
+    progress: Progress | None = None,
 ):
     """The studio's pants simulated on its clip (``simulate_pants``), cached in ``cache_dir``.
 
