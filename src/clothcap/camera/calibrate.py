@@ -55,12 +55,20 @@ FLOOR_ROTATION = np.diag([1.0, -1.0, -1.0])
 class Intrinsics:
     """One camera calibrated on its own (``cv2.calibrateCamera``).
 
-    matrix : (3, 3) float, K, pixels
-    distortions : (5,) float, [k1, k2, p1, p2, k3] (OpenCV's default model, which this fits)
-    rms : float, reprojection RMS, pixels
-    views : (k,) int, the views used
+    Attributes
+    ----------
+    matrix : (3, 3) float, pixels
+        Intrinsics K.
+    distortions : (5,) float
+        [k1, k2, p1, p2, k3] (OpenCV's default model, which this fits).
+    rms : float, pixels
+        Reprojection RMS.
+    views : (k,) int
+        The views used.
     view_rms : (k,) float, pixels
-    rotations, translations : (k, 3) float, board to camera (Rodrigues; metres)
+        Reprojection RMS of each view used.
+    rotations, translations : (k, 3) float
+        Board to camera per view used: Rodrigues vectors, and metres.
     """
 
     matrix: np.ndarray
@@ -93,6 +101,11 @@ def calibrate_intrinsics(
     -------
     Intrinsics
         OpenCV's 5-coefficient model, with the board's pose in each view used.
+
+    Raises
+    ------
+    ClothcapError
+        When the board was found in fewer than ``min_views`` views.
     """
     obs = observations
     name = obs.camera_names[camera]
@@ -148,6 +161,11 @@ def chain_extrinsics(
     (C, 3) float ndarray, (C, 3) float ndarray
         Rotations (Rodrigues) and translations, root frame to each camera. ClothcapError
         naming the cameras not linked to the others by shared views.
+
+    Raises
+    ------
+    ClothcapError
+        When some cameras share no board view with the root camera or any camera linked to it.
     """
     C = len(intrinsics)
     poses = [
@@ -241,6 +259,12 @@ def calibrate_rig(
     -------
     RigCalibration
         Cameras in the order of ``observations.camera_names``.
+
+    Raises
+    ------
+    ClothcapError
+        When the floor board's view fits badly in every camera (choose another with
+        ``--world floor:VIEW``), or a camera cannot be calibrated or linked to the rig.
     """
     obs = observations
     C = len(obs.camera_names)

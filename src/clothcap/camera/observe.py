@@ -28,12 +28,20 @@ from clothcap.progress import Progress, advance
 class BoardObservations:
     """Board corners seen by the cameras of a rig over a sequence of synchronized views.
 
-    camera_names : tuple of str, camera names
-    sizes : tuple of (width, height) int, pixels, one per camera
-    views : tuple of str, a label per view (frame number or image name)
-    camera, view, corner : (n,) int, which camera saw which corner id in which view
-    pixels : (n, 2) float, where, pixels
-    skipped : tuple of str, images (``CAM/VIEW``) in which no board was found
+    Attributes
+    ----------
+    camera_names : tuple of str
+        Camera names.
+    sizes : tuple of (width, height) int, pixels
+        One per camera.
+    views : tuple of str
+        A label per view (frame number or image name).
+    camera, view, corner : (n,) int
+        Which camera saw which corner id in which view.
+    pixels : (n, 2) float, pixels
+        Where.
+    skipped : tuple of str
+        Images (``CAM/VIEW``) in which no board was found.
     """
 
     camera_names: tuple[str, ...]
@@ -178,10 +186,16 @@ def observations_from_detections(
 class BoardFootage:
     """Synchronized board images or videos, one source per camera.
 
-    camera_names : tuple of str, camera names
-    views : tuple of str, view labels (image file stems, or video frame numbers)
-    sources : tuple, per camera a dict view label -> image path, or a video path
-    step : int, every step-th video frame is a view
+    Attributes
+    ----------
+    camera_names : tuple of str
+        Camera names.
+    views : tuple of str
+        View labels (image file stems, or video frame numbers).
+    sources : tuple
+        Per camera a dict view label -> image path, or a video path.
+    step : int
+        Every step-th video frame is a view.
     """
 
     camera_names: tuple[str, ...]

@@ -42,8 +42,12 @@ _SMOOTH_COS = 0.5
 class PointLight:
     """A point light.
 
+    Attributes
+    ----------
     position_m : (3,) float, metres
-    intensity : (3,) float, linear RGB irradiance on a surface 1 m away facing the light
+        Where the light is.
+    intensity : (3,) float
+        Linear RGB irradiance on a surface 1 m away facing the light.
     """
 
     position_m: np.ndarray
@@ -54,8 +58,12 @@ class PointLight:
 class DirectionalLight:
     """A distant light.
 
-    direction : (3,) float, unit vector from the scene towards the light
-    irradiance : (3,) float, linear RGB irradiance on a surface facing the light
+    Attributes
+    ----------
+    direction : (3,) float
+        Unit vector from the scene towards the light.
+    irradiance : (3,) float
+        Linear RGB irradiance on a surface facing the light.
     """
 
     direction: np.ndarray
@@ -66,11 +74,18 @@ class DirectionalLight:
 class Studio:
     """The lights and the unlit surroundings.
 
-    lights : tuple of PointLight / DirectionalLight
-    ambient : (3,) float, linear RGB irradiance reaching every surface (no shadows)
-    background_rgb : (3,) float, linear RGB radiance where a ray hits nothing
-    floor_rgb : (3,) float, linear albedo of the floor plane
-    floor_half_size_m : float, the floor is a square of twice this side around the origin
+    Attributes
+    ----------
+    lights : tuple of PointLight or DirectionalLight
+        The lights.
+    ambient : (3,) float
+        Linear RGB irradiance reaching every surface (no shadows).
+    background_rgb : (3,) float
+        Linear RGB radiance where a ray hits nothing.
+    floor_rgb : (3,) float
+        Linear albedo of the floor plane.
+    floor_half_size_m : float, metres
+        The floor is a square of twice this side around the origin.
     """
 
     lights: tuple
@@ -86,10 +101,16 @@ class Studio:
 class Surface:
     """A uniformly coloured triangle mesh (a cup, an arm).
 
+    Attributes
+    ----------
     name : str
+        The prop's name.
     vertices : (n, 3) float, metres
+        Its vertices.
     faces : (f, 3) int
-    rgb : (3,) float, linear albedo
+        Its triangles.
+    rgb : (3,) float
+        Linear albedo.
     """
 
     name: str
@@ -102,12 +123,19 @@ class Surface:
 class PrintedCloth:
     """The cloth with its printed pattern.
 
+    Attributes
+    ----------
     vertices : (V, 3) float, metres
-    faces : (M, 3) int, one triangle per marker; the printed (front) side is the one
-        ``cross(v1 - v0, v2 - v0)`` points to
-    printed_albedo : (M, 3) float, linear albedo of each marker's ink
-    fabric_albedo : (3,) float, linear albedo of the unprinted fabric (gaps and back side)
-    gap_fraction : float, width of the white gap between printed triangles over the edge
+        The cloth's vertices.
+    faces : (M, 3) int
+        One triangle per marker; the printed (front) side is the one ``cross(v1 - v0, v2 - v0)``
+        points to.
+    printed_albedo : (M, 3) float
+        Linear albedo of each marker's ink.
+    fabric_albedo : (3,) float
+        Linear albedo of the unprinted fabric (gaps and back side).
+    gap_fraction : float
+        Width of the white gap between printed triangles over the edge.
     """
 
     vertices: np.ndarray
@@ -135,9 +163,14 @@ class PrintedCloth:
 class SceneGeometry:
     """Everything a ray can hit at one instant.
 
+    Attributes
+    ----------
     cloth : PrintedCloth
-    surfaces : tuple of Surface, the props
-    floor_z : float or None, height of the floor plane (metres), None for no floor
+        The printed cloth.
+    surfaces : tuple of Surface
+        The props.
+    floor_z : float or None, metres
+        Height of the floor plane, None for no floor.
     """
 
     cloth: PrintedCloth
@@ -166,10 +199,28 @@ def printed_cloth(
 ) -> PrintedCloth:
     """The printed cloth of ``pattern`` at ``vertices``.
 
-    vertices : (V, 3) float, metres, in garment vertex order (or any order ``faces`` indexes)
-    faces : (M, 3) int, defaults to the garment's faces
-    gap_fraction : float in [0, 0.5), white gap between printed triangles over the edge
-    fabric_albedo : float, linear albedo of the white fabric; ink multiplies it
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern (its printed colours).
+    vertices : (V, 3) float, metres
+        In garment vertex order (or any order ``faces`` indexes).
+    faces : (M, 3) int, optional
+        Defaults to the garment's faces.
+    gap_fraction : float in [0, 0.5)
+        White gap between printed triangles, over the edge.
+    fabric_albedo : float
+        Linear albedo of the white fabric; ink multiplies it.
+
+    Returns
+    -------
+    PrintedCloth
+        The cloth to render.
+
+    Raises
+    ------
+    ClothcapError
+        When ``gap_fraction`` is outside [0, 0.5).
     """
     faces = pattern.garment.faces if faces is None else np.asarray(faces)
     vertices = np.asarray(vertices, dtype=np.float64)
@@ -194,17 +245,25 @@ def printed_cloth(
 class RenderOptions:
     """How a camera forms its image.
 
-    supersample : int, s x s stratified samples per pixel (anti-aliasing) where a pixel may
-        hold an edge (its surface, marker, gap or shadow differs from a neighbour's; the
-        rest are shaded once at their centre); 1 = pixel centres only
-    noise_sigma : float, Gaussian read noise, fraction of full scale (linear)
-    full_well : float, electrons at full scale for shot noise (variance = signal / full_well);
-        0 for none
-    defocus_sigma_px : float, Gaussian blur of the optics, pixels (0 = sharp)
-    motion_blur : float, fraction of the frame interval the shutter is open (used by the
-        scene writer, which passes the geometry across the shutter to ``render_view``)
-    exposure : float, scale of scene radiance onto the sensor's full scale
-    jpeg_quality : int in [1, 100] or None; the camera delivers JPEG at this quality
+    Attributes
+    ----------
+    supersample : int
+        s x s stratified samples per pixel (anti-aliasing) where a pixel may hold an edge (its
+        surface, marker, gap or shadow differs from a neighbour's; the rest are shaded once at
+        their centre); 1 = pixel centres only.
+    noise_sigma : float
+        Gaussian read noise, fraction of full scale (linear).
+    full_well : float
+        Electrons at full scale for shot noise (variance = signal / full_well); 0 for none.
+    defocus_sigma_px : float, pixels
+        Gaussian blur of the optics (0 = sharp).
+    motion_blur : float
+        Fraction of the frame interval the shutter is open (used by the scene writer, which
+        passes the geometry across the shutter to ``render_view``).
+    exposure : float
+        Scale of scene radiance onto the sensor's full scale.
+    jpeg_quality : int in [1, 100] or None
+        The camera delivers JPEG at this quality.
     """
 
     supersample: int = SUPERSAMPLE
@@ -230,9 +289,14 @@ class RenderOptions:
 class Render:
     """One rendered view.
 
-    image : (h, w, 3) uint8, sRGB, as the camera delivers it (after JPEG if requested)
-    marker_ids : (h, w) int32, marker whose printed front hits the pixel-centre ray, or -1
-    encoded : bytes or None, the JPEG file when ``jpeg_quality`` is set
+    Attributes
+    ----------
+    image : (h, w, 3) uint8
+        sRGB, as the camera delivers it (after JPEG if requested).
+    marker_ids : (h, w) int32
+        Marker whose printed front hits the pixel-centre ray, or -1.
+    encoded : bytes or None
+        The JPEG file when ``jpeg_quality`` is set.
     """
 
     image: np.ndarray
@@ -244,9 +308,14 @@ class Render:
 class ViewRays:
     """A camera's eye rays, reusable across frames (undistorting is the slow part).
 
-    origin : (3,) float, metres, the camera centre
-    samples : (h, w, s*s, 3) float32, unit directions of the sub-pixel samples
-    centres : (h, w, 3) float32, unit directions through the pixel centres
+    Attributes
+    ----------
+    origin : (3,) float, metres
+        The camera centre.
+    samples : (h, w, s*s, 3) float32
+        Unit directions of the sub-pixel samples.
+    centres : (h, w, 3) float32
+        Unit directions through the pixel centres.
     """
 
     origin: np.ndarray
@@ -255,7 +324,26 @@ class ViewRays:
 
 
 def view_rays(camera: Camera, supersample: int = 2) -> ViewRays:
-    """The eye rays of every pixel of ``camera``, ``supersample`` x ``supersample`` each."""
+    """The eye rays of every pixel of ``camera``, ``supersample`` x ``supersample`` each.
+
+    Parameters
+    ----------
+    camera : Camera
+        The camera (distortion included).
+    supersample : int
+        Samples per pixel side, >= 1.
+
+    Returns
+    -------
+    ViewRays
+        The camera centre, the (h, w, s^2, 3) float32 sample directions and the (h, w, 3)
+        pixel-centre directions (unit vectors).
+
+    Raises
+    ------
+    ClothcapError
+        When ``supersample`` is not a positive integer.
+    """
     s = int(supersample)
     if s < 1:
         raise ClothcapError(f"supersample must be a positive integer, got {supersample}")
@@ -484,15 +572,33 @@ def render_view(
 ) -> Render:
     """Render what ``camera`` sees of ``geometry``.
 
-    camera : Camera, its size, intrinsics, distortion and pose
-    geometry : SceneGeometry at the frame instant (gives the marker-id image)
-    studio : Studio, lights and surroundings
+    Parameters
+    ----------
+    camera : Camera
+        Its size, intrinsics, distortion and pose.
+    geometry : SceneGeometry
+        At the frame instant (gives the marker-id image).
+    studio : Studio
+        Lights and surroundings.
     options : RenderOptions
-    seed : int, seed of the sensor noise
-    rays : ViewRays of this camera and ``options.supersample`` (computed if None)
-    shutter : SceneGeometry sequence over the open shutter (motion blur); sub-pixel sample j
-        is traced in ``shutter[j % len(shutter)]``; empty = ``geometry`` for all samples
-    returns : Render
+        Supersampling, noise, defocus, exposure and JPEG encoding.
+    seed : int
+        Seed of the sensor noise.
+    rays : ViewRays, optional
+        Of this camera and ``options.supersample`` (computed if None).
+    shutter : sequence of SceneGeometry
+        Geometry over the open shutter (motion blur); sub-pixel sample j is traced in
+        ``shutter[j % len(shutter)]``; empty = ``geometry`` for all samples.
+
+    Returns
+    -------
+    Render
+        The sRGB image, its marker-id image and the JPEG file when requested.
+
+    Raises
+    ------
+    ClothcapError
+        When ``shutter`` holds more than ``supersample^2`` instants.
     """
     s = options.supersample
     w, h = camera.size
@@ -575,10 +681,21 @@ def projected_marker_area(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pixel area of each marker's triangle seen from its front, and whether it faces us.
 
+    Parameters
+    ----------
+    camera : Camera
+        The camera.
     vertices : (V, 3) float, metres
+        The cloth's vertices.
     faces : (M, 3) int
-    returns : area (M,) float, pixels (0 when back-facing, behind the camera or entirely
-        outside the image); front_facing (M,) bool
+        The markers' triangles.
+
+    Returns
+    -------
+    area : (M,) float, pixels
+        0 when back-facing, behind the camera or entirely outside the image.
+    front_facing : (M,) bool
+        True where the printed front faces the camera.
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     p = vertices[faces]
@@ -596,7 +713,25 @@ def projected_marker_area(
 
 
 def marker_pixel_counts(marker_ids: np.ndarray, n_markers: int) -> np.ndarray:
-    """(M,) int32: pixels of each marker in a marker-id image (-1 = none)."""
+    """Pixels of each marker in a marker-id image.
+
+    Parameters
+    ----------
+    marker_ids : int array
+        A marker-id image (-1 = none), any shape.
+    n_markers : int
+        M.
+
+    Returns
+    -------
+    (M,) int32
+        Pixel counts.
+
+    Examples
+    --------
+    >>> marker_pixel_counts(np.array([[0, 0, -1], [2, 0, -1]]), 3).tolist()
+    [3, 0, 1]
+    """
     ids = np.asarray(marker_ids).ravel()
     return np.bincount(ids[ids >= 0], minlength=n_markers)[:n_markers].astype(np.int32)
 
@@ -610,8 +745,20 @@ def unoccluded_marker_pixels(
     intersected with the marker's triangle alone, and counted when it hits the printed front
     area, exactly as the marker-id image does but without occlusion. Back-facing markers and
     markers behind the camera count 0.
-    rays : ViewRays of ``camera`` (only ``centres`` is used; computed if None)
-    returns : (M,) int32, pixels
+
+    Parameters
+    ----------
+    camera : Camera
+        The camera.
+    cloth : PrintedCloth
+        The cloth.
+    rays : ViewRays, optional
+        Of ``camera`` (only ``centres`` is used; computed if None).
+
+    Returns
+    -------
+    (M,) int32, pixels
+        The counts.
     """
     w, h = camera.size
     centres = view_rays(camera, 1).centres if rays is None else rays.centres
