@@ -30,7 +30,7 @@ from clothcap.cli.options import LibraryDefault, check_writable
 )
 @click.option(
     "--world",
-    default=LibraryDefault("clothcap.camera.calibrate", "calibrate_rig", "world"),
+    default=LibraryDefault("clothcap.camera.defaults", "CALIBRATION_WORLD"),
     show_default=True,
     help="World frame: floor (the board in the first view lies on the floor: origin at its "
     "corner 0, z up), floor:VIEW (that view), or camera:NAME.",
@@ -45,14 +45,14 @@ from clothcap.cli.options import LibraryDefault, check_writable
 @click.option(
     "--step",
     type=click.IntRange(min=1),
-    default=LibraryDefault("clothcap.camera.observe", "read_board_footage", "step"),
+    default=LibraryDefault("clothcap.camera.defaults", "BOARD_FOOTAGE_STEP"),
     show_default=True,
     help="Use every STEP-th video frame.",
 )
 @click.option(
     "--min-views",
     type=click.IntRange(min=3),
-    default=LibraryDefault("clothcap.camera.calibrate", "calibrate_rig", "min_views"),
+    default=LibraryDefault("clothcap.camera.defaults", "CALIBRATION_MIN_VIEWS"),
     show_default=True,
     help="Views each camera must find the board in.",
 )
@@ -63,21 +63,20 @@ def calibrate(source, board, out, world, report_dir, step, min_views) -> None:
     camera (matched by file name) or one video per camera. Images without the board are
     skipped and listed; views that fit far worse than the rest are flagged and left out.
     """
-    from tqdm import tqdm
-
     from clothcap.camera.board import parse_board
     from clothcap.camera.calibrate import calibrate_rig
     from clothcap.camera.calibreport import write_report
     from clothcap.camera.formats import write_calibration
     from clothcap.camera.observe import observe_board, read_board_footage
+    from clothcap.progress import progress_bar
 
     brd = parse_board(board)
     for path, option in ((out, "--out"), (report_dir, "--report")):
         if path is not None:
             check_writable(path, option)
     footage = read_board_footage(source, step=step)
-    with tqdm(total=footage.n_images, desc="finding the board", unit="image") as bar:
-        obs = observe_board(brd, footage.cameras, footage.views, footage.images(), bar.update)
+    with progress_bar(footage.n_images, "finding the board", "image") as bar:
+        obs = observe_board(brd, footage.camera_names, footage.views, footage.images(), bar)
     cal = calibrate_rig(brd, obs, world=world, min_views=min_views)
     out = out if out is not None else source / "calibration.toml"
     write_calibration(cal.cameras, out)
@@ -104,6 +103,6 @@ def calibration_convert(src, dst) -> None:
     from clothcap.camera.formats import read_calibration, write_calibration
 
     check_writable(dst, "DST")
-    group = read_calibration(src)
-    write_calibration(group, dst)
-    click.echo(f"{dst}: {len(group)} cameras ({', '.join(group.names)})")
+    cameras = read_calibration(src)
+    write_calibration(cameras, dst)
+    click.echo(f"{dst}: {len(cameras)} cameras ({', '.join(cameras.names)})")

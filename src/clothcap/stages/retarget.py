@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -19,9 +18,17 @@ import numpy as np
 from clothcap.errors import ClothcapError
 from clothcap.export import export_mesh_sequence, format_key
 from clothcap.mesh import load_mesh_sequence
+from clothcap.progress import Progress
 from clothcap.retarget.basis import LEG_PARENTS, Basis, load_basis, load_skeleton, select_basis
 from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion, read_bvh, resample
 from clothcap.retarget.retarget import POSE_PRIOR, Retargeter, RetargetResult, retarget_motion
+from clothcap.stages.defaults import (
+    BASIS_MIN_OBSERVED,
+    BASIS_POSES,
+    BASIS_SEED,
+    BASIS_SELECTION,
+    SKELETON_OFFSET,
+)
 from clothcap.store.capture import Capture
 
 __all__ = [
@@ -54,7 +61,7 @@ def capture_skeleton(
     bvh: str | os.PathLike | None = None,
     *,
     unit: float | str = "auto",
-    offset: int = 0,
+    offset: int = SKELETON_OFFSET,
 ) -> Motion:
     """The skeleton pose at every frame of a capture, resampled to its frame rate.
 
@@ -109,13 +116,13 @@ def capture_skeleton(
 
 def capture_basis(
     capture: Capture,
-    k: int = 27,
+    k: int = BASIS_POSES,
     *,
     skeleton: Motion | None = None,
-    min_observed: float = 0.0,
+    min_observed: float = BASIS_MIN_OBSERVED,
     mesh_file: str | os.PathLike | None = None,
-    selection: str = "cover",
-    seed: int = 0,
+    selection: str = BASIS_SELECTION,
+    seed: int = BASIS_SEED,
 ) -> Basis:
     """Pick ``k`` example poses of a capture's mesh sequence (``mesh/meshes.npz``).
 
@@ -184,7 +191,7 @@ def retarget_capture(
     unit: float | str = "auto",
     fps: float | None = None,
     basis_file: str | os.PathLike | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Progress | None = None,
     pose_prior: float = POSE_PRIOR,
 ) -> tuple[Path, RetargetResult]:
     """Animate a capture's basis with a BVH clip and export the mesh sequence.
@@ -205,8 +212,8 @@ def retarget_capture(
         Frames per second of the result (default: the capture's).
     basis_file : str or path, optional
         The basis (default ``basis_path(capture.root)``).
-    progress : callable, optional
-        Called as ``progress(done, total)`` after each frame.
+    progress : Progress, optional
+        Told of each frame retargeted (``clothcap.progress``).
     pose_prior : float
         The pose-space prior's weight (``Retargeter``; 0: the paper's MeshIK).
 

@@ -38,7 +38,6 @@ import dataclasses
 import hashlib
 import json
 import os
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,7 +50,7 @@ from clothcap.camera.model import CameraGroup
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
 from clothcap.pattern.design import Pattern, new_pattern
-from clothcap.progress import progress_bar
+from clothcap.progress import Progress, progress_bar
 from clothcap.retarget.basis import save_skeleton
 from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion, conform_bones, read_bvh, resample
 from clothcap.synth import cloth as cloth_module
@@ -362,7 +361,7 @@ def simulate_pants(
     timestep: float = 0.004,
     settle_s: float = 0.5,
     blend_s: float = 0.5,
-    progress: Callable | None = None,
+    progress: Progress | None = None,
 ):
     """Simulate the pants worn on legs that follow ``motion``.
 
@@ -392,8 +391,8 @@ def simulate_pants(
     settle_s, blend_s : float, seconds
         Lead-in before frame 0: standing with straight legs while the capsules grow to full
         size, then blending to the clip's first pose.
-    progress : callable, optional
-        ``progress(done, total)``, or a tqdm-like object with ``update``.
+    progress : Progress, optional
+        Told of each frame simulated (``clothcap.progress``).
 
     Returns
     -------
@@ -767,7 +766,7 @@ def simulated_pants(
     bvh: str | Path | None = None,
     unit: float | str = "auto",
     in_place: bool = True,
-    progress: Callable | None = None,
+    progress: Progress | None = None,
 ):
     """The studio's pants simulated on its clip (``simulate_pants``), cached in ``cache_dir``.
 
@@ -791,7 +790,7 @@ def simulated_pants(
         Its length unit (``read_bvh``).
     in_place : bool
         Keep the pelvis above where it starts (``studio_motion``).
-    progress : callable, optional
+    progress : Progress, optional
         Passed to ``simulate_pants``.
 
     Returns
