@@ -50,7 +50,7 @@ from clothcap.camera.model import CameraGroup
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
 from clothcap.pattern.design import Pattern, new_pattern
-from clothcap.progress import Progress, progress_bar
+from clothcap.progress import Progress, advance, progress_bar
 from clothcap.retarget.basis import save_skeleton
 from clothcap.retarget.bvh import REQUIRED_JOINTS, Motion, conform_bones, read_bvh, resample
 from clothcap.synth import cloth as cloth_module
@@ -63,7 +63,6 @@ from clothcap.synth.cloth import (
     _all_vertices,
     _build,
     _capsule_mesh,
-    _report,
 )
 from clothcap.synth.cloth import _check_clip as check_clip
 from clothcap.synth.render import PointLight, RenderOptions, Studio
@@ -481,7 +480,7 @@ def simulate_pants(
         frames[frame - n_lead] = data.flexvert_xpos
         if not np.isfinite(frames[frame - n_lead]).all():
             raise ClothcapError(f"the cloth simulation diverged at frame {frame - n_lead}")
-        _report(progress, frame - n_lead + 1, n_frames)
+        advance(progress)
     vertices = _all_vertices(garment, rest, used, frames)
     clip = dataclasses.replace(
         track, positions=track.positions[n_lead:], root_rotation=track.root_rotation[n_lead:]
