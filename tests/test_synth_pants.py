@@ -83,15 +83,17 @@ def clip():
 #: How deep a cloth vertex (the centre of the cloth's collision sphere) may lie below the
 #: floor: the cloth's collision radius. The simulation is chaotic (floating point changes the
 #: trajectory), so the bound must hold on every trajectory: over perturbed runs of the studio
-#: clip (benchmarks/penetration.py) no vertex went below the floor; before the floor made room
-#: under the kneeling knee (and the contacts had the cloth's stiffness), 1.6-9.1 mm below it.
+#: clip (benchmarks/penetration.py) at most 0.15 mm below the floor (1.0 mm before the kicks'
+#: substeps); before the floor made room under the kneeling knee (and the contacts had the
+#: cloth's stiffness), 1.6-9.1 mm below it.
 MAX_FLOOR_DEPTH_M = PANTS_MATERIAL.radius_m
-#: How deep a vertex of the 4-frame capture (standing, slow) may lie inside the legs (the
-#: convex meshes' depth): the collision radius plus the soft contacts' give under the cloth's
-#: tension where it is pulled tight over the thigh. Perturbed runs of its simulation (jitter,
-#: step, seed; by this measure): 1.5-3.2 mm (before the contacts had the cloth's stiffness:
-#: 6.2 mm, issue 14).
-MAX_LEG_DEPTH_M = 0.006
+#: How deep a vertex of the 4-frame capture may lie inside the legs (the convex meshes'
+#: depth): half the collision radius. Perturbed runs of its simulation (benchmarks/
+#: penetration.py --frames 4: seed3, seed3+jitter, seed3+step35): no vertex inside, the
+#: nearest 2.2-2.6 mm off the exact capsules; before the kicks' substeps (the clip starts in
+#: a fast step) and the stiffer contacts, 1.5-3.2 mm inside (6.2 mm before the contacts had the
+#: cloth's stiffness, issue 14).
+MAX_LEG_DEPTH_M = PANTS_MATERIAL.radius_m / 2
 #: How deep a vertex may lie inside the legs (the exact capsules) over the 120-frame studio
 #: clip, kicks included: half the collision radius. Perturbed runs (benchmarks/penetration.py
 #: base, jitter, seed1, step35): at most 0.2 mm; before the frames' steps followed the body's
