@@ -3,13 +3,15 @@
 import shutil
 
 import cv2
+import imageio_ffmpeg
 import numpy as np
 import pytest
 
 from clothcap import ClothcapError
 from clothcap.camera import CameraGroup, look_at, save_calibration
 from clothcap.io.atomic import atomic_path, write_text_atomic
-from clothcap.io.captureinfo import CaptureInfo, save_capture_info
+from clothcap.io.captureinfo import CaptureInfo, load_capture_info, save_capture_info
+from clothcap.io.footage import VideoReader, read_video_frame
 from clothcap.pattern import new_pattern, save_pattern
 from clothcap.store.capture import open_capture
 
@@ -65,6 +67,108 @@ def test_valid_capture_opens_and_reads_frames(tmp_path):
 def test_video_footage_is_readable(tmp_path):
     cap = open_capture(_make_capture(tmp_path / "v", video=True))
     assert cap.read_frame("cam0", 11).shape == (48, 64, 3)
+
+
+def _bars(k: int, size=(64, 48)) -> np.ndarray:
+    """Frame k of a test video: two bars that move with k (every frame differs)."""
+    w, h = size
+    img = np.full((h, w, 3), 40, np.uint8)
+    img[:, (5 * k) % w :][:, :6] = (230, 60, 30)
+    img[(3 * k) % h :][:5] = (20, 200, 90)
+    return img
+
+
+def _write_h264(path, n: int, size=(64, 48)) -> list[np.ndarray]:
+    """An H.264 mp4 of n frames (key frame every 7, B-frames) and its frames as FFmpeg itself
+    decodes them (rgb24): the reference a reader must reproduce."""
+    writer = imageio_ffmpeg.write_frames(
+        str(path), size, fps=24, codec="libx264", output_params=["-g", "7", "-bf", "2"]
+    )
+    writer.send(None)
+    for k in range(n):
+        writer.send(_bars(k, size).tobytes())
+    writer.close()
+    frames = imageio_ffmpeg.read_frames(str(path))
+    next(frames)  # the metadata
+    return [np.frombuffer(b, np.uint8).reshape(size[1], size[0], 3) for b in frames]
+
+
+def test_sequential_video_reading_is_frame_accurate(tmp_path):
+    path = tmp_path / "cam0.mp4"
+    reference = _write_h264(path, 30)
+    assert len(reference) == 30
+    reader = VideoReader(path)
+    # forward, skipping, back (reopens), the last frame, and frame n read alone
+    for n in (0, 1, 5, 17, 3, 29, 28, 12):
+        assert np.array_equal(reader.read(n), reference[n]), n
+    for n in (0, 13, 29):
+        assert np.array_equal(read_video_frame(path, n), reference[n]), n
+    assert not np.array_equal(reference[12], reference[13])  # the check can fail
+    with pytest.raises(ClothcapError, match="cam0.mp4: has no frame 30"):
+        reader.read(30)
+    assert np.array_equal(reader.read(2), reference[2])  # usable after the error
+
+
+def _video_capture(root, n_frames, lengths, offsets):
+    """A capture of mp4 footage, cam0 and cam1 with videos of ``lengths`` frames; returns
+    the folder and each camera's reference frames."""
+    root = _make_capture(root, n_frames=n_frames)
+    reference = {}
+    for c, n in lengths.items():
+        shutil.rmtree(root / "footage" / c)
+        reference[c] = _write_h264(root / "footage" / f"{c}.mp4", n)
+    info = CaptureInfo("t", 24.0, 10, n_frames, ("cam0", "cam1"), "video", frame_offset=offsets)
+    save_capture_info(info, root)
+    return root, reference
+
+
+def test_frame_offset_shifts_a_cameras_video(tmp_path):
+    root, ref = _video_capture(tmp_path / "v", 4, {"cam0": 4, "cam1": 7}, {"cam1": 3})
+    assert '[frame_offset]\n"cam1" = 3' in (root / "capture.toml").read_text()
+    cap = open_capture(root)
+    assert (cap.info.offset("cam0"), cap.info.offset("cam1")) == (0, 3)
+    for f in (13, 10, 12, 11):  # capture frame f is video frame f - first_frame + offset
+        assert np.array_equal(cap.read_frame("cam0", f), ref["cam0"][f - 10]), f
+        assert np.array_equal(cap.read_frame("cam1", f), ref["cam1"][f - 10 + 3]), f
+    cap.close()
+    info = load_capture_info(root)
+    save_capture_info(
+        CaptureInfo("t", 24.0, 10, 4, info.cameras, "video", frame_offset={"cam1": 4}), root
+    )
+    with pytest.raises(
+        ClothcapError, match="cam1.mp4: has 7 frames, the capture declares 4 from its frame 4"
+    ):
+        open_capture(root)
+
+
+@pytest.mark.parametrize(
+    ("table", "message"),
+    [
+        ("cam9 = 2", "names camera\\(s\\) cam9 not in cameras"),
+        ("cam1 = -1", "cam1 is negative"),
+        ("cam1 = 1.5", "frame_offset.cam1 must be an integer"),
+    ],
+)
+def test_bad_frame_offset_is_named(tmp_path, table, message):
+    root = _make_capture(tmp_path / "c")
+    path = root / "capture.toml"
+    path.write_text(path.read_text() + f"\n[frame_offset]\n{table}\n")
+    with pytest.raises(ClothcapError, match=f"capture.toml: malformed.*{message}"):
+        open_capture(root)
+
+
+def test_frame_offset_of_image_footage_shifts_file_numbers(tmp_path):
+    root = _make_capture(tmp_path / "c", n_frames=2)
+    info = load_capture_info(root)
+    folder = root / "footage" / "cam1"
+    for k in (11, 10):
+        (folder / f"{k:06d}.png").rename(folder / f"{k + 5:06d}.png")
+    with pytest.raises(ClothcapError, match="cam1: 2 of 2 frames missing"):
+        open_capture(root)
+    save_capture_info(CaptureInfo("t", 24.0, 10, 2, info.cameras, frame_offset={"cam1": 5}), root)
+    cap = open_capture(root)
+    assert cap.frame_path("cam1", 11).name == "000016.png"
+    assert cap.read_frame("cam1", 11).shape == (48, 64, 3)
 
 
 def test_missing_camera_footage_is_named(tmp_path):

@@ -33,6 +33,9 @@ class CaptureInfo:
     cameras : tuple of str, camera names in calibration order
     footage : ``images`` or ``video``
     extra : dict, free-form tables (e.g. ``[synthetic]`` scene parameters)
+    frame_offset : dict of str to int, each camera's own frame number of the capture's
+        frame ``first_frame`` minus ``first_frame`` (the ``[frame_offset]`` table; a camera
+        not named has 0): for rigs whose cameras started recording at different times
     """
 
     name: str
@@ -42,10 +45,27 @@ class CaptureInfo:
     cameras: tuple[str, ...]
     footage: str = "images"
     extra: dict = field(default_factory=dict)
+    frame_offset: dict = field(default_factory=dict)
 
     @property
     def frames(self) -> range:
         return range(self.first_frame, self.first_frame + self.n_frames)
+
+    def offset(self, camera: str) -> int:
+        """The camera's frame offset (0 unless ``[frame_offset]`` names it).
+
+        Parameters
+        ----------
+        camera : str
+            A camera name.
+
+        Returns
+        -------
+        int
+            Add it to a capture frame number to get the camera's own: the number of its
+            image file, or (after subtracting ``first_frame``) the index of its video frame.
+        """
+        return int(self.frame_offset.get(camera, 0))
 
 
 def save_capture_info(info: CaptureInfo, root: str | os.PathLike) -> Path:
@@ -74,6 +94,9 @@ def save_capture_info(info: CaptureInfo, root: str | os.PathLike) -> Path:
         f"cameras = {json.dumps(list(info.cameras))}",
         f'footage = "{info.footage}"',
     ]
+    if any(info.frame_offset.values()):
+        lines += ["", "[frame_offset]"]
+        lines += [f"{json.dumps(c)} = {int(n)}" for c, n in info.frame_offset.items() if n]
     for table, values in info.extra.items():
         lines += ["", f"[{table}]"]
         lines += [f"{k} = {json.dumps(v)}" for k, v in values.items()]
@@ -118,7 +141,8 @@ def load_capture_info(root: str | os.PathLike) -> CaptureInfo:
             n_frames=_integer(cap["n_frames"], "n_frames"),
             cameras=tuple(str(c) for c in cap["cameras"]),
             footage=str(cap.get("footage", "images")),
-            extra={k: v for k, v in doc.items() if k != "capture"},
+            extra={k: v for k, v in doc.items() if k not in ("capture", "frame_offset")},
+            frame_offset=_frame_offsets(doc.get("frame_offset", {}), cap["cameras"]),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise ClothcapError(f"{path}: malformed capture description ({exc})") from None
@@ -134,3 +158,21 @@ def _integer(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise ValueError(f"{name} must be an integer, got {value!r}")
     return value
+
+
+def _frame_offsets(table, cameras: list) -> dict:
+    """The ``[frame_offset]`` table checked: known cameras, integers >= 0; ValueError otherwise."""
+    if not isinstance(table, dict):
+        raise TypeError("[frame_offset] must be a table of camera = frames")
+    unknown = [c for c in table if c not in cameras]
+    if unknown:
+        raise ValueError(f"[frame_offset] names camera(s) {', '.join(unknown)} not in cameras")
+    offsets = {c: _integer(n, f"frame_offset.{c}") for c, n in table.items()}
+    negative = [c for c, n in offsets.items() if n < 0]
+    if negative:
+        raise ValueError(
+            f"[frame_offset] of {', '.join(negative)} is negative; offsets count the frames a "
+            "camera recorded before the capture's first frame (choose first_frame so that "
+            "every camera has it)"
+        )
+    return offsets

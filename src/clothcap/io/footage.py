@@ -52,8 +52,73 @@ def read_image(path: str | os.PathLike, *, require_colour: bool = True) -> np.nd
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
+class VideoReader:
+    """Frame-accurate reading of one video by sequential decoding, one decoder kept open.
+
+    Frames are decoded in order and never seeked to: a seek in a compressed video lands on
+    a key frame and its index is not reliable, so moving forward decodes (and drops) the
+    frames in between, and moving back reopens the file and decodes from its start. Reading
+    frames in increasing order (as the acquire stage does) costs one decode per frame;
+    memory holds one decoded frame, whatever the video's length.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A video file.
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        self._cap: cv2.VideoCapture | None = None
+        self._next = 0  # the index of the frame the decoder yields next
+
+    def read(self, index: int) -> np.ndarray:
+        """Frame ``index`` of the video.
+
+        Parameters
+        ----------
+        index : int
+            Frame number, 0-based.
+
+        Returns
+        -------
+        (h, w, 3) uint8 ndarray
+            RGB. ClothcapError naming the file if it is unreadable or has no such frame.
+        """
+        if index < 0:
+            raise ClothcapError(f"{self.path}: has no frame {index}")
+        if self._cap is None or index < self._next:
+            self._open()
+        while self._next < index:
+            if not self._cap.grab():
+                self.close()
+                raise ClothcapError(f"{self.path}: has no frame {index}")
+            self._next += 1
+        ok, img = self._cap.read()
+        if not ok:
+            self.close()
+            raise ClothcapError(f"{self.path}: has no frame {index}")
+        self._next += 1
+        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+    def close(self) -> None:
+        """Release the decoder (a later ``read`` reopens the file)."""
+        if self._cap is not None:
+            self._cap.release()
+        self._cap, self._next = None, 0
+
+    def _open(self) -> None:
+        self.close()
+        cap = cv2.VideoCapture(str(self.path))
+        if not cap.isOpened():
+            raise ClothcapError(f"{self.path}: unreadable video")
+        self._cap = cap
+
+
 def read_video_frame(path: str | os.PathLike, index: int) -> np.ndarray:
-    """One frame of a video file as RGB.
+    """One frame of a video file as RGB, decoded from the start (frame-accurate, no seek).
+
+    To read many frames of a video, keep a ``VideoReader``: this opens the file each time.
 
     Parameters
     ----------
@@ -67,18 +132,11 @@ def read_video_frame(path: str | os.PathLike, index: int) -> np.ndarray:
     (h, w, 3) uint8 ndarray
         RGB. ClothcapError naming the file if it is unreadable or has no such frame.
     """
-    cap = cv2.VideoCapture(str(path))
+    reader = VideoReader(path)
     try:
-        if not cap.isOpened():
-            raise ClothcapError(f"{path}: unreadable video")
-        if index > 0:
-            cap.set(cv2.CAP_PROP_POS_FRAMES, index)
-        ok, img = cap.read()
-        if not ok:
-            raise ClothcapError(f"{path}: has no frame {index}")
-        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+        return reader.read(index)
     finally:
-        cap.release()
+        reader.close()
 
 
 def read_video_frames(

@@ -11,13 +11,16 @@
       truth/                    ground truth, for synthetic captures (clothcap.synth)
       <stage>/                  what each later stage writes (detect/, correspond/, ...)
 
-Frame numbers in file names are absolute (``first_frame`` .. ``first_frame + n_frames - 1``).
+Frame numbers in file names are absolute (``first_frame`` .. ``first_frame + n_frames - 1``),
+plus the camera's ``[frame_offset]`` (capture.toml) for rigs whose cameras started at
+different times. Videos are decoded sequentially, one ``VideoReader`` per camera kept open
+by the Capture (so one per camera and worker process), never seeked.
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -34,9 +37,9 @@ from clothcap.io.footage import (
     GREYSCALE,
     IMAGE_EXTS,
     VIDEO_EXTS,
+    VideoReader,
     image_header,
     read_image,
-    read_video_frame,
     video_shape,
 )
 from clothcap.pattern.design import Pattern
@@ -59,6 +62,15 @@ class Capture:
     info: CaptureInfo
     calibration: CameraGroup
     pattern: Pattern
+    _videos: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_videos"] = {}  # open decoders stay with their process
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -71,10 +83,12 @@ class Capture:
         return d
 
     def frame_path(self, camera: str, frame: int) -> Path | None:
-        """The image file of ``camera`` at ``frame`` (images footage), or None if missing."""
+        """The image file of ``camera`` at capture ``frame`` (images footage: numbered
+        ``frame`` plus the camera's frame offset), or None if missing."""
         folder = self.root / "footage" / camera
+        number = frame + self.info.offset(camera)
         for ext in IMAGE_EXTS:
-            p = folder / f"{frame:06d}{ext}"
+            p = folder / f"{number:06d}{ext}"
             if p.exists():
                 return p
         return None
@@ -101,7 +115,16 @@ class Capture:
         path = self.video_path(camera)
         if path is None:
             raise ClothcapError(f"{self.root / 'footage'}: no video for camera {camera!r}")
-        return read_video_frame(path, frame - self.info.first_frame)
+        reader = self._videos.get(camera)
+        if reader is None or reader.path != path:
+            reader = self._videos[camera] = VideoReader(path)
+        return reader.read(frame - self.info.first_frame + self.info.offset(camera))
+
+    def close(self) -> None:
+        """Release the video decoders the capture keeps open (reading reopens them)."""
+        for reader in self._videos.values():
+            reader.close()
+        self._videos.clear()
 
     def flat_paths(self, camera: str) -> list[Path]:
         """The camera's images of the flat, unworn cloth: ``flat/CAM.png`` and/or the tiles
@@ -153,8 +176,12 @@ def _check_footage(capture: Capture) -> None:
             if path is None:
                 raise ClothcapError(f"{root / 'footage'}: camera {cam.name!r} has no video")
             w, h, n = video_shape(path)
-            if n < info.n_frames:
-                raise ClothcapError(f"{path}: has {n} frames, the capture declares {info.n_frames}")
+            offset = info.offset(cam.name)
+            if n < offset + info.n_frames:
+                shifted = f" from its frame {offset} (its frame_offset)" if offset else ""
+                raise ClothcapError(
+                    f"{path}: has {n} frames, the capture declares {info.n_frames}{shifted}"
+                )
             if (w, h) != cam.size:
                 raise ClothcapError(
                     f"{path}: frames are {w}x{h}, the calibration of {cam.name!r} says "

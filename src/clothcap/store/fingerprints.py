@@ -112,7 +112,8 @@ def footage_stamp(capture: Capture, camera: str, frame: int):
     Returns
     -------
     tuple (name, size, mtime_ns) or None
-        None when the image (or the camera's video) is missing.
+        None when the image (or the camera's video) is missing. A video's has the camera's
+        frame offset appended when it is not 0 (the same file then shows other frames).
     """
     if capture.info.footage == "images":
         path = capture.frame_path(camera, frame)
@@ -124,6 +125,9 @@ def footage_stamp(capture: Capture, camera: str, frame: int):
         st = path.stat()
     except OSError:
         return None
+    offset = capture.info.offset(camera) if capture.info.footage == "video" else 0
+    if offset:
+        return (path.name, st.st_size, st.st_mtime_ns, offset)
     return (path.name, st.st_size, st.st_mtime_ns)
 
 
