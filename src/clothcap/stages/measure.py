@@ -95,7 +95,12 @@ def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
             if det is not None
         ]
         d = np.concatenate(d) if d else np.zeros(0)
-        if len(d) >= 20:
+        # Matches whose median colour error is beyond twice the generous sigma are not the
+        # Gaussian model's (its median is 1.18 sigma) but a correspondence that failed: on
+        # JPEG flat shots (flat sigma 0.027, generous 0.11) a frame reconstructed 11 of 858
+        # markers at a median error of 0.41, and a sigma of 0.26 was written that then
+        # recovered nothing. Such a frame is skipped.
+        if len(d) >= 20 and np.median(d) <= 2.0 * generous:
             # The plain maximum-likelihood sigma of the Gaussian model, sqrt(E[d^2] / 2): it
             # covers the heavy tail of shaded and foreshortened markers, where a core-only
             # (truncated) estimate would gate them out. On the studio's sleeve: 0.91 -> 0.94
