@@ -141,7 +141,8 @@ def measure_reference_colours(
     if count.sum() < 0.5 * m:
         raise ClothcapError(
             f"identified only {count.sum()} marker observations in {len(images)} flat image(s) "
-            f"of a {m}-marker pattern: is the flat cloth in view, and is it this pattern?"
+            f"of a {m}-marker pattern ({_what_was_found(images, identified)}): is the flat "
+            "cloth in view, and is it this pattern?"
         )
     mean = np.zeros((m, 2))
     np.add.at(mean, ids, cols)
@@ -157,6 +158,21 @@ def measure_reference_colours(
         )
     sigma = float(np.sqrt((resid**2).sum() / dof))
     return ReferenceMeasurement(reference, sigma, count, np.asarray(identified))
+
+
+def _what_was_found(images: list[np.ndarray], identified: list[int]) -> str:
+    """What the flat images showed, for the message of a measurement that failed: blobs
+    detected and identified per image, and their median size."""
+    dets = [detect_frame(img) for img in images]
+    blobs = [len(d.centres) for d in dets]
+    areas = np.concatenate([d.areas for d in dets]) if any(blobs) else np.zeros(0)
+    shown = ", ".join(f"{b} blobs, {i} identified" for b, i in zip(blobs, identified, strict=True))
+    if not len(areas):
+        return f"no colour blobs detected in any image: {shown}"
+    size = f"median blob {np.median(areas):.0f} px"
+    return f"per image {shown}; {size}" + (
+        " (markers under about 10 px are too small to identify)" if np.median(areas) < 10 else ""
+    )
 
 
 def _best_candidates(

@@ -10,6 +10,7 @@ import os
 from dataclasses import replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from clothcap.detect.blobs import (
@@ -21,6 +22,7 @@ from clothcap.detect.blobs import (
     detect_markers,
 )
 from clothcap.detect.links import _links, image_neighbours
+from clothcap.detect.white import balance_white
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
 from clothcap.io.npzfile import read_npz
@@ -34,6 +36,7 @@ __all__ = [
     "image_neighbours",
     "is_greyscale",
     "load_detections",
+    "prepare_image",
     "save_detections",
 ]
 
@@ -45,12 +48,37 @@ def detect_frame(image_rgb: np.ndarray, params: DetectParams = DEFAULT_PARAMS) -
     """Markers and their image-neighbour links in one image.
 
     image_rgb : (h, w, 3) uint8, sRGB
-    params : DetectParams
+    params : DetectParams (with ``white_balance``, the image is white-balanced first, and
+        with ``denoise_px``, smoothed by an edge-preserving filter)
     returns : ImageMarkers with ``links`` filled in
     """
+    image_rgb = prepare_image(image_rgb, params)
     plane = colour_plane(image_rgb)
     markers = _detect(plane, params)
     return replace(markers, links=_links(markers, params, plane))
+
+
+def prepare_image(image_rgb: np.ndarray, params: DetectParams = DEFAULT_PARAMS) -> np.ndarray:
+    """The image as detection sees it: white-balanced and denoised as ``params`` say.
+
+    Parameters
+    ----------
+    image_rgb : (h, w, 3) uint8
+        sRGB, as read from the footage.
+    params : DetectParams
+        ``white_balance``, ``denoise_px`` and ``denoise_levels``.
+
+    Returns
+    -------
+    (h, w, 3) uint8
+        sRGB (the input itself when neither step is on). Guided detection looks at this.
+    """
+    if params.white_balance:
+        image_rgb = balance_white(image_rgb)[0]
+    if params.denoise_px > 0:
+        k, image_rgb = params.denoise_px, np.ascontiguousarray(image_rgb)
+        image_rgb = cv2.bilateralFilter(image_rgb, k, params.denoise_levels, k)
+    return image_rgb
 
 
 def is_greyscale(image_rgb: np.ndarray) -> bool:

@@ -84,6 +84,9 @@ class DetectParams:
     link_samples : int, pixels sampled along a link for the colour check; 0 disables
     link_colour_tolerance : float, colour-plane distance a sampled pixel may lie from the
         blends of the white gap with the two markers' colours
+    white_balance : bool, ``detect_frame`` first makes the image's white gaps neutral
+        (``clothcap.detect.white``; not in the paper): colours of cameras of different gain
+        and white balance, and of the flat shots and the scene, compared in one space
     """
 
     pixel_distances: tuple[float, ...] = (0.05, 0.12, 0.3)
@@ -108,6 +111,9 @@ class DetectParams:
     min_link_colour_distance: float = 0.15
     link_samples: int = 9
     link_colour_tolerance: float = 0.2
+    white_balance: bool = True
+    denoise_px: int = 5
+    denoise_levels: float = 50.0
 
     def __post_init__(self) -> None:
         d = tuple(float(x) for x in np.atleast_1d(self.pixel_distances))
@@ -149,6 +155,8 @@ class DetectParams:
         ):
             if not 0 <= getattr(self, name) <= 2:
                 raise ClothcapError(f"detect parameter {name} must be in [0, 2]")
+        if self.denoise_px < 0 or not self.denoise_levels > 0:
+            raise ClothcapError("denoise_px must be >= 0 and denoise_levels positive")
         if self.link_samples < 0 or self.link_colour_tolerance < 0:
             raise ClothcapError("link_samples and link_colour_tolerance must be non-negative")
 

@@ -30,6 +30,7 @@ from clothcap.detect import (
     detect_frame,
     detections_path,
     is_greyscale,
+    prepare_image,
     save_detections,
 )
 from clothcap.errors import ClothcapError
@@ -248,6 +249,8 @@ def _acquire_frame(
         elif len(det.centres) == 0:
             problems.append(f"camera {cam.name} frame {frame}: no markers detected (blank image?)")
         markers.append(det)
+        if guided and image is not None:
+            image = prepare_image(image, job.detect_params)  # guided: colours as detected
         images.append(image if guided else None)
         views.append(cam.name)
     result = correspond_frame(
@@ -314,7 +317,7 @@ def acquire_params(method: str = "extended"):
         return DetectParams(), CorrespondParams()
     if method == "paper":
         return (
-            DetectParams(small_min_area=None, seed_saturation_floor=0.0),
+            DetectParams(small_min_area=None, seed_saturation_floor=0.0, denoise_px=0),
             CorrespondParams(proximity_radius_edges=None, guided=None),
         )
     raise ClothcapError(f"unknown acquisition method {method!r}; choose from {ACQUIRE_METHODS}")
