@@ -14,7 +14,7 @@ import pytest
 
 from clothcap.analysis.evaluate import evaluate_acquisition
 from clothcap.correspond.reference import measure_reference_colours
-from clothcap.detect import DetectParams, detect_frame
+from clothcap.detect import COMPRESSED_DENOISE_PX, DetectParams, detect_frame
 from clothcap.detect.white import balance_white, gap_white
 from clothcap.errors import ClothcapError
 from clothcap.io.footage import read_image
@@ -129,8 +129,9 @@ def _half(camera, image_rgb, ids):
 @pytest.mark.parametrize(("half", "rate", "colour"), [(False, 0.98, 0.04), (True, 0.6, 0.1)])
 def test_detection_on_jpeg_420_images_of_known_markers(half, rate, colour):
     """Flat shots (every marker's id known) as JPEG q80 4:2:0, at full and half resolution
-    (median marker 90 and 22 px): the share of markers of 8+ px found, and the colour error
-    against the lossless image's. Before denoising: 0.98 and 0.44 found."""
+    (median marker 90 and 22 px), detected as the stages detect JPEG footage: the share of
+    markers of 8+ px found, and the colour error against the lossless image's. Without
+    denoising: 0.98 and 0.44 found."""
     root = tiny_capture()
     capture = open_capture(root)
     truth = np.load(root / "truth" / "flat.npz")["ids"]
@@ -139,7 +140,8 @@ def test_detection_on_jpeg_420_images_of_known_markers(half, rate, colour):
         image = capture.read_flat(cam.name)[0]
         if half:
             cam, image, ids = _half(cam, image, ids)
-        lossless, jpeg = detect_frame(image), detect_frame(_jpeg420_image(image))
+        params = DetectParams(denoise_px=COMPRESSED_DENOISE_PX)
+        lossless, jpeg = detect_frame(image, params), detect_frame(_jpeg420_image(image), params)
         found = ids[tuple(np.rint(jpeg.centres[:, ::-1]).astype(int).T)]
         count = np.bincount(ids[ids >= 0], minlength=capture.pattern.n_markers)
         visible = np.flatnonzero(count >= 8)
@@ -166,11 +168,13 @@ def test_reference_colours_from_compressed_flat_shots_of_small_markers():
         cam, image, _ = _half(cam, capture.read_flat(cam.name)[0], ids)
         cams.append(cam)
         images.append(_jpeg420_image(image))
-    ref = measure_reference_colours(capture.pattern, cams, images)
+    params = DetectParams(denoise_px=COMPRESSED_DENOISE_PX)  # as the stages choose for JPEG
+    ref = measure_reference_colours(capture.pattern, cams, images, params=params)
     assert ref.identified.sum() >= 0.5 * 3 * capture.pattern.n_markers
     assert ref.sigma < 0.08
     tiny = [cv2.resize(im, None, fx=0.66, fy=0.66, interpolation=cv2.INTER_AREA) for im in images]
     with pytest.raises(ClothcapError) as err:
-        measure_reference_colours(capture.pattern, cams, [_jpeg420_image(im) for im in tiny])
+        tiny = [_jpeg420_image(im) for im in tiny]
+        measure_reference_colours(capture.pattern, cams, tiny, params=params)
     message = str(err.value)
     assert "in 3 flat image(s)" in message and "blobs," in message and "median blob" in message

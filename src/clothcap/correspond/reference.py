@@ -25,7 +25,8 @@ from scipy.spatial import cKDTree
 from clothcap.camera.model import Camera
 from clothcap.correspond.affinity import affinities, neighbour_factors
 from clothcap.correspond.colour_model import colour_candidates
-from clothcap.detect import detect_frame
+from clothcap.detect import DetectParams, detect_frame
+from clothcap.detect.blobs import DEFAULT_PARAMS
 from clothcap.errors import ClothcapError
 from clothcap.pattern.design import Pattern
 
@@ -53,6 +54,7 @@ def identify_flat_markers(
     image_rgb: np.ndarray,
     *,
     printed_sigma: float = 0.08,
+    params: DetectParams = DEFAULT_PARAMS,
     max_offset_edges: float = 0.3,
     min_inlier_fraction: float = 0.3,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -63,13 +65,14 @@ def identify_flat_markers(
     image_rgb : (h, w, 3) uint8
     printed_sigma : float, colour-plane sigma between printed and observed colour for the
         first, neighbourhood-based identification
+    params : DetectParams, detection settings (as acquisition prepares this footage)
     max_offset_edges : float, a blob is claimed by a marker whose predicted centre lies within
         this many marker edges
     min_inlier_fraction : float, a panel's homography needs at least this share of the blobs
         guessed to be its markers as RANSAC inliers
     returns : marker ids (k,) int and their observed colours (k, 2) colour-plane points
     """
-    det = detect_frame(image_rgb)
+    det = detect_frame(image_rgb, params)
     n = len(det.centres)
     if n < 8:
         return np.zeros(0, np.int64), np.zeros((0, 2))
@@ -118,12 +121,14 @@ def measure_reference_colours(
     images: list[np.ndarray],
     *,
     printed_sigma: float = 0.08,
+    params: DetectParams = DEFAULT_PARAMS,
 ) -> ReferenceMeasurement:
     """Reference colours and colour-model sigma from images of the flat cloth.
 
     pattern : Pattern, M markers
     cameras : list of C Camera, one per image
     images : list of C (h, w, 3) uint8 images of the flat cloth
+    params : DetectParams, detection settings (as acquisition prepares the footage)
     returns : ReferenceMeasurement
     """
     if len(cameras) != len(images) or not images:
@@ -131,7 +136,9 @@ def measure_reference_colours(
     m = pattern.n_markers
     all_ids, all_cols, identified = [], [], []
     for cam, img in zip(cameras, images, strict=True):
-        ids, cols = identify_flat_markers(pattern, cam, img, printed_sigma=printed_sigma)
+        ids, cols = identify_flat_markers(
+            pattern, cam, img, printed_sigma=printed_sigma, params=params
+        )
         all_ids.append(ids)
         all_cols.append(cols)
         identified.append(len(ids))
@@ -141,7 +148,7 @@ def measure_reference_colours(
     if count.sum() < 0.5 * m:
         raise ClothcapError(
             f"identified only {count.sum()} marker observations in {len(images)} flat image(s) "
-            f"of a {m}-marker pattern ({_what_was_found(images, identified)}): is the flat "
+            f"of a {m}-marker pattern ({_what_was_found(images, identified, params)}): is the flat "
             "cloth in view, and is it this pattern?"
         )
     mean = np.zeros((m, 2))
@@ -160,10 +167,10 @@ def measure_reference_colours(
     return ReferenceMeasurement(reference, sigma, count, np.asarray(identified))
 
 
-def _what_was_found(images: list[np.ndarray], identified: list[int]) -> str:
+def _what_was_found(images: list[np.ndarray], identified: list[int], params) -> str:
     """What the flat images showed, for the message of a measurement that failed: blobs
     detected and identified per image, and their median size."""
-    dets = [detect_frame(img) for img in images]
+    dets = [detect_frame(img, params) for img in images]
     blobs = [len(d.centres) for d in dets]
     areas = np.concatenate([d.areas for d in dets]) if any(blobs) else np.zeros(0)
     shown = ", ".join(f"{b} blobs, {i} identified" for b, i in zip(blobs, identified, strict=True))

@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from clothcap.detect.blobs import (
+    COMPRESSED_DENOISE_PX,
     DEFAULT_PARAMS,
     DetectParams,
     ImageMarkers,
@@ -28,6 +29,7 @@ from clothcap.io.atomic import atomic_path
 from clothcap.io.npzfile import read_npz
 
 __all__ = [
+    "COMPRESSED_DENOISE_PX",
     "DetectParams",
     "ImageMarkers",
     "detect_frame",
@@ -75,7 +77,7 @@ def prepare_image(image_rgb: np.ndarray, params: DetectParams = DEFAULT_PARAMS) 
     """
     if params.white_balance:
         image_rgb = balance_white(image_rgb)[0]
-    if params.denoise_px > 0:
+    if params.denoise_px:
         k, image_rgb = params.denoise_px, np.ascontiguousarray(image_rgb)
         image_rgb = cv2.bilateralFilter(image_rgb, k, params.denoise_levels, k)
     return image_rgb

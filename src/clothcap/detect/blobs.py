@@ -87,6 +87,15 @@ class DetectParams:
     white_balance : bool, ``detect_frame`` first makes the image's white gaps neutral
         (``clothcap.detect.white``; not in the paper): colours of cameras of different gain
         and white balance, and of the flat shots and the scene, compared in one space
+    denoise_px : int or None, diameter of the edge-preserving (bilateral) filter
+        ``detect_frame`` applies before detection (not in the paper; 0 disables; None: the
+        stages choose, ``COMPRESSED_DENOISE_PX`` for JPEG or video footage and 0 for
+        lossless, see ``clothcap.stages.acquire.footage_detect_params``): JPEG and H.264
+        blocks and ringing break a marker's pixels apart in the colour plane, and the filter
+        smooths them within a marker but not across its edges. On the tiny capture as JPEG
+        q80 4:2:0: recovered 0.89 -> 0.96 of visible markers, mislabelled 1.8% -> 0.5%; on
+        lossless footage it costs (studio sleeve: measured sigma 0.012 -> 0.022)
+    denoise_levels : float, the filter's colour sigma, in 8-bit levels
     """
 
     pixel_distances: tuple[float, ...] = (0.05, 0.12, 0.3)
@@ -112,7 +121,7 @@ class DetectParams:
     link_samples: int = 9
     link_colour_tolerance: float = 0.2
     white_balance: bool = True
-    denoise_px: int = 5
+    denoise_px: int | None = None
     denoise_levels: float = 50.0
 
     def __post_init__(self) -> None:
@@ -155,7 +164,7 @@ class DetectParams:
         ):
             if not 0 <= getattr(self, name) <= 2:
                 raise ClothcapError(f"detect parameter {name} must be in [0, 2]")
-        if self.denoise_px < 0 or not self.denoise_levels > 0:
+        if (self.denoise_px is not None and self.denoise_px < 0) or not self.denoise_levels > 0:
             raise ClothcapError("denoise_px must be >= 0 and denoise_levels positive")
         if self.link_samples < 0 or self.link_colour_tolerance < 0:
             raise ClothcapError("link_samples and link_colour_tolerance must be non-negative")
@@ -164,6 +173,9 @@ class DetectParams:
         """The settings as plain values (for provenance records)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
+
+#: The denoising filter's diameter, pixels, for compressed footage (``denoise_px`` None).
+COMPRESSED_DENOISE_PX = 5
 
 #: The default settings (a module-level instance, so defaults are not rebuilt per call).
 DEFAULT_PARAMS = DetectParams()

@@ -11,6 +11,7 @@ are reused, so an interrupted run resumes.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import json
 import sys
@@ -26,6 +27,7 @@ from clothcap.correspond.framefile import load_frame_meta, save_frame_result
 from clothcap.correspond.iterate import CorrespondParams, correspond_frame
 from clothcap.correspond.strain import rest_distances
 from clothcap.detect import (
+    COMPRESSED_DENOISE_PX,
     DetectParams,
     detect_frame,
     detections_path,
@@ -159,7 +161,7 @@ def acquire_job(
     -------
     AcquireJob
     """
-    detect_params = detect_params or DetectParams()
+    detect_params = footage_detect_params(capture, detect_params or DetectParams())
     correspond_params = correspond_params or CorrespondParams()
     return AcquireJob(
         str(capture.root.resolve()),
@@ -169,6 +171,28 @@ def acquire_job(
         acquire_inputs(capture, sigma, detect_params, correspond_params),
         reuse_detections=reuse_detections,
     )
+
+
+def footage_detect_params(capture: Capture, params: DetectParams) -> DetectParams:
+    """``params`` with its ``denoise_px`` chosen for the capture's footage, if None.
+
+    Parameters
+    ----------
+    capture : Capture
+    params : DetectParams
+
+    Returns
+    -------
+    DetectParams
+        ``denoise_px`` ``COMPRESSED_DENOISE_PX`` when the footage is compressed (video, or
+        JPEG images), 0 when it is lossless; as given when not None. The measure stage and
+        both acquisition methods prepare images alike, so the reference colours are
+        measured as every method sees them.
+    """
+    if params.denoise_px is not None:
+        return params
+    denoise = COMPRESSED_DENOISE_PX if capture.compressed else 0
+    return dataclasses.replace(params, denoise_px=denoise)
 
 
 @functools.lru_cache(maxsize=2)
@@ -317,7 +341,7 @@ def acquire_params(method: str = "extended"):
         return DetectParams(), CorrespondParams()
     if method == "paper":
         return (
-            DetectParams(small_min_area=None, seed_saturation_floor=0.0, denoise_px=0),
+            DetectParams(small_min_area=None, seed_saturation_floor=0.0),
             CorrespondParams(proximity_radius_edges=None, guided=None),
         )
     raise ClothcapError(f"unknown acquisition method {method!r}; choose from {ACQUIRE_METHODS}")

@@ -8,9 +8,10 @@ import numpy as np
 
 from clothcap.correspond.iterate import correspond_frame
 from clothcap.correspond.reference import ReferenceMeasurement, measure_reference_colours
-from clothcap.detect import detect_frame
+from clothcap.detect import DetectParams, detect_frame
 from clothcap.errors import ClothcapError
 from clothcap.pattern.patternfile import save_pattern
+from clothcap.stages.acquire import footage_detect_params
 from clothcap.store.capture import Capture
 from clothcap.store.lock import capture_lock
 
@@ -58,6 +59,8 @@ def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measureme
 
 
 def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
+    # Images prepared (white balance, denoising) as acquisition prepares this footage's.
+    params = footage_detect_params(capture, DetectParams())
     cams, images = [], []
     for cam in capture.calibration:
         for img in capture.read_flat(cam.name):
@@ -69,7 +72,7 @@ def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
             "the printed cloth laid flat with the capture cameras first"
         )
     try:
-        ref = measure_reference_colours(capture.pattern, cams, images)
+        ref = measure_reference_colours(capture.pattern, cams, images, params=params)
     except ClothcapError as exc:
         raise ClothcapError(f"{capture.root / 'flat'}: {exc}") from None
     pattern = capture.pattern.with_reference(ref.reference_plane, ref.sigma)
@@ -84,7 +87,7 @@ def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
         markers = []
         for cam in capture.calibration:
             try:
-                markers.append(detect_frame(capture.read_frame(cam.name, frame)))
+                markers.append(detect_frame(capture.read_frame(cam.name, frame), params))
             except ClothcapError:
                 markers.append(None)
         res = correspond_frame(pattern, capture.calibration, markers, sigma=generous, frame=frame)

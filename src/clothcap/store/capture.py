@@ -76,6 +76,15 @@ class Capture:
     def cameras(self) -> tuple[str, ...]:
         return self.info.cameras
 
+    @property
+    def compressed(self) -> bool:
+        """Whether the footage is lossy: video, or JPEG images (judged by the first
+        camera's first frame)."""
+        if self.info.footage == "video":
+            return True
+        path = self.frame_path(self.cameras[0], self.info.first_frame)
+        return path is not None and path.suffix.lower() in (".jpg", ".jpeg")
+
     def stage_dir(self, stage: str) -> Path:
         """The folder a pipeline stage writes into (created on demand)."""
         d = self.root / stage
