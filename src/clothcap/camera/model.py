@@ -49,13 +49,21 @@ def distortion_count_problem(count: int) -> str | None:
 class Camera:
     """One calibrated camera.
 
+    Attributes
+    ----------
     name : str
+        The camera's name (unique in its group).
     size : (width, height) int, pixels
-    matrix : (3, 3) float, intrinsics K, pixels
-    distortions : (n,) float, OpenCV's coefficients, n in ``DISTORTION_COUNTS``
-        ([k1, k2, p1, p2, k3] for n = 5; see the module docstring)
-    rotation : (3,) float, Rodrigues vector, world to camera
-    translation : (3,) float, metres, world to camera
+        Image size.
+    matrix : (3, 3) float, pixels
+        Intrinsics K.
+    distortions : (n,) float
+        OpenCV's coefficients, n in ``DISTORTION_COUNTS`` ([k1, k2, p1, p2, k3] for n = 5; see
+        the module docstring).
+    rotation : (3,) float
+        Rodrigues vector, world to camera.
+    translation : (3,) float, metres
+        World to camera.
     """
 
     name: str
@@ -155,7 +163,15 @@ class Camera:
 
 @dataclass(frozen=True)
 class CameraGroup:
-    """A calibrated rig: the cameras of one capture, in one world frame (metres)."""
+    """A calibrated rig: the cameras of one capture, in one world frame (metres).
+
+    Attributes
+    ----------
+    cameras : tuple of Camera
+        The cameras, with distinct names; indexable by position or name.
+    metadata : dict or None
+        Free-form ``[metadata]`` of the calibration file.
+    """
 
     cameras: tuple[Camera, ...]
     metadata: dict | None = None
@@ -194,7 +210,36 @@ def look_at(
     up: np.ndarray = (0.0, 0.0, 1.0),
     distortions: np.ndarray = (0.0, 0.0, 0.0, 0.0, 0.0),
 ) -> Camera:
-    """A camera at ``eye`` (metres) looking at ``target`` with world ``up`` on screen up."""
+    """A camera at ``eye`` looking at ``target`` with world ``up`` on screen up.
+
+    Parameters
+    ----------
+    name : str
+        The camera's name.
+    eye : (3,) float, metres
+        The camera's centre.
+    target : (3,) float, metres
+        The point on the optical axis.
+    size : (width, height) int, pixels
+        The image size; the principal point is at its centre.
+    fov_x_deg : float, degrees
+        Horizontal field of view.
+    up : (3,) float
+        World direction shown up on screen (any length).
+    distortions : (n,) float
+        OpenCV distortion coefficients.
+
+    Returns
+    -------
+    Camera
+        The camera.
+
+    Examples
+    --------
+    >>> cam = look_at("cam0", eye=(0.0, -3.0, 1.0), target=(0.0, 0.0, 1.0))
+    >>> cam.centre.round(6).tolist()
+    [0.0, -3.0, 1.0]
+    """
     eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
     z = target - eye
     z /= np.linalg.norm(z)

@@ -26,16 +26,26 @@ VERSION = 1
 class CaptureInfo:
     """capture.toml: what a capture holds.
 
+    Attributes
+    ----------
     name : str
+        The capture's name.
     fps : float, frames per second
-    first_frame : int, number of the first frame
+        The footage's frame rate.
+    first_frame : int
+        Number of the first frame.
     n_frames : int
-    cameras : tuple of str, camera names in calibration order
-    footage : ``images`` or ``video``
-    extra : dict, free-form tables (e.g. ``[synthetic]`` scene parameters)
-    frame_offset : dict of str to int, each camera's own frame number of the capture's
-        frame ``first_frame`` minus ``first_frame`` (the ``[frame_offset]`` table; a camera
-        not named has 0): for rigs whose cameras started recording at different times
+        Number of frames.
+    cameras : tuple of str
+        Camera names in calibration order.
+    footage : {"images", "video"}
+        How each camera's footage is stored.
+    extra : dict
+        Free-form tables (e.g. ``[synthetic]`` scene parameters).
+    frame_offset : dict of str to int
+        Each camera's own frame number of the capture's frame ``first_frame``, minus
+        ``first_frame`` (the ``[frame_offset]`` table; a camera not named has 0): for rigs
+        whose cameras started recording at different times.
     """
 
     name: str
@@ -117,6 +127,12 @@ def load_capture_info(root: str | os.PathLike) -> CaptureInfo:
     -------
     CaptureInfo
         ClothcapError naming the file if it is missing, not TOML or malformed.
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is unreadable or malformed, its footage kind is neither ``images``
+        nor ``video``, or it lacks fps > 0, n_frames >= 1 or a camera.
     """
     path = Path(root) / "capture.toml"
     doc = read_toml(

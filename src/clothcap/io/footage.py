@@ -43,6 +43,11 @@ def read_image(path: str | os.PathLike, *, require_colour: bool = True) -> np.nd
     (h, w, 3) uint8 ndarray
         RGB. ClothcapError naming the file if it is unreadable (or greyscale when colour
         is required).
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is unreadable or corrupt, or greyscale.
     """
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
@@ -83,7 +88,13 @@ class VideoReader:
         Returns
         -------
         (h, w, 3) uint8 ndarray
-            RGB. ClothcapError naming the file if it is unreadable or has no such frame.
+            RGB.
+
+        Raises
+        ------
+        ClothcapError
+            Naming the file when the video is unreadable or has no such frame (the reader
+            stays usable).
         """
         if index < 0:
             raise ClothcapError(f"{self.path}: has no frame {index}")
@@ -131,6 +142,11 @@ def read_video_frame(path: str | os.PathLike, index: int) -> np.ndarray:
     -------
     (h, w, 3) uint8 ndarray
         RGB. ClothcapError naming the file if it is unreadable or has no such frame.
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when the video is unreadable or has no such frame.
     """
     reader = VideoReader(path)
     try:
@@ -186,6 +202,11 @@ def video_shape(path: str | os.PathLike) -> tuple[int, int, int]:
     (int, int, int)
         Width and height, pixels, and the number of frames. ClothcapError naming the file
         if it does not open.
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when the video is unreadable.
     """
     cap = cv2.VideoCapture(str(path))
     try:
@@ -212,6 +233,11 @@ def image_header(path: str | os.PathLike) -> tuple[tuple[int, int], str]:
     ((int, int), str)
         (width, height), pixels, and Pillow's mode (``RGB``, ``L``, ...; see
         ``GREY_MODES``). ClothcapError naming the file if it is not an image.
+
+    Raises
+    ------
+    ClothcapError
+        Naming the file when it is unreadable or corrupt.
     """
     try:
         with Image.open(path) as im:
