@@ -62,7 +62,7 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     factors = {
         c: (1 + rng.uniform(-args.gain, args.gain)) * (1 + rng.uniform(-args.white, args.white, 3))
-        for c in info.cameras
+        for c in info.camera_names
     }
     if args.out.exists():
         shutil.rmtree(args.out)
@@ -74,7 +74,7 @@ def main() -> None:
         cam = path.stem if path.parent.name == "flat" else path.parent.name
         image = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
         _write(out, camera_response(image, factors[cam]), args.quality)
-    for cam in info.cameras:
+    for cam in info.camera_names:
         frames = sorted((args.src / "footage" / cam).iterdir())
         if args.delivery == "mp4":
             with tempfile.TemporaryDirectory() as tmp:

@@ -18,10 +18,10 @@ from clothcap.store.capture import open_capture
 
 def _make_capture(root, n_frames=3, cams=("cam0", "cam1"), size=(64, 48), video=False):
     root.mkdir(parents=True, exist_ok=True)
-    group = CameraGroup(
+    cameras = CameraGroup(
         tuple(look_at(c, [1 + i, 1, 1], [0, 0, 0], size=size) for i, c in enumerate(cams))
     )
-    save_calibration(group, root / "calibration.toml")
+    save_calibration(cameras, root / "calibration.toml")
     save_pattern(new_pattern("sheet"), root / "pattern.json")
     info = CaptureInfo(
         "t",
@@ -56,7 +56,7 @@ def _make_capture(root, n_frames=3, cams=("cam0", "cam1"), size=(64, 48), video=
 
 def test_valid_capture_opens_and_reads_frames(tmp_path):
     cap = open_capture(_make_capture(tmp_path / "c"))
-    assert cap.cameras == ("cam0", "cam1")
+    assert cap.camera_names == ("cam0", "cam1")
     assert list(cap.info.frames) == [10, 11, 12]
     assert cap.info.extra == {"synthetic": {"seed": 1}}
     assert cap.read_frame("cam1", 12).shape == (48, 64, 3)
@@ -133,7 +133,7 @@ def test_frame_offset_shifts_a_cameras_video(tmp_path):
     cap.close()
     info = load_capture_info(root)
     save_capture_info(
-        CaptureInfo("t", 24.0, 10, 4, info.cameras, "video", frame_offset={"cam1": 4}), root
+        CaptureInfo("t", 24.0, 10, 4, info.camera_names, "video", frame_offset={"cam1": 4}), root
     )
     with pytest.raises(
         ClothcapError, match="cam1.mp4: has 7 frames, the capture declares 4 from its frame 4"
@@ -165,7 +165,8 @@ def test_frame_offset_of_image_footage_shifts_file_numbers(tmp_path):
         (folder / f"{k:06d}.png").rename(folder / f"{k + 5:06d}.png")
     with pytest.raises(ClothcapError, match="cam1: 2 of 2 frames missing"):
         open_capture(root)
-    save_capture_info(CaptureInfo("t", 24.0, 10, 2, info.cameras, frame_offset={"cam1": 5}), root)
+    shifted = CaptureInfo("t", 24.0, 10, 2, info.camera_names, frame_offset={"cam1": 5})
+    save_capture_info(shifted, root)
     cap = open_capture(root)
     assert cap.frame_path("cam1", 11).name == "000016.png"
     assert cap.read_frame("cam1", 11).shape == (48, 64, 3)

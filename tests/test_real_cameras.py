@@ -136,7 +136,7 @@ def test_detection_on_jpeg_420_images_of_known_markers(half, rate, colour):
     capture = open_capture(root)
     truth = np.load(root / "truth" / "flat.npz")["ids"]
     rates, errors = [], []
-    for cam, ids in zip(capture.calibration, truth, strict=True):
+    for cam, ids in zip(capture.cameras, truth, strict=True):
         image = capture.read_flat(cam.name)[0]
         if half:
             cam, image, ids = _half(cam, image, ids)
@@ -164,7 +164,7 @@ def test_reference_colours_from_compressed_flat_shots_of_small_markers():
     capture = open_capture(root)
     truth = np.load(root / "truth" / "flat.npz")["ids"]
     cams, images = [], []
-    for cam, ids in zip(capture.calibration, truth, strict=True):
+    for cam, ids in zip(capture.cameras, truth, strict=True):
         cam, image, _ = _half(cam, capture.read_flat(cam.name)[0], ids)
         cams.append(cam)
         images.append(_jpeg420_image(image))

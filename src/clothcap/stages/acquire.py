@@ -39,6 +39,7 @@ from clothcap.errors import ClothcapError
 from clothcap.io.atomic import write_text_atomic
 from clothcap.io.footage import GREYSCALE
 from clothcap.progress import progress_bar
+from clothcap.stages.defaults import ACQUIRE_METHOD, ACQUIRE_WORKERS
 from clothcap.stages.scaleout import run_frames, scheduler_address
 from clothcap.store.capture import Capture, open_capture
 from clothcap.store.fingerprints import (
@@ -232,7 +233,7 @@ def plan_frame(capture: Capture, job: AcquireJob, frame: int) -> tuple[str, tupl
     detect_inputs : tuple of (str or None)
         Each camera's detection file's, in calibration order (None: no image).
     """
-    stamps = [footage_stamp(capture, c, frame) for c in capture.cameras]
+    stamps = [footage_stamp(capture, c, frame) for c in capture.camera_names]
     detect = repr(job.detect_params)
     return (
         frame_inputs(job.inputs, frame, stamps),
@@ -253,7 +254,7 @@ def _acquire_frame(
     markers, problems, views, images = [], [], [], []
     # Guided detection (CorrespondParams.guided) looks at the images again.
     guided = job.correspond_params.guided is not None
-    for cam, dfp in zip(capture.calibration, detect_inputs, strict=True):
+    for cam, dfp in zip(capture.cameras, detect_inputs, strict=True):
         path = detections_path(capture.root, cam.name, frame)
         det = matching_detections(path, dfp) if job.reuse_detections else None
         image = None
@@ -286,7 +287,7 @@ def _acquire_frame(
         views.append(cam.name)
     result = correspond_frame(
         capture.pattern,
-        capture.calibration,
+        capture.cameras,
         markers,
         sigma=job.sigma,
         params=job.correspond_params,
@@ -332,7 +333,7 @@ def acquire_settings(job: AcquireJob) -> dict:
 ACQUIRE_METHODS = ("extended", "paper")
 
 
-def acquire_params(method: str = "extended"):
+def acquire_params(method: str = ACQUIRE_METHOD):
     """The detection and correspondence parameters of an acquisition method.
 
     Parameters
@@ -358,7 +359,7 @@ def acquire_capture(
     capture: Capture,
     frames: Iterable[int] | None = None,
     *,
-    workers: int = 1,
+    workers: int = ACQUIRE_WORKERS,
     scheduler: str | None = None,
     sigma: float | None = None,
     detect_params: DetectParams | None = None,

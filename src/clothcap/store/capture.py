@@ -58,15 +58,15 @@ class Capture:
         The capture folder.
     info : CaptureInfo
         Its capture.toml.
-    calibration : CameraGroup
-        Ordered as ``info.cameras``.
+    cameras : CameraGroup
+        The calibrated cameras, ordered as ``info.camera_names``.
     pattern : Pattern
         Its pattern.json.
     """
 
     root: Path
     info: CaptureInfo
-    calibration: CameraGroup
+    cameras: CameraGroup
     pattern: Pattern
     _videos: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
@@ -79,8 +79,9 @@ class Capture:
         self.__dict__.update(state)
 
     @property
-    def cameras(self) -> tuple[str, ...]:
-        return self.info.cameras
+    def camera_names(self) -> tuple[str, ...]:
+        """The cameras' names, in ``cameras``' order (``info.camera_names``)."""
+        return self.info.camera_names
 
     @property
     def compressed(self) -> bool:
@@ -88,7 +89,7 @@ class Capture:
         camera's first frame)."""
         if self.info.footage == "video":
             return True
-        path = self.frame_path(self.cameras[0], self.info.first_frame)
+        path = self.frame_path(self.camera_names[0], self.info.first_frame)
         return path is not None and path.suffix.lower() in (".jpg", ".jpeg")
 
     def stage_dir(self, stage: str) -> Path:
@@ -185,13 +186,13 @@ def open_capture(root: str | os.PathLike, check_footage: bool = True) -> Capture
         raise ClothcapError(f"{root}: no such capture folder")
     info = load_capture_info(root)
     cameras = load_calibration(root / "calibration.toml")
-    missing = [c for c in info.cameras if c not in cameras.names]
+    missing = [c for c in info.camera_names if c not in cameras.names]
     if missing:
         raise ClothcapError(
             f"{root / 'calibration.toml'}: no calibration for camera(s) {', '.join(missing)} "
             "named in capture.toml"
         )
-    cameras = CameraGroup(tuple(cameras[c] for c in info.cameras), cameras.metadata)
+    cameras = CameraGroup(tuple(cameras[c] for c in info.camera_names), cameras.metadata)
     pattern = load_pattern(root / "pattern.json")
     capture = Capture(root, info, cameras, pattern)
     if check_footage:
@@ -201,7 +202,7 @@ def open_capture(root: str | os.PathLike, check_footage: bool = True) -> Capture
 
 def _check_footage(capture: Capture) -> None:
     info, root = capture.info, capture.root
-    for cam in capture.calibration:
+    for cam in capture.cameras:
         if info.footage == "video":
             path = capture.video_path(cam.name)
             if path is None:

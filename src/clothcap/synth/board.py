@@ -23,6 +23,7 @@ import numpy as np
 from clothcap.camera.board import Board, BoardPoses, board_image, rotation_matrices
 from clothcap.camera.model import Camera, CameraGroup
 from clothcap.io.atomic import atomic_path
+from clothcap.progress import Progress, advance
 
 # The board frame of a board lying face up on the floor, in world coordinates (z up).
 FLOOR_ROTATION = np.diag([1.0, -1.0, -1.0])
@@ -325,7 +326,7 @@ def write_board_footage(
     poses: BoardPoses,
     seed: int,
     rendering: Rendering = Rendering(),
-    progress=None,
+    progress: Progress | None = None,
 ) -> Path:
     """Render a board sequence into ``root/footage/CAM/NNNNNN.png`` (the capture layout).
 
@@ -343,8 +344,8 @@ def write_board_footage(
         Seed of the sensor noise.
     rendering : Rendering
         Supersampling, optical blur, noise and illumination.
-    progress : callable, optional
-        ``progress(n)``, told after each image (e.g. a tqdm ``update``).
+    progress : Progress, optional
+        Told of each image written (``clothcap.progress``).
 
     Returns
     -------
@@ -363,8 +364,7 @@ def write_board_footage(
         with atomic_path(path) as tmp:
             if not cv2.imwrite(str(tmp), img[..., 0]):
                 raise OSError(f"{path}: could not write image")
-        if progress is not None:
-            progress(1)
+        advance(progress)
     return footage
 
 
