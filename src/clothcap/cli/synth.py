@@ -111,6 +111,42 @@ def _scene_default(param: str) -> LibraryDefault:
     show_default=True,
     help="Shutter open time as a fraction of the frame interval.",
 )
+@click.option(
+    "--camera",
+    "camera",
+    type=click.Choice(["clean", "real"]),
+    default="clean",
+    show_default=True,
+    help="clean: the kind studio. real: soft and indirect light, a Bayer sensor with noise, "
+    "per-camera gain and white balance, k1 -0.15..-0.05, print on fabric (docs/studio.md).",
+)
+@click.option(
+    "--shutter",
+    default=None,
+    metavar="SECONDS",
+    help="Exposure time, e.g. 1/250 or 0.004: motion blur from a real shutter "
+    "(replaces --motion-blur).",
+)
+@click.option(
+    "--mp4",
+    is_flag=True,
+    help="Deliver one H.264 video per camera, footage/CAM.mp4 (4:2:0), instead of images.",
+)
+@click.option(
+    "--bitrate",
+    type=click.FloatRange(min=0.05),
+    default=3.0,
+    show_default=True,
+    help="--mp4: video bitrate, Mbit/s.",
+)
+@click.option(
+    "--distance-scale",
+    type=click.FloatRange(min=0.1),
+    default=1.0,
+    show_default=True,
+    help="Cameras this much further than the framing that just fits the cloth "
+    "(1.3-1.5: markers of 15-25 pixels, the whole garment in view).",
+)
 @workers_option("Processes rendering frames in parallel.", default=_scene_default("workers"))
 @force_option("Write into a non-empty folder that is not a synthetic capture.")
 def synth(
@@ -131,6 +167,11 @@ def synth(
     supersample,
     defocus,
     motion_blur,
+    camera,
+    shutter,
+    mp4,
+    bitrate,
+    distance_scale,
     workers,
     force,
 ) -> None:
@@ -140,8 +181,11 @@ def synth(
     (pants on walking legs driven by motion capture, --bvh). Besides the capture
     (capture.toml, calibration.toml, pattern.json, footage/), writes flat/ (each camera's
     view of the flat cloth) and truth/ (pants: with skeleton.npz; see docs/formats.md).
+    Prints the median visible marker's pixel count.
     """
     import time
+
+    import numpy as np
 
     from clothcap.store.capture import open_capture
     from clothcap.synth.scenes import make_scene
@@ -155,6 +199,9 @@ def synth(
     size = None if width is None else (width, height)
     if scene != "pants" and (bvh is not None or sim_cache is not None or unit != "auto"):
         raise ClothcapError(f"--bvh, --unit and --sim-cache are for the pants scene, not {scene}")
+    if mp4 and jpeg is not None:
+        raise ClothcapError("give --jpeg or --mp4, not both")
+    shutter_s = None if shutter is None else _parse_seconds(shutter)
     check_writable(out, "--out")
     if sim_cache is not None:
         check_writable(sim_cache, "--sim-cache")
@@ -174,16 +221,39 @@ def synth(
         supersample=supersample,
         defocus_sigma_px=defocus,
         motion_blur=motion_blur,
+        camera=camera,
+        shutter_s=shutter_s,
+        video_bitrate=round(bitrate * 1e6) if mp4 else None,
+        distance_scale=distance_scale,
         workers=workers,
         bvh=bvh,
         unit=unit,
         sim_cache=sim_cache,
     )
     cap = open_capture(path)
+    with np.load(path / "truth" / "visibility.npz") as vis:
+        pixels = vis["visible_pixels"]
+    median = float(np.median(pixels[pixels > 0])) if (pixels > 0).any() else 0.0
     click.echo(
         f"{path}: {scene}, {cap.info.n_frames} frames x {len(cap.cameras)} cameras, "
-        f"{cap.pattern.n_markers} markers, {time.perf_counter() - start:.1f} s"
+        f"{cap.pattern.n_markers} markers, median visible marker {median:.0f} px, "
+        f"{time.perf_counter() - start:.1f} s"
     )
+
+
+def _parse_seconds(text: str) -> float:
+    """``1/250`` or ``0.004`` -> seconds (positive)."""
+    try:
+        if "/" in text:
+            num, den = text.split("/")
+            value = float(num) / float(den)
+        else:
+            value = float(text)
+    except (ValueError, ZeroDivisionError):
+        raise ClothcapError(f"--shutter {text!r}: expected seconds, e.g. 1/250 or 0.004") from None
+    if not value > 0:
+        raise ClothcapError(f"--shutter {text!r}: the exposure time must be positive")
+    return value
 
 
 def _parse_size(text: str) -> tuple[int, int]:

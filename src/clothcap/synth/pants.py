@@ -382,6 +382,9 @@ def make_pants_scene(
     progress: bool = True,
     force: bool = False,
     workers: int = 1,
+    options: RenderOptions | None = None,
+    rig_options: dict | None = None,
+    video_bitrate: int | None = None,
 ) -> Path:
     """Simulate, film and write the pants scene as a capture folder with its ground truth.
 
@@ -400,6 +403,10 @@ def make_pants_scene(
         (defaults: the renderer's)
     cache_dir : reuse (or keep) the simulation there (``simulated_pants``)
     workers : int, processes rendering frames in parallel
+    options : RenderOptions or None, the whole camera (the real one: ``scenes.make_scene``);
+        given, it replaces noise .. motion_blur
+    rig_options : dict or None, ``pants_rig``'s ``distance_scale`` and ``k1_range``
+    video_bitrate : int or None, deliver H.264 video (``studio.write_capture``)
     returns : Path of the capture folder
     """
     base = PANTS_SPEC
@@ -413,15 +420,16 @@ def make_pants_scene(
         raise ClothcapError("a scene needs at least 1 frame, 1 camera and 8x8 pixel images")
     if int(workers) < 1:
         raise ClothcapError(f"workers must be at least 1, got {workers}")
-    options = RenderOptions()
-    options = dataclasses.replace(
-        options,
-        noise_sigma=options.noise_sigma if noise is None else float(noise),
-        supersample=options.supersample if supersample is None else int(supersample),
-        jpeg_quality=jpeg_quality,
-        defocus_sigma_px=float(defocus_sigma_px),
-        motion_blur=float(motion_blur),
-    )
+    if options is None:
+        options = RenderOptions()
+        options = dataclasses.replace(
+            options,
+            noise_sigma=options.noise_sigma if noise is None else float(noise),
+            supersample=options.supersample if supersample is None else int(supersample),
+            jpeg_quality=jpeg_quality,
+            defocus_sigma_px=float(defocus_sigma_px),
+            motion_blur=float(motion_blur),
+        )
     clip_path = default_clip() if bvh is None else Path(bvh)
     out = prepare_out_dir(Path(out_dir), force)
     bar = progress_bar(spec.n_frames, "pants: simulate", "frame", enabled=progress)
@@ -456,7 +464,7 @@ def make_pants_scene(
         out,
         pattern,
         cloth,
-        pants_rig(spec, cloth, seed),
+        pants_rig(spec, cloth, seed, **(rig_options or {})),
         options,
         name="pants",
         seed=seed,
@@ -464,6 +472,7 @@ def make_pants_scene(
         studio=pants_lights((points.min(axis=0) + points.max(axis=0)) / 2),
         progress=progress,
         workers=workers,
+        video_bitrate=video_bitrate,
     )
     save_skeleton(motion, out / "truth" / "skeleton.npz", np.arange(spec.n_frames))
     return out
@@ -502,7 +511,14 @@ def pants_lights(target: np.ndarray, irradiance: float = 0.18):
     return Studio(tuple(lights))
 
 
-def pants_rig(spec, cloth, seed: int, fill: float = 0.95, coverage: float = PANTS_COVERAGE):
+def pants_rig(
+    spec,
+    cloth,
+    seed: int,
+    fill: float = 0.95,
+    coverage: float = PANTS_COVERAGE,
+    **lens,
+):
     """The studio's ring of cameras, each mounted sideways (rolled 90 degrees).
 
     Portrait cameras (the image size's sides swapped) look from ``spec.elevations_deg`` at
@@ -514,12 +530,15 @@ def pants_rig(spec, cloth, seed: int, fill: float = 0.95, coverage: float = PANT
 
     fill : float in (0, 1], share of the view's half-width and half-height framed
     coverage : float in (0, 1], share of the vertex positions framed (1: every one)
+    lens : ``scene_rig``'s ``distance_scale`` and ``k1_range``
     returns : CameraGroup
     """
     if not (0 < fill <= 1 and 0 < coverage <= 1):
         raise ClothcapError(f"fill and coverage must be in (0, 1], got {fill}, {coverage}")
     w, h = spec.size
-    portrait = scene_rig(dataclasses.replace(spec, size=(h, w)), cloth, seed, fill, coverage)
+    portrait = scene_rig(
+        dataclasses.replace(spec, size=(h, w)), cloth, seed, fill, coverage, **lens
+    )
     roll = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # x' = y, y' = -x
     cameras = []
     for cam in portrait:

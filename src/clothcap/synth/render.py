@@ -28,6 +28,8 @@ from clothcap.camera.model import Camera
 from clothcap.errors import ClothcapError
 from clothcap.pattern.colour import linear_to_srgb, srgb_to_linear
 from clothcap.pattern.design import Pattern
+from clothcap.synth.fabric import Fabric, printed_colours, weave
+from clothcap.synth.sensor import ColourResponse, RealCamera, real_sensor
 
 #: Shadow-ray origins are pushed this far off the surface (metres) to miss their own triangle.
 SHADOW_EPSILON_M = 2e-4
@@ -70,6 +72,11 @@ class Studio:
     background_rgb : (3,) float, linear RGB radiance where a ray hits nothing
     floor_rgb : (3,) float, linear albedo of the floor plane
     floor_half_size_m : float, the floor is a square of twice this side around the origin
+    light_radius_m : float, radius of each point light's sphere (soft shadows), 0 = a point
+    light_samples : int, shadow rays per light and shading point when ``light_radius_m`` > 0
+    indirect_samples : int, cosine-weighted rays per shading point gathering one bounce of
+        indirect light (floor, cloth and props, lit directly, and the ambient sky); 0 = the
+        uniform, unshadowed ``ambient`` instead
     """
 
     lights: tuple
@@ -79,6 +86,14 @@ class Studio:
     )
     floor_rgb: np.ndarray = dataclasses.field(default_factory=lambda: np.array([0.3, 0.29, 0.27]))
     floor_half_size_m: float = 20.0
+    light_radius_m: float = 0.0
+    light_samples: int = 1
+    indirect_samples: int = 0
+
+    @property
+    def global_illumination(self) -> bool:
+        """Whether shading samples area lights or indirect light (the real camera's light)."""
+        return self.light_radius_m > 0 or self.indirect_samples > 0
 
 
 @dataclass(frozen=True)
@@ -107,6 +122,8 @@ class PrintedCloth:
     printed_albedo : (M, 3) float, linear albedo of each marker's ink
     fabric_albedo : (3,) float, linear albedo of the unprinted fabric (gaps and back side)
     gap_fraction : float, width of the white gap between printed triangles over the edge
+    fabric : Fabric or None, ink bleed and weave (``clothcap.synth.fabric``); None = a sharp
+        print on smooth fabric
     """
 
     vertices: np.ndarray
@@ -114,6 +131,7 @@ class PrintedCloth:
     printed_albedo: np.ndarray
     fabric_albedo: np.ndarray
     gap_fraction: float
+    fabric: Fabric | None = None
 
     @property
     def printed_barycentric_min(self) -> float:
@@ -162,6 +180,8 @@ def printed_cloth(
     *,
     gap_fraction: float = 0.09,
     fabric_albedo: float = 0.85,
+    fabric: Fabric | None = None,
+    print_seed: int | None = None,
 ) -> PrintedCloth:
     """The printed cloth of ``pattern`` at ``vertices``.
 
@@ -169,6 +189,9 @@ def printed_cloth(
     faces : (M, 3) int, defaults to the garment's faces
     gap_fraction : float in [0, 0.5), white gap between printed triangles over the edge
     fabric_albedo : float, linear albedo of the white fabric; ink multiplies it
+    fabric : Fabric or None, ink bleed and weave
+    print_seed : int or None, the garment's printer profile (``fabric.printed_colours``):
+        the ink is the profile's rendition of ``pattern.printed_rgb``; None = exact colours
     """
     faces = pattern.garment.faces if faces is None else np.asarray(faces)
     vertices = np.asarray(vertices, dtype=np.float64)
@@ -178,13 +201,19 @@ def printed_cloth(
         raise ValueError("faces must be (M, 3) indices into vertices, one per marker")
     if not 0 <= gap_fraction < 0.5:
         raise ClothcapError(f"gap fraction {gap_fraction} is outside [0, 0.5)")
-    ink = srgb_to_linear(pattern.printed_rgb)
+    srgb = (
+        pattern.printed_rgb
+        if print_seed is None
+        else printed_colours(pattern.printed_rgb, print_seed)
+    )
+    ink = srgb_to_linear(srgb)
     return PrintedCloth(
         vertices=vertices,
         faces=faces.astype(np.int64),
         printed_albedo=fabric_albedo * ink,
         fabric_albedo=np.full(3, float(fabric_albedo)),
         gap_fraction=float(gap_fraction),
+        fabric=fabric,
     )
 
 
@@ -204,6 +233,10 @@ class RenderOptions:
         scene writer, which passes the geometry across the shutter to ``render_view``)
     exposure : float, scale of scene radiance onto the sensor's full scale
     jpeg_quality : int in [1, 100] or None; the camera delivers JPEG at this quality
+    real : RealCamera or None, the real camera's sensor (Bayer mosaic, demosaicing,
+        Poisson-Gaussian noise, optical blur; ``clothcap.synth.sensor``) in place of the
+        clean one (``noise_sigma``, ``full_well`` and ``defocus_sigma_px`` then unused); its
+        JPEG is 4:2:0
     """
 
     supersample: int = 2
@@ -213,6 +246,7 @@ class RenderOptions:
     motion_blur: float = 0.0
     exposure: float = 1.0
     jpeg_quality: int | None = None
+    real: RealCamera | None = None
 
     def __post_init__(self) -> None:
         if int(self.supersample) != self.supersample or self.supersample < 1:
@@ -401,8 +435,11 @@ def _shade(
     studio: Studio,
     origin: np.ndarray,
     directions: np.ndarray,
+    rng: np.random.Generator | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Shade unit rays ``directions`` from ``origin``.
+
+    rng : the area-light and indirect samples' generator (``studio.global_illumination``)
 
     returns : radiance (n, 3) float32 linear RGB; marker id (n,) int32 (-1 none); and a key
         (n,) int64 that differs wherever the image may have an edge: another mesh, another
@@ -434,15 +471,24 @@ def _shade(
     albedo = tracer.face_albedo[face]
     fabric = (hit["geomID"][idx] == 0) & (marker[idx] < 0)
     albedo[fabric] = cloth.fabric_albedo
+    if cloth.fabric is not None:
+        _print_on_fabric(albedo, cloth, hit, idx, marker, d, n_geo)
     # Two-sided surfaces: turn both normals towards the viewer.
     sign = np.where(_dot(n_geo, d) > 0, -1.0, 1.0).astype(np.float32)[:, None]
     n_geo *= sign
     n_smooth *= sign / np.sqrt(np.maximum(_dot(n_smooth, n_smooth), 1e-30))[:, None]
     crease = _dot(n_smooth, n_geo) < _SMOOTH_COS
     n_smooth[crease] = n_geo[crease]
+    shadow_origin = position + np.float32(SHADOW_EPSILON_M) * n_geo
+    if studio.global_illumination:
+        rng = np.random.default_rng(0) if rng is None else rng
+        direct, lit_bits = _direct_light(tracer, studio, shadow_origin, n_geo, n_smooth, rng)
+        irradiance = direct + _indirect_light(tracer, cloth, studio, shadow_origin, n_smooth, rng)
+        key[idx] |= lit_bits
+        radiance[idx] = albedo * irradiance
+        return radiance, marker, key
     irradiance = np.empty((len(idx), 3), dtype=np.float32)
     irradiance[:] = studio.ambient
-    shadow_origin = position + np.float32(SHADOW_EPSILON_M) * n_geo
     for bit, light in enumerate(studio.lights):
         if isinstance(light, PointLight):
             to_light = np.asarray(light.position_m, dtype=np.float32) - position
@@ -470,6 +516,146 @@ def _shade(
     return radiance, marker, key
 
 
+def _print_on_fabric(
+    albedo: np.ndarray,
+    cloth: PrintedCloth,
+    hit: dict,
+    idx: np.ndarray,
+    marker: np.ndarray,
+    d: np.ndarray,
+    n_geo: np.ndarray,
+) -> None:
+    """Ink bleeding into the gaps and the weave's luma, applied to ``albedo`` in place.
+
+    albedo : (len(idx), 3) float32, of the hits ``idx``
+    d, n_geo : (len(idx), 3) ray directions and the faces' (unflipped) normals
+    """
+    fab = cloth.fabric
+    on_cloth = hit["geomID"][idx] == 0
+    if not on_cloth.any():
+        return
+    u, v = hit["u"][idx].astype(np.float64), hit["v"][idx].astype(np.float64)
+    b = np.minimum(np.minimum(u, v), 1.0 - u - v)
+    b_min = cloth.printed_barycentric_min
+    width = fab.bleed * b_min
+    if width > 0:
+        front = _dot(n_geo, d) < 0
+        bled = np.flatnonzero(on_cloth & front & (marker[idx] < 0) & (b > b_min - width))
+        if len(bled):
+            w = fab.bleed_strength * (b[bled] - (b_min - width)) / width
+            ink = cloth.printed_albedo[hit["primID"][idx[bled]]]
+            albedo[bled] = (1 - w)[:, None] * cloth.fabric_albedo + w[:, None] * ink
+    if fab.weave_amplitude > 0:
+        sel = np.flatnonzero(on_cloth)
+        p = cloth.vertices[cloth.faces[hit["primID"][idx[sel]]]]
+        e1 = np.linalg.norm(p[:, 1] - p[:, 0], axis=1)
+        e2 = np.linalg.norm(p[:, 2] - p[:, 0], axis=1)
+        albedo[sel] *= weave(u[sel] * e1, v[sel] * e2, fab)[:, None].astype(np.float32)
+
+
+def _direct_light(
+    tracer: _Tracer,
+    studio: Studio,
+    shadow_origin: np.ndarray,
+    n_geo: np.ndarray,
+    n_smooth: np.ndarray,
+    rng: np.random.Generator,
+    samples: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Direct irradiance (n, 3) from the studio's lights, point lights as spheres of radius
+    ``studio.light_radius_m`` sampled ``samples`` times (default ``studio.light_samples``),
+    and the edge-key bits (n,) int64 of the lights reaching each point at all."""
+    n = len(shadow_origin)
+    irradiance = np.zeros((n, 3), dtype=np.float32)
+    bits = np.zeros(n, dtype=np.int64)
+    for bit, light in enumerate(studio.lights):
+        point = isinstance(light, PointLight)
+        k = max(1, studio.light_samples if samples is None else samples) if point else 1
+        k = k if point and studio.light_radius_m > 0 else 1
+        weight = np.zeros(n, dtype=np.float32)
+        for _ in range(k):
+            if point:
+                target = np.asarray(light.position_m, dtype=np.float32)
+                if studio.light_radius_m > 0:
+                    jitter = rng.standard_normal((n, 3))
+                    jitter /= np.linalg.norm(jitter, axis=1)[:, None]
+                    jitter *= rng.random((n, 1)) ** (1 / 3)  # uniform in the ball
+                    target = target + (studio.light_radius_m * jitter).astype(np.float32)
+                to_light = target - shadow_origin
+                dist = np.sqrt(_dot(to_light, to_light))
+                to_light = to_light / dist[:, None]
+            else:
+                to_light = np.broadcast_to(np.asarray(light.direction, np.float32), (n, 3))
+                dist = np.full(n, 1e4, dtype=np.float32)
+            cos = _dot(n_smooth, to_light)
+            lit = np.flatnonzero((cos > 0) & (_dot(n_geo, to_light) > 0))
+            if len(lit) == 0:
+                continue
+            blocked = tracer.occluded(
+                shadow_origin[lit], to_light[lit], dist[lit] - 2 * SHADOW_EPSILON_M
+            )
+            lit = lit[~blocked]
+            weight[lit] += cos[lit] if not point else cos[lit] / dist[lit] ** 2
+            bits[lit] |= 1 << (bit % 7)
+        colour = light.intensity if point else light.irradiance
+        irradiance += (weight / k)[:, None] * np.asarray(colour, dtype=np.float32)
+    return irradiance, bits
+
+
+def _indirect_light(
+    tracer: _Tracer,
+    cloth: PrintedCloth,
+    studio: Studio,
+    origins: np.ndarray,
+    normals: np.ndarray,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Irradiance (n, 3) from the hemisphere around ``normals``: one bounce of indirect light.
+
+    ``studio.indirect_samples`` cosine-weighted rays per point; a ray that escapes brings the
+    ambient sky (``studio.ambient`` is its irradiance on an open surface), one that meets a
+    surface brings that surface's diffuse radiance under the direct light (one sample per
+    light) and the sky. Without samples, the uniform, unshadowed ``studio.ambient``.
+    """
+    n = len(origins)
+    k = studio.indirect_samples
+    ambient = np.asarray(studio.ambient, dtype=np.float32)
+    if k <= 0:
+        return np.broadcast_to(ambient, (n, 3)).copy()
+    # Cosine-weighted directions about each normal (Malley's method) in a local frame.
+    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1, 0, 0]], [[0, 1, 0]]).astype(np.float32)
+    t1 = np.cross(normals, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(normals, t1)
+    r = np.sqrt(rng.random((n, k))).astype(np.float32)
+    phi = (2 * np.pi * rng.random((n, k))).astype(np.float32)
+    z = np.sqrt(np.maximum(1 - r**2, 0))
+    dirs = (
+        (r * np.cos(phi))[..., None] * t1[:, None]
+        + (r * np.sin(phi))[..., None] * t2[:, None]
+        + z[..., None] * normals[:, None]
+    ).reshape(-1, 3)
+    starts = np.repeat(origins, k, axis=0)
+    hit = tracer.intersect(starts, dirs)
+    incoming = np.broadcast_to(ambient, (n * k, 3)).copy()
+    got = np.flatnonzero(hit["geomID"] >= 0)
+    if len(got):
+        geom = hit["geomID"][got]
+        face = tracer.offsets[geom] + hit["primID"][got]
+        albedo = tracer.face_albedo[face].copy()
+        sub = {name: a[got] for name, a in hit.items()}
+        marker = _marker_of_hits(cloth, sub, starts[got], dirs[got])
+        albedo[(geom == 0) & (marker < 0)] = cloth.fabric_albedo
+        n_geo = tracer.face_normals[face]
+        sign = np.where(_dot(n_geo, dirs[got]) > 0, -1.0, 1.0).astype(np.float32)[:, None]
+        n_geo = n_geo * sign
+        position = starts[got] + hit["tfar"][got][:, None] * dirs[got]
+        position = position + np.float32(SHADOW_EPSILON_M) * n_geo
+        direct, _ = _direct_light(tracer, studio, position, n_geo, n_geo, rng, samples=1)
+        incoming[got] = albedo * (direct + ambient)
+    return incoming.reshape(n, k, 3).mean(axis=1)
+
+
 # --------------------------------------------------------------------------- the camera
 def render_view(
     camera: Camera,
@@ -480,6 +666,7 @@ def render_view(
     seed: int = 0,
     rays: ViewRays | None = None,
     shutter: Sequence[SceneGeometry] = (),
+    colour: ColourResponse | None = None,
 ) -> Render:
     """Render what ``camera`` sees of ``geometry``.
 
@@ -491,6 +678,7 @@ def render_view(
     rays : ViewRays of this camera and ``options.supersample`` (computed if None)
     shutter : SceneGeometry sequence over the open shutter (motion blur); sub-pixel sample j
         is traced in ``shutter[j % len(shutter)]``; empty = ``geometry`` for all samples
+    colour : ColourResponse or None, the camera's gain and white balance (``options.real``)
     returns : Render
     """
     s = options.supersample
@@ -506,7 +694,12 @@ def render_view(
         )
     tracer = _Tracer(geometry, studio)
     origin = rays.origin
-    centre, ids, key = _shade(tracer, geometry.cloth, studio, origin, rays.centres.reshape(-1, 3))
+    rng = None
+    if studio.global_illumination:
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x11647]))
+    centre, ids, key = _shade(
+        tracer, geometry.cloth, studio, origin, rays.centres.reshape(-1, 3), rng
+    )
     samples = rays.samples.reshape(h * w, s * s, 3)
     if s == 1:
         linear = centre
@@ -516,7 +709,7 @@ def render_view(
         for k, geo in enumerate(shutter):
             cols = np.arange(k, s * s, len(shutter))
             tr = tracer if geo is geometry else _Tracer(geo, studio)
-            rgb, _, _ = _shade(tr, geo.cloth, studio, origin, samples[:, cols].reshape(-1, 3))
+            rgb, _, _ = _shade(tr, geo.cloth, studio, origin, samples[:, cols].reshape(-1, 3), rng)
             linear += rgb.reshape(h * w, len(cols), 3).sum(axis=1)
         linear /= s * s
     else:
@@ -526,10 +719,53 @@ def render_view(
         linear = centre
         sel = np.flatnonzero(edge)
         if len(sel):
-            rgb, _, _ = _shade(tracer, geometry.cloth, studio, origin, samples[sel].reshape(-1, 3))
+            rgb, _, _ = _shade(
+                tracer, geometry.cloth, studio, origin, samples[sel].reshape(-1, 3), rng
+            )
             linear[sel] = rgb.reshape(len(sel), s * s, 3).mean(axis=1)
-    image, encoded = _sensor(linear.reshape(h, w, 3).astype(np.float64), options, seed)
+    linear = linear.reshape(h, w, 3).astype(np.float64)
+    if options.real is None:
+        image, encoded = _sensor(linear, options, seed)
+    else:
+        response = colour if colour is not None else ColourResponse(1.0, np.ones(3))
+        image = real_sensor(linear, response, options.real, options.exposure, _rng(seed))
+        encoded = None
+        if options.jpeg_quality is not None:
+            image, encoded = encode_jpeg(image, options.jpeg_quality)
     return Render(image, ids.reshape(h, w), encoded)
+
+
+def _rng(seed: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([int(seed), 0x5E4507]))
+
+
+def encode_jpeg(image: np.ndarray, quality: int) -> tuple[np.ndarray, bytes]:
+    """An RGB image through a camera's JPEG encoder: baseline, 4:2:0 chroma subsampling.
+
+    Parameters
+    ----------
+    image : (h, w, 3) uint8, RGB
+    quality : int in [1, 100]
+
+    Returns
+    -------
+    ((h, w, 3) uint8, bytes)
+        The decoded image, as a reader sees it, and the JPEG file.
+    """
+    ok, buf = cv2.imencode(
+        ".jpg",
+        cv2.cvtColor(image, cv2.COLOR_RGB2BGR),
+        [
+            cv2.IMWRITE_JPEG_QUALITY,
+            int(quality),
+            cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+            cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420,
+        ],
+    )
+    if not ok:
+        raise ClothcapError("JPEG encoding failed")
+    decoded = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    return decoded, buf.tobytes()
 
 
 def _edge_pixels(key: np.ndarray) -> np.ndarray:

@@ -28,6 +28,7 @@ from clothcap.progress import progress_bar
 from clothcap.synth import cloth
 from clothcap.synth.pants import PANTS_SPEC, make_pants_scene
 from clothcap.synth.render import RenderOptions
+from clothcap.synth.sensor import REAL_K1_RANGE, RealCamera, scene_exposure
 from clothcap.synth.studio import (
     SceneSpec,
     prepare_out_dir,
@@ -82,6 +83,10 @@ def make_scene(
     bvh: str | Path | None = None,
     unit: float | str = "auto",
     sim_cache: str | Path | None = None,
+    camera: str = "clean",
+    shutter_s: float | None = None,
+    video_bitrate: int | None = None,
+    distance_scale: float = 1.0,
 ) -> Path:
     """Simulate, film and write the synthetic scene ``name`` as a capture folder.
 
@@ -111,6 +116,18 @@ def make_scene(
     bvh, unit, sim_cache : optional
         Pants only: the motion clip and its length unit, and a folder keeping the
         simulation for reuse.
+    camera : str
+        ``clean`` (the kind studio) or ``real`` (``REAL_CAMERA``: soft and indirect light,
+        a Bayer sensor with per-camera gain and white balance, lens distortion k1 in
+        [-0.15, -0.05], print on fabric; docs/studio.md).
+    shutter_s : float, optional
+        Exposure time, seconds (a real shutter: motion blur ``shutter_s * fps`` of the frame
+        interval); replaces ``motion_blur``.
+    video_bitrate : int, optional
+        Deliver one H.264 video per camera at this many bits per second.
+    distance_scale : float
+        Cameras this much further away than the framing that just fits the cloth (1.3 to
+        1.5: a rig framing the whole garment, markers of 15-25 pixels).
 
     Returns
     -------
@@ -124,6 +141,30 @@ def make_scene(
     """
     if name not in SCENES:
         raise ClothcapError(f"unknown scene {name!r}; choose from {sorted(SCENES)}")
+    if camera not in ("clean", "real"):
+        raise ClothcapError(f"unknown camera {camera!r}; choose clean or real")
+    if shutter_s is not None:
+        motion_blur = float(shutter_s) * SCENES[name].fps
+        if not 0 <= motion_blur <= 1:
+            raise ClothcapError(
+                f"a shutter of {shutter_s:g} s is longer than the frame interval "
+                f"(1/{SCENES[name].fps:g} s)"
+            )
+    if not distance_scale > 0:
+        raise ClothcapError(f"the rig's distance scale must be positive, got {distance_scale}")
+    real = camera == "real"
+    rig_options = {"distance_scale": float(distance_scale)}
+    if real:
+        rig_options["k1_range"] = REAL_K1_RANGE
+    options = RenderOptions(
+        supersample=supersample,
+        noise_sigma=noise,
+        defocus_sigma_px=defocus_sigma_px,
+        motion_blur=motion_blur,
+        jpeg_quality=jpeg_quality,
+        real=RealCamera() if real else None,
+        exposure=scene_exposure(seed) if real else 1.0,
+    )
     if name == "pants":
         if marker_edge_m is not None:
             raise ClothcapError("the pants scene's marker edge is fixed (2.7 cm, 3096 markers)")
@@ -144,6 +185,9 @@ def make_scene(
             progress=progress,
             force=force,
             workers=workers,
+            options=options if real or shutter_s is not None else None,
+            rig_options=rig_options,
+            video_bitrate=video_bitrate,
         )
     if bvh is not None or sim_cache is not None:
         raise ClothcapError(f"the {name} scene takes no motion clip or simulation cache")
@@ -159,13 +203,6 @@ def make_scene(
         raise ClothcapError("a scene needs at least 1 frame, 1 camera and 8x8 pixel images")
     if int(workers) < 1:
         raise ClothcapError(f"workers must be at least 1, got {workers}")
-    options = RenderOptions(
-        supersample=supersample,
-        noise_sigma=noise,
-        defocus_sigma_px=defocus_sigma_px,
-        motion_blur=motion_blur,
-        jpeg_quality=jpeg_quality,
-    )
     out = prepare_out_dir(Path(out_dir), force)
 
     pattern = new_pattern(spec.template, seed=seed, marker_edge_m=spec.marker_edge_m, **spec.size_m)
@@ -178,7 +215,7 @@ def make_scene(
         )
     finally:
         sim_bar.close()
-    cameras = scene_rig(spec, motion, seed)
+    cameras = scene_rig(spec, motion, seed, **rig_options)
     extra = {
         "scene": name,
         "seed": int(seed),
@@ -199,5 +236,6 @@ def make_scene(
         extra=extra,
         progress=progress,
         workers=workers,
+        video_bitrate=video_bitrate,
     )
     return out

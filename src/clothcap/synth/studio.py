@@ -11,6 +11,7 @@ and use ``scene_rig`` and ``prepare_out_dir`` from here (progress: ``clothcap.pr
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import shutil
 import tomllib
 from dataclasses import dataclass
@@ -28,6 +29,8 @@ from clothcap.pattern.design import Pattern
 from clothcap.pattern.patternfile import save_pattern
 from clothcap.progress import progress_bar
 from clothcap.store.lock import capture_lock
+from clothcap.synth.delivery import VideoWriter
+from clothcap.synth.fabric import Fabric
 from clothcap.synth.render import (
     PointLight,
     PrintedCloth,
@@ -42,6 +45,7 @@ from clothcap.synth.render import (
     view_rays,
 )
 from clothcap.synth.rig import ring_rig
+from clothcap.synth.sensor import ColourResponse, camera_colour_response
 
 __all__ = [
     "SceneSpec",
@@ -51,7 +55,12 @@ __all__ = [
     "scene_rig",
     "studio_lights",
     "write_capture",
+    "REAL_LIGHT",
 ]
+
+#: The real camera's light (``Studio`` fields): the point lights become spheres of 15 cm
+#: radius sampled by 3 shadow rays, and 3 rays gather one bounce of indirect light.
+REAL_LIGHT = {"light_radius_m": 0.15, "light_samples": 3, "indirect_samples": 3}
 
 
 @dataclass(frozen=True)
@@ -217,7 +226,14 @@ def flat_views(
 
 
 def scene_rig(
-    spec: SceneSpec, motion, seed: int, fill: float = 0.9, coverage: float = 1.0
+    spec: SceneSpec,
+    motion,
+    seed: int,
+    fill: float = 0.9,
+    coverage: float = 1.0,
+    *,
+    distance_scale: float = 1.0,
+    k1_range: tuple[float, float] | None = None,
 ) -> CameraGroup:
     """The scene's ring rig, aimed at the middle of everything the clip shows.
 
@@ -238,11 +254,17 @@ def scene_rig(
         Share of the vertex positions (all vertices of all frames) that must fit; below 1
         the box and distances are quantiles, so rare extremes (the pants' deep squat) do
         not shrink the cloth in every frame.
+    distance_scale : float
+        Cameras this many times further than the fitting distance (a wider framing: markers
+        cover ``1 / distance_scale**2`` of the pixels).
+    k1_range : (float, float), optional
+        The lenses' radial distortion k1 range (default ``ring_rig``'s).
 
     Returns
     -------
     CameraGroup
     """
+    lens = {} if k1_range is None else {"k1_range": tuple(k1_range)}
     points = np.asarray(motion.vertices, dtype=np.float64).reshape(-1, 3)
     tail = 0.5 * (1.0 - coverage)
     lo, hi = np.quantile(points, [tail, 1.0 - tail], axis=0)
@@ -260,6 +282,7 @@ def scene_rig(
             size=spec.size,
             fov_x_deg=spec.fov_x_deg,
             seed=seed,
+            **lens,
         )
 
     # The same seed gives the same azimuths, so the second rig only moves cameras along
@@ -271,7 +294,7 @@ def scene_rig(
         half = np.array([cam.size[0], cam.size[1]]) / (2 * np.diag(cam.matrix)[:2]) * fill
         need = (np.abs(local[:, :2]) / half - local[:, 2:3]).max(axis=1)
         distance[i] = np.quantile(need, coverage)
-    return rig(distance)
+    return rig(distance * distance_scale)
 
 
 def prepare_out_dir(out: Path, force: bool) -> Path:
@@ -344,8 +367,16 @@ _DERIVED = (
 
 
 # --------------------------------------------------------------------------- rendering
-def _geometry_at(pattern: Pattern, motion, time: float, gap_fraction: float) -> SceneGeometry:
-    """The scene at fractional frame index ``time`` (linear in between, clamped at the ends)."""
+def _geometry_at(
+    pattern: Pattern,
+    motion,
+    time: float,
+    gap_fraction: float,
+    fabric: Fabric | None = None,
+    print_seed: int | None = None,
+) -> SceneGeometry:
+    """The scene at fractional frame index ``time`` (linear in between, clamped at the ends);
+    ``fabric`` and ``print_seed`` as ``printed_cloth``'s."""
     n = motion.vertices.shape[0]
     t = float(np.clip(time, 0, n - 1))
     i = min(int(np.floor(t)), n - 2) if n > 1 else 0
@@ -355,7 +386,13 @@ def _geometry_at(pattern: Pattern, motion, time: float, gap_fraction: float) -> 
     def at(track: np.ndarray) -> np.ndarray:
         return track[i] if a == 0 else (1 - a) * track[i] + a * track[j]
 
-    cloth = printed_cloth(pattern, at(motion.vertices), gap_fraction=gap_fraction)
+    cloth = printed_cloth(
+        pattern,
+        at(motion.vertices),
+        gap_fraction=gap_fraction,
+        fabric=fabric,
+        print_seed=print_seed,
+    )
     surfaces = tuple(
         Surface(o.name, at(o.vertices), o.faces, np.asarray(o.rgb, dtype=np.float64))
         for o in motion.obstacles
@@ -374,21 +411,39 @@ class _Job:
     options: RenderOptions
     seed: int
     gap_fraction: float
+    fabric: Fabric | None = None
+    print_seed: int | None = None
+    colours: tuple[ColourResponse, ...] | None = None
+
+    def geometry_at(self, time: float) -> SceneGeometry:
+        return _geometry_at(
+            self.pattern, self.motion, time, self.gap_fraction, self.fabric, self.print_seed
+        )
+
+    def colour(self, camera: int) -> ColourResponse | None:
+        return None if self.colours is None else self.colours[camera]
 
 
 def _render_frame(job: _Job, rays: list, index: int):
     """Render every camera at frame ``index``: (Render, visible pixels, expected pixels)."""
-    geometry = _geometry_at(job.pattern, job.motion, index, job.gap_fraction)
+    geometry = job.geometry_at(index)
     shutter = ()
     s2 = job.options.supersample**2
     if job.options.motion_blur > 0 and s2 > 1:
         times = index + job.options.motion_blur * ((np.arange(s2) + 0.5) / s2 - 0.5)
-        shutter = tuple(_geometry_at(job.pattern, job.motion, t, job.gap_fraction) for t in times)
+        shutter = tuple(job.geometry_at(t) for t in times)
     out = []
     for ci, cam in enumerate(job.cameras):
         seed = int(np.random.SeedSequence([job.seed, index, ci]).generate_state(1)[0])
         r = render_view(
-            cam, geometry, job.studio, job.options, seed=seed, rays=rays[ci], shutter=shutter
+            cam,
+            geometry,
+            job.studio,
+            job.options,
+            seed=seed,
+            rays=rays[ci],
+            shutter=shutter,
+            colour=job.colour(ci),
         )
         expected = unoccluded_marker_pixels(cam, geometry.cloth, rays[ci])
         counts = marker_pixel_counts(r.marker_ids, job.pattern.n_markers)
@@ -411,8 +466,15 @@ def write_capture(
     first_frame: int = 0,
     progress: bool = True,
     workers: int = 1,
+    video_bitrate: int | None = None,
 ) -> Path:
     """Render ``motion`` with ``cameras`` and write the capture folder ``out`` with its truth.
+
+    With the real camera (``options.real``), the studio's lights become soft and gather
+    indirect light (``REAL_LIGHT``, unless ``studio`` already does), the print sits on
+    fabric (``Fabric()``, the garment's printer profile seeded by ``seed``), every camera
+    has its own gain and white balance (``camera_colour_response``), and the flat shots are
+    taken by the same cameras (JPEG when the footage is compressed).
 
     Parameters
     ----------
@@ -441,6 +503,9 @@ def write_capture(
         Show progress (``clothcap.progress.progress_bar``).
     workers : int
         Processes rendering frames in parallel.
+    video_bitrate : int, optional
+        Deliver each camera's footage as one H.264 video ``footage/CAM.mp4`` of this many
+        bits per second (``clothcap.synth.delivery``) instead of image files.
 
     Returns
     -------
@@ -455,6 +520,11 @@ def write_capture(
     if studio is None:
         lo, hi = vertices.reshape(-1, 3).min(axis=0), vertices.reshape(-1, 3).max(axis=0)
         studio = studio_lights((lo + hi) / 2)
+    if video_bitrate is not None and options.jpeg_quality is not None:
+        raise ClothcapError("deliver the footage as JPEG images or as video, not both")
+    real = options.real is not None
+    if real and not studio.global_illumination:
+        studio = dataclasses.replace(studio, **REAL_LIGHT)
     ext = ".png" if options.jpeg_quality is None else ".jpg"
     synthetic = dict(extra or {})
     synthetic.update(
@@ -474,32 +544,61 @@ def write_capture(
             ],
         }
     )
+    colours = None
+    if real:
+        colours = tuple(camera_colour_response(seed, ci) for ci in range(len(cameras)))
+        synthetic.update(
+            {
+                "camera": "real",
+                "exposure": float(options.exposure),
+                "sensor": dataclasses.asdict(options.real),
+                "light": {k: getattr(studio, k) for k in REAL_LIGHT},
+                "fabric": dataclasses.asdict(Fabric()),
+                "camera_gain": [round(c.gain, 6) for c in colours],
+                "camera_white_balance": [c.white_balance.round(6).tolist() for c in colours],
+            }
+        )
+    if video_bitrate is not None:
+        synthetic["video_bitrate"] = int(video_bitrate)
     info = CaptureInfo(
         name=name,
         fps=float(motion.fps),
         first_frame=int(first_frame),
         n_frames=n_frames,
         cameras=tuple(cameras.names),
-        footage="images",
+        footage="images" if video_bitrate is None else "video",
         extra={"synthetic": synthetic},
     )
     save_capture_info(info, out)
     save_calibration(cameras, out / "calibration.toml")
     save_pattern(pattern, out / "pattern.json")
     job = _Job(pattern, motion, cameras, studio, options, int(seed), float(gap_fraction))
+    if real:
+        job = dataclasses.replace(job, fabric=Fabric(), print_seed=int(seed), colours=colours)
     rays = [view_rays(c, options.supersample) for c in cameras]
-    _write_flat(out, job, rays)
+    flat_jpeg = options.jpeg_quality or (85 if video_bitrate is not None else None)
+    _write_flat(out, job, rays, flat_jpeg if real else None)
 
     n_cams, m = len(cameras), pattern.n_markers
     visible = np.zeros((n_frames, n_cams, m), dtype=np.int32)
     expected = np.zeros((n_frames, n_cams, m), dtype=np.int32)
     bar = progress_bar(n_frames, f"{name}: render", "frame", enabled=progress)
+    videos = []
+    if video_bitrate is not None:
+        videos = [
+            VideoWriter(out / "footage" / f"{c.name}.mp4", c.size, motion.fps, video_bitrate)
+            for c in cameras
+        ]
     try:
         for t, views in _frames(job, n_frames, workers, rays):
             frame = first_frame + t
             for ci, (r, counts, unoccluded) in enumerate(views):
                 cam = cameras.names[ci]
-                _write_image(out / "footage" / cam / f"{frame:06d}{ext}", r.image, r.encoded)
+                if videos:
+                    videos[ci].write(r.image)
+                else:
+                    path = out / "footage" / cam / f"{frame:06d}{ext}"
+                    _write_image(path, r.image, r.encoded)
                 _write_png(
                     out / "truth" / "ids" / cam / f"{frame:06d}.png",
                     (r.marker_ids + 1).astype(np.uint16),
@@ -507,7 +606,12 @@ def write_capture(
                 visible[t, ci] = counts
                 expected[t, ci] = unoccluded
             bar.update(1)
+        for v in videos:
+            v.close()
+        videos = []
     finally:
+        for v in videos:
+            v.abort()
         bar.close()
 
     faces = pattern.garment.faces
@@ -558,9 +662,9 @@ def _pool_render_frame(index: int):
     return _render_frame(_WORKER["job"], _WORKER["rays"], index)
 
 
-def _write_flat(out: Path, job: _Job, rays: list) -> None:
-    """flat/CAM.png (or tiles flat/CAM/NN.png) and truth/flat.npz: each camera's views of the
-    flat cloth facing it."""
+def _write_flat(out: Path, job: _Job, rays: list, jpeg_quality: int | None = None) -> None:
+    """flat/CAM.png (or tiles flat/CAM/NN.png; ``.jpg`` of ``jpeg_quality``, 4:2:0, if
+    given) and truth/flat.npz: each camera's views of the flat cloth facing it."""
     corners, ids, names = [], [], []
     m = job.pattern.n_markers
     for ci, cam in enumerate(job.cameras):
@@ -571,13 +675,25 @@ def _write_flat(out: Path, job: _Job, rays: list) -> None:
                 flat.reshape(-1, 3),
                 np.arange(3 * m).reshape(m, 3),
                 gap_fraction=job.gap_fraction,
+                fabric=job.fabric,
+                print_seed=job.print_seed,
             )
             seed = int(np.random.SeedSequence([job.seed, 1 << 20, ci, k]).generate_state(1)[0])
+            options = job.options
+            if options.real is not None:  # a still, compressed as the footage is (or not)
+                options = dataclasses.replace(options, jpeg_quality=jpeg_quality)
             r = render_view(
-                cam, SceneGeometry(cloth), job.studio, job.options, seed=seed, rays=rays[ci]
+                cam,
+                SceneGeometry(cloth),
+                job.studio,
+                options,
+                seed=seed,
+                rays=rays[ci],
+                colour=job.colour(ci),
             )
-            name = f"{cam.name}.png" if len(views) == 1 else f"{cam.name}/{k:02d}.png"
-            _write_image(out / "flat" / name, r.image, None)
+            ext = ".png" if r.encoded is None or options.real is None else ".jpg"
+            name = f"{cam.name}{ext}" if len(views) == 1 else f"{cam.name}/{k:02d}{ext}"
+            _write_image(out / "flat" / name, r.image, r.encoded if ext == ".jpg" else None)
             corners.append(flat)
             ids.append(r.marker_ids)
             names.append(cam.name)
