@@ -74,9 +74,9 @@ class Studio:
     floor_half_size_m : float, the floor is a square of twice this side around the origin
     light_radius_m : float, radius of each point light's sphere (soft shadows), 0 = a point
     light_samples : int, shadow rays per light and shading point when ``light_radius_m`` > 0
-    indirect_samples : int, cosine-weighted rays per shading point gathering one bounce of
-        indirect light (floor, cloth and props, lit directly, and the ambient sky); 0 = the
-        uniform, unshadowed ``ambient`` instead
+    indirect_samples : int, cosine-weighted rays per mesh vertex (and side) gathering one
+        bounce of indirect light (floor, cloth and props, lit directly, and the ambient
+        sky), interpolated across the faces; 0 = the uniform, unshadowed ``ambient``
     """
 
     lights: tuple
@@ -326,6 +326,7 @@ class _Tracer:
             quad = np.array([[-a, -a, z], [a, -a, z], [a, a, z], [-a, a, z]])
             meshes.append((quad, np.array([[0, 1, 2], [0, 2, 3]]), studio.floor_rgb))
         face_normals, corner_normals, albedo, offsets = [], [], [], [0]
+        all_vertices, all_normals, all_faces, n_vertices = [], [], [], 0
         for vertices, faces, rgb in meshes:
             vertices = np.asarray(vertices, dtype=np.float64)
             faces = np.asarray(faces, dtype=np.int64)
@@ -335,11 +336,35 @@ class _Tracer:
             corner_normals.append(vn[faces])
             albedo.append(np.broadcast_to(np.asarray(rgb, dtype=np.float64), (len(faces), 3)))
             offsets.append(offsets[-1] + len(faces))
+            all_vertices.append(vertices)
+            all_normals.append(vn)
+            all_faces.append(faces + n_vertices)
+            n_vertices += len(vertices)
+        # For the indirect light, gathered at the vertices (``vertex_indirect``).
+        self.vertices = np.concatenate(all_vertices).astype(np.float32)
+        self.vertex_normals = np.concatenate(all_normals).astype(np.float32)
+        self.vertex_faces = np.concatenate(all_faces)
+        self._indirect: np.ndarray | None = None
         self.offsets = np.array(offsets)
         self.face_normals = np.concatenate(face_normals).astype(np.float32)
         self.corner_normals = np.concatenate(corner_normals).astype(np.float32)
         self.face_albedo = np.concatenate(albedo).astype(np.float32)
         self.cloth_normals = self.face_normals[: offsets[1]]
+
+    def vertex_indirect(self, cloth: PrintedCloth, studio: Studio) -> np.ndarray:
+        """(V, 2, 3) float32: indirect irradiance at every vertex of every mesh, on the side
+        its normal points to (0) and the other (1), gathered once per geometry by
+        ``studio.indirect_samples`` rays (seeded by nothing but the geometry, so every
+        camera sees the same light)."""
+        if self._indirect is None:
+            rng = np.random.default_rng(0x1D1)
+            out = np.empty((len(self.vertices), 2, 3), dtype=np.float32)
+            for side, sign in enumerate((1.0, -1.0)):
+                normals = np.float32(sign) * self.vertex_normals
+                origins = self.vertices + np.float32(SHADOW_EPSILON_M) * normals
+                out[:, side] = _indirect_light(self, cloth, studio, origins, normals, rng)
+            self._indirect = out
+        return self._indirect
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray) -> dict:
         return self.scene.run(
@@ -483,7 +508,15 @@ def _shade(
     if studio.global_illumination:
         rng = np.random.default_rng(0) if rng is None else rng
         direct, lit_bits = _direct_light(tracer, studio, shadow_origin, n_geo, n_smooth, rng)
-        irradiance = direct + _indirect_light(tracer, cloth, studio, shadow_origin, n_smooth, rng)
+        if studio.indirect_samples > 0:
+            # Indirect light varies slowly: gathered at the vertices, interpolated here.
+            gathered = tracer.vertex_indirect(cloth, studio)
+            corner = tracer.vertex_faces[face]
+            side = (sign[:, 0] < 0).astype(np.int64)[:, None]
+            weights = np.stack([1 - u - v, u, v], axis=1)[..., None]
+            irradiance = direct + (weights * gathered[corner, side]).sum(axis=1)
+        else:
+            irradiance = direct + np.asarray(studio.ambient, dtype=np.float32)
         key[idx] |= lit_bits
         radiance[idx] = albedo * irradiance
         return radiance, marker, key
@@ -553,6 +586,18 @@ def _print_on_fabric(
         albedo[sel] *= weave(u[sel] * e1, v[sel] * e2, fab)[:, None].astype(np.float32)
 
 
+def _ball_points(n: int) -> np.ndarray:
+    """(n, 3) float32 points uniform in the unit ball (seeded, fixed)."""
+    rng = np.random.default_rng(0xBA11)
+    p = rng.standard_normal((n, 3))
+    p *= rng.random((n, 1)) ** (1 / 3) / np.linalg.norm(p, axis=1, keepdims=True)
+    return p.astype(np.float32)
+
+
+#: Area-light samples: each shadow ray aims at one of these points of the light's sphere.
+_BALL = _ball_points(4096)
+
+
 def _direct_light(
     tracer: _Tracer,
     studio: Studio,
@@ -577,10 +622,8 @@ def _direct_light(
             if point:
                 target = np.asarray(light.position_m, dtype=np.float32)
                 if studio.light_radius_m > 0:
-                    jitter = rng.standard_normal((n, 3))
-                    jitter /= np.linalg.norm(jitter, axis=1)[:, None]
-                    jitter *= rng.random((n, 1)) ** (1 / 3)  # uniform in the ball
-                    target = target + (studio.light_radius_m * jitter).astype(np.float32)
+                    ball = _BALL[rng.integers(len(_BALL), size=n)]
+                    target = target + np.float32(studio.light_radius_m) * ball
                 to_light = target - shadow_origin
                 dist = np.sqrt(_dot(to_light, to_light))
                 to_light = to_light / dist[:, None]
@@ -610,7 +653,8 @@ def _indirect_light(
     normals: np.ndarray,
     rng: np.random.Generator,
 ) -> np.ndarray:
-    """Irradiance (n, 3) from the hemisphere around ``normals``: one bounce of indirect light.
+    """Irradiance (n, 3) from the hemisphere around unit ``normals`` at ``origins`` (just off
+    the surface): one bounce of indirect light.
 
     ``studio.indirect_samples`` cosine-weighted rays per point; a ray that escapes brings the
     ambient sky (``studio.ambient`` is its irradiance on an open surface), one that meets a
@@ -643,9 +687,18 @@ def _indirect_light(
         geom = hit["geomID"][got]
         face = tracer.offsets[geom] + hit["primID"][got]
         albedo = tracer.face_albedo[face].copy()
-        sub = {name: a[got] for name, a in hit.items()}
-        marker = _marker_of_hits(cloth, sub, starts[got], dirs[got])
-        albedo[(geom == 0) & (marker < 0)] = cloth.fabric_albedo
+        on_cloth = np.flatnonzero(geom == 0)
+        printed = np.zeros(len(got), dtype=bool)
+        if len(on_cloth):
+            ray = got[on_cloth]
+            corners = cloth.vertices[cloth.faces[hit["primID"][ray]]]
+            printed[on_cloth] = _printed_hit(
+                starts[ray].astype(np.float64),
+                dirs[ray].astype(np.float64),
+                corners,
+                cloth.printed_barycentric_min,
+            )
+        albedo[(geom == 0) & ~printed] = cloth.fabric_albedo
         n_geo = tracer.face_normals[face]
         sign = np.where(_dot(n_geo, dirs[got]) > 0, -1.0, 1.0).astype(np.float32)[:, None]
         n_geo = n_geo * sign

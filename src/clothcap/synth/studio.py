@@ -59,8 +59,9 @@ __all__ = [
 ]
 
 #: The real camera's light (``Studio`` fields): the point lights become spheres of 15 cm
-#: radius sampled by 3 shadow rays, and 3 rays gather one bounce of indirect light.
-REAL_LIGHT = {"light_radius_m": 0.15, "light_samples": 3, "indirect_samples": 3}
+#: radius sampled by 2 shadow rays per pixel sample, and 64 rays per mesh vertex gather one
+#: bounce of indirect light (``render._indirect_light``).
+REAL_LIGHT = {"light_radius_m": 0.15, "light_samples": 2, "indirect_samples": 64}
 
 
 @dataclass(frozen=True)
@@ -551,9 +552,9 @@ def write_capture(
             {
                 "camera": "real",
                 "exposure": float(options.exposure),
-                "sensor": dataclasses.asdict(options.real),
-                "light": {k: getattr(studio, k) for k in REAL_LIGHT},
-                "fabric": dataclasses.asdict(Fabric()),
+                **{f"sensor_{k}": v for k, v in dataclasses.asdict(options.real).items()},
+                **{k: getattr(studio, k) for k in REAL_LIGHT},
+                **{f"fabric_{k}": v for k, v in dataclasses.asdict(Fabric()).items()},
                 "camera_gain": [round(c.gain, 6) for c in colours],
                 "camera_white_balance": [c.white_balance.round(6).tolist() for c in colours],
             }
