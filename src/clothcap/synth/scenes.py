@@ -22,6 +22,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import numpy as np
+
 from clothcap.errors import ClothcapError
 from clothcap.pattern.design import new_pattern
 from clothcap.progress import progress_bar
@@ -162,7 +164,8 @@ def make_scene(
         defocus_sigma_px=defocus_sigma_px,
         motion_blur=motion_blur,
         jpeg_quality=jpeg_quality,
-        real=RealCamera() if real else None,
+        # The real sensor has its own noise; --defocus adds to its lens blur.
+        real=RealCamera(blur_sigma_px=float(np.hypot(0.5, defocus_sigma_px))) if real else None,
         exposure=scene_exposure(seed) if real else 1.0,
     )
     if name == "pants":
