@@ -35,6 +35,7 @@ from clothcap.synth.sensor import (
     real_sensor,
 )
 from clothcap.synth.studio import flat_layout, scene_rig, studio_lights, write_capture
+from tests._cli_checks import _cli, _one_line_error
 from tests._tiny_capture import _Motion, ripple
 
 
@@ -228,3 +229,25 @@ def test_mp4_written_by_the_studio_is_a_capture_clothcap_reads(tmp_path):
     flats = cap.flat_paths("cam0")
     assert flats and {p.suffix for p in flats} == {".jpg"}
     assert not list((out / "footage").glob(".*tmp*"))
+
+
+def test_cli_synth_real_mp4_reports_the_median_marker(tmp_path):
+    out = tmp_path / "cap"
+    args = ("synth", "drop", "-o", out, "--n-frames", "2", "--cameras", "2", "--size", "64x48")
+    result = _cli(*args, "--camera", "real", "--shutter", "1/250", "--mp4", "--bitrate", "0.5")
+    assert result.exit_code == 0, result.stderr
+    assert "median visible marker" in result.output
+    cap = open_capture(out)
+    synthetic = cap.info.extra["synthetic"]
+    assert cap.info.footage == "video" and synthetic["camera"] == "real"
+    assert synthetic["motion_blur"] == pytest.approx(24 / 250)
+    assert synthetic["video_bitrate"] == 500_000
+    assert cap.read_frame("cam1", 1).shape == (48, 64, 3)
+
+
+def test_cli_synth_refuses_a_shutter_longer_than_a_frame(tmp_path):
+    out = tmp_path / "cap"
+    _one_line_error(_cli("synth", "drop", "-o", out, "--shutter", "1/10"), "1/24 s")
+    _one_line_error(_cli("synth", "drop", "-o", out, "--shutter", "fast"), "--shutter")
+    _one_line_error(_cli("synth", "drop", "-o", out, "--mp4", "--jpeg", "80"), "--mp4")
+    assert not out.exists()
