@@ -11,9 +11,10 @@ from one camera, undistorted, three ways, all linear and noiseless:
 - the Embree renderer with the clean studio's light (direct light plus uniform ambient).
 
 (the Embree renderer's pixel value is albedo x irradiance, pi times a diffuse surface's
-radiance, so Mitsuba's image is scaled by pi) and reports, over the markers visible in at least 12 pixels, the mean colour of each
-marker's pixels: its error against Mitsuba (relative RGB error, colour-plane distance), the
-mean and the sigma, and Mitsuba's render time. Needs ``pip install mitsuba`` (not a
+radiance, so Mitsuba's image is scaled by pi) and reports, over the markers visible in at
+least 12 pixels, the mean colour of each marker's pixels: its error against Mitsuba
+(relative RGB error, colour-plane distance), the mean and the sigma, and Mitsuba's render
+time. Needs ``pip install mitsuba`` (not a
 dependency of clothcap). Run:
 
     python benchmarks/mitsuba_reference.py CAPTURE --frame 0 --camera cam0 --spp 64
@@ -183,16 +184,17 @@ def main() -> None:
     ids = render_view(camera, geometry, real, options).marker_ids
     counts = np.bincount(ids[ids >= 0], minlength=cap.pattern.n_markers)
     keep = np.flatnonzero(counts >= 12)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     image = np.array(mi.render(_mitsuba_scene(geometry, real, camera, args.spp)))[..., :3]
     # The Embree renderer's pixel value is albedo x irradiance (a diffuse surface's radiance
     # times pi), Mitsuba's the radiance: put them on one scale.
     image = image * np.pi
-    seconds = time.perf_counter() - start
+    seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
     ref = _marker_means(image, ids, keep)
     out = {
         "markers": int(len(keep)),
         "mitsuba_seconds": round(seconds, 1),
+        "mitsuba_cpu_seconds": round(cpu, 1),
         "spp": args.spp,
         "size": [w, h],
     }
