@@ -9,6 +9,11 @@ lights plus ambient light, in linear RGB; the sensor adds shot and read noise an
 8-bit sRGB. Eye rays come from ``Camera.rays`` (which undistorts), so images carry the
 calibrated lens distortion.
 
+The real camera (docs/studio.md) adds, when asked: soft shadows from spherical lights and one
+bounce of indirect light gathered at the mesh vertices (``Studio.light_radius_m``,
+``indirect_samples``), ink bleed and weave (``PrintedCloth.fabric``), and the real sensor
+(``RenderOptions.real``: ``clothcap.synth.sensor``) with JPEG 4:2:0 (``encode_jpeg``).
+
 Alongside each image the renderer returns the *marker-id image*: the marker whose printed
 front-side area the ray through each pixel centre hits, -1 elsewhere.
 """
