@@ -15,6 +15,7 @@ from clothcap.io.footage import read_video_frame, read_video_frames
 from clothcap.pattern import new_pattern
 from clothcap.pattern.colour import srgb_to_linear
 from clothcap.store.capture import open_capture
+from clothcap.synth import render
 from clothcap.synth.delivery import redeliver
 from clothcap.synth.fabric import Fabric, printed_colours, weave
 from clothcap.synth.render import (
@@ -251,3 +252,17 @@ def test_cli_synth_refuses_a_shutter_longer_than_a_frame(tmp_path):
     _one_line_error(_cli("synth", "drop", "-o", out, "--shutter", "fast"), "--shutter")
     _one_line_error(_cli("synth", "drop", "-o", out, "--mp4", "--jpeg", "80"), "--mp4")
     assert not out.exists()
+
+
+def test_indirect_light_is_the_sky_in_the_open_and_less_under_the_cloth():
+    pattern = new_pattern("sheet", seed=0, marker_edge_m=0.05, width_m=0.5, height_m=0.5)
+    cloth = printed_cloth(pattern, pattern.garment.rest_vertices + [0.0, 0.0, 0.1])
+    studio = dataclasses.replace(studio_lights([0, 0, 0]), indirect_samples=256)
+    tracer = render._Tracer(SceneGeometry(cloth, (), 0.0), studio)
+    points = np.array([[0.0, 0.0, 1e-3], [5.0, 5.0, 1e-3]], dtype=np.float32)
+    up = np.array([[0, 0, 1.0], [0, 0, 1.0]], dtype=np.float32)
+    got = render._indirect_light(tracer, cloth, studio, points, up, np.random.default_rng(0))
+    np.testing.assert_allclose(got[1], studio.ambient, rtol=1e-5)  # every ray escapes
+    # Under the middle of the sheet, 10 cm up, its unlit underside hides about 85% of the
+    # (cosine-weighted) sky and returns 0.85 of it: 0.15 + 0.85 * 0.85 = 0.87 of the sky.
+    assert got[0, 0] == pytest.approx(0.87 * studio.ambient[0], rel=0.03)
