@@ -176,7 +176,7 @@ def main() -> None:
     geometry = SceneGeometry(cloth, tuple(surfaces), None if floor == "none" else float(floor))
     base = studio_lights(vertices.mean(axis=0) * 0 + (vertices.min(0) + vertices.max(0)) / 2)
     real = dataclasses.replace(base, **REAL_LIGHT)
-    calib = cap.calibration[args.camera]
+    calib = cap.cameras[args.camera]
     w, h = (int(v) for v in args.size.split("x"))
     eye = calib.centre
     camera = look_at("ref", eye, eye + calib.R[2], size=(w, h), fov_x_deg=50.0)

@@ -181,7 +181,7 @@ def test_a_real_capture_has_its_camera_in_capture_toml_and_calibration(real_capt
     synthetic = cap.info.extra["synthetic"]
     assert synthetic["camera"] == "real" and len(synthetic["camera_gain"]) == 2
     assert synthetic["indirect_samples"] > 0 and synthetic["light_radius_m"] > 0
-    for cam in cap.calibration:
+    for cam in cap.cameras:
         assert REAL_K1_RANGE[0] <= cam.distortions[0] <= REAL_K1_RANGE[1]
     frame = cap.read_frame("cam0", 0)
     assert frame.shape == (120, 160, 3) and frame.std() > 10

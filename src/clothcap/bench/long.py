@@ -14,12 +14,14 @@ from pathlib import Path
 
 import psutil
 
+from clothcap.bench.defaults import LONG_FRAMES, LONG_RENDERED, LONG_TIMED_FRAMES, LONG_WORKERS
 from clothcap.bench.scenes import prepare_scene
 from clothcap.correspond.framefile import load_frame_meta, load_frame_result, save_frame_result
 from clothcap.detect import load_detections, save_detections
 from clothcap.errors import ClothcapError
 from clothcap.io.captureinfo import CaptureInfo, save_capture_info
 from clothcap.stages.acquire import acquire_job, acquire_settings, plan_frame
+from clothcap.stages.defaults import MESH_WINDOW_FRAMES
 from clothcap.store.capture import Capture, open_capture
 from clothcap.store.fingerprints import default_acquire_settings
 from clothcap.store.layout import detections_path, frame_result_path
@@ -56,14 +58,14 @@ def long_capture(source: Capture, root: Path, n_frames: int) -> Capture:
         shutil.copy2(source.root / name, tmp / name)
     shutil.copytree(source.root / "flat", tmp / "flat")
     src = list(source.info.frames)
-    for cam in source.cameras:
+    for cam in source.camera_names:
         (tmp / "footage" / cam).mkdir(parents=True)
         for i in range(n_frames):
             image = source.frame_path(cam, src[i % len(src)]).resolve()
             (tmp / "footage" / cam / f"{i:06d}{image.suffix}").symlink_to(image)
     info = source.info
     save_capture_info(
-        CaptureInfo(f"{info.name}-long", info.fps, 0, n_frames, info.cameras, "images"), tmp
+        CaptureInfo(f"{info.name}-long", info.fps, 0, n_frames, info.camera_names, "images"), tmp
     )
     tmp.rename(root)
     return open_capture(root)
@@ -76,7 +78,9 @@ def _reuse_results(capture: Capture, computed: range) -> int:
     sigma = capture.pattern.colour_sigma
     job = acquire_job(capture, sigma)
     settings, default = acquire_settings(job), default_acquire_settings(capture)
-    period = len({p.resolve() for p in (capture.root / "footage" / capture.cameras[0]).iterdir()})
+    period = len(
+        {p.resolve() for p in (capture.root / "footage" / capture.camera_names[0]).iterdir()}
+    )
     n = 0
     for f in capture.info.frames:
         if f in computed:
@@ -85,7 +89,7 @@ def _reuse_results(capture: Capture, computed: range) -> int:
         if frame_complete(capture.root, f, inputs, settings, default):
             continue
         twin = computed.start + (f - computed.start) % period
-        for cam, dfp in zip(capture.cameras, detect_inputs, strict=True):
+        for cam, dfp in zip(capture.camera_names, detect_inputs, strict=True):
             det = load_detections(detections_path(capture.root, cam, twin))
             save_detections(detections_path(capture.root, cam, f), det, inputs=dfp)
         path = frame_result_path(capture.root, twin)
@@ -149,12 +153,12 @@ def _rss(process) -> int:
 
 def bench_long(
     cache: Path,
-    n_frames: int = 1000,
+    n_frames: int = LONG_FRAMES,
     *,
-    rendered: int = 4,
-    timed_frames: int = 16,
-    workers: tuple[int, ...] = (1, 2),
-    window: int = 48,
+    rendered: int = LONG_RENDERED,
+    timed_frames: int = LONG_TIMED_FRAMES,
+    workers: tuple[int, ...] = LONG_WORKERS,
+    window: int = MESH_WINDOW_FRAMES,
     whole_frames: int | None = None,
 ) -> dict:
     """Throughput and peak memory on a long pants-scale capture.
@@ -199,7 +203,7 @@ def bench_long(
     timed = range(0, min(timed_frames, n_frames))
     out: dict = {
         "markers": capture.pattern.n_markers,
-        "cameras": len(capture.cameras),
+        "cameras": len(capture.camera_names),
         "frames": n_frames,
         "distinct_frames": rendered,
         "acquire": {},

@@ -10,16 +10,18 @@ calibration (``clothcap.camera.calibrate``).
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from clothcap.camera.board import Board, BoardDetection, detect_board
+from clothcap.camera.defaults import BOARD_FOOTAGE_STEP
 from clothcap.errors import ClothcapError
 from clothcap.io.captureinfo import load_capture_info
 from clothcap.io.footage import IMAGE_EXTS, VIDEO_EXTS, read_image, read_video_frames, video_shape
+from clothcap.progress import Progress, advance
 
 
 @dataclass(frozen=True)
@@ -28,7 +30,7 @@ class BoardObservations:
 
     Attributes
     ----------
-    cameras : tuple of str
+    camera_names : tuple of str
         Camera names.
     sizes : tuple of (width, height) int, pixels
         One per camera.
@@ -42,7 +44,7 @@ class BoardObservations:
         Images (``CAM/VIEW``) in which no board was found.
     """
 
-    cameras: tuple[str, ...]
+    camera_names: tuple[str, ...]
     sizes: tuple[tuple[int, int], ...]
     views: tuple[str, ...]
     camera: np.ndarray
@@ -55,19 +57,19 @@ class BoardObservations:
         n = len(self.camera)
         if not (len(self.view) == len(self.corner) == len(self.pixels) == n):
             raise ValueError("camera, view, corner and pixels must have one row per corner")
-        if len(self.sizes) != len(self.cameras):
+        if len(self.sizes) != len(self.camera_names):
             raise ValueError("need one image size per camera")
 
     def seen(self) -> np.ndarray:
         """(n_cameras, n_views) bool: the camera found the board in the view."""
-        out = np.zeros((len(self.cameras), len(self.views)), bool)
+        out = np.zeros((len(self.camera_names), len(self.views)), bool)
         out[self.camera, self.view] = True
         return out
 
     def subset(self, keep: np.ndarray) -> BoardObservations:
         """The observations (rows) where ``keep`` (n,) bool is true."""
         return BoardObservations(
-            self.cameras,
+            self.camera_names,
             self.sizes,
             self.views,
             self.camera[keep],
@@ -80,24 +82,24 @@ class BoardObservations:
 
 def observe_board(
     board: Board,
-    cameras: Sequence[str],
+    camera_names: Sequence[str],
     views: Sequence[str],
     images: Iterable[tuple[int, int, np.ndarray]],
-    progress: Callable[[int], object] | None = None,
+    progress: Progress | None = None,
 ) -> BoardObservations:
     """Find the board in every image of a synchronized sequence.
 
     Parameters
     ----------
     board : Board
-    cameras : sequence of str
+    camera_names : sequence of str
         Camera names.
     views : sequence of str
         View labels (frame numbers or image names).
     images : iterable of (int, int, ndarray)
         (camera index, view index, (h, w[, 3]) uint8 image) triples, in any order.
-    progress : callable or None
-        Told after each image (e.g. a tqdm ``update``).
+    progress : Progress or None
+        Told of each image (``clothcap.progress``).
 
     Returns
     -------
@@ -105,8 +107,8 @@ def observe_board(
         The corners found; images without a board are listed in ``skipped``. ClothcapError
         if a camera's images differ in size or a camera has none.
     """
-    cameras, views = tuple(cameras), tuple(str(v) for v in views)
-    sizes: list[tuple[int, int] | None] = [None] * len(cameras)
+    camera_names, views = tuple(camera_names), tuple(str(v) for v in views)
+    sizes: list[tuple[int, int] | None] = [None] * len(camera_names)
     dets: list[tuple[int, int, BoardDetection]] = []
     skipped = []
     for ci, vi, image in images:
@@ -115,25 +117,24 @@ def observe_board(
             sizes[ci] = size
         elif sizes[ci] != size:
             raise ClothcapError(
-                f"camera {cameras[ci]!r}: image {views[vi]} is {size[0]}x{size[1]}, "
+                f"camera {camera_names[ci]!r}: image {views[vi]} is {size[0]}x{size[1]}, "
                 f"earlier ones are {sizes[ci][0]}x{sizes[ci][1]}"
             )
         det = detect_board(board, image)
         if det is None:
-            skipped.append(f"{cameras[ci]}/{views[vi]}")
+            skipped.append(f"{camera_names[ci]}/{views[vi]}")
         else:
             dets.append((ci, vi, det))
-        if progress is not None:
-            progress(1)
-    missing = [c for c, s in zip(cameras, sizes, strict=True) if s is None]
+        advance(progress)
+    missing = [c for c, s in zip(camera_names, sizes, strict=True) if s is None]
     if missing:
         raise ClothcapError(f"camera(s) {', '.join(missing)} have no images")
-    return observations_from_detections(board, cameras, sizes, views, dets, skipped)
+    return observations_from_detections(board, camera_names, sizes, views, dets, skipped)
 
 
 def observations_from_detections(
     board: Board,
-    cameras: Sequence[str],
+    camera_names: Sequence[str],
     sizes: Sequence[tuple[int, int]],
     views: Sequence[str],
     detections: Iterable[tuple[int, int, BoardDetection]],
@@ -144,7 +145,7 @@ def observations_from_detections(
     Parameters
     ----------
     board : Board
-    cameras : sequence of str
+    camera_names : sequence of str
         Camera names.
     sizes : sequence of (int, int)
         Each camera's image (width, height), pixels.
@@ -170,7 +171,7 @@ def observations_from_detections(
     if not cam:
         raise ClothcapError(f"the board {board.describe()} was found in none of the images")
     return BoardObservations(
-        tuple(cameras),
+        tuple(camera_names),
         tuple((int(w), int(h)) for w, h in sizes),
         tuple(str(v) for v in views),
         np.concatenate(cam),
@@ -187,7 +188,7 @@ class BoardFootage:
 
     Attributes
     ----------
-    cameras : tuple of str
+    camera_names : tuple of str
         Camera names.
     views : tuple of str
         View labels (image file stems, or video frame numbers).
@@ -197,7 +198,7 @@ class BoardFootage:
         Every step-th video frame is a view.
     """
 
-    cameras: tuple[str, ...]
+    camera_names: tuple[str, ...]
     views: tuple[str, ...]
     sources: tuple
     step: int = 1
@@ -219,7 +220,7 @@ class BoardFootage:
                 yield ci, vi, image
 
 
-def read_board_footage(root: str | os.PathLike, step: int = 1) -> BoardFootage:
+def read_board_footage(root: str | os.PathLike, step: int = BOARD_FOOTAGE_STEP) -> BoardFootage:
     """Find the board footage of a capture folder or of a plain folder.
 
     A capture (``capture.toml``) uses ``footage/`` and its cameras; otherwise ``root/footage``
@@ -246,7 +247,7 @@ def read_board_footage(root: str | os.PathLike, step: int = 1) -> BoardFootage:
         raise ValueError("step must be >= 1")
     wanted = None
     if (root / "capture.toml").exists():
-        wanted = load_capture_info(root).cameras
+        wanted = load_capture_info(root).camera_names
         folder = root / "footage"
     else:
         folder = root / "footage" if (root / "footage").is_dir() else root

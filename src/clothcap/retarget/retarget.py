@@ -23,13 +23,13 @@ third of a second (``motion_features``), as the cloth's state depends on the rec
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from clothcap.errors import ClothcapError
 from clothcap.mesh.meshik import MeshIK
+from clothcap.progress import Progress, advance, start_phase
 from clothcap.retarget.basis import (
     Basis,
     from_root_frame,
@@ -37,6 +37,7 @@ from clothcap.retarget.basis import (
     to_root_frame,
 )
 from clothcap.retarget.bvh import Motion, conform_bones
+from clothcap.retarget.defaults import POSE_PRIOR
 from clothcap.retarget.proxies import Proxies, attach_proxies, with_proxies
 
 __all__ = [
@@ -49,8 +50,6 @@ __all__ = [
 ]
 
 
-#: Default weight of the pose-space prior (``Retargeter``), relative to the mesh's area.
-POSE_PRIOR = 0.03
 #: Default kernel width of the prior, in median nearest-neighbour distances of the basis poses.
 #: Studio pants, "cover" basis, mean held-out RMSE over five simulations: 0.35 and 0.5 gave
 #: 15.6 mm, 0.25 16.1 mm, 0.7 18.0 mm, 1.0 20.5 mm (issue 5's notes).
@@ -295,7 +294,7 @@ def retarget(
     conform: bool = True,
     retargeter: Retargeter | None = None,
     max_iterations: int | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Progress | None = None,
     solve_frames: np.ndarray | None = None,
 ) -> RetargetResult:
     """Animate the basis's garment with a skeleton's motion.
@@ -316,8 +315,8 @@ def retarget(
     max_iterations : int, optional
         MeshIK Gauss-Newton iterations per frame at most (None: as
         ``Retargeter.solve_local``).
-    progress : callable, optional
-        Called as ``progress(done, total)`` after each frame.
+    progress : Progress, optional
+        Told of each frame solved (``clothcap.progress``).
     solve_frames : (T,) bool, optional
         The frames to solve (default all); the others only give the motion before the
         solved ones (the pose prior's features).
@@ -352,6 +351,7 @@ def retarget(
     weights = np.empty((t_count, basis.n_poses))
     seconds = np.empty(t_count)
     w = None
+    start_phase(progress, t_count)
     for t, row in enumerate(rows):
         start = time.perf_counter()
         prior = None if features is None else rt.prior_weights(features[row])
@@ -363,8 +363,7 @@ def retarget(
         )
         seconds[t] = time.perf_counter() - start
         weights[t] = w
-        if progress:
-            progress(t + 1, t_count)
+        advance(progress)
     world = from_root_frame(out, origin[rows], root_rotation[rows])
     return RetargetResult(world, basis.faces.copy(), weights, seconds, float(fps))
 

@@ -133,7 +133,7 @@ def redeliver(
         shutil.copy2(src / name, dst / name)
     synthetic = dict(cap.info.extra["synthetic"])
     quality = jpeg_quality if jpeg_quality is not None else flat_quality
-    for cam in cap.cameras:
+    for cam in cap.camera_names:
         for path in cap.flat_paths(cam):
             rel = path.relative_to(src / "flat").with_suffix(".jpg")
             _, data = encode_jpeg(read_image(path), quality)
@@ -141,7 +141,7 @@ def redeliver(
             with atomic_path(dst / "flat" / rel) as tmp:
                 tmp.write_bytes(data)
         if video_bitrate is not None:
-            size = cap.calibration[cam].size
+            size = cap.cameras[cam].size
             writer = VideoWriter(dst / "footage" / f"{cam}.mp4", size, cap.info.fps, video_bitrate)
             try:
                 for frame in cap.info.frames:

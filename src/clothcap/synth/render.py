@@ -33,6 +33,7 @@ from clothcap.camera.model import Camera
 from clothcap.errors import ClothcapError
 from clothcap.pattern.colour import linear_to_srgb, srgb_to_linear
 from clothcap.pattern.design import Pattern
+from clothcap.synth.defaults import NOISE_SIGMA, SUPERSAMPLE
 from clothcap.synth.fabric import Fabric, printed_colours, weave
 from clothcap.synth.sensor import ColourResponse, RealCamera, real_sensor
 
@@ -309,8 +310,8 @@ class RenderOptions:
         ``full_well`` and ``defocus_sigma_px`` then unused); its JPEG is 4:2:0.
     """
 
-    supersample: int = 2
-    noise_sigma: float = 0.003
+    supersample: int = SUPERSAMPLE
+    noise_sigma: float = NOISE_SIGMA
     full_well: float = 2000.0
     defocus_sigma_px: float = 0.0
     motion_blur: float = 0.0

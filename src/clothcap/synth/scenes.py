@@ -28,6 +28,14 @@ from clothcap.errors import ClothcapError
 from clothcap.pattern.design import new_pattern
 from clothcap.progress import progress_bar
 from clothcap.synth import cloth
+from clothcap.synth.defaults import (
+    DEFOCUS_SIGMA_PX,
+    MOTION_BLUR,
+    NOISE_SIGMA,
+    RENDER_WORKERS,
+    SCENE_SEED,
+    SUPERSAMPLE,
+)
 from clothcap.synth.pants import PANTS_SPEC, make_pants_scene
 from clothcap.synth.render import RenderOptions
 from clothcap.synth.sensor import REAL_K1_RANGE, RealCamera, scene_exposure
@@ -73,15 +81,15 @@ def make_scene(
     n_cameras: int | None = None,
     size: tuple[int, int] | None = None,
     marker_edge_m: float | None = None,
-    noise: float = RenderOptions.noise_sigma,
+    noise: float = NOISE_SIGMA,
     jpeg_quality: int | None = None,
-    seed: int = 0,
+    seed: int = SCENE_SEED,
     progress: bool = True,
     force: bool = False,
-    supersample: int = RenderOptions.supersample,
-    defocus_sigma_px: float = 0.0,
-    motion_blur: float = 0.0,
-    workers: int = 1,
+    supersample: int = SUPERSAMPLE,
+    defocus_sigma_px: float = DEFOCUS_SIGMA_PX,
+    motion_blur: float = MOTION_BLUR,
+    workers: int = RENDER_WORKERS,
     bvh: str | Path | None = None,
     unit: float | str = "auto",
     sim_cache: str | Path | None = None,
@@ -119,9 +127,9 @@ def make_scene(
         Pants only: the motion clip and its length unit, and a folder keeping the
         simulation for reuse.
     camera : str
-        ``clean`` (the kind studio) or ``real`` (``REAL_CAMERA``: soft and indirect light,
-        a Bayer sensor with per-camera gain and white balance, lens distortion k1 in
-        [-0.15, -0.05], print on fabric; docs/studio.md).
+        ``clean`` (the kind studio) or ``real`` (``RealCamera``, ``REAL_LIGHT``: soft and
+        indirect light, a Bayer sensor with per-camera gain and white balance, lens
+        distortion k1 in [-0.15, -0.05], print on fabric; docs/studio.md).
     shutter_s : float, optional
         Exposure time, seconds (a real shutter: motion blur ``shutter_s * fps`` of the frame
         interval); replaces ``motion_blur``.

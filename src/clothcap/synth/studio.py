@@ -566,7 +566,7 @@ def write_capture(
         fps=float(motion.fps),
         first_frame=int(first_frame),
         n_frames=n_frames,
-        cameras=tuple(cameras.names),
+        camera_names=tuple(cameras.names),
         footage="images" if video_bitrate is None else "video",
         extra={"synthetic": synthetic},
     )
