@@ -8,9 +8,10 @@ import numpy as np
 
 from clothcap.correspond.iterate import correspond_frame
 from clothcap.correspond.reference import ReferenceMeasurement, measure_reference_colours
-from clothcap.detect import detect_frame
+from clothcap.detect import DetectParams, detect_frame
 from clothcap.errors import ClothcapError
 from clothcap.pattern.patternfile import save_pattern
+from clothcap.stages.acquire import footage_detect_params
 from clothcap.store.capture import Capture
 from clothcap.store.lock import capture_lock
 
@@ -64,6 +65,8 @@ def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measureme
 
 
 def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
+    # Images prepared (white balance, denoising) as acquisition prepares this footage's.
+    params = footage_detect_params(capture, DetectParams())
     cams, images = [], []
     for cam in capture.cameras:
         for img in capture.read_flat(cam.name):
@@ -75,7 +78,7 @@ def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
             "the printed cloth laid flat with the capture cameras first"
         )
     try:
-        ref = measure_reference_colours(capture.pattern, cams, images)
+        ref = measure_reference_colours(capture.pattern, cams, images, params=params)
     except ClothcapError as exc:
         raise ClothcapError(f"{capture.root / 'flat'}: {exc}") from None
     pattern = capture.pattern.with_reference(ref.reference_plane, ref.sigma)
@@ -90,7 +93,7 @@ def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
         markers = []
         for cam in capture.cameras:
             try:
-                markers.append(detect_frame(capture.read_frame(cam.name, frame)))
+                markers.append(detect_frame(capture.read_frame(cam.name, frame), params))
             except ClothcapError:
                 markers.append(None)
         res = correspond_frame(pattern, capture.cameras, markers, sigma=generous, frame=frame)
@@ -101,7 +104,12 @@ def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
             if det is not None
         ]
         d = np.concatenate(d) if d else np.zeros(0)
-        if len(d) >= 20:
+        # Matches whose median colour error is beyond twice the generous sigma are not the
+        # Gaussian model's (its median is 1.18 sigma) but a correspondence that failed: on
+        # JPEG flat shots (flat sigma 0.027, generous 0.11) a frame reconstructed 11 of 858
+        # markers at a median error of 0.41, and a sigma of 0.26 was written that then
+        # recovered nothing. Such a frame is skipped.
+        if len(d) >= 20 and np.median(d) <= 2.0 * generous:
             # The plain maximum-likelihood sigma of the Gaussian model, sqrt(E[d^2] / 2): it
             # covers the heavy tail of shaded and foreshortened markers, where a core-only
             # (truncated) estimate would gate them out. On the studio's sleeve: 0.91 -> 0.94
