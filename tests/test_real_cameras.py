@@ -20,7 +20,7 @@ from clothcap.errors import ClothcapError
 from clothcap.io.footage import read_image
 from clothcap.pattern.colour import linear_to_srgb, srgb_to_linear
 from clothcap.stages.acquire import acquire_capture
-from clothcap.stages.measure import measure_capture
+from clothcap.stages.measure import _consistent, measure_capture
 from clothcap.store.capture import open_capture
 from clothcap.store.results import load_results
 from tests._tiny_capture import copy_capture, tiny_capture
@@ -178,3 +178,11 @@ def test_reference_colours_from_compressed_flat_shots_of_small_markers():
         measure_reference_colours(capture.pattern, cams, tiny, params=params)
     message = str(err.value)
     assert "in 3 flat image(s)" in message and "blobs," in message and "median blob" in message
+
+
+def test_sigma_ignores_bootstrap_frames_whose_correspondence_failed():
+    # The real-camera drop as JPEG q80: frame 0 labelled 94% of its detections, frames 11 and 23
+    # 4% and 11%, at sigmas that recovered 0.35% of visible markers instead of 0.99.
+    assert _consistent([0.046, 0.090, 0.091], [0.94, 0.04, 0.11]) == [0.046]
+    # Frames that all worked are all kept, whatever their share of spurious blobs.
+    assert _consistent([0.006, 0.007, 0.0065], [0.55, 0.48, 0.6]) == [0.006, 0.007, 0.0065]

@@ -29,7 +29,8 @@ class Measurement:
     sigma_flat : float, colour-plane units
         Sigma of the flat images alone (camera noise only).
     frame_sigmas : tuple of float
-        Per bootstrap frame, the sigma of its final matches.
+        The sigmas of the matches of the bootstrap frames whose correspondence worked (the
+        written sigma is their median, at least ``sigma_flat``).
     """
 
     reference: ReferenceMeasurement
@@ -88,7 +89,7 @@ def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
     else:
         picks = []
     generous = max(4.0 * ref.sigma, 0.03)
-    sigmas = []
+    sigmas, shares = [], []
     for frame in picks:
         markers = []
         for cam in capture.cameras:
@@ -115,9 +116,28 @@ def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
             # (truncated) estimate would gate them out. On the studio's sleeve: 0.91 -> 0.94
             # of visible markers recovered, no mislabels either way.
             sigmas.append(float(np.sqrt(np.mean(d**2) / 2.0)))
+            detected = sum(len(det.colours) for det in markers if det is not None)
+            shares.append(len(d) / max(detected, 1))
+    sigmas = _consistent(sigmas, shares) if sigmas else []
     sigma = max(float(np.median(sigmas)), ref.sigma) if sigmas else ref.sigma
     save_pattern(pattern.with_reference(ref.reference_plane, sigma), capture.root / "pattern.json")
     return Measurement(ref, sigma, ref.sigma, tuple(sigmas))
+
+
+def _consistent(sigmas: list[float], shares: list[float]) -> list[float]:
+    """The bootstrap frames' sigmas that come from a correspondence that worked.
+
+    ``shares`` are the fractions of each frame's detected markers that its correspondence
+    labelled. A frame whose correspondence mostly failed still reconstructs a few dozen
+    markers, many of them mislabelled, and their colour errors are not the model's. On the
+    real-camera drop as JPEG q80 (65 px markers) frame 0 labelled 4386 of its detections
+    (sigma 0.046), frames 11 and 23 only 199 and 505 (sigma 0.090 and 0.091); their median,
+    0.090, then recovered 0.35% of visible markers where 0.046 recovers 0.99. Kept: the frames
+    that labelled at least half the share of the best one (relative, so that spurious blobs in
+    a real scene lower every frame's share alike).
+    """
+    best = max(shares)
+    return [s for s, f in zip(sigmas, shares, strict=True) if f >= 0.5 * best]
 
 
 __all__ = ["Measurement", "measure_capture"]
