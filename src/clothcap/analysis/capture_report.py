@@ -131,7 +131,9 @@ def report_capture(
                     "colour_bits": colour,
                     "strain_bits": it.strain_bits,
                     "information_bits": it.information_bits,
-                    "label": f"N = {it.n_neighbours}" + (", proximity" if it.proximity else ""),
+                    "label": "tracked"
+                    if it.tracked
+                    else f"N = {it.n_neighbours}" + (", proximity" if it.proximity else ""),
                 }
             )
     reprojection = np.concatenate([results[f].reprojection_px for f in frames]) if results else None

@@ -55,7 +55,7 @@ def save_frame_result(
         "version": VERSION,
         "frame": result.frame,
         "camera_names": list(result.camera_names),
-        "iterations": [asdict(s) for s in result.iterations],
+        "iterations": [_iteration_record(s) for s in result.iterations],
         "budget": None if result.budget is None else asdict(result.budget),
     }
     if run is not None:
@@ -83,6 +83,15 @@ def save_frame_result(
             **guided,
         )
     return path
+
+
+def _iteration_record(stats: IterationStats) -> dict:
+    """An iteration's JSON record; ``tracked`` only on the tracking pass (so a per-frame
+    result is written as before tracking existed)."""
+    out = asdict(stats)
+    if not out["tracked"]:
+        del out["tracked"]
+    return out
 
 
 def load_frame_result(path: str | os.PathLike) -> FrameResult:

@@ -238,6 +238,7 @@ def correspond_frame(
     rest: RestDistances | None = None,
     frame: int = -1,
     images: list | None = None,
+    tracked: list | None = None,
 ) -> FrameResult:
     """Identify and reconstruct the markers of one frame.
 
@@ -260,6 +261,11 @@ def correspond_frame(
     images : list or None
         C (h, w, 3) uint8 sRGB images (None for a missing one) for guided detection; None
         skips it.
+    tracked : list or None
+        C (n_c,) int arrays, identities carried from the previous frames
+        (``clothcap.correspond.tracking.track_labels``; -1 none): a first pass triangulates
+        and prunes them as every pass does (reprojection, strain, visibility) before the
+        schedule labels the rest; None (the paper) starts from no identity.
 
     Returns
     -------
@@ -268,6 +274,8 @@ def correspond_frame(
     f = _start_frame(pattern, cameras, markers, images, sigma, params, rest)
     rng = np.random.default_rng(params.seed)
     stats: list[dict] = []
+    if tracked is not None:
+        stats.append(_tracked_pass(f, tracked))
     passes = [(n, False) for n in params.schedule]
     if params.proximity_radius_edges is not None:
         passes.append((0, True))
@@ -297,6 +305,44 @@ def correspond_frame(
             )
         )
     return _frame_result(f, stats, frame)
+
+
+def _tracked_pass(f: _Frame, tracked: list) -> dict:
+    """Seed the labels with the tracked identities and triangulate and prune them; the
+    pass's statistics (``IterationStats`` fields, ``tracked=True``)."""
+    if len(tracked) != len(f.cameras):
+        raise ValueError(f"tracked has {len(tracked)} entries for {len(f.cameras)} cameras")
+    m = f.pattern.n_markers
+    n_new = 0
+    for c, lab in enumerate(f.labels):
+        seed = np.asarray(tracked[c], dtype=np.int64).reshape(-1)
+        if len(lab) == 0:
+            continue
+        if seed.shape != lab.shape or seed.max(initial=-1) >= m:
+            raise ValueError(f"tracked[{c}] must hold {len(lab)} identities below {m} (or -1)")
+        seed = np.where(seed >= 0, seed, -1)
+        # One image marker per identity in a view, as in the schedule.
+        hit = seed >= 0
+        dup = np.bincount(seed[hit], minlength=m) > 1
+        seed[hit & dup[np.maximum(seed, 0)]] = -1
+        lab[:] = seed
+        n_new += int((seed >= 0).sum())
+    p = _Pass(0, False, match_threshold(0, f.params.threshold_base), None, None, None, 0.0)
+    pruned = _reconstruct_pass(f, p, 0)
+    return dict(
+        n_neighbours=0,
+        threshold=p.threshold,
+        candidates=n_new,
+        strain_excluded=0,
+        facing_excluded=0,
+        matched=n_new,
+        **pruned,
+        labelled=int(sum((lab >= 0).sum() for lab in f.labels)),
+        strain_bits=0.0,
+        proximity=False,
+        guided=0,
+        tracked=True,
+    )
 
 
 def _start_frame(pattern, cameras, markers, images, sigma, params, rest) -> _Frame:

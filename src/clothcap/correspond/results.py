@@ -32,6 +32,8 @@ class IterationStats:
     information_bits : I = (N + 1) C + S - A
     proximity : True for the proximity pass (candidates from predicted 3D positions)
     guided : image markers added by guided detection (all cameras)
+    tracked : True for the tracking pass (identities carried from the previous frames,
+        ``clothcap.correspond.tracking``), before the schedule
     """
 
     n_neighbours: int
@@ -49,6 +51,7 @@ class IterationStats:
     information_bits: float
     proximity: bool = False
     guided: int = 0
+    tracked: bool = False
 
 
 @dataclass(frozen=True)

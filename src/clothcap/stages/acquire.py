@@ -6,6 +6,12 @@ writes its own files, in this process or on Dask workers: ``clothcap.stages.scal
 frame whose result records the inputs it would be made from now is skipped
 (``clothcap.store.fingerprints``), and detections whose images and parameters did not change
 are reused, so an interrupted run resumes.
+
+With tracking (``TrackParams``, ``clothcap.correspond.tracking``) frames depend on the ones
+before: the sequence is cut into chunks (``track_chunks``), each started by a full per-frame
+solve and tracked in order by one task (``_acquire_chunk``); a tracked frame's result
+records the results it was tracked from (``run.tracked_from``) and its fingerprint covers
+theirs (``clothcap.store.fingerprints.tracked_inputs``).
 """
 
 from __future__ import annotations
@@ -22,9 +28,10 @@ import cv2
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from clothcap.correspond.framefile import load_frame_meta, save_frame_result
+from clothcap.correspond.framefile import load_frame_meta, load_frame_result, save_frame_result
 from clothcap.correspond.iterate import CorrespondParams, correspond_frame
 from clothcap.correspond.strain import rest_distances
+from clothcap.correspond.tracking import TrackParams, predict_centres, track_labels
 from clothcap.detect import (
     DetectParams,
     detect_frame,
@@ -44,6 +51,7 @@ from clothcap.store.fingerprints import (
     detection_inputs,
     footage_stamp,
     frame_inputs,
+    tracked_inputs,
 )
 from clothcap.store.layout import acquire_summary_path, frame_result_path
 from clothcap.store.lock import capture_lock, remove_stale_temporaries
@@ -209,15 +217,70 @@ def plan_frame(capture: Capture, job: AcquireJob, frame: int) -> tuple[str, tupl
 
 
 def _acquire_frame(
-    job: AcquireJob, frame: int, inputs: str, detect_inputs: tuple
-) -> tuple[int, list[str], float, int, int]:
+    job: AcquireJob,
+    frame: int,
+    inputs: str,
+    detect_inputs: tuple,
+    tracking: TrackParams | None = None,
+    previous: tuple = (),
+) -> tuple[tuple[int, list[str], float, int, int], object]:
     """Detect, correspond and reconstruct one frame; write its files. Runs in a worker.
 
     Detections whose images and parameters are unchanged are reused.
-    returns : frame, problems, seconds, markers identified, most markers detected in a view
+    tracking, previous : with TrackParams, the frame is tracked from ``previous``, a tuple
+        of (frame, inputs, (ids, points)) of the results before it, the latest first
+    returns : (frame, problems, seconds, markers identified, most markers detected in a
+        view), and the FrameResult
     """
     t0 = time.perf_counter()
     capture, rest = _job_context(job)
+    markers, problems, views, images = _frame_markers(job, capture, frame, detect_inputs)
+    guided = job.correspond_params.guided is not None
+    tracked = None
+    if tracking is not None and previous:
+        pattern = capture.pattern
+        predicted = predict_centres(
+            pattern.n_markers, [p[2] for p in previous], tracking.prediction
+        )
+        tracked = track_labels(
+            capture.calibration,
+            markers,
+            predicted,
+            pattern.reference_plane,
+            pattern.neighbours,
+            sigma=job.sigma,
+            marker_edge_m=pattern.garment.marker_edge_m,
+            params=tracking,
+        )
+    result = correspond_frame(
+        capture.pattern,
+        capture.calibration,
+        markers,
+        sigma=job.sigma,
+        params=job.correspond_params,
+        rest=rest,
+        frame=frame,
+        images=images if guided else None,
+        tracked=tracked,
+    )
+    secs = time.perf_counter() - t0
+    run = {
+        "inputs": inputs,
+        "settings": acquire_settings(job, tracking),
+        "views": views,
+        "problems": problems,
+        "seconds": round(secs, 4),
+    }
+    if tracked is not None:
+        run["tracked_from"] = [[int(p[0]), p[1]] for p in previous]
+    save_frame_result(result, frame_result_path(capture.root, frame), run=run)
+    detected = max((len(m.centres) for m in markers if m is not None), default=0)
+    return (frame, problems, secs, len(result.marker_ids), detected), result
+
+
+def _frame_markers(job: AcquireJob, capture: Capture, frame: int, detect_inputs: tuple):
+    """Each camera's detections of a frame (reused or made and saved), the problems met, the
+    cameras seen and the images guided detection needs (None where not needed)."""
     markers, problems, views, images = [], [], [], []
     # Guided detection (CorrespondParams.guided) looks at the images again.
     guided = job.correspond_params.guided is not None
@@ -250,46 +313,111 @@ def _acquire_frame(
         markers.append(det)
         images.append(image if guided else None)
         views.append(cam.name)
-    result = correspond_frame(
-        capture.pattern,
-        capture.calibration,
-        markers,
-        sigma=job.sigma,
-        params=job.correspond_params,
-        rest=rest,
-        frame=frame,
-        images=images if guided else None,
-    )
-    secs = time.perf_counter() - t0
-    run = {
-        "inputs": inputs,
-        "settings": acquire_settings(job),
-        "views": views,
-        "problems": problems,
-        "seconds": round(secs, 4),
-    }
-    save_frame_result(result, frame_result_path(capture.root, frame), run=run)
-    detected = max((len(m.centres) for m in markers if m is not None), default=0)
-    return frame, problems, secs, len(result.marker_ids), detected
+    return markers, problems, views, images
 
 
-def acquire_settings(job: AcquireJob) -> dict:
+def _acquire_one(job: AcquireJob, frame: int, inputs: str, detect_inputs: tuple):
+    """The per-frame task: ``_acquire_frame`` without tracking, its counts."""
+    return [_acquire_frame(job, frame, inputs, detect_inputs)[0]]
+
+
+def _acquire_chunk(job: AcquireJob, tracking: TrackParams, steps: list) -> list:
+    """Acquire the frames of one chunk in order, each tracked from the results before it.
+
+    steps : (frame, inputs, detect_inputs, sources) per frame to compute, in order;
+        ``sources`` are (frame, inputs) of the results it is tracked from, the latest first
+        (none: a full per-frame solve). A source this task did not compute is read from
+        ``correspond/`` (complete: the run planned it so).
+    returns : each frame's counts, as ``_acquire_frame``'s
+    """
+    root = _job_context(job)[0].root
+    made: dict[int, tuple] = {}
+    out = []
+    for frame, inputs, detect_inputs, sources in steps:
+        previous = []
+        for f, f_inputs in sources:
+            if f not in made:
+                res = load_frame_result(frame_result_path(root, f))
+                made[f] = (res.marker_ids, res.points)
+            previous.append((f, f_inputs, made[f]))
+        counts, result = _acquire_frame(
+            job, frame, inputs, detect_inputs, tracking, tuple(previous)
+        )
+        made[frame] = (result.marker_ids, result.points)
+        out.append(counts)
+    return out
+
+
+def track_chunks(frames: list[int], chunk_frames: int) -> list[list[int]]:
+    """The chunks a tracked run cuts ``frames`` into.
+
+    A chunk is a run of frames at one step (``--frames`` in order; a new chunk where the step
+    changes) of at most ``chunk_frames`` frames; its first frame gets a full per-frame solve.
+
+    Parameters
+    ----------
+    frames : absolute frame numbers, in the order asked
+    chunk_frames : most frames per chunk
+
+    Returns
+    -------
+    list of list of int
+    """
+    chunks: list[list[int]] = []
+    for f in frames:
+        c = chunks[-1] if chunks else None
+        if (
+            c is None
+            or len(c) >= chunk_frames
+            or f <= c[-1]
+            or (len(c) > 1 and f - c[-1] != c[1] - c[0])
+        ):
+            chunks.append([f])
+        else:
+            c.append(f)
+    return chunks
+
+
+def _tracked_plans(capture: Capture, job: AcquireJob, tracking: TrackParams, frames: list[int]):
+    """Each frame's fingerprints in a tracked run and the chunks' steps (frame, inputs,
+    detect_inputs, sources), in order."""
+    plans, chunks = {}, []
+    history = 1 if tracking.prediction == "position" else 2
+    for chunk in track_chunks(frames, tracking.chunk_frames):
+        steps = []
+        for k, f in enumerate(chunk):
+            inputs, detect_inputs = plan_frame(capture, job, f)
+            sources = tuple((s, plans[s][0]) for s in reversed(chunk[max(0, k - history) : k]))
+            if sources:
+                inputs = tracked_inputs(inputs, repr(tracking), sources)
+            plans[f] = (inputs, detect_inputs)
+            steps.append((f, inputs, detect_inputs, sources))
+        chunks.append(steps)
+    return plans, chunks
+
+
+def acquire_settings(job: AcquireJob, tracking: TrackParams | None = None) -> dict:
     """What a frame result records of its run's settings, to recompute its fingerprint.
 
     Parameters
     ----------
     job : AcquireJob
+    tracking : TrackParams of a tracked run, None without tracking
 
     Returns
     -------
     dict
-        ``sigma``, ``detect`` and ``correspond`` (the parameters' reprs).
+        ``sigma``, ``detect`` and ``correspond`` (the parameters' reprs), and ``tracking``
+        (its repr) in a tracked run.
     """
-    return {
+    out = {
         "sigma": job.sigma,
         "detect": repr(job.detect_params),
         "correspond": repr(job.correspond_params),
     }
+    if tracking is not None:
+        out["tracking"] = repr(tracking)
+    return out
 
 
 #: Acquisition methods (``acquire_params``): ``extended``, the default, is the paper's with
@@ -331,6 +459,7 @@ def acquire_capture(
     correspond_params: CorrespondParams | None = None,
     force: bool = False,
     progress: bool = True,
+    tracking: TrackParams | None = None,
 ) -> AcquireSummary:
     """Run acquisition (detect, correspond, reconstruct) over frames of a capture.
 
@@ -349,6 +478,8 @@ def acquire_capture(
     detect_params, correspond_params : the defaults if None (``acquire_params``)
     force : recompute frames whose results are complete and current
     progress : show progress (``clothcap.progress.progress_bar``)
+    tracking : TrackParams to carry identities from frame to frame (chunks of frames in
+        order, ``track_chunks``); None identifies every frame on its own (the paper)
 
     Returns
     -------
@@ -373,8 +504,11 @@ def acquire_capture(
     job = acquire_job(capture, sigma, detect_params, correspond_params, reuse_detections=not force)
     with capture_lock(root):
         remove_stale_temporaries(root / "correspond", root / "detect")
-        plans = {f: plan_frame(capture, job, f) for f in frames}
-        settings = acquire_settings(job)
+        if tracking is None:
+            plans = {f: plan_frame(capture, job, f) for f in frames}
+        else:
+            plans, chunks = _tracked_plans(capture, job, tracking, frames)
+        settings = acquire_settings(job, tracking)
         default = default_acquire_settings(capture)
         todo = [
             f
@@ -386,22 +520,28 @@ def acquire_capture(
 
         counts = []
 
-        def done(out) -> None:
-            frame, problems, secs, identified, detected = out
-            counts.append((identified, detected))
-            for p in problems:
-                msg = f"clothcap: frame {frame}: {p} (processed with the other cameras)"
-                bar.write(msg, file=sys.stderr)
-            bar.update(1)
+        def done(outs) -> None:
+            for frame, problems, _secs, identified, detected in outs:
+                counts.append((identified, detected))
+                for p in problems:
+                    msg = f"clothcap: frame {frame}: {p} (processed with the other cameras)"
+                    bar.write(msg, file=sys.stderr)
+                bar.update(1)
 
-        calls = [(job, f, *plans[f]) for f in todo]
+        if tracking is None:
+            task, calls = _acquire_one, [(job, f, *plans[f]) for f in todo]
+        else:
+            wanted = set(todo)
+            task = _acquire_chunk
+            calls = [(job, tracking, [s for s in c if s[0] in wanted]) for c in chunks]
+            calls = [call for call in calls if call[2]]
         try:
             if scheduler is None and workers == 1:
                 with _one_thread():
-                    run_frames(_acquire_frame, calls, done)
+                    run_frames(task, calls, done)
             else:
                 run_frames(
-                    _acquire_frame,
+                    task,
                     calls,
                     done,
                     workers=workers,
@@ -500,4 +640,5 @@ __all__ = [
     "acquire_settings",
     "parse_frames",
     "plan_frame",
+    "track_chunks",
 ]

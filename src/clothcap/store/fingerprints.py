@@ -2,7 +2,9 @@
 
 - a frame result (``correspond/NNNNNN.npz``, its ``run.inputs``): ``frame_inputs`` of
   ``acquire_inputs`` (calibration, pattern, sigma, parameters, version) and the frame's
-  footage stamps (``footage_stamp``);
+  footage stamps (``footage_stamp``); a tracked frame's (``run.tracked_from``) covers the
+  tracking parameters and the fingerprints of the results it was tracked from
+  (``tracked_inputs``), so it goes stale with them;
 - a detection file (``detect/CAM/NNNNNN.npz``): ``detection_inputs``;
 - the mesh file (``mesh/meshes.npz``): ``mesh_inputs``, ``FRAMES.PATTERN.SETTINGS``.
 
@@ -19,10 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from clothcap import __version__
+from clothcap.correspond.framefile import load_frame_meta
 from clothcap.correspond.iterate import CorrespondParams
 from clothcap.detect import DetectParams
+from clothcap.errors import ClothcapError
 from clothcap.io.fingerprint import fingerprint
 from clothcap.store.capture import Capture
+from clothcap.store.layout import frame_result_path
 
 
 def acquire_inputs(
@@ -143,6 +148,22 @@ def frame_inputs(acquire: str, frame: int, stamps) -> str:
     return fingerprint(acquire, int(frame), stamps)
 
 
+def tracked_inputs(inputs: str, tracking: str, sources) -> str:
+    """A tracked frame result's fingerprint.
+
+    Parameters
+    ----------
+    inputs : the frame's ``frame_inputs``
+    tracking : ``repr`` of the TrackParams
+    sources : (frame, inputs) of each result it was tracked from, the latest first
+
+    Returns
+    -------
+    str
+    """
+    return fingerprint(inputs, "tracked", tracking, [(int(f), str(i)) for f, i in sources])
+
+
 def detection_inputs(detect: str, stamp) -> str | None:
     """A detection file's fingerprint.
 
@@ -184,7 +205,24 @@ def result_inputs(capture: Capture, frame: int, run: dict, cache: dict) -> str |
     if key not in cache:
         cache[key] = acquire_inputs_of(capture, *key)
     stamps = [footage_stamp(capture, c, frame) for c in capture.cameras]
-    return frame_inputs(cache[key], frame, stamps)
+    inputs = frame_inputs(cache[key], frame, stamps)
+    sources = run.get("tracked_from")
+    if not sources:
+        return inputs
+    try:
+        sources = [(int(f), str(i)) for f, i in sources]
+        tracking = str(settings["tracking"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    for f, recorded in sources:
+        # The results it was tracked from must still be the ones it used.
+        try:
+            source_run = load_frame_meta(frame_result_path(capture.root, f)).get("run") or {}
+        except ClothcapError:
+            return None
+        if not isinstance(source_run, dict) or source_run.get("inputs") != recorded:
+            return None
+    return tracked_inputs(inputs, tracking, sources)
 
 
 def frame_key(result) -> str:
@@ -267,6 +305,7 @@ __all__ = [
     "detection_inputs",
     "footage_stamp",
     "frame_inputs",
+    "tracked_inputs",
     "frame_key",
     "mesh_inputs",
     "mesh_settings",

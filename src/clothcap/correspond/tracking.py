@@ -1,0 +1,234 @@
+"""Identities carried through time (issue 17; not in the paper, which identifies every frame
+on its own).
+
+From the markers recovered in the previous frames, ``predict_centres`` puts every marker
+where constant velocity takes it (its last two recovered positions; its last one when only
+that is known). ``track_labels`` projects the predictions into every camera and gives an
+image marker the identity of the prediction its eye ray passes near, when its colour fits
+that identity under the colour model, the assignment is unique and unambiguous (one image
+marker per identity, one identity per image marker, no close second on either side) and its
+image links do not contradict it. The labels are seeds of ``correspond_frame``
+(``tracked=``), which triangulates and prunes them with the reprojection, strain and
+visibility tests of every pass before the paper's N = 3..0 search labels the rest: a carried
+identity that fails any of those tests in a frame is dropped there and predicts nothing in
+the next, so a wrong one dies out instead of spreading.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
+
+from clothcap.camera.model import CameraGroup
+from clothcap.correspond.strain import ray_distance
+
+__all__ = ["PREDICTIONS", "TrackParams", "predict_centres", "track_labels"]
+
+#: How ``predict_centres`` extrapolates: ``velocity`` (constant velocity from the last two
+#: recovered positions), ``position`` (the last recovered position), ``none`` (no
+#: prediction: tracking off in effect; a broken tracker for the tests to catch).
+PREDICTIONS = ("velocity", "position", "none")
+
+
+@dataclass(frozen=True)
+class TrackParams:
+    """Parameters of tracking.
+
+    radius_edges : an image marker is a candidate for an identity when its eye ray passes
+        within this many marker edges of the identity's predicted centre
+    sigma_scale : the colour test uses the colour model's sigma times this (the prediction
+        narrows the identities to a few, as in the proximity pass)
+    colour_gate : candidates whose colour affinity (at the scaled sigma) is below this are
+        dropped
+    ambiguity_margin : an assignment is kept only when every other candidate of its image
+        marker and of its identity costs at least this much more (cost: squared ray distance
+        over the squared radius plus squared colour distance over twice the scaled sigma
+        squared)
+    prediction : one of ``PREDICTIONS``
+    chunk_frames : the acquire stage starts a full per-frame solve every this many frames
+        of the capture (each chunk is tracked in order by one worker)
+    """
+
+    radius_edges: float = 0.3
+    sigma_scale: float = 3.0
+    colour_gate: float = 1e-5
+    ambiguity_margin: float = 1.0
+    prediction: str = "velocity"
+    chunk_frames: int = 24
+
+    def __post_init__(self) -> None:
+        if not self.radius_edges > 0 or not self.sigma_scale >= 1:
+            raise ValueError("radius_edges must be positive and sigma_scale >= 1")
+        if not 0 < self.colour_gate < 1 or self.ambiguity_margin < 0:
+            raise ValueError("colour_gate must be in (0, 1) and ambiguity_margin >= 0")
+        if self.prediction not in PREDICTIONS:
+            raise ValueError(f"prediction must be one of {PREDICTIONS}, got {self.prediction!r}")
+        if self.chunk_frames < 1:
+            raise ValueError("chunk_frames must be at least 1")
+
+
+def predict_centres(
+    n_markers: int,
+    previous: list[tuple[np.ndarray, np.ndarray]],
+    prediction: str = "velocity",
+) -> np.ndarray:
+    """Where each marker is expected in the next frame.
+
+    Parameters
+    ----------
+    n_markers : int
+        M, the pattern's markers.
+    previous : list of (ids, points)
+        The recovered markers of the previous frames, the latest first: ``ids`` (r,) int,
+        ``points`` (r, 3) metres. Only the first two are used.
+    prediction : str
+        One of ``PREDICTIONS``.
+
+    Returns
+    -------
+    np.ndarray
+        (M, 3) metres, NaN for markers the last frame did not recover (and for all with
+        ``prediction="none"``).
+    """
+    if prediction not in PREDICTIONS:
+        raise ValueError(f"prediction must be one of {PREDICTIONS}, got {prediction!r}")
+    out = np.full((n_markers, 3), np.nan)
+    if not previous or prediction == "none":
+        return out
+    ids, points = (np.asarray(a) for a in previous[0])
+    out[ids] = points
+    if prediction == "velocity" and len(previous) > 1:
+        before = np.full((n_markers, 3), np.nan)
+        ids2, points2 = (np.asarray(a) for a in previous[1])
+        before[ids2] = points2
+        both = np.isfinite(out[:, 0]) & np.isfinite(before[:, 0])
+        out[both] = 2.0 * out[both] - before[both]
+    return out
+
+
+def track_labels(
+    cameras: CameraGroup,
+    markers: list,
+    predicted: np.ndarray,
+    reference: np.ndarray,
+    neighbours: np.ndarray,
+    *,
+    sigma: float,
+    marker_edge_m: float,
+    params: TrackParams = TrackParams(),
+) -> list[np.ndarray]:
+    """The identities tracking gives each camera's image markers.
+
+    Parameters
+    ----------
+    cameras : CameraGroup
+        C calibrated cameras.
+    markers : list
+        C ImageMarkers (``centres``, ``colours``, ``links``) or None.
+    predicted : np.ndarray
+        (M, 3) metres, ``predict_centres`` (NaN: no prediction).
+    reference : np.ndarray
+        (M, 2) the pattern's reference colours (colour plane).
+    neighbours : np.ndarray
+        (M, 3) int, the pattern's parametric neighbours (-1 none).
+    sigma : float
+        The colour model's sigma.
+    marker_edge_m : float
+        The marker triangle's edge, metres.
+    params : TrackParams
+
+    Returns
+    -------
+    list of np.ndarray
+        Per camera, (n_c,) int identities (-1 none); empty arrays for missing views.
+    """
+    predicted = np.asarray(predicted, dtype=np.float64)
+    radius = params.radius_edges * marker_edge_m
+    s2 = 2.0 * (sigma * params.sigma_scale) ** 2
+    live = np.flatnonzero(np.isfinite(predicted[:, 0]))
+    out = []
+    for cam, mk in zip(cameras, markers, strict=True):
+        if mk is None or len(mk.centres) == 0:
+            out.append(np.zeros(0, dtype=np.int64))
+            continue
+        centres = np.asarray(mk.centres, dtype=np.float64)
+        colours = np.asarray(mk.colours, dtype=np.float64)
+        labels = np.full(len(centres), -1, dtype=np.int64)
+        rows, cols, cost = _candidates(cam, centres, colours, predicted, live, reference, radius)
+        d2 = ((colours[rows] - reference[cols]) ** 2).sum(axis=1) if len(rows) else np.zeros(0)
+        colour_ok = np.exp(-d2 / s2) > params.colour_gate
+        rows, cols = rows[colour_ok], cols[colour_ok]
+        cost = cost[colour_ok] + d2[colour_ok] / s2
+        if len(rows):
+            labels = _assign(rows, cols, cost, len(centres), params.ambiguity_margin)
+            labels = _link_check(labels, np.asarray(mk.links, np.int64).reshape(-1, 2), neighbours)
+        out.append(labels)
+    return out
+
+
+def _candidates(camera, centres, colours, predicted, ids, reference, radius_m):
+    """Pairs (image marker, identity) whose eye ray passes within ``radius_m`` of the
+    identity's predicted centre, with the geometric cost (ray distance / radius)^2."""
+    none = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    if len(ids) == 0:
+        return none
+    depth = camera.depth(predicted[ids])
+    ids, depth = ids[depth > 0], depth[depth > 0]
+    if len(ids) == 0:
+        return none
+    # A pixel bound of every pair, then the exact ray distance in metres.
+    bound = 1.5 * radius_m * float(camera.matrix[0, 0]) / float(depth.min())
+    pairs = cKDTree(centres).sparse_distance_matrix(
+        cKDTree(camera.project(predicted[ids])), bound, output_type="ndarray"
+    )
+    rows, cols = pairs["i"].astype(np.int64), ids[pairs["j"]]
+    if len(rows) == 0:
+        return none
+    origins, directions = camera.rays(centres[rows])
+    r = ray_distance(predicted[cols], origins, directions)
+    near = r < radius_m
+    return rows[near], cols[near], (r[near] / radius_m) ** 2
+
+
+def _assign(rows, cols, cost, n_image: int, margin: float) -> np.ndarray:
+    """The least-cost one-to-one assignment of the pairs, keeping only pairs with no other
+    candidate of their image marker or identity within ``margin`` of their cost."""
+    r_u, r_i = np.unique(rows, return_inverse=True)
+    c_u, c_i = np.unique(cols, return_inverse=True)
+    big = 1e6
+    dense = np.full((len(r_u), len(c_u)), big)
+    dense[r_i, c_i] = cost
+    a, b = linear_sum_assignment(dense)
+    ok = dense[a, b] < big
+    a, b = a[ok], b[ok]
+    chosen = dense[a, b]
+    others_row = dense[a].copy()
+    others_row[np.arange(len(a)), b] = np.inf
+    others_col = dense[:, b].copy()
+    others_col[a, np.arange(len(b))] = np.inf
+    second = np.minimum(others_row.min(axis=1), others_col.min(axis=0))
+    clear = second >= chosen + margin
+    labels = np.full(n_image, -1, dtype=np.int64)
+    labels[r_u[a[clear]]] = c_u[b[clear]]
+    return labels
+
+
+def _link_check(labels: np.ndarray, links: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+    """Drop labels whose image links contradict them: a labelled marker with two or more
+    labelled image neighbours none of which is its neighbour on the cloth."""
+    if len(links) == 0:
+        return labels
+    a = np.concatenate([links[:, 0], links[:, 1]])
+    b = np.concatenate([links[:, 1], links[:, 0]])
+    both = (labels[a] >= 0) & (labels[b] >= 0)
+    a, b = a[both], b[both]
+    agree = (neighbours[labels[a]] == labels[b][:, None]).any(axis=1)
+    n = len(labels)
+    tested = np.bincount(a, minlength=n)
+    agreed = np.bincount(a[agree], minlength=n)
+    out = labels.copy()
+    out[(tested >= 2) & (agreed == 0)] = -1
+    return out
