@@ -12,6 +12,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from clothcap.analysis.capture_report import report_capture
+from clothcap.correspond.tracking import TrackParams
 from clothcap.export import check_export_options
 from clothcap.io.atomic import write_text_atomic
 from clothcap.progress import progress_bar
@@ -37,6 +38,7 @@ def run_capture(
     force: bool = False,
     progress: bool = True,
     export_name: str | None = None,
+    tracking: TrackParams | None = None,
 ) -> Iterator[str]:
     """The main job: measure (if needed), acquire, mesh, export and report.
 
@@ -53,6 +55,7 @@ def run_capture(
     mesh_window : as ``clothcap.stages.mesh.mesh_capture``'s ``window_frames``
     force : recompute everything
     progress : show progress (``clothcap.progress.progress_bar``)
+    tracking : as ``clothcap.stages.acquire.acquire_capture``'s
 
     Yields
     ------
@@ -88,6 +91,7 @@ def run_capture(
             force,
             progress,
             export_name=export_name,
+            tracking=tracking,
         )
     finally:
         overall.close()
@@ -105,6 +109,7 @@ def _run_stages(
     progress,
     *,
     export_name=None,
+    tracking=None,
 ):
     root = capture.root
     if capture.pattern.colour_sigma is None or force:
@@ -120,7 +125,12 @@ def _run_stages(
     summary = timed(
         "acquire",
         lambda: acquire_capture(
-            capture, workers=workers, scheduler=scheduler, force=force, progress=progress
+            capture,
+            workers=workers,
+            scheduler=scheduler,
+            force=force,
+            progress=progress,
+            tracking=tracking,
         ),
     )
     done = len(summary.frames) - len(summary.computed)

@@ -24,6 +24,26 @@ from clothcap.cli.options import (
 # Each command imports the library inside its function: clothcap --help imports none of it.
 
 
+def tracking_option(fn):
+    """``--tracking on|off`` (default: the library's ``DEFAULT_TRACKING``; off with
+    ``--method paper``)."""
+    return click.option(
+        "--tracking",
+        type=click.Choice(["on", "off"]),
+        default=LibraryDefault("clothcap.stages.acquire", "DEFAULT_TRACKING"),
+        show_default=True,
+        help="'on': carry identities from frame to frame (chunks of frames in order, each "
+        "started by a per-frame solve); 'off': identify every frame on its own, as the paper "
+        "does (the default with --method paper).",
+    )(fn)
+
+
+def _tracking_choice(tracking: str) -> str | None:
+    """The ``--tracking`` given, None when it was left at its default."""
+    source = click.get_current_context().get_parameter_source("tracking")
+    return None if source == click.core.ParameterSource.DEFAULT else tracking
+
+
 def _acquire_default(param: str) -> LibraryDefault:
     """The default of ``acquire_capture``'s parameter ``param``."""
     return LibraryDefault("clothcap.stages.acquire", "acquire_capture", param)
@@ -82,16 +102,22 @@ def info(capture: Path) -> None:
     help="'paper': the paper's detection and correspondence alone (appendix A, sections 3-4); "
     "'extended' adds small-marker detection, proximity correspondence and guided detection.",
 )
+@tracking_option
 @force_option("Recompute frames that are already complete.")
 def acquire(
-    capture: Path, frames, workers: int, scheduler, sigma, method: str, force: bool
+    capture: Path, frames, workers: int, scheduler, sigma, method: str, tracking, force: bool
 ) -> None:
     """Detect, identify and reconstruct the markers of CAPTURE's frames.
 
     Writes detect/CAM/NNNNNN.npz and correspond/NNNNNN.npz per frame; frames already
     complete are skipped, so an interrupted run resumes where it stopped.
     """
-    from clothcap.stages.acquire import acquire_capture, acquire_params, parse_frames
+    from clothcap.stages.acquire import (
+        acquire_capture,
+        acquire_params,
+        parse_frames,
+        tracking_params,
+    )
     from clothcap.stages.scaleout import scheduler_address
     from clothcap.store.capture import open_capture
 
@@ -108,6 +134,7 @@ def acquire(
         detect_params=detect_params,
         correspond_params=correspond_params,
         force=force,
+        tracking=tracking_params(_tracking_choice(tracking), method),
     )
     skipped = len(summary.frames) - len(summary.computed)
     click.echo(
@@ -189,14 +216,16 @@ def export(capture: Path, fmt: str, out, name) -> None:
 )
 @format_option("Export format.")
 @name_option
+@tracking_option
 @force_option("Recompute every stage.")
 def run_cmd(
-    capture: Path, workers: int, scheduler, mesh_window: int, fmt: str, name, force: bool
+    capture: Path, workers: int, scheduler, mesh_window: int, fmt: str, name, tracking, force: bool
 ) -> None:
     """The main job: measure, acquire, mesh, export and report CAPTURE.
 
     Each stage is skipped when its results are already up to date.
     """
+    from clothcap.stages.acquire import tracking_params
     from clothcap.stages.scaleout import scheduler_address
     from clothcap.store.capture import open_capture
     from clothcap.workflow import run_capture
@@ -213,6 +242,7 @@ def run_cmd(
         mesh_window=mesh_window or None,
         force=force,
         export_name=name,
+        tracking=tracking_params(_tracking_choice(tracking)),
     )
     for line in lines:
         click.echo(line)

@@ -448,6 +448,36 @@ def acquire_params(method: str = "extended"):
     raise ClothcapError(f"unknown acquisition method {method!r}; choose from {ACQUIRE_METHODS}")
 
 
+#: ``--tracking``: ``on`` carries identities from frame to frame (``TrackParams``), ``off``
+#: identifies every frame on its own as the paper does.
+TRACKING_CHOICES = ("on", "off")
+#: What ``--tracking`` is when not given (with ``--method extended``; ``paper`` is per frame).
+DEFAULT_TRACKING = "off"
+
+
+def tracking_params(choice: str | None = None, method: str = "extended") -> TrackParams | None:
+    """The tracking of a ``--tracking`` choice.
+
+    Parameters
+    ----------
+    choice : str or None
+        One of ``TRACKING_CHOICES``; None: ``DEFAULT_TRACKING`` with the extended method,
+        ``off`` with the paper's (which identifies every frame on its own).
+    method : str
+        One of ``ACQUIRE_METHODS``.
+
+    Returns
+    -------
+    TrackParams or None
+        None for per-frame identification.
+    """
+    if choice is None:
+        choice = "off" if method == "paper" else DEFAULT_TRACKING
+    if choice not in TRACKING_CHOICES:
+        raise ClothcapError(f"unknown --tracking {choice!r}; choose from {TRACKING_CHOICES}")
+    return TrackParams() if choice == "on" else None
+
+
 def acquire_capture(
     capture: Capture,
     frames: Iterable[int] | None = None,
@@ -632,6 +662,8 @@ def _write_summary(capture: Capture) -> None:
 
 __all__ = [
     "ACQUIRE_METHODS",
+    "DEFAULT_TRACKING",
+    "TRACKING_CHOICES",
     "AcquireJob",
     "AcquireSummary",
     "acquire_capture",
@@ -641,4 +673,5 @@ __all__ = [
     "parse_frames",
     "plan_frame",
     "track_chunks",
+    "tracking_params",
 ]

@@ -1,0 +1,241 @@
+"""Identities carried through time (issue 17): the tracking pass on the tiny rippling sheet,
+scored against its ground truth; planted wrong identities die out; a tracked run resumes to
+the uninterrupted result and goes stale with the results it was tracked from; ``--tracking
+off`` is the per-frame result."""
+
+import numpy as np
+import pytest
+
+from clothcap.analysis.evaluate import load_truth, score_frame, visible_markers
+from clothcap.correspond.framefile import load_frame_meta, load_frame_result, save_frame_result
+from clothcap.correspond.iterate import correspond_frame
+from clothcap.correspond.results import FrameResult
+from clothcap.correspond.tracking import TrackParams, predict_centres, track_labels
+from clothcap.errors import ClothcapError
+from clothcap.stages.acquire import acquire_capture, track_chunks
+from clothcap.store.capture import open_capture
+from clothcap.store.layout import frame_result_path
+from clothcap.store.results import check_results_current, load_stage_detections
+from tests._cli_checks import _cli
+from tests._tiny_capture import copy_capture, tiny_capture
+
+N_FRAMES = 6
+
+
+@pytest.fixture(scope="module")
+def tracked(tmp_path_factory):
+    """The tiny capture's first frames acquired with tracking (frame 0: a per-frame solve)."""
+    root = copy_capture(tiny_capture(12), tmp_path_factory.mktemp("trk") / "cap")
+    acquire_capture(open_capture(root), range(N_FRAMES), tracking=TrackParams(), progress=False)
+    return root
+
+
+def _scores(root, frames):
+    """Per frame: (recovered of visible, mislabelled) against the ground truth."""
+    cap = open_capture(root, check_footage=False)
+    truth = load_truth(cap)
+    visible = visible_markers(truth["visible_fraction"])
+    out = []
+    for f in frames:
+        s = score_frame(
+            load_frame_result(frame_result_path(root, f)), truth["marker_centres"][f], visible[f]
+        )
+        out.append((s["visible_recovered"] / s["visible"], s["mislabeled"]))
+    return out
+
+
+def _tracking_pass(root, frame, previous, prediction="velocity"):
+    """Frame ``frame`` tracked from ``previous`` [(ids, points), latest first] with the
+    stage's algorithms (without guided detection); the result and the markers its tracking
+    pass alone reconstructed, as a fraction of the visible ones (the final result is scored
+    for wrong ones)."""
+    cap = open_capture(root, check_footage=False)
+    p = cap.pattern
+    markers = [
+        load_stage_detections(root / "detect" / c / f"{frame:06d}.npz", root) for c in cap.cameras
+    ]
+    params = TrackParams(prediction=prediction)
+    labels = track_labels(
+        cap.calibration,
+        markers,
+        predict_centres(p.n_markers, previous, prediction),
+        p.reference_plane,
+        p.neighbours,
+        sigma=p.colour_sigma,
+        marker_edge_m=p.garment.marker_edge_m,
+        params=params,
+    )
+    res = correspond_frame(
+        p, cap.calibration, markers, sigma=p.colour_sigma, frame=frame, tracked=labels
+    )
+    visible = visible_markers(load_truth(cap)["visible_fraction"])[frame]
+    first = res.iterations[0]
+    assert first.tracked
+    return res, first.reconstructed / visible.sum()
+
+
+def _recovered(root, frame):
+    r = load_frame_result(frame_result_path(root, frame))
+    return (r.marker_ids, r.points)
+
+
+def test_identities_are_carried_from_frame_to_frame(tracked):
+    for f in range(1, N_FRAMES):
+        res = load_frame_result(frame_result_path(tracked, f))
+        first = res.iterations[0]
+        assert first.tracked and not any(it.tracked for it in res.iterations[1:])
+        # Tracking alone reconstructs nearly every marker; the schedule adds few.
+        assert first.reconstructed >= 0.95 * len(res.marker_ids), (f, first)
+        run = load_frame_meta(frame_result_path(tracked, f))["run"]
+        assert [s[0] for s in run["tracked_from"]] == [f - 1, f - 2][: min(f, 2)]
+    start = load_frame_result(frame_result_path(tracked, 0))
+    assert not any(it.tracked for it in start.iterations)
+    for rec, mis in _scores(tracked, range(N_FRAMES)):
+        assert rec >= 0.98 and mis == 0
+
+
+@pytest.mark.parametrize("broken", [None, "no prediction", "shuffled ids"])
+def test_tracking_pass_scores_fail_a_broken_tracker(tracked, broken):
+    previous = [_recovered(tracked, 3), _recovered(tracked, 2)]
+    prediction = "velocity"
+    if broken == "no prediction":
+        prediction = "none"
+    elif broken == "shuffled ids":
+        rng = np.random.default_rng(0)
+        previous = [(rng.permutation(ids), pts) for ids, pts in previous]
+    res, tracked_fraction = _tracking_pass(tracked, 4, previous, prediction)
+    ((rec, mis),) = _scores_of(tracked, res)
+    if broken is None:
+        assert tracked_fraction >= 0.9 and rec >= 0.98 and mis == 0
+    else:
+        # A broken tracker's pass recovers next to nothing; the schedule still finds the rest.
+        assert tracked_fraction < 0.2
+        assert mis == 0
+
+
+def _scores_of(root, res: FrameResult):
+    cap = open_capture(root, check_footage=False)
+    truth = load_truth(cap)
+    visible = visible_markers(truth["visible_fraction"])[res.frame]
+    s = score_frame(res, truth["marker_centres"][res.frame], visible)
+    return [(s["visible_recovered"] / s["visible"], s["mislabeled"])]
+
+
+def _plant(result: FrameResult, rng, n_random: int, n_alike: int, reference) -> FrameResult:
+    """The result with some identities exchanged: ``n_random`` random pairs and ``n_alike``
+    pairs of markers of the nearest reference colours (which the colour test cannot tell)."""
+    ids = result.marker_ids.copy()
+    order = rng.permutation(len(ids))
+    swap = order[: 2 * n_random].reshape(-1, 2)
+    rest = order[2 * n_random :]
+    d = np.linalg.norm(reference[ids[rest]][:, None] - reference[ids[rest]][None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    pairs, used = [], set()
+    for a in np.argsort(d.min(axis=1)):
+        b = int(np.argmin(d[a]))
+        if len(pairs) == n_alike:
+            break
+        if a in used or b in used:
+            continue
+        pairs.append((rest[a], rest[b]))
+        used.update((a, b))
+    swap = np.concatenate([swap, np.asarray(pairs).reshape(-1, 2)])
+    points = result.points.copy()
+    points[swap[:, 0]], points[swap[:, 1]] = result.points[swap[:, 1]], result.points[swap[:, 0]]
+    return FrameResult(
+        result.frame,
+        result.camera_names,
+        result.marker_ids,
+        points,
+        result.reprojection_px,
+        result.observations,
+        result.labels,
+        result.iterations,
+        result.budget,
+        result.guided,
+    )
+
+
+def test_planted_wrong_identities_die_out(tracked, tmp_path):
+    root = copy_capture(tiny_capture(12), tmp_path / "cap")
+    cap = open_capture(root)
+    acquire_capture(cap, [0], tracking=TrackParams(), progress=False)
+    path = frame_result_path(root, 0)
+    good = load_frame_result(path)
+    rng = np.random.default_rng(1)
+    planted = _plant(good, rng, 10, 10, cap.pattern.reference_plane)
+    save_frame_result(planted, path, run=load_frame_meta(path)["run"])
+    ((_, planted_wrong),) = _scores_of(root, planted)
+    assert planted_wrong >= 30  # 40 exchanged identities, a few exchanged with a close one
+    # Frame 0 is complete (its record is unchanged): frames 1.. are tracked from the planted
+    # one.
+    summary = acquire_capture(cap, range(N_FRAMES), tracking=TrackParams(), progress=False)
+    assert summary.computed == list(range(1, N_FRAMES))
+    scores = _scores(root, range(1, N_FRAMES))
+    wrong = [m for _, m in scores]
+    assert wrong == [0] * (N_FRAMES - 1), wrong  # gone at once (0 measured), none carried on
+    assert all(rec >= 0.98 for rec, _ in scores[1:]), scores
+
+
+def test_tracked_run_resumes_to_the_uninterrupted_result_and_goes_stale_with_its_sources(
+    tracked, tmp_path
+):
+    root = copy_capture(tiny_capture(12), tmp_path / "cap")
+    cap = open_capture(root)
+    acquire_capture(cap, range(3), tracking=TrackParams(), progress=False)  # "killed" at 3
+    summary = acquire_capture(cap, range(N_FRAMES), tracking=TrackParams(), progress=False)
+    assert summary.computed == [3, 4, 5]  # tracked from frames 1, 2 read back
+    for f in range(N_FRAMES):
+        a = load_frame_result(frame_result_path(root, f))
+        b = load_frame_result(frame_result_path(tracked, f))
+        assert np.array_equal(a.marker_ids, b.marker_ids)
+        assert np.array_equal(a.points, b.points)
+    check_results_current(cap)
+    # A source result made from other inputs makes the frames tracked from it stale.
+    path = frame_result_path(root, 2)
+    meta = load_frame_meta(path)
+    run = dict(meta["run"], inputs="0" * 32)
+    save_frame_result(load_frame_result(path), path, run=run)
+    with pytest.raises(ClothcapError, match=r"\(2, 3, 4\)"):
+        check_results_current(cap)
+
+
+def test_chunks_start_where_the_step_changes_or_the_chunk_is_full():
+    assert track_chunks(list(range(5)), 2) == [[0, 1], [2, 3], [4]]
+    assert track_chunks([0, 2, 4, 5, 6, 9], 24) == [[0, 2, 4], [5, 6], [9]]
+
+
+def test_constant_velocity_prediction():
+    ids = np.array([0, 2])
+    x1 = np.array([[0.0, 0, 0], [1, 1, 1]])
+    x0 = x1 - [0.1, 0, 0]
+    pred = predict_centres(4, [(ids, x1), (ids[:1], x0[:1])])
+    assert np.allclose(pred[0], [0.1, 0, 0]) and np.allclose(pred[2], [1, 1, 1])
+    assert np.isnan(pred[[1, 3]]).all()
+    assert np.isnan(predict_centres(4, [(ids, x1)], "none")).all()
+
+
+def test_tracking_off_is_the_per_frame_result(tmp_path):
+    root = copy_capture(tiny_capture(12), tmp_path / "cap")
+    r = _cli("acquire", root, "--frames", "0:2", "--tracking", "off")
+    assert r.exit_code == 0, r.output
+    cap = open_capture(root)
+    for f in (0, 1):
+        stored = load_frame_result(frame_result_path(root, f))
+        markers = [
+            load_stage_detections(root / "detect" / c / f"{f:06d}.npz", root) for c in cap.cameras
+        ]
+        images = [cap.read_frame(c, f) for c in cap.cameras]
+        direct = correspond_frame(
+            cap.pattern,
+            cap.calibration,
+            markers,
+            sigma=cap.pattern.colour_sigma,
+            frame=f,
+            images=images,
+        )
+        assert np.array_equal(stored.marker_ids, direct.marker_ids)
+        assert np.array_equal(stored.points, direct.points)
+        meta = load_frame_meta(frame_result_path(root, f))
+        assert "tracked_from" not in meta["run"] and "tracking" not in meta["run"]["settings"]
+        assert all("tracked" not in it for it in meta["iterations"])
