@@ -5,13 +5,15 @@ From the markers recovered in the previous frames, ``predict_centres`` puts ever
 where constant velocity takes it (its last two recovered positions; its last one when only
 that is known). ``track_labels`` projects the predictions into every camera and gives an
 image marker the identity of the prediction its eye ray passes near, when its colour fits
-that identity under the colour model, the assignment is unique and unambiguous (one image
-marker per identity, one identity per image marker, no close second on either side) and its
-image links do not contradict it. The labels are seeds of ``correspond_frame``
-(``tracked=``), which triangulates and prunes them with the reprojection, strain and
-visibility tests of every pass before the paper's N = 3..0 search labels the rest: a carried
-identity that fails any of those tests in a frame is dropped there and predicts nothing in
-the next, so a wrong one dies out instead of spreading.
+that identity under the colour model, the two are each other's best match with no close
+second on either side (mutual best with a margin: one image marker per identity, one
+identity per image marker) and its image links do not contradict it.
+
+The labels are seeds of ``correspond_frame`` (``tracked=``), which triangulates and prunes
+them with the reprojection, strain and visibility tests of every pass before the paper's
+N = 3..0 search labels the rest: a carried identity that fails any of those tests in a
+frame is dropped there and predicts nothing in the next, so a wrong one dies out instead of
+spreading.
 """
 
 from __future__ import annotations
@@ -19,7 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from clothcap.camera.model import CameraGroup
@@ -43,10 +44,10 @@ class TrackParams:
         narrows the identities to a few, as in the proximity pass)
     colour_gate : candidates whose colour affinity (at the scaled sigma) is below this are
         dropped
-    ambiguity_margin : an assignment is kept only when every other candidate of its image
-        marker and of its identity costs at least this much more (cost: squared ray distance
-        over the squared radius plus squared colour distance over twice the scaled sigma
-        squared)
+    ambiguity_margin : a pair is kept only when it is the cheapest of its image marker and
+        of its identity and every other candidate of either costs at least this much more
+        (cost: squared ray distance over the squared radius plus squared colour distance
+        over twice the scaled sigma squared)
     prediction : one of ``PREDICTIONS``
     chunk_frames : the acquire stage starts a full per-frame solve every this many frames
         of the capture (each chunk is tracked in order by one worker)
@@ -194,26 +195,33 @@ def _candidates(camera, centres, colours, predicted, ids, reference, radius_m):
 
 
 def _assign(rows, cols, cost, n_image: int, margin: float) -> np.ndarray:
-    """The least-cost one-to-one assignment of the pairs, keeping only pairs with no other
-    candidate of their image marker or identity within ``margin`` of their cost."""
-    r_u, r_i = np.unique(rows, return_inverse=True)
-    c_u, c_i = np.unique(cols, return_inverse=True)
-    big = 1e6
-    dense = np.full((len(r_u), len(c_u)), big)
-    dense[r_i, c_i] = cost
-    a, b = linear_sum_assignment(dense)
-    ok = dense[a, b] < big
-    a, b = a[ok], b[ok]
-    chosen = dense[a, b]
-    others_row = dense[a].copy()
-    others_row[np.arange(len(a)), b] = np.inf
-    others_col = dense[:, b].copy()
-    others_col[a, np.arange(len(b))] = np.inf
-    second = np.minimum(others_row.min(axis=1), others_col.min(axis=0))
-    clear = second >= chosen + margin
+    """Mutual best matches with a margin: pair (i, j) is kept when j is image marker i's
+    cheapest identity and i is j's cheapest image marker, and every other candidate of
+    either costs at least ``margin`` more (so the kept pairs are one to one)."""
+    best_r, second_r = _best_two(rows, cost, n_image)
+    best_c, second_c = _best_two(cols, cost, int(cols.max()) + 1)
+    mine = (cost == best_r[rows]) & (cost == best_c[cols])
+    clear = (second_r[rows] >= cost + margin) & (second_c[cols] >= cost + margin)
+    keep = mine & clear
     labels = np.full(n_image, -1, dtype=np.int64)
-    labels[r_u[a[clear]]] = c_u[b[clear]]
+    labels[rows[keep]] = cols[keep]
     return labels
+
+
+def _best_two(keys: np.ndarray, cost: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) the least and the second least cost of the pairs with each key (inf if none)."""
+    order = np.lexsort((cost, keys))
+    k, c = keys[order], cost[order]
+    first = np.ones(len(k), dtype=bool)
+    first[1:] = k[1:] != k[:-1]
+    best = np.full(n, np.inf)
+    second = np.full(n, np.inf)
+    best[k[first]] = c[first]
+    nxt = np.flatnonzero(~first)
+    is_second = np.zeros(len(k), dtype=bool)
+    is_second[nxt] = first[nxt - 1]
+    second[k[is_second]] = c[is_second]
+    return best, second
 
 
 def _link_check(labels: np.ndarray, links: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
