@@ -86,7 +86,7 @@ def test_frames_is_a_range_and_n_frames_a_count(path):
         command = command.commands[name]
     for param in command.params:
         if "--frames" in param.opts:
-            assert param.metavar == "A:B", path
+            assert param.metavar == "A:B[:S]", path
         if "--n-frames" in param.opts:
             assert isinstance(param.type, click.IntRange), path
 

@@ -12,7 +12,7 @@ from clothcap.correspond.iterate import correspond_frame
 from clothcap.correspond.results import FrameResult
 from clothcap.correspond.tracking import TrackParams, predict_centres, track_labels
 from clothcap.errors import ClothcapError
-from clothcap.stages.acquire import acquire_capture, track_chunks
+from clothcap.stages.acquire import acquire_capture, parse_frames, track_chunks
 from clothcap.store.capture import open_capture
 from clothcap.store.layout import frame_result_path
 from clothcap.store.results import check_results_current, load_stage_detections
@@ -239,3 +239,13 @@ def test_tracking_off_is_the_per_frame_result(tmp_path):
         meta = load_frame_meta(frame_result_path(root, f))
         assert "tracked_from" not in meta["run"] and "tracking" not in meta["run"]["settings"]
         assert all("tracked" not in it for it in meta["iterations"])
+
+
+def test_frames_take_a_step(tmp_path):
+    cap = open_capture(tiny_capture(12), check_footage=False)
+    assert parse_frames("0:12:2", cap) == [0, 2, 4, 6, 8, 10]
+    assert parse_frames("3::4", cap) == [3, 7, 11]
+    assert parse_frames("1:4", cap) == [1, 2, 3]
+    for bad in ("0:12:0", "0:12:x", "0:1:2:3"):
+        with pytest.raises(ClothcapError, match="--frames"):
+            parse_frames(bad, cap)

@@ -1,5 +1,6 @@
 """The acquisition benchmark (``clothcap bench acquire``): seconds per frame of detection,
-correspondence and reconstruction on one core, medians over the benchmark scenes."""
+correspondence and reconstruction on one core, medians over the benchmark scenes; per frame
+and tracked (identities carried from the frames before, ``clothcap.correspond.tracking``)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import numpy as np
 from clothcap.bench.scenes import ACQUIRE_SCENES, peak_rss_mb, prepare_scene
 from clothcap.correspond.iterate import CorrespondParams, correspond_frame
 from clothcap.correspond.strain import rest_distances
+from clothcap.correspond.tracking import TrackParams, predict_centres, track_labels
 from clothcap.detect import detect_frame
 
 
@@ -28,7 +30,10 @@ def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
     -------
     dict
         Per scene: markers, cameras, frames timed and the median wall and CPU seconds per
-        frame (detection, correspondence, total); and ``peak_rss_mb``.
+        frame (detection, correspondence, total); ``tracked_*``: the CPU seconds of
+        correspondence with tracking (every frame but the first tracked from the results
+        before it, as ``clothcap acquire --tracking on``) and of the whole frame with it
+        (the same detection); and ``peak_rss_mb``.
     """
     cv2.setNumThreads(1)
     out = {}
@@ -39,7 +44,9 @@ def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
             capture.pattern, params.strain_radius_edges * capture.pattern.garment.marker_edge_m
         )
         detect_s, correspond_s, total_s, cpu_s, detect_cpu_s = [], [], [], [], []
+        tracked_cpu_s = []
         for _ in range(repeats):
+            previous = []
             for frame in capture.info.frames:
                 images = [capture.read_frame(c, frame) for c in capture.cameras]
                 c0 = time.process_time()
@@ -47,7 +54,7 @@ def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
                 markers = [detect_frame(img) for img in images]
                 t1 = time.perf_counter()
                 c1 = time.process_time()
-                correspond_frame(
+                res = correspond_frame(
                     capture.pattern,
                     capture.calibration,
                     markers,
@@ -58,7 +65,14 @@ def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
                     images=images,
                 )
                 t2 = time.perf_counter()
-                cpu_s.append(time.process_time() - c0)
+                c2 = time.process_time()
+                if previous:  # the tracked run's chain: each frame from the tracked ones
+                    res, secs = _tracked_correspond(
+                        capture, markers, images, previous, params, rest
+                    )
+                    tracked_cpu_s.append(secs)
+                previous = [(res.marker_ids, res.points)] + previous[:1]
+                cpu_s.append(c2 - c0)
                 detect_cpu_s.append(c1 - c0)
                 detect_s.append(t1 - t0)
                 correspond_s.append(t2 - t1)
@@ -75,9 +89,47 @@ def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
             "detect_seconds_median": float(np.median(detect_s)),
             "correspond_seconds_median": float(np.median(correspond_s)),
             "detect_ms_per_image_median": 1000 * float(np.median(detect_s)) / len(capture.cameras),
+            "tracked_frames_timed": len(tracked_cpu_s),
+            "tracked_correspond_cpu_seconds_median": float(np.median(tracked_cpu_s))
+            if tracked_cpu_s
+            else None,
+            "tracked_cpu_seconds_per_frame_median": float(
+                np.median(detect_cpu_s) + np.median(tracked_cpu_s)
+            )
+            if tracked_cpu_s
+            else None,
         }
     out["peak_rss_mb"] = peak_rss_mb()
     return out
+
+
+def _tracked_correspond(capture, markers, images, previous, params, rest):
+    """The tracked result of one frame from ``previous`` [(ids, points), the latest first]
+    and the CPU seconds of tracking and correspondence."""
+    pattern = capture.pattern
+    track = TrackParams()
+    c0 = time.process_time()
+    tracked = track_labels(
+        capture.calibration,
+        markers,
+        predict_centres(pattern.n_markers, previous, track.prediction),
+        pattern.reference_plane,
+        pattern.neighbours,
+        sigma=pattern.colour_sigma,
+        marker_edge_m=pattern.garment.marker_edge_m,
+        params=track,
+    )
+    res = correspond_frame(
+        pattern,
+        capture.calibration,
+        markers,
+        sigma=pattern.colour_sigma,
+        params=params,
+        rest=rest,
+        images=images,
+        tracked=tracked,
+    )
+    return res, time.process_time() - c0
 
 
 __all__ = ["bench_acquire"]

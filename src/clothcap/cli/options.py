@@ -123,7 +123,10 @@ capture_argument = click.argument("capture", type=click.Path(file_okay=False, pa
 
 #: ``--frames A:B``, a range of frames (B exclusive).
 frame_range_option = click.option(
-    "--frames", default=None, metavar="A:B", help="Frames to process (B exclusive)."
+    "--frames",
+    default=None,
+    metavar="A:B[:S]",
+    help="Frames to process (B exclusive; every S-th with :S).",
 )
 
 #: ``--name`` of export and run: any text; files get a safe form of it (docs/formats.md).

@@ -77,7 +77,8 @@ class AcquireSummary:
 
 
 def parse_frames(spec: str | None, capture: Capture) -> list[int]:
-    """Frames named by ``A:B`` (absolute, B exclusive), ``A:``, ``:B`` or ``N``; all if None.
+    """Frames named by ``A:B`` (absolute, B exclusive), ``A:``, ``:B``, any of those with a
+    step ``:S`` (``0:48:2``: every second frame) or ``N``; all if None.
 
     Parameters
     ----------
@@ -100,15 +101,22 @@ def parse_frames(spec: str | None, capture: Capture) -> list[int]:
         return list(frames)
     try:
         if ":" in spec:
-            a, b = spec.split(":", 1)
+            parts = spec.split(":")
+            if len(parts) > 3:
+                raise ValueError(spec)
+            a, b = parts[0], parts[1]
+            step = int(parts[2]) if len(parts) == 3 and parts[2].strip() else 1
+            if step < 1:
+                raise ValueError(spec)
             lo = int(a) if a.strip() else frames.start
             hi = int(b) if b.strip() else frames.stop
-            chosen = list(range(lo, hi))
+            chosen = list(range(lo, hi, step))
         else:
             chosen = [int(spec)]
     except ValueError:
         raise ClothcapError(
-            f"--frames {spec!r}: expected A:B, A:, :B or N (frame numbers)"
+            f"--frames {spec!r}: expected A:B, A:, :B (optionally :S, a step of S >= 1 frames) "
+            "or N (frame numbers)"
         ) from None
     outside = [f for f in chosen if f not in frames]
     if not chosen or outside:
