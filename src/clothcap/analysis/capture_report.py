@@ -13,7 +13,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from clothcap.analysis.evaluate import evaluate_acquisition
+from clothcap.analysis.evaluate import (
+    evaluate_acquisition,
+    load_truth,
+    score_frame,
+    visible_markers,
+)
 from clothcap.analysis.overlay import draw_overlay
 from clothcap.analysis.report import TEXTURE_DPI, build_report
 from clothcap.errors import ClothcapError
@@ -70,11 +75,23 @@ def report_capture(
             summary["colour_bits"] = float(np.mean([b.colour_bits for b in budgets]))
             summary["strain_bits"] = float(np.mean([b.strain_bits for b in budgets]))
         per_frame["recovered_percentage"] = 100 * recovered / m
+        tracked = [results[f].iterations[0] for f in frames if results[f].iterations]
+        if any(it.tracked for it in tracked):
+            # Where a sequence was hard: what tracking alone carried into each frame.
+            per_frame["tracked_percentage"] = np.array(
+                [
+                    100 * it[0].reconstructed / m if it and it[0].tracked else np.nan
+                    for it in (results[f].iterations for f in frames)
+                ]
+            )
     try:
         scores = evaluate_acquisition(capture, results) if results else None
     except ClothcapError:
         scores = None
     if scores is not None:
+        per_frame["recovered_of_visible_percentage"] = _recovered_of_visible(
+            capture, results, frames
+        )
         summary["ground_truth"] = {
             "recovered of visible (%)": 100 * scores["recovered_fraction_of_visible"],
             "mislabelled (%)": 100 * scores["mislabeled_fraction"],
@@ -151,6 +168,19 @@ def report_capture(
         mesh=mesh,
         cameras=capture.calibration,
     )
+
+
+def _recovered_of_visible(capture: Capture, results: dict, frames: list[int]) -> np.ndarray:
+    """(T,) per frame, the visible markers recovered with their true identity, percent."""
+    truth = load_truth(capture)
+    index = {int(f): i for i, f in enumerate(truth["frames"])}
+    visible = visible_markers(truth["visible_fraction"])
+    out = []
+    for f in frames:
+        t = index[f]
+        s = score_frame(results[f], truth["marker_centres"][t], visible[t])
+        out.append(100 * s["visible_recovered"] / max(s["visible"], 1))
+    return np.asarray(out)
 
 
 __all__ = ["report_capture"]
