@@ -6,6 +6,7 @@ off`` is the per-frame result."""
 import numpy as np
 import pytest
 
+from clothcap.analysis.capture_report import report_capture
 from clothcap.analysis.evaluate import load_truth, score_frame, visible_markers
 from clothcap.correspond.framefile import load_frame_meta, load_frame_result, save_frame_result
 from clothcap.correspond.iterate import correspond_frame
@@ -249,3 +250,9 @@ def test_frames_take_a_step(tmp_path):
     for bad in ("0:12:0", "0:12:x", "0:1:2:3"):
         with pytest.raises(ClothcapError, match="--frames"):
             parse_frames(bad, cap)
+
+
+def test_report_shows_what_tracking_carried_per_frame(tracked, tmp_path):
+    out = report_capture(open_capture(tracked), tmp_path / "report.html")
+    text = out.read_text()
+    assert "tracked percentage (mean" in text and "recovered of visible percentage (mean" in text
