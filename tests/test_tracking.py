@@ -256,3 +256,18 @@ def test_report_shows_what_tracking_carried_per_frame(tracked, tmp_path):
     out = report_capture(open_capture(tracked), tmp_path / "report.html")
     text = out.read_text()
     assert "tracked percentage (mean" in text and "recovered of visible percentage (mean" in text
+
+
+def test_chunks_on_two_workers_equal_the_chunks_in_one_process(tmp_path):
+    """Chunks of 3 frames, each started by a per-frame solve, on a local Dask cluster of two
+    workers: the same results as in this process."""
+    params = TrackParams(chunk_frames=3)
+    one = copy_capture(tiny_capture(12), tmp_path / "one")
+    two = copy_capture(tiny_capture(12), tmp_path / "two")
+    acquire_capture(open_capture(one), range(N_FRAMES), tracking=params, progress=False)
+    acquire_capture(open_capture(two), range(N_FRAMES), tracking=params, workers=2, progress=False)
+    for f in range(N_FRAMES):
+        a = load_frame_result(frame_result_path(one, f))
+        b = load_frame_result(frame_result_path(two, f))
+        assert np.array_equal(a.marker_ids, b.marker_ids) and np.array_equal(a.points, b.points)
+        assert a.iterations[0].tracked == (f % 3 != 0)
