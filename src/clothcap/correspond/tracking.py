@@ -53,7 +53,7 @@ class TrackParams:
         of the capture (each chunk is tracked in order by one worker)
     """
 
-    radius_edges: float = 0.3
+    radius_edges: float = 1.0
     sigma_scale: float = 3.0
     colour_gate: float = 1e-5
     ambiguity_margin: float = 1.0
