@@ -29,21 +29,36 @@ __all__ = ["MeshParams", "MeshSequence", "process_sequence", "smoothing_note"]
 class MeshParams:
     """Mesh-processing settings.
 
-    smoothness : float, meshing regulariser weight (``vertices_from_centres``)
-    min_markers : int, recovered adjacent markers a vertex needs to count as observed
-    ring : int, rings of known vertices around a hole used as MeshIK constraints (paper: 2)
-    n_examples : int, example frames per hole picked from the sequence (besides the rest pose)
-    meshik_passes : int, MeshIK passes over the sequence (the first replaces the linear fill,
-        the next ones refine with the previous pass's fills as examples)
-    smooth : bool, apply flexibility-preserving smoothing
-    neighbourhood_size : int, points in each vertex's rigid region (paper: about 25)
-    sigma_frames : float, temporal Gaussian width on rigid regions, frames
-    rigidity_scale_m : float, metres per frame; non-rigid motion that halves the width
-    noise_floor_m : float or None, metres per frame; None estimates it from the sequence
-    min_smooth_frames : int or None, runs of valid frames shorter than this are left
-        unsmoothed (``MeshSequence.unsmoothed_frames``); None: the Gaussian's whole window,
-        ``2 ceil(3 sigma_frames) + 1`` (11 frames); see ``flexibility_preserving_smooth``
+    Attributes
+    ----------
+    smoothness : float
+        Meshing regulariser weight (``vertices_from_centres``).
+    min_markers : int
+        Recovered adjacent markers a vertex needs to count as observed.
+    ring : int
+        Rings of known vertices around a hole used as MeshIK constraints (paper: 2).
+    n_examples : int
+        Example frames per hole picked from the sequence (besides the rest pose).
+    meshik_passes : int
+        MeshIK passes over the sequence (the first replaces the linear fill, the next ones
+        refine with the previous pass's fills as examples).
+    smooth : bool
+        Apply flexibility-preserving smoothing.
+    neighbourhood_size : int
+        Points in each vertex's rigid region (paper: about 25).
+    sigma_frames : float, frames
+        Temporal Gaussian width on rigid regions.
+    rigidity_scale_m : float, metres per frame
+        Non-rigid motion that halves the width.
+    noise_floor_m : float or None, metres per frame
+        None estimates it from the sequence.
+    min_smooth_frames : int or None
+        Runs of valid frames shorter than this are left unsmoothed
+        (``MeshSequence.unsmoothed_frames``); None: the Gaussian's whole window, ``2 ceil(3
+        sigma_frames) + 1`` (11 frames); see ``flexibility_preserving_smooth``.
 
+    Notes
+    -----
     The smoothing defaults (1.5 frames, 1 mm per frame) were chosen on the studio's 48-frame
     drop (``clothcap evaluate``): rigid-region jitter 0.378 -> 0.156 mm per frame^2 with the
     most flexible quarter's error unchanged (1.042 -> 1.043 mm); the earlier 3 frames / 2 mm
@@ -78,14 +93,21 @@ class MeshParams:
 class MeshSequence:
     """A mesh sequence with the garment's static connectivity.
 
-    faces : (M, 3) int, the garment's triangles (one per marker)
-    vertices : (T, V, 3) float, metres; NaN in skipped frames
-    observed : (T, V) bool, vertex placed from recovered markers
-    filled_by : (T, V) uint8, ``FILL_NONE`` (observed, or skipped), ``FILL_LINEAR``,
-        ``FILL_MESHIK``
-    skipped_frames : (S,) int, frames with no recovered marker and nothing to fill them from
-    unsmoothed_frames : (U,) int, frames left unsmoothed although smoothing was on: their
-        run of valid frames is shorter than ``MeshParams.smooth_min_run`` (a short clip)
+    Attributes
+    ----------
+    faces : (M, 3) int
+        The garment's triangles (one per marker).
+    vertices : (T, V, 3) float, metres
+        NaN in skipped frames.
+    observed : (T, V) bool
+        Vertex placed from recovered markers.
+    filled_by : (T, V) uint8
+        ``FILL_NONE`` (observed, or skipped), ``FILL_LINEAR``, ``FILL_MESHIK``.
+    skipped_frames : (S,) int
+        Frames with no recovered marker and nothing to fill them from.
+    unsmoothed_frames : (U,) int
+        Frames left unsmoothed although smoothing was on: their run of valid frames is shorter
+        than ``MeshParams.smooth_min_run`` (a short clip).
     """
 
     faces: np.ndarray
@@ -112,15 +134,34 @@ def process_sequence(
 ) -> MeshSequence:
     """Mesh, fill and smooth a capture's identified markers.
 
-    pattern : Pattern, the garment (connectivity ``garment.faces``, ``rest_vertices``)
-    marker_ids_per_frame : T arrays (r_t,) int, identified marker ids of each frame
-    points_per_frame : T arrays (r_t, 3) float, metres, their 3D centres
+    Parameters
+    ----------
+    pattern : Pattern
+        The garment (connectivity ``garment.faces``, ``rest_vertices``).
+    marker_ids_per_frame : sequence of (r_t,) int
+        T frames of identified marker ids.
+    points_per_frame : sequence of (r_t, 3) float, metres
+        T frames of their 3D centres.
     params : MeshParams
-    basis : (k, V, 3) float, metres, optional complete example poses for hole filling (the
-        paper's extreme poses); by default examples come from the sequence itself
-    progress : called as ``progress(stage, done, total)``
-    frame_times : (T,) float, distinct frame times for hole filling (``fill_sequence``)
-    returns : MeshSequence
+        Meshing, filling and smoothing settings.
+    basis : (k, V, 3) float, metres, optional
+        Complete example poses for hole filling (the paper's extreme poses); by default
+        examples come from the sequence itself.
+    progress : callable, optional
+        Called as ``progress(stage, done, total)``.
+    frame_times : (T,) float, optional
+        Distinct frame times for hole filling (``fill_sequence``).
+
+    Returns
+    -------
+    MeshSequence
+        The filled (and, per ``params``, smoothed) sequence.
+
+    Raises
+    ------
+    ClothcapError
+        When there are no frames, the ids and points have different frame counts, or a
+        frame's input is malformed.
     """
     garment = pattern.garment
     if len(marker_ids_per_frame) != len(points_per_frame):
