@@ -38,19 +38,27 @@ PREDICTIONS = ("velocity", "position", "none")
 class TrackParams:
     """Parameters of tracking.
 
-    radius_edges : an image marker is a candidate for an identity when its eye ray passes
-        within this many marker edges of the identity's predicted centre
-    sigma_scale : the colour test uses the colour model's sigma times this (the prediction
-        narrows the identities to a few, as in the proximity pass)
-    colour_gate : candidates whose colour affinity (at the scaled sigma) is below this are
-        dropped
-    ambiguity_margin : a pair is kept only when it is the cheapest of its image marker and
-        of its identity and every other candidate of either costs at least this much more
-        (cost: squared ray distance over the squared radius plus squared colour distance
-        over twice the scaled sigma squared)
-    prediction : one of ``PREDICTIONS``
-    chunk_frames : the acquire stage starts a full per-frame solve every this many frames
-        of the capture (each chunk is tracked in order by one worker)
+    Attributes
+    ----------
+    radius_edges : float
+        An image marker is a candidate for an identity when its eye ray passes within this
+        many marker edges of the identity's predicted centre (constant velocity misses by up
+        to 1.9 edges where the drop falls and lands, at 24 fps).
+    sigma_scale : float
+        The colour test uses the colour model's sigma times this (the prediction narrows the
+        identities to a few, as in the proximity pass).
+    colour_gate : float
+        Candidates whose colour affinity (at the scaled sigma) is below this are dropped.
+    ambiguity_margin : float
+        A pair is kept only when it is the cheapest of its image marker and of its identity
+        and every other candidate of either costs at least this much more (cost: squared ray
+        distance over the squared radius plus squared colour distance over twice the scaled
+        sigma squared).
+    prediction : str
+        One of ``PREDICTIONS``.
+    chunk_frames : int
+        The acquire stage starts a full per-frame solve every this many frames it is asked
+        for (each chunk is tracked in order by one worker).
     """
 
     radius_edges: float = 1.0
@@ -93,6 +101,11 @@ def predict_centres(
     np.ndarray
         (M, 3) metres, NaN for markers the last frame did not recover (and for all with
         ``prediction="none"``).
+
+    Raises
+    ------
+    ValueError
+        When ``prediction`` is not one of ``PREDICTIONS``.
     """
     if prediction not in PREDICTIONS:
         raise ValueError(f"prediction must be one of {PREDICTIONS}, got {prediction!r}")

@@ -485,6 +485,11 @@ def tracking_params(choice: str | None = None, method: str = "extended") -> Trac
     -------
     TrackParams or None
         None for per-frame identification.
+
+    Raises
+    ------
+    ClothcapError
+        When ``choice`` is not one of ``TRACKING_CHOICES``.
     """
     if choice is None:
         choice = "off" if method == "paper" else DEFAULT_TRACKING
