@@ -201,8 +201,10 @@ def _candidates(camera, centres, colours, predicted, ids, reference, radius_m):
     rows, cols = pairs["i"].astype(np.int64), ids[pairs["j"]]
     if len(rows) == 0:
         return none
-    origins, directions = camera.rays(centres[rows])
-    r = ray_distance(predicted[cols], origins, directions)
+    near_any = np.unique(rows)  # each image marker's eye ray once
+    origins, directions = np.zeros((len(centres), 3)), np.zeros((len(centres), 3))
+    origins[near_any], directions[near_any] = camera.rays(centres[near_any])
+    r = ray_distance(predicted[cols], origins[rows], directions[rows])
     near = r < radius_m
     return rows[near], cols[near], (r[near] / radius_m) ** 2
 
