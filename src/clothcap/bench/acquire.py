@@ -5,6 +5,7 @@ and tracked (identities carried from the frames before, ``clothcap.correspond.tr
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -13,7 +14,12 @@ import numpy as np
 from clothcap.bench.scenes import ACQUIRE_SCENES, peak_rss_mb, prepare_scene
 from clothcap.correspond.iterate import CorrespondParams, correspond_frame
 from clothcap.correspond.strain import rest_distances
-from clothcap.correspond.tracking import TrackParams, predict_centres, track_labels
+from clothcap.correspond.tracking import (
+    TrackParams,
+    predict_centres,
+    search_schedule,
+    track_labels,
+)
 from clothcap.detect import detect_frame
 
 
@@ -119,12 +125,13 @@ def _tracked_correspond(capture, markers, images, previous, params, rest):
         marker_edge_m=pattern.garment.marker_edge_m,
         params=track,
     )
+    schedule = search_schedule(tracked, len(previous[0][0]), params.schedule, track)
     res = correspond_frame(
         pattern,
         capture.calibration,
         markers,
         sigma=pattern.colour_sigma,
-        params=params,
+        params=replace(params, schedule=schedule),
         rest=rest,
         images=images,
         tracked=tracked,

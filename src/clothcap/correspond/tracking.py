@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 from clothcap.camera.model import CameraGroup
 from clothcap.correspond.strain import ray_distance
 
-__all__ = ["PREDICTIONS", "TrackParams", "predict_centres", "track_labels"]
+__all__ = ["PREDICTIONS", "TrackParams", "predict_centres", "search_schedule", "track_labels"]
 
 #: How ``predict_centres`` extrapolates: ``velocity`` (constant velocity from the last two
 #: recovered positions), ``position`` (the last recovered position), ``none`` (no
@@ -59,6 +59,13 @@ class TrackParams:
     chunk_frames : int
         The acquire stage starts a full per-frame solve every this many frames it is asked
         for (each chunk is tracked in order by one worker).
+    schedule : tuple of int
+        The neighbour counts N of the search after the tracking pass when tracking carried
+        most identities (``search_schedule``): with nearly every point known, strain leaves
+        a new marker few identities and colour alone (N = 0) tells them apart.
+    full_search_below : float
+        The full schedule (``CorrespondParams.schedule``) runs instead when tracking labels
+        in two views fewer than this fraction of the markers the last frame recovered.
     """
 
     radius_edges: float = 1.0
@@ -67,8 +74,15 @@ class TrackParams:
     ambiguity_margin: float = 1.0
     prediction: str = "velocity"
     chunk_frames: int = 24
+    schedule: tuple[int, ...] = (0,)
+    full_search_below: float = 0.9
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "schedule", tuple(int(n) for n in self.schedule))
+        if not self.schedule or any(not 0 <= n <= 3 for n in self.schedule):
+            raise ValueError(f"schedule must be neighbour counts in 0..3, got {self.schedule}")
+        if not 0 <= self.full_search_below <= 1:
+            raise ValueError("full_search_below must be in [0, 1]")
         if not self.radius_edges > 0 or not self.sigma_scale >= 1:
             raise ValueError("radius_edges must be positive and sigma_scale >= 1")
         if not 0 < self.colour_gate < 1 or self.ambiguity_margin < 0:
@@ -181,6 +195,37 @@ def track_labels(
             labels = _link_check(labels, np.asarray(mk.links, np.int64).reshape(-1, 2), neighbours)
         out.append(labels)
     return out
+
+
+def search_schedule(
+    labels: list[np.ndarray],
+    n_previous: int,
+    full: tuple[int, ...],
+    params: TrackParams = TrackParams(),
+) -> tuple[int, ...]:
+    """The schedule of the search after the tracking pass.
+
+    Parameters
+    ----------
+    labels : list of np.ndarray
+        ``track_labels``'s, per camera.
+    n_previous : int
+        Markers the last frame recovered.
+    full : tuple of int
+        The full schedule (``CorrespondParams.schedule``).
+    params : TrackParams
+
+    Returns
+    -------
+    tuple of int
+        ``params.schedule`` when tracking labelled in two or more views at least
+        ``params.full_search_below`` of ``n_previous`` identities, else ``full``.
+    """
+    seen = np.concatenate([lab[lab >= 0] for lab in labels] or [np.zeros(0, np.int64)])
+    carried = int((np.bincount(seen) >= 2).sum()) if len(seen) else 0
+    if n_previous > 0 and carried >= params.full_search_below * n_previous:
+        return params.schedule
+    return tuple(full)
 
 
 def _candidates(camera, centres, colours, predicted, ids, reference, radius_m):

@@ -22,7 +22,7 @@ import json
 import sys
 import time
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -31,7 +31,12 @@ from threadpoolctl import threadpool_limits
 from clothcap.correspond.framefile import load_frame_meta, load_frame_result, save_frame_result
 from clothcap.correspond.iterate import CorrespondParams, correspond_frame
 from clothcap.correspond.strain import rest_distances
-from clothcap.correspond.tracking import TrackParams, predict_centres, track_labels
+from clothcap.correspond.tracking import (
+    TrackParams,
+    predict_centres,
+    search_schedule,
+    track_labels,
+)
 from clothcap.detect import (
     DetectParams,
     detect_frame,
@@ -252,6 +257,7 @@ def _acquire_frame(
     markers, problems, views, images = _frame_markers(job, capture, frame, detect_inputs)
     guided = job.correspond_params.guided is not None
     tracked = None
+    params = job.correspond_params
     if tracking is not None and previous:
         pattern = capture.pattern
         predicted = predict_centres(
@@ -267,12 +273,14 @@ def _acquire_frame(
             marker_edge_m=pattern.garment.marker_edge_m,
             params=tracking,
         )
+        schedule = search_schedule(tracked, len(previous[0][2][0]), params.schedule, tracking)
+        params = replace(params, schedule=schedule)
     result = correspond_frame(
         capture.pattern,
         capture.calibration,
         markers,
         sigma=job.sigma,
-        params=job.correspond_params,
+        params=params,
         rest=rest,
         frame=frame,
         images=images if guided else None,
