@@ -11,7 +11,12 @@ from clothcap.analysis.evaluate import load_truth, score_frame, visible_markers
 from clothcap.correspond.framefile import load_frame_meta, load_frame_result, save_frame_result
 from clothcap.correspond.iterate import correspond_frame
 from clothcap.correspond.results import FrameResult
-from clothcap.correspond.tracking import TrackParams, predict_centres, track_labels
+from clothcap.correspond.tracking import (
+    TrackParams,
+    predict_centres,
+    search_schedule,
+    track_labels,
+)
 from clothcap.errors import ClothcapError
 from clothcap.stages.acquire import acquire_capture, parse_frames, track_chunks
 from clothcap.store.capture import open_capture
@@ -271,3 +276,11 @@ def test_chunks_on_two_workers_equal_the_chunks_in_one_process(tmp_path):
         b = load_frame_result(frame_result_path(two, f))
         assert np.array_equal(a.marker_ids, b.marker_ids) and np.array_equal(a.points, b.points)
         assert a.iterations[0].tracked == (f % 3 != 0)
+
+
+def test_search_after_tracking_is_short_only_when_tracking_carried_most_identities():
+    labels = [np.array([0, 1, 2, -1]), np.array([2, 1, 0]), np.array([3])]
+    params = TrackParams(schedule=(0,), full_search_below=0.9)
+    assert search_schedule(labels, 3, (3, 2, 1, 0), params) == (0,)  # 0, 1, 2 in two views
+    assert search_schedule(labels, 4, (3, 2, 1, 0), params) == (3, 2, 1, 0)  # 3 of 4 < 0.9
+    assert search_schedule(labels, 0, (3, 2, 1, 0), params) == (3, 2, 1, 0)
