@@ -7,7 +7,8 @@ that is known). ``track_labels`` projects the predictions into every camera and 
 image marker the identity of the prediction its eye ray passes near, when its colour fits
 that identity under the colour model, the two are each other's best match with no close
 second on either side (mutual best with a margin: one image marker per identity, one
-identity per image marker) and its image links do not contradict it.
+identity per image marker), no marker near it on the cloth that has no prediction (hidden in
+the last frame) fits its colour clearly better, and its image links do not contradict it.
 
 The labels are seeds of ``correspond_frame`` (``tracked=``), which triangulates and prunes
 them with the reprojection, strain and visibility tests of every pass before the paper's
@@ -177,6 +178,8 @@ def track_labels(
     radius = params.radius_edges * marker_edge_m
     s2 = 2.0 * (sigma * params.sigma_scale) ** 2
     live = np.flatnonzero(np.isfinite(predicted[:, 0]))
+    unpredicted = ~np.isfinite(predicted[:, 0])
+    ring = _two_ring(neighbours)
     out = []
     for cam, mk in zip(cameras, markers, strict=True):
         if mk is None or len(mk.centres) == 0:
@@ -192,6 +195,7 @@ def track_labels(
         cost = cost[colour_ok] + d2[colour_ok] / s2
         if len(rows):
             labels = _assign(rows, cols, cost, len(centres), params.ambiguity_margin)
+            labels = _unpredicted_rivals(labels, colours, reference, ring, unpredicted, s2)
             labels = _link_check(labels, np.asarray(mk.links, np.int64).reshape(-1, 2), neighbours)
         out.append(labels)
     return out
@@ -282,6 +286,39 @@ def _best_two(keys: np.ndarray, cost: np.ndarray, n: int) -> tuple[np.ndarray, n
     is_second[nxt] = first[nxt - 1]
     second[k[is_second]] = c[is_second]
     return best, second
+
+
+def _two_ring(neighbours: np.ndarray) -> np.ndarray:
+    """(M, 12) int: each marker's neighbours and their neighbours (itself excluded; -1
+    pads)."""
+    m = len(neighbours)
+    nb = np.where(neighbours >= 0, neighbours, m)  # m: a padding row
+    padded = np.vstack([nb, np.full((1, nb.shape[1]), m)])
+    ring = np.concatenate([nb, padded[nb].reshape(m, -1)], axis=1)
+    ring = np.where(ring == np.arange(m)[:, None], m, ring)
+    ring = np.sort(ring, axis=1)
+    dup = np.zeros_like(ring, dtype=bool)
+    dup[:, 1:] = ring[:, 1:] == ring[:, :-1]
+    ring[dup] = m
+    return np.where(ring < m, ring, -1)
+
+
+def _unpredicted_rivals(labels, colours, reference, ring, unpredicted, s2) -> np.ndarray:
+    """Drop labels whose image marker's colour fits a marker near on the cloth (two rings of
+    neighbours) that has no prediction clearly better (by 1 in the colour cost) than the
+    label's: that marker, hidden in the last frame, may be the one seen now."""
+    i = np.flatnonzero(labels >= 0)
+    if len(i) == 0:
+        return labels
+    j = labels[i]
+    own = ((colours[i] - reference[j]) ** 2).sum(axis=1) / s2
+    rivals = ring[j]  # (n, 12)
+    live = (rivals >= 0) & unpredicted[np.maximum(rivals, 0)]
+    d = ((colours[i][:, None] - reference[np.maximum(rivals, 0)]) ** 2).sum(axis=2) / s2
+    beaten = (live & (d < own[:, None] - 1.0)).any(axis=1)
+    out = labels.copy()
+    out[i[beaten]] = -1
+    return out
 
 
 def _link_check(labels: np.ndarray, links: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
