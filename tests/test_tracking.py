@@ -58,11 +58,12 @@ def _tracking_pass(root, frame, previous, prediction="velocity"):
     cap = open_capture(root, check_footage=False)
     p = cap.pattern
     markers = [
-        load_stage_detections(root / "detect" / c / f"{frame:06d}.npz", root) for c in cap.cameras
+        load_stage_detections(root / "detect" / c / f"{frame:06d}.npz", root)
+        for c in cap.camera_names
     ]
     params = TrackParams(prediction=prediction)
     labels = track_labels(
-        cap.calibration,
+        cap.cameras,
         markers,
         predict_centres(p.n_markers, previous, prediction),
         p.reference_plane,
@@ -72,7 +73,7 @@ def _tracking_pass(root, frame, previous, prediction="velocity"):
         params=params,
     )
     res = correspond_frame(
-        p, cap.calibration, markers, sigma=p.colour_sigma, frame=frame, tracked=labels
+        p, cap.cameras, markers, sigma=p.colour_sigma, frame=frame, tracked=labels
     )
     visible = visible_markers(load_truth(cap)["visible_fraction"])[frame]
     first = res.iterations[0]
@@ -229,12 +230,13 @@ def test_tracking_off_is_the_per_frame_result(tmp_path):
     for f in (0, 1):
         stored = load_frame_result(frame_result_path(root, f))
         markers = [
-            load_stage_detections(root / "detect" / c / f"{f:06d}.npz", root) for c in cap.cameras
+            load_stage_detections(root / "detect" / c / f"{f:06d}.npz", root)
+            for c in cap.camera_names
         ]
-        images = [cap.read_frame(c, f) for c in cap.cameras]
+        images = [cap.read_frame(c, f) for c in cap.camera_names]
         direct = correspond_frame(
             cap.pattern,
-            cap.calibration,
+            cap.cameras,
             markers,
             sigma=cap.pattern.colour_sigma,
             frame=f,

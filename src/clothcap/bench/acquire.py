@@ -11,6 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from clothcap.bench.defaults import ACQUIRE_FRAMES
 from clothcap.bench.scenes import ACQUIRE_SCENES, peak_rss_mb, prepare_scene
 from clothcap.correspond.iterate import CorrespondParams, correspond_frame
 from clothcap.correspond.strain import rest_distances
@@ -23,7 +24,7 @@ from clothcap.correspond.tracking import (
 from clothcap.detect import detect_frame
 
 
-def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
+def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1) -> dict:
     """Seconds per frame (median) of detection + correspondence + reconstruction, one core.
 
     Parameters
@@ -54,7 +55,7 @@ def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
         for _ in range(repeats):
             previous = []
             for frame in capture.info.frames:
-                images = [capture.read_frame(c, frame) for c in capture.cameras]
+                images = [capture.read_frame(c, frame) for c in capture.camera_names]
                 c0 = time.process_time()
                 t0 = time.perf_counter()
                 markers = [detect_frame(img) for img in images]
@@ -62,7 +63,7 @@ def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
                 c1 = time.process_time()
                 res = correspond_frame(
                     capture.pattern,
-                    capture.calibration,
+                    capture.cameras,
                     markers,
                     sigma=capture.pattern.colour_sigma,
                     params=params,
@@ -85,7 +86,7 @@ def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
                 total_s.append(t2 - t0)
         out[name] = {
             "markers": capture.pattern.n_markers,
-            "cameras": len(capture.cameras),
+            "cameras": len(capture.camera_names),
             "frames_timed": len(total_s),
             "seconds_per_frame_median": float(np.median(total_s)),
             # CPU seconds of this (single-threaded) process: the figure to quote on a busy machine
@@ -94,7 +95,9 @@ def bench_acquire(cache: Path, n_frames: int = 6, repeats: int = 1) -> dict:
             "correspond_cpu_seconds_median": float(np.median(np.subtract(cpu_s, detect_cpu_s))),
             "detect_seconds_median": float(np.median(detect_s)),
             "correspond_seconds_median": float(np.median(correspond_s)),
-            "detect_ms_per_image_median": 1000 * float(np.median(detect_s)) / len(capture.cameras),
+            "detect_ms_per_image_median": 1000
+            * float(np.median(detect_s))
+            / len(capture.camera_names),
             "tracked_frames_timed": len(tracked_cpu_s),
             "tracked_correspond_cpu_seconds_median": float(np.median(tracked_cpu_s))
             if tracked_cpu_s
@@ -116,7 +119,7 @@ def _tracked_correspond(capture, markers, images, previous, params, rest):
     track = TrackParams()
     c0 = time.process_time()
     tracked = track_labels(
-        capture.calibration,
+        capture.cameras,
         markers,
         predict_centres(pattern.n_markers, previous, track.prediction),
         pattern.reference_plane,
@@ -128,7 +131,7 @@ def _tracked_correspond(capture, markers, images, previous, params, rest):
     schedule = search_schedule(tracked, len(previous[0][0]), params.schedule, track)
     res = correspond_frame(
         pattern,
-        capture.calibration,
+        capture.cameras,
         markers,
         sigma=pattern.colour_sigma,
         params=replace(params, schedule=schedule),

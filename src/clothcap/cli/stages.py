@@ -25,12 +25,12 @@ from clothcap.cli.options import (
 
 
 def tracking_option(fn):
-    """``--tracking on|off`` (default: the library's ``DEFAULT_TRACKING``; off with
+    """``--tracking on|off`` (default: ``clothcap.stages.defaults.ACQUIRE_TRACKING``; off with
     ``--method paper``)."""
     return click.option(
         "--tracking",
         type=click.Choice(["on", "off"]),
-        default=LibraryDefault("clothcap.stages.acquire", "DEFAULT_TRACKING"),
+        default=LibraryDefault("clothcap.stages.defaults", "ACQUIRE_TRACKING"),
         show_default=True,
         help="'on': carry identities from frame to frame (chunks of frames in order, each "
         "started by a per-frame solve); 'off': identify every frame on its own, as the paper "
@@ -42,11 +42,6 @@ def _tracking_choice(tracking: str) -> str | None:
     """The ``--tracking`` given, None when it was left at its default."""
     source = click.get_current_context().get_parameter_source("tracking")
     return None if source == click.core.ParameterSource.DEFAULT else tracking
-
-
-def _acquire_default(param: str) -> LibraryDefault:
-    """The default of ``acquire_capture``'s parameter ``param``."""
-    return LibraryDefault("clothcap.stages.acquire", "acquire_capture", param)
 
 
 @click.command("info")
@@ -61,7 +56,7 @@ def info(capture: Path) -> None:
         f"{cap.root}: capture {i.name!r}, {i.n_frames} frames at {i.fps:g} fps "
         f"(frames {i.first_frame}..{i.first_frame + i.n_frames - 1}), footage: {i.footage}"
     )
-    for cam in cap.calibration:
+    for cam in cap.cameras:
         c = cam.centre
         click.echo(
             f"  {cam.name}: {cam.size[0]}x{cam.size[1]} px, f = {cam.matrix[0, 0]:.1f} px, "
@@ -82,7 +77,7 @@ def info(capture: Path) -> None:
 @frame_range_option
 @workers_option(
     "Frames processed in parallel (worker processes of a local Dask cluster).",
-    default=_acquire_default("workers"),
+    default=LibraryDefault("clothcap.stages.defaults", "ACQUIRE_WORKERS"),
 )
 @scheduler_option(
     "Run the frames on this Dask scheduler's workers instead (they must see CAPTURE "
@@ -97,7 +92,7 @@ def info(capture: Path) -> None:
 @click.option(
     "--method",
     type=click.Choice(["extended", "paper"]),
-    default=LibraryDefault("clothcap.stages.acquire", "acquire_params", "method"),
+    default=LibraryDefault("clothcap.stages.defaults", "ACQUIRE_METHOD"),
     show_default=True,
     help="'paper': the paper's detection and correspondence alone (appendix A, sections 3-4); "
     "'extended' adds small-marker detection, proximity correspondence and guided detection.",
@@ -208,7 +203,7 @@ def export(capture: Path, fmt: str, out, name) -> None:
 @capture_argument
 @workers_option(
     "Frames acquired in parallel (worker processes of a local Dask cluster).",
-    default=LibraryDefault("clothcap.workflow", "run_capture", "workers"),
+    default=LibraryDefault("clothcap.stages.defaults", "ACQUIRE_WORKERS"),
 )
 @scheduler_option("Acquire on this Dask scheduler's workers [env: DASK_SCHEDULER_ADDRESS].")
 @mesh_window_option(

@@ -48,6 +48,7 @@ from clothcap.errors import ClothcapError
 from clothcap.io.atomic import write_text_atomic
 from clothcap.io.footage import GREYSCALE
 from clothcap.progress import progress_bar
+from clothcap.stages.defaults import ACQUIRE_METHOD, ACQUIRE_TRACKING, ACQUIRE_WORKERS
 from clothcap.stages.scaleout import run_frames, scheduler_address
 from clothcap.store.capture import Capture, open_capture
 from clothcap.store.fingerprints import (
@@ -228,7 +229,7 @@ def plan_frame(capture: Capture, job: AcquireJob, frame: int) -> tuple[str, tupl
     detect_inputs : tuple of (str or None)
         Each camera's detection file's, in calibration order (None: no image).
     """
-    stamps = [footage_stamp(capture, c, frame) for c in capture.cameras]
+    stamps = [footage_stamp(capture, c, frame) for c in capture.camera_names]
     detect = repr(job.detect_params)
     return (
         frame_inputs(job.inputs, frame, stamps),
@@ -264,7 +265,7 @@ def _acquire_frame(
             pattern.n_markers, [p[2] for p in previous], tracking.prediction
         )
         tracked = track_labels(
-            capture.calibration,
+            capture.cameras,
             markers,
             predicted,
             pattern.reference_plane,
@@ -277,7 +278,7 @@ def _acquire_frame(
         params = replace(params, schedule=schedule)
     result = correspond_frame(
         capture.pattern,
-        capture.calibration,
+        capture.cameras,
         markers,
         sigma=job.sigma,
         params=params,
@@ -307,7 +308,7 @@ def _frame_markers(job: AcquireJob, capture: Capture, frame: int, detect_inputs:
     markers, problems, views, images = [], [], [], []
     # Guided detection (CorrespondParams.guided) looks at the images again.
     guided = job.correspond_params.guided is not None
-    for cam, dfp in zip(capture.calibration, detect_inputs, strict=True):
+    for cam, dfp in zip(capture.cameras, detect_inputs, strict=True):
         path = detections_path(capture.root, cam.name, frame)
         det = matching_detections(path, dfp) if job.reuse_detections else None
         image = None
@@ -449,7 +450,7 @@ def acquire_settings(job: AcquireJob, tracking: TrackParams | None = None) -> di
 ACQUIRE_METHODS = ("extended", "paper")
 
 
-def acquire_params(method: str = "extended"):
+def acquire_params(method: str = ACQUIRE_METHOD):
     """The detection and correspondence parameters of an acquisition method.
 
     Parameters
@@ -474,8 +475,9 @@ def acquire_params(method: str = "extended"):
 #: ``--tracking``: ``on`` carries identities from frame to frame (``TrackParams``), ``off``
 #: identifies every frame on its own as the paper does.
 TRACKING_CHOICES = ("on", "off")
-#: What ``--tracking`` is when not given (with ``--method extended``; ``paper`` is per frame).
-DEFAULT_TRACKING = "off"
+#: What ``--tracking`` is when not given (with ``--method extended``; ``paper`` is per frame):
+#: ``clothcap.stages.defaults.ACQUIRE_TRACKING``.
+DEFAULT_TRACKING = ACQUIRE_TRACKING
 
 
 def tracking_params(choice: str | None = None, method: str = "extended") -> TrackParams | None:
@@ -510,7 +512,7 @@ def acquire_capture(
     capture: Capture,
     frames: Iterable[int] | None = None,
     *,
-    workers: int = 1,
+    workers: int = ACQUIRE_WORKERS,
     scheduler: str | None = None,
     sigma: float | None = None,
     detect_params: DetectParams | None = None,

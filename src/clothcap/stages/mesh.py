@@ -17,16 +17,13 @@ from clothcap.errors import ClothcapError
 from clothcap.mesh import MeshParams, MeshSequence, load_mesh_sequence, save_mesh_sequence
 from clothcap.mesh.windows import process_windows
 from clothcap.progress import progress_bar
+from clothcap.stages.defaults import MESH_MARGIN_FRAMES, MESH_WINDOW_FRAMES
 from clothcap.store.capture import Capture
 from clothcap.store.fingerprints import frame_key, mesh_inputs, mesh_settings, stored_inputs
 from clothcap.store.layout import frame_result_path, mesh_parts_folder, mesh_path
 from clothcap.store.lock import capture_lock, remove_stale_temporaries
 from clothcap.store.parts import PartFolder
 from clothcap.store.results import check_results_current
-
-#: Default mesh windows: 48 frames (2 s at 24 fps) with 24 frames of examples either side.
-MESH_WINDOW_FRAMES = 48
-MESH_MARGIN_FRAMES = 24
 
 
 def mesh_capture(
@@ -104,19 +101,8 @@ def mesh_capture(
                     pts.append(np.zeros((0, 3)))
             return ids, pts
 
-        bar: list = [None, None]  # the current stage's name and tqdm bar: one bar at a time
-
-        def report(stage: str, done: int, total: int) -> None:
-            if not progress:
-                return
-            if bar[0] != stage:
-                if bar[1] is not None:
-                    bar[1].close()
-                bar[0] = stage
-                bar[1] = progress_bar(total, f"mesh: {stage}", "window")
-            bar[1].n = done
-            bar[1].refresh()
-
+        # one display, reset at each phase of the processing ("mesh: hole filling", ...)
+        bar = progress_bar(None, "mesh", "window", enabled=progress)
         store = PartFolder(mesh_parts_folder(root), force=force)
         try:
             seq, _ = process_windows(
@@ -127,11 +113,10 @@ def mesh_capture(
                 window_frames=window_frames,
                 margin_frames=margin_frames,
                 store=store,
-                progress=report,
+                progress=bar,
             )
         finally:
-            if bar[1] is not None:
-                bar[1].close()
+            bar.close()
         save_mesh_sequence(seq, out, inputs=seq_inputs)
         store.prune()
     return seq
