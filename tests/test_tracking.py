@@ -16,6 +16,7 @@ from clothcap.correspond.tracking import (
     predict_centres,
     search_schedule,
     track_labels,
+    tracking_failed,
 )
 from clothcap.errors import ClothcapError
 from clothcap.stages.acquire import acquire_capture, parse_frames, track_chunks
@@ -286,3 +287,33 @@ def test_search_after_tracking_is_short_only_when_tracking_carried_most_identiti
     assert search_schedule(labels, 3, (3, 2, 1, 0), params) == (0,)  # 0, 1, 2 in two views
     assert search_schedule(labels, 4, (3, 2, 1, 0), params) == (3, 2, 1, 0)  # 3 of 4 < 0.9
     assert search_schedule(labels, 0, (3, 2, 1, 0), params) == (3, 2, 1, 0)
+
+
+def test_a_frame_whose_tracking_pass_fails_is_solved_on_its_own(tracked):
+    """Identities predicted where other markers are (shuffled ids) and given without the
+    colour test or the margin: the tracking pass keeps few of them, and the stage's rule
+    then solves the frame without tracking; with the right ids it does not."""
+    rng = np.random.default_rng(0)
+    previous = [_recovered(tracked, 3), _recovered(tracked, 2)]
+    bad_prev = [(rng.permutation(ids), pts) for ids, pts in previous]
+    cap = open_capture(tracked, check_footage=False)
+    p = cap.pattern
+    markers = [
+        load_stage_detections(tracked / "detect" / c / "000004.npz", tracked)
+        for c in cap.camera_names
+    ]
+    for prev, failed in ((previous, False), (bad_prev, True)):
+        labels = track_labels(
+            cap.cameras,
+            markers,
+            predict_centres(p.n_markers, prev),
+            p.reference_plane,
+            p.neighbours,
+            sigma=p.colour_sigma,
+            marker_edge_m=p.garment.marker_edge_m,
+            params=TrackParams(sigma_scale=1e3, colour_gate=1e-300, ambiguity_margin=0.0),
+        )
+        res = correspond_frame(
+            p, cap.cameras, markers, sigma=p.colour_sigma, frame=4, tracked=labels
+        )
+        assert tracking_failed(res, labels) == failed

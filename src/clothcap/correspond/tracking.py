@@ -27,7 +27,14 @@ from scipy.spatial import cKDTree
 from clothcap.camera.model import CameraGroup
 from clothcap.correspond.strain import ray_distance
 
-__all__ = ["PREDICTIONS", "TrackParams", "predict_centres", "search_schedule", "track_labels"]
+__all__ = [
+    "PREDICTIONS",
+    "TrackParams",
+    "predict_centres",
+    "search_schedule",
+    "track_labels",
+    "tracking_failed",
+]
 
 #: How ``predict_centres`` extrapolates: ``velocity`` (constant velocity from the last two
 #: recovered positions), ``position`` (the last recovered position), ``none`` (no
@@ -67,6 +74,10 @@ class TrackParams:
     full_search_below : float
         The full schedule (``CorrespondParams.schedule``) runs instead when tracking labels
         in two views fewer than this fraction of the markers the last frame recovered.
+    min_kept : float
+        Tracking failed (``tracking_failed``) when the tracking pass keeps fewer than this
+        fraction of the identities it labelled in two views: the frame is then solved on
+        its own, as without tracking (fast motion the prediction missed).
     """
 
     radius_edges: float = 1.0
@@ -77,6 +88,7 @@ class TrackParams:
     chunk_frames: int = 24
     schedule: tuple[int, ...] = (0,)
     full_search_below: float = 0.9
+    min_kept: float = 0.5
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "schedule", tuple(int(n) for n in self.schedule))
@@ -201,6 +213,36 @@ def track_labels(
     return out
 
 
+def _carried(labels: list[np.ndarray]) -> int:
+    """Identities labelled in two or more views."""
+    seen = np.concatenate([lab[lab >= 0] for lab in labels] or [np.zeros(0, np.int64)])
+    return int((np.bincount(seen) >= 2).sum()) if len(seen) else 0
+
+
+def tracking_failed(result, labels: list[np.ndarray], params: TrackParams = TrackParams()) -> bool:
+    """Whether a frame corresponded with tracked labels should be solved on its own instead.
+
+    Parameters
+    ----------
+    result : FrameResult
+        ``correspond_frame``'s with ``tracked=labels``.
+    labels : list of np.ndarray
+        ``track_labels``'s, per camera.
+    params : TrackParams
+
+    Returns
+    -------
+    bool
+        True when its tracking pass kept fewer than ``params.min_kept`` of the identities
+        ``labels`` gave two or more views.
+    """
+    first = result.iterations[0] if result.iterations else None
+    if first is None or not first.tracked:
+        return False
+    carried = _carried(labels)
+    return carried > 0 and first.reconstructed < params.min_kept * carried
+
+
 def search_schedule(
     labels: list[np.ndarray],
     n_previous: int,
@@ -225,8 +267,7 @@ def search_schedule(
         ``params.schedule`` when tracking labelled in two or more views at least
         ``params.full_search_below`` of ``n_previous`` identities, else ``full``.
     """
-    seen = np.concatenate([lab[lab >= 0] for lab in labels] or [np.zeros(0, np.int64)])
-    carried = int((np.bincount(seen) >= 2).sum()) if len(seen) else 0
+    carried = _carried(labels)
     if n_previous > 0 and carried >= params.full_search_below * n_previous:
         return params.schedule
     return tuple(full)

@@ -36,6 +36,7 @@ from clothcap.correspond.tracking import (
     predict_centres,
     search_schedule,
     track_labels,
+    tracking_failed,
 )
 from clothcap.detect import (
     DetectParams,
@@ -287,6 +288,18 @@ def _acquire_frame(
         images=images if guided else None,
         tracked=tracked,
     )
+    failed = tracked is not None and tracking_failed(result, tracked, tracking)
+    if failed:  # the prediction missed: the frame on its own, as without tracking
+        result = correspond_frame(
+            capture.pattern,
+            capture.cameras,
+            markers,
+            sigma=job.sigma,
+            params=job.correspond_params,
+            rest=rest,
+            frame=frame,
+            images=images if guided else None,
+        )
     secs = time.perf_counter() - t0
     run = {
         "inputs": inputs,
@@ -297,6 +310,7 @@ def _acquire_frame(
     }
     if tracked is not None:
         run["tracked_from"] = [[int(p[0]), p[1]] for p in previous]
+        run["tracking_failed"] = failed
     save_frame_result(result, frame_result_path(capture.root, frame), run=run)
     detected = max((len(m.centres) for m in markers if m is not None), default=0)
     return (frame, problems, secs, len(result.marker_ids), detected), result
