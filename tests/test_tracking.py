@@ -289,10 +289,11 @@ def test_search_after_tracking_is_short_only_when_tracking_carried_most_identiti
     assert search_schedule(labels, 0, (3, 2, 1, 0), params) == (3, 2, 1, 0)
 
 
-def test_a_frame_whose_tracking_pass_fails_is_solved_on_its_own(tracked):
+def test_a_frame_whose_tracking_pass_fails_is_solved_on_its_own_too(tracked):
     """Identities predicted where other markers are (shuffled ids) and given without the
-    colour test or the margin: the tracking pass keeps few of them, and the stage's rule
-    then solves the frame without tracking; with the right ids it does not."""
+    colour test or the margin: the tracking pass keeps few of them, and the stage then also
+    solves the frame without tracking (keeping the result that recovers more); with the
+    right ids it does not."""
     rng = np.random.default_rng(0)
     previous = [_recovered(tracked, 3), _recovered(tracked, 2)]
     bad_prev = [(rng.permutation(ids), pts) for ids, pts in previous]

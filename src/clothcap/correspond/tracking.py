@@ -75,9 +75,10 @@ class TrackParams:
         The full schedule (``CorrespondParams.schedule``) runs instead when tracking labels
         in two views fewer than this fraction of the markers the last frame recovered.
     min_kept : float
-        Tracking failed (``tracking_failed``) when the tracking pass keeps fewer than this
-        fraction of the identities it labelled in two views: the frame is then solved on
-        its own, as without tracking (fast motion the prediction missed).
+        Tracking is in doubt (``tracking_failed``) when the tracking pass keeps fewer than
+        this fraction of the identities it labelled in two views (fast motion the prediction
+        missed): the acquire stage then also solves the frame on its own, as without
+        tracking, and keeps the result that recovers more markers.
     """
 
     radius_edges: float = 1.0
@@ -88,7 +89,7 @@ class TrackParams:
     chunk_frames: int = 24
     schedule: tuple[int, ...] = (0,)
     full_search_below: float = 0.9
-    min_kept: float = 0.5
+    min_kept: float = 0.9
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "schedule", tuple(int(n) for n in self.schedule))

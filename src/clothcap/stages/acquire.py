@@ -289,8 +289,8 @@ def _acquire_frame(
         tracked=tracked,
     )
     failed = tracked is not None and tracking_failed(result, tracked, tracking)
-    if failed:  # the prediction missed: the frame on its own, as without tracking
-        result = correspond_frame(
+    if failed:  # the prediction missed: also the frame on its own; the one recovering more
+        alone = correspond_frame(
             capture.pattern,
             capture.cameras,
             markers,
@@ -300,6 +300,9 @@ def _acquire_frame(
             frame=frame,
             images=images if guided else None,
         )
+        failed = len(alone.marker_ids) > len(result.marker_ids)
+        if failed:
+            result = alone
     secs = time.perf_counter() - t0
     run = {
         "inputs": inputs,
