@@ -25,7 +25,8 @@ from scipy.spatial import cKDTree
 from clothcap.camera.model import Camera
 from clothcap.correspond.affinity import affinities, neighbour_factors
 from clothcap.correspond.colour_model import colour_candidates
-from clothcap.detect import detect_frame
+from clothcap.detect import DetectParams, detect_frame
+from clothcap.detect.blobs import DEFAULT_PARAMS
 from clothcap.errors import ClothcapError
 from clothcap.pattern.design import Pattern
 
@@ -59,6 +60,7 @@ def identify_flat_markers(
     image_rgb: np.ndarray,
     *,
     printed_sigma: float = 0.08,
+    params: DetectParams = DEFAULT_PARAMS,
     max_offset_edges: float = 0.3,
     min_inlier_fraction: float = 0.3,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -75,6 +77,8 @@ def identify_flat_markers(
     printed_sigma : float, colour-plane units
         Sigma between printed and observed colour for the first, neighbourhood-based
         identification.
+    params : DetectParams
+        Detection settings (as acquisition prepares this footage).
     max_offset_edges : float, marker edges
         A blob is claimed by a marker whose predicted centre lies within this many marker edges.
     min_inlier_fraction : float
@@ -88,7 +92,7 @@ def identify_flat_markers(
     colours : (k, 2) float
         Their observed colours, colour-plane points.
     """
-    det = detect_frame(image_rgb)
+    det = detect_frame(image_rgb, params)
     n = len(det.centres)
     if n < 8:
         return np.zeros(0, np.int64), np.zeros((0, 2))
@@ -137,6 +141,7 @@ def measure_reference_colours(
     images: list[np.ndarray],
     *,
     printed_sigma: float = 0.08,
+    params: DetectParams = DEFAULT_PARAMS,
 ) -> ReferenceMeasurement:
     """Reference colours and colour-model sigma from images of the flat cloth.
 
@@ -150,6 +155,8 @@ def measure_reference_colours(
         C images of the flat cloth.
     printed_sigma : float, colour-plane units
         As in ``identify_flat_markers``.
+    params : DetectParams
+        Detection settings (as acquisition prepares the footage).
 
     Returns
     -------
@@ -161,14 +168,17 @@ def measure_reference_colours(
     ------
     ClothcapError
         When fewer than M / 2 marker observations are identified (flat cloth not in view, or
-        another pattern), or no marker is seen by two images (sigma needs two views).
+        another pattern; the message says what the images showed), or no marker is seen by
+        two images (sigma needs two views).
     """
     if len(cameras) != len(images) or not images:
         raise ValueError("need one camera per flat image, and at least one image")
     m = pattern.n_markers
     all_ids, all_cols, identified = [], [], []
     for cam, img in zip(cameras, images, strict=True):
-        ids, cols = identify_flat_markers(pattern, cam, img, printed_sigma=printed_sigma)
+        ids, cols = identify_flat_markers(
+            pattern, cam, img, printed_sigma=printed_sigma, params=params
+        )
         all_ids.append(ids)
         all_cols.append(cols)
         identified.append(len(ids))
@@ -178,7 +188,8 @@ def measure_reference_colours(
     if count.sum() < 0.5 * m:
         raise ClothcapError(
             f"identified only {count.sum()} marker observations in {len(images)} flat image(s) "
-            f"of a {m}-marker pattern: is the flat cloth in view, and is it this pattern?"
+            f"of a {m}-marker pattern ({_what_was_found(images, identified, params)}): is the flat "
+            "cloth in view, and is it this pattern?"
         )
     mean = np.zeros((m, 2))
     np.add.at(mean, ids, cols)
@@ -194,6 +205,21 @@ def measure_reference_colours(
         )
     sigma = float(np.sqrt((resid**2).sum() / dof))
     return ReferenceMeasurement(reference, sigma, count, np.asarray(identified))
+
+
+def _what_was_found(images: list[np.ndarray], identified: list[int], params) -> str:
+    """What the flat images showed, for the message of a measurement that failed: blobs
+    detected and identified per image, and their median size."""
+    dets = [detect_frame(img, params) for img in images]
+    blobs = [len(d.centres) for d in dets]
+    areas = np.concatenate([d.areas for d in dets]) if any(blobs) else np.zeros(0)
+    shown = ", ".join(f"{b} blobs, {i} identified" for b, i in zip(blobs, identified, strict=True))
+    if not len(areas):
+        return f"no colour blobs detected in any image: {shown}"
+    size = f"median blob {np.median(areas):.0f} px"
+    return f"per image {shown}; {size}" + (
+        " (markers under about 10 px are too small to identify)" if np.median(areas) < 10 else ""
+    )
 
 
 def _best_candidates(

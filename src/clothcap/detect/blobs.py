@@ -103,6 +103,21 @@ class DetectParams:
     link_colour_tolerance : float
         Colour-plane distance a sampled pixel may lie from the blends of the white gap with the
         two markers' colours.
+    white_balance : bool
+        ``detect_frame`` first makes the image's white gaps neutral (``clothcap.detect.white``;
+        not in the paper): colours of cameras of different gain and white balance, and of the
+        flat shots and the scene, compared in one space.
+    denoise_px : int or None
+        Diameter of the edge-preserving (bilateral) filter ``detect_frame`` applies before
+        detection (not in the paper; 0 disables; None: the stages choose,
+        ``COMPRESSED_DENOISE_PX`` for JPEG or video footage and 0 for lossless, see
+        ``clothcap.stages.acquire.footage_detect_params``): JPEG and H.264 blocks and ringing
+        break a marker's pixels apart in the colour plane, and the filter smooths them within
+        a marker but not across its edges. On the tiny capture as JPEG q80 4:2:0: recovered
+        0.89 -> 0.96 of visible markers, mislabelled 1.8% -> 0.5%; on lossless footage it
+        costs (studio sleeve: measured sigma 0.012 -> 0.022).
+    denoise_levels : float
+        The filter's colour sigma, in 8-bit levels.
     """
 
     pixel_distances: tuple[float, ...] = (0.05, 0.12, 0.3)
@@ -127,6 +142,9 @@ class DetectParams:
     min_link_colour_distance: float = 0.15
     link_samples: int = 9
     link_colour_tolerance: float = 0.2
+    white_balance: bool = True
+    denoise_px: int | None = None
+    denoise_levels: float = 50.0
 
     def __post_init__(self) -> None:
         d = tuple(float(x) for x in np.atleast_1d(self.pixel_distances))
@@ -168,6 +186,8 @@ class DetectParams:
         ):
             if not 0 <= getattr(self, name) <= 2:
                 raise ClothcapError(f"detect parameter {name} must be in [0, 2]")
+        if (self.denoise_px is not None and self.denoise_px < 0) or not self.denoise_levels > 0:
+            raise ClothcapError("denoise_px must be >= 0 and denoise_levels positive")
         if self.link_samples < 0 or self.link_colour_tolerance < 0:
             raise ClothcapError("link_samples and link_colour_tolerance must be non-negative")
 
@@ -175,6 +195,9 @@ class DetectParams:
         """The settings as plain values (for provenance records)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
+
+#: The denoising filter's diameter, pixels, for compressed footage (``denoise_px`` None).
+COMPRESSED_DENOISE_PX = 5
 
 #: The default settings (a module-level instance, so defaults are not rebuilt per call).
 DEFAULT_PARAMS = DetectParams()

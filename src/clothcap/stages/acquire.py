@@ -17,6 +17,7 @@ theirs (``clothcap.store.fingerprints.tracked_inputs``).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import json
 import sys
@@ -39,10 +40,12 @@ from clothcap.correspond.tracking import (
     tracking_failed,
 )
 from clothcap.detect import (
+    COMPRESSED_DENOISE_PX,
     DetectParams,
     detect_frame,
     detections_path,
     is_greyscale,
+    prepare_image,
     save_detections,
 )
 from clothcap.errors import ClothcapError
@@ -188,7 +191,7 @@ def acquire_job(
     -------
     AcquireJob
     """
-    detect_params = detect_params or DetectParams()
+    detect_params = footage_detect_params(capture, detect_params or DetectParams())
     correspond_params = correspond_params or CorrespondParams()
     return AcquireJob(
         str(capture.root.resolve()),
@@ -198,6 +201,28 @@ def acquire_job(
         acquire_inputs(capture, sigma, detect_params, correspond_params),
         reuse_detections=reuse_detections,
     )
+
+
+def footage_detect_params(capture: Capture, params: DetectParams) -> DetectParams:
+    """``params`` with its ``denoise_px`` chosen for the capture's footage, if None.
+
+    Parameters
+    ----------
+    capture : Capture
+    params : DetectParams
+
+    Returns
+    -------
+    DetectParams
+        ``denoise_px`` ``COMPRESSED_DENOISE_PX`` when the footage is compressed (video, or
+        JPEG images), 0 when it is lossless; as given when not None. The measure stage and
+        both acquisition methods prepare images alike, so the reference colours are
+        measured as every method sees them.
+    """
+    if params.denoise_px is not None:
+        return params
+    denoise = COMPRESSED_DENOISE_PX if capture.compressed else 0
+    return dataclasses.replace(params, denoise_px=denoise)
 
 
 @functools.lru_cache(maxsize=2)
@@ -352,6 +377,8 @@ def _frame_markers(job: AcquireJob, capture: Capture, frame: int, detect_inputs:
         elif len(det.centres) == 0:
             problems.append(f"camera {cam.name} frame {frame}: no markers detected (blank image?)")
         markers.append(det)
+        if guided and image is not None:
+            image = prepare_image(image, job.detect_params)  # guided: colours as detected
         images.append(image if guided else None)
         views.append(cam.name)
     return markers, problems, views, images
