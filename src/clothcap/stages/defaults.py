@@ -8,6 +8,7 @@ from __future__ import annotations
 
 __all__ = [
     "ACQUIRE_METHOD",
+    "ACQUIRE_TRACKING",
     "ACQUIRE_WORKERS",
     "BASIS_MIN_OBSERVED",
     "BASIS_POSES",
@@ -24,6 +25,10 @@ MESH_MARGIN_FRAMES = 24
 
 #: Acquisition method of ``acquire_params`` (one of ``acquire.ACQUIRE_METHODS``).
 ACQUIRE_METHOD = "extended"
+#: ``--tracking`` when not given (``acquire.tracking_params``; with ``--method extended``,
+#: the paper's is per frame): ``on`` carries identities from frame to frame, ``off``
+#: identifies every frame on its own.
+ACQUIRE_TRACKING = "off"
 #: Worker processes of ``acquire_capture`` and ``run_capture`` (1: in this process).
 ACQUIRE_WORKERS = 1
 
