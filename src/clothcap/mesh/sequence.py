@@ -53,6 +53,10 @@ class MeshParams:
         Non-rigid motion that halves the width.
     noise_floor_m : float or None, metres per frame
         None estimates it from the sequence.
+    min_measured : float
+        Fraction of a vertex's region measured in both frames that aligning the region, and
+        measuring its non-rigid motion, needs; a region with fewer moves as the nearest that
+        has enough (``flexibility_preserving_smooth``). 1: only wholly measured regions.
     min_smooth_frames : int or None
         Runs of valid frames shorter than this are left unsmoothed
         (``MeshSequence.unsmoothed_frames``); None: the Gaussian's whole window, ``2 ceil(3
@@ -68,6 +72,9 @@ class MeshParams:
     With regions aligned on their fully recovered vertices only (fills and vertices missing
     markers moving as the nearest well-measured region): drop 0.376 -> 0.152 and
     0.805 -> 0.797 mm; sleeve 2.43 -> 0.56 and 4.27 -> 4.20 mm (seed 0, 48 frames).
+    Aligned on wholly measured regions only (``min_measured`` 1, was 0.5; issue 14): the
+    seed-1 and seed-2 sleeves 2.36 -> 0.54 and 2.01 -> 0.77 (were 0.95 and 1.17), the drop
+    unchanged (its regions are all measured).
     """
 
     smoothness: float = 0.3
@@ -80,6 +87,7 @@ class MeshParams:
     sigma_frames: float = 1.5
     rigidity_scale_m: float = 0.001
     noise_floor_m: float | None = None
+    min_measured: float = 1.0
     min_smooth_frames: int | None = None
 
     @property
@@ -221,6 +229,7 @@ def process_sequence(
             measured=fully_recovered_vertices(
                 garment.faces, garment.n_vertices, ids_per_frame, pts_per_frame
             ),
+            min_measured=params.min_measured,
             min_run_frames=params.smooth_min_run,
         )
         advance(progress, t_count)

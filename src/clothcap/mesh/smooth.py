@@ -170,7 +170,7 @@ def non_rigidity(
     vertices: np.ndarray,
     nbr: np.ndarray,
     measured: np.ndarray | None = None,
-    min_measured: float = 0.5,
+    min_measured: float = 1.0,
 ) -> np.ndarray:
     """RMS motion of each vertex's region left after rigid alignment to the previous and next
     frames, over the region's measured points.
@@ -184,7 +184,8 @@ def non_rigidity(
     measured : (T, n) bool, optional
         Vertex-frames placed from measurements (default all).
     min_measured : float
-        Fraction of a region measured in both frames that an alignment needs.
+        Fraction of a region measured in both frames that an alignment needs (default 1:
+        wholly measured regions; see ``flexibility_preserving_smooth``).
 
     Returns
     -------
@@ -220,7 +221,7 @@ def flexibility_preserving_smooth(
     noise_floor_m: float | None = None,
     valid: np.ndarray | None = None,
     measured: np.ndarray | None = None,
-    min_measured: float = 0.5,
+    min_measured: float = 1.0,
     min_run_frames: int | None = None,
 ) -> np.ndarray:
     """Temporally smooth a mesh sequence, rigid motion heavily and non-rigid motion little.
@@ -258,7 +259,12 @@ def flexibility_preserving_smooth(
         fewer (mostly fills) moves, and flexes, as the nearest region that has enough: aligned
         on a few points or on fills, the alignment's own jitter would be carried back into the
         result (on the studio sleeve, whose underside is never seen, that left rigid-region
-        jitter at 2.3 of 2.4 mm per frame^2).
+        jitter at 2.3 of 2.4 mm per frame^2). Default 1, wholly measured regions only: the
+        measured vertices beside a hole are placed worse (studio sleeve: frame-to-frame error
+        1.2-1.4 mm next to it, 0.4 mm four hops away), and a region aligned on them takes
+        their error as non-rigid motion (a narrower width) and as its alignment's jitter. At
+        0.5 the sleeve's rigid-region jitter fell 2.36 -> 0.95 (seed 1) and 2.01 -> 1.17
+        (seed 2) mm per frame^2; at 1, to 0.54 and 0.77 (issue 14).
     min_run_frames : int, optional
         Runs of valid frames shorter than this are left as they are (``unsmoothed_frames``
         lists them); default ``smoothing_window(sigma_frames)``, the Gaussian's whole window

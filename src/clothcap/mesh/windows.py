@@ -284,7 +284,7 @@ def process_windows(
     smoothable[unsmoothed] = False
     floor = params.noise_floor_m
     if floor is None:
-        floor = _noise_floor(windows, filled, nbr, progress, g, load_frames)
+        floor = _noise_floor(windows, filled, nbr, progress, g, load_frames, params.min_measured)
     smooth_inputs = []
     start_phase(progress, len(windows), "mesh: smoothing")
     for w in windows:
@@ -301,6 +301,7 @@ def process_windows(
                 noise_floor_m=floor,
                 valid=valid & smoothable[w.smooth[0] : w.smooth[1]],
                 measured=_fully_recovered(g, load_frames, *w.smooth),
+                min_measured=params.min_measured,
                 min_run_frames=2,  # the short runs are out already
             )
             a, b = w.core[0] - w.smooth[0], w.core[1] - w.smooth[0]
@@ -374,7 +375,13 @@ def _fully_recovered(garment, load_frames, lo: int, hi: int) -> np.ndarray:
 
 
 def _noise_floor(
-    windows, filled: _FilledFrames, nbr, progress: Progress | None, garment, load_frames
+    windows,
+    filled: _FilledFrames,
+    nbr,
+    progress: Progress | None,
+    garment,
+    load_frames,
+    min_measured: float,
 ) -> float:
     """The whole sequence's smoothing noise floor from the filled cores.
 
@@ -392,7 +399,7 @@ def _noise_floor(
         for a, b in zip(edges[::2], edges[1::2], strict=True):
             if b - a < 2:
                 continue
-            motion = non_rigidity(x[a:b], nbr, measured[a:b])
+            motion = non_rigidity(x[a:b], nbr, measured[a:b], min_measured)
             # A core frame's run here has two frames or more exactly when its run in the
             # whole sequence has, and holds the same neighbours of it: the same motion.
             core = slice(max(a, w.core[0] - lo) - a, min(b, w.core[1] - lo) - a)
