@@ -210,6 +210,9 @@ def test_smoothing_halves_rigid_jitter_without_blurring_flexible_cloth_on_studio
     # A third of the most rigid vertex-frames are MeshIK fills of the unseen underside, whose
     # fill changes from frame to frame; they are smoothed in the motion of the measured cloth
     # nearest them (aligned on their fills instead: 2.43 -> 2.30 mm per frame^2 on seed 0).
+    # Regions reaching a hole move as the nearest wholly measured one (the measured vertices
+    # beside a hole are placed worse): seed 1 2.36 -> 0.54, seed 2 (CLOTHCAP_STUDIO_SEED_SHIFT
+    # =1) 2.01 -> 0.77; aligned on half-measured regions, 0.95 and 1.17 (0.58x, failed).
     s = sleeve_scores
     assert s["jitter_rigid_after"] <= 0.5 * s["jitter_rigid_before"], s
     assert s["rmse_flexible_after_mm"] <= s["rmse_flexible_before_mm"], s
