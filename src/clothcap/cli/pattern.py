@@ -44,6 +44,14 @@ def pattern() -> None:
     help="Minimum colour-plane distance between edge neighbours.",
 )
 @click.option(
+    "--palette",
+    type=click.Choice(["uniform", "camera"]),
+    default="uniform",
+    show_default=True,
+    help="Colours: uniform (saturation 0.3-1 at full value) or camera (saturation 0.5-1 "
+    "below white, spread apart by farthest-point sampling, for real cameras).",
+)
+@click.option(
     "--size",
     "sizes",
     multiple=True,
@@ -52,7 +60,7 @@ def pattern() -> None:
     "circumference_m, length_m; pants: leg_circumference_m, leg_length_m, "
     "waist_height_m). Repeatable.",
 )
-def pattern_new(template, out, seed, marker_edge, min_distance, sizes) -> None:
+def pattern_new(template, out, seed, marker_edge, min_distance, palette, sizes) -> None:
     """Make a garment pattern from TEMPLATE with random marker colours."""
     from clothcap.pattern import new_pattern, save_pattern
 
@@ -71,6 +79,7 @@ def pattern_new(template, out, seed, marker_edge, min_distance, sizes) -> None:
         seed=seed,
         min_neighbour_distance=min_distance,
         marker_edge_m=marker_edge,
+        palette=palette,
         **kwargs,
     )
     save_pattern(pat, out)

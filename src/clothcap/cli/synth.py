@@ -112,6 +112,14 @@ def _scene_default(name: str) -> LibraryDefault:
     show_default=True,
     help="Shutter open time as a fraction of the frame interval.",
 )
+@click.option(
+    "--palette",
+    type=click.Choice(["uniform", "camera"]),
+    default="uniform",
+    show_default=True,
+    help="Pattern colours: uniform (saturation 0.3-1 at full value) or camera (saturation "
+    "0.5-1 below white, spread apart; drop and sleeve).",
+)
 @workers_option("Processes rendering frames in parallel.", default=_scene_default("RENDER_WORKERS"))
 @force_option("Write into a non-empty folder that is not a synthetic capture.")
 def synth(
@@ -132,6 +140,7 @@ def synth(
     supersample,
     defocus,
     motion_blur,
+    palette,
     workers,
     force,
 ) -> None:
@@ -179,6 +188,7 @@ def synth(
         bvh=bvh,
         unit=unit,
         sim_cache=sim_cache,
+        palette=palette,
     )
     cap = open_capture(path)
     click.echo(

@@ -11,7 +11,12 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from clothcap.pattern.colour import plane_distance, plane_to_rgb, rgb_to_plane
-    from clothcap.pattern.design import Pattern, new_pattern, random_marker_colours
+    from clothcap.pattern.design import (
+        Pattern,
+        camera_marker_colours,
+        new_pattern,
+        random_marker_colours,
+    )
     from clothcap.pattern.garment import TEMPLATES, Garment, face_neighbours
     from clothcap.pattern.patternfile import load_pattern, save_pattern
 
@@ -19,6 +24,7 @@ __all__ = [
     "TEMPLATES",
     "Garment",
     "Pattern",
+    "camera_marker_colours",
     "face_neighbours",
     "load_pattern",
     "new_pattern",
@@ -35,6 +41,7 @@ _HOME = {
     "plane_to_rgb": "colour",
     "rgb_to_plane": "colour",
     "Pattern": "design",
+    "camera_marker_colours": "design",
     "new_pattern": "design",
     "random_marker_colours": "design",
     "TEMPLATES": "garment",

@@ -4,6 +4,11 @@ Each marker gets a random colour from the full hue-saturation gamut, subject to 
 neighbour being dissimilar by at least ``min_neighbour_distance`` in the colour plane
 (paper section 3.2). The reference colour is what the cameras measure for the marker; it
 starts as the printed colour and is replaced by ``clothcap pattern measure``.
+
+Two palettes: ``uniform`` (the default) draws colours uniformly over the saturation annulus
+at full value; ``camera`` is made for real cameras (``camera_marker_colours``): a higher
+saturation floor and a value ceiling, so no triangle is near the white gaps or clips under
+a camera's gain, and colours spread by farthest-point sampling in the colour plane.
 """
 
 from __future__ import annotations
@@ -22,6 +27,22 @@ from clothcap.pattern.garment import TEMPLATES, Garment, face_neighbours
 #: Default lower bound on colour-plane saturation: near-white markers would vanish into the
 #: white gaps printed between triangles.
 MIN_SATURATION = 0.3
+
+#: The palettes ``new_pattern`` takes.
+PALETTES = ("uniform", "camera")
+
+#: ``camera`` palette: the least colour-plane (linear-light HSV) saturation. At 0.5 the
+#: palest channel is half the brightest in linear light (0.73 of it in sRGB), where the
+#: uniform palette's 0.3 floor prints pastels whose channels are all within 15% of white.
+CAMERA_MIN_SATURATION = 0.5
+
+#: ``camera`` palette: the linear-light HSV value of the printed colours. Below 1 every
+#: channel is darker than the white gaps and has headroom for a camera's gain and white
+#: balance (up to +25%) before it clips, which would shift hue and saturation.
+CAMERA_VALUE = 0.8
+
+#: ``camera`` palette: candidate colours drawn per marker for farthest-point sampling.
+_CANDIDATES_PER_MARKER = 8
 
 
 @dataclass(frozen=True)
@@ -146,11 +167,7 @@ def random_marker_colours(
     ClothcapError
         When the distance is outside [0, 1.2), or no colouring is found in ``max_rounds``.
     """
-    if not 0 <= min_neighbour_distance < 1.2:
-        raise ClothcapError(
-            f"min neighbour colour distance {min_neighbour_distance} is outside [0, 1.2): "
-            "the colour plane is a unit disk and each marker has three neighbours"
-        )
+    _check_distance(min_neighbour_distance)
     rng = np.random.default_rng(seed)
     m = len(neighbours)
 
@@ -178,11 +195,100 @@ def random_marker_colours(
     )
 
 
+def _check_distance(min_neighbour_distance: float) -> None:
+    if not 0 <= min_neighbour_distance < 1.2:
+        raise ClothcapError(
+            f"min neighbour colour distance {min_neighbour_distance} is outside [0, 1.2): "
+            "the colour plane is a unit disk and each marker has three neighbours"
+        )
+
+
+def _farthest_points(candidates: np.ndarray, k: int, first: int) -> np.ndarray:
+    """Indices of ``k`` of ``candidates`` (C, 2) by greedy farthest-point sampling."""
+    chosen = np.empty(k, dtype=np.int64)
+    chosen[0] = first
+    nearest = plane_distance(candidates, candidates[first])
+    for i in range(1, k):
+        chosen[i] = int(np.argmax(nearest))
+        np.minimum(nearest, plane_distance(candidates, candidates[chosen[i]]), out=nearest)
+    return chosen
+
+
+def camera_marker_colours(
+    neighbours: np.ndarray,
+    min_neighbour_distance: float,
+    seed: int,
+    min_saturation: float = CAMERA_MIN_SATURATION,
+    value: float = CAMERA_VALUE,
+    max_rounds: int = 10_000,
+) -> np.ndarray:
+    """Colour-plane points for real cameras: saturated, below white, spread, neighbours apart.
+
+    Draws ``8 M`` candidates uniformly over the annulus ``min_saturation <= s <= 1`` (through
+    8-bit sRGB at linear value ``value``, as printed), keeps ``M`` of them by farthest-point
+    sampling in the colour plane (the colour model's space: no two markers' colours are
+    closer than they must be), deals them to the markers at random, then swaps one end of
+    every too-similar edge with a random marker's colour until no edge is left.
+
+    Parameters
+    ----------
+    neighbours : (M, 3) int
+        Edge neighbours (-1 for none).
+    min_neighbour_distance : float
+        Required colour-plane distance between edge neighbours, in [0, 1.2).
+    seed : int
+        Seed of the draw.
+    min_saturation : float
+        Least HSV saturation of the linear-light colour, in [0, 1).
+    value : float
+        Linear-light HSV value of the printed colours, in (0, 1].
+    max_rounds : int
+        Most rounds of swapping.
+
+    Returns
+    -------
+    (M, 2) float
+        Colour-plane points; printed as ``plane_to_rgb(points, value)`` in 8-bit sRGB.
+
+    Raises
+    ------
+    ClothcapError
+        When the distance is outside [0, 1.2), or no colouring is found in ``max_rounds``.
+    """
+    _check_distance(min_neighbour_distance)
+    rng = np.random.default_rng(seed)
+    m = len(neighbours)
+    c = max(_CANDIDATES_PER_MARKER * m, 64)
+    s = np.sqrt(rng.uniform(min_saturation**2, 1.0, c))
+    h = rng.uniform(0, 2 * np.pi, c)
+    printed = quantise_rgb(plane_to_rgb(np.stack([s * np.cos(h), s * np.sin(h)], 1), value))
+    candidates = rgb_to_plane(printed)
+    colours = candidates[_farthest_points(candidates, m, int(rng.integers(c)))]
+    colours = colours[rng.permutation(m)]
+    a = np.repeat(np.arange(m), 3)
+    b = neighbours.reshape(-1)
+    keep = b > a
+    a, b = a[keep], b[keep]
+    for _ in range(max_rounds):
+        bad = plane_distance(colours[a], colours[b]) < min_neighbour_distance
+        if not bad.any():
+            return colours
+        # One end of each bad edge trades colours with a random marker (the set is kept).
+        redo = np.unique(np.where(rng.random(bad.sum()) < 0.5, a[bad], b[bad]))
+        for i, j in zip(redo, rng.integers(0, m, len(redo)), strict=True):
+            colours[[i, j]] = colours[[j, i]]
+    raise ClothcapError(
+        f"could not colour the pattern with neighbour distance {min_neighbour_distance}: "
+        "choose a smaller distance"
+    )
+
+
 def new_pattern(
     template: str,
     seed: int = PATTERN_SEED,
     min_neighbour_distance: float = MIN_NEIGHBOUR_DISTANCE,
     marker_edge_m: float | None = None,
+    palette: str = "uniform",
     **size_m: float,
 ) -> Pattern:
     """Make a garment pattern from a template with random marker colours.
@@ -198,6 +304,10 @@ def new_pattern(
         Colour-plane distance between edge neighbours.
     marker_edge_m : float, metres, optional
         Triangle edge (template default if None).
+    palette : {"uniform", "camera"}
+        ``uniform``: colours uniform over saturation 0.3-1 at full value
+        (``random_marker_colours``); ``camera``: saturation 0.5-1 at linear value 0.8,
+        spread by farthest-point sampling (``camera_marker_colours``).
     **size_m : float, metres
         The template's sizes; the others take the template's defaults.
 
@@ -209,8 +319,8 @@ def new_pattern(
     Raises
     ------
     ClothcapError
-        For an unknown template, a size it does not take or cannot make, or a neighbour
-        distance that cannot be met.
+        For an unknown template or palette, a size it does not take or cannot make, or a
+        neighbour distance that cannot be met.
 
     Examples
     --------
@@ -222,6 +332,8 @@ def new_pattern(
         raise ClothcapError(
             f"unknown garment template {template!r}; choose from {sorted(TEMPLATES)}"
         )
+    if palette not in PALETTES:
+        raise ClothcapError(f"unknown palette {palette!r}; choose from {list(PALETTES)}")
     kwargs = dict(size_m)
     if marker_edge_m is not None:
         kwargs["marker_edge_m"] = marker_edge_m
@@ -230,8 +342,12 @@ def new_pattern(
     except TypeError as exc:
         raise ClothcapError(f"bad size parameter for template {template!r}: {exc}") from None
     neighbours = face_neighbours(garment.faces)
-    plane = random_marker_colours(neighbours, min_neighbour_distance, seed)
-    rgb = quantise_rgb(plane_to_rgb(plane))
+    if palette == "camera":
+        plane = camera_marker_colours(neighbours, min_neighbour_distance, seed)
+        rgb = quantise_rgb(plane_to_rgb(plane, CAMERA_VALUE))
+    else:
+        plane = random_marker_colours(neighbours, min_neighbour_distance, seed)
+        rgb = quantise_rgb(plane_to_rgb(plane))
     # Record every size, defaults included, so the file says what was made.
     defaults = {
         name: par.default

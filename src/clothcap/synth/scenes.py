@@ -90,6 +90,7 @@ def make_scene(
     bvh: str | Path | None = None,
     unit: float | str = "auto",
     sim_cache: str | Path | None = None,
+    palette: str = "uniform",
 ) -> Path:
     """Simulate, film and write the synthetic scene ``name`` as a capture folder.
 
@@ -119,6 +120,8 @@ def make_scene(
     bvh, unit, sim_cache : optional
         Pants only: the motion clip and its length unit, and a folder keeping the
         simulation for reuse.
+    palette : {"uniform", "camera"}
+        The pattern's colours (``new_pattern``); drop and sleeve only.
 
     Returns
     -------
@@ -130,7 +133,8 @@ def make_scene(
     ClothcapError
         For an unknown scene, a motion clip or simulation cache given to a scene other than
         pants, a scene of no frames, cameras or pixels, ``workers < 1``, more markers than 16-bit
-        id images hold, a marker edge given to pants, or a folder that may not be written.
+        id images hold, a marker edge or a palette other than uniform given to pants, or a
+        folder that may not be written.
 
     Examples
     --------
@@ -142,6 +146,10 @@ def make_scene(
     if name == "pants":
         if marker_edge_m is not None:
             raise ClothcapError("the pants scene's marker edge is fixed (2.7 cm, 3096 markers)")
+        if palette != "uniform":
+            raise ClothcapError(
+                f"palette {palette!r} is for the drop and sleeve scenes; pants are uniform"
+            )
         return make_pants_scene(
             out_dir,
             bvh=bvh,
@@ -183,7 +191,13 @@ def make_scene(
     )
     out = prepare_out_dir(Path(out_dir), force)
 
-    pattern = new_pattern(spec.template, seed=seed, marker_edge_m=spec.marker_edge_m, **spec.size_m)
+    pattern = new_pattern(
+        spec.template,
+        seed=seed,
+        marker_edge_m=spec.marker_edge_m,
+        palette=palette,
+        **spec.size_m,
+    )
     if pattern.n_markers >= 65535:
         raise ClothcapError(f"{pattern.n_markers} markers do not fit 16-bit id images")
     sim_bar = progress_bar(spec.n_frames, f"{name}: simulate", "frame", enabled=progress)
