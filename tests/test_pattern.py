@@ -14,6 +14,8 @@ from clothcap.pattern import (
     save_pattern,
 )
 from clothcap.pattern.colour import linear_to_srgb, plane_to_rgb, rgb_to_plane, srgb_to_linear
+from clothcap.pattern.design import CAMERA_MIN_SATURATION, CAMERA_VALUE, MIN_SATURATION
+from tests._cli_checks import _cli, _one_line_error
 
 
 @pytest.fixture(scope="module", params=["sheet", "tube", "pants"])
@@ -185,3 +187,61 @@ def test_colour_plane_ignores_shading_of_linear_light():
         np.testing.assert_allclose(rgb_to_plane(shaded), rgb_to_plane(rgb), atol=1e-5)
     # Scaling the encoded sRGB values instead is not shading, and does move the plane point.
     assert np.abs(rgb_to_plane(rgb * 0.3) - rgb_to_plane(rgb)).max() > 0.01
+
+
+def _printed_linear_sv(pattern):
+    linear = srgb_to_linear(pattern.printed_rgb)
+    value = linear.max(axis=1)
+    return 1 - linear.min(axis=1) / value, value
+
+
+def _nearest_colour_distance(plane):
+    d = plane_distance(plane[:, None], plane[None])
+    np.fill_diagonal(d, np.inf)
+    return d.min(axis=1)
+
+
+def test_camera_palette_is_saturated_below_white_and_spread():
+    camera = new_pattern("sheet", seed=3, palette="camera")
+    uniform = new_pattern("sheet", seed=3)
+    sat, value = _printed_linear_sv(camera)
+    assert sat.min() >= CAMERA_MIN_SATURATION - 0.01
+    # Linear value ceiling, 8-bit rounding aside: no channel prints at (or near) white.
+    np.testing.assert_allclose(value, CAMERA_VALUE, atol=0.01)
+    assert camera.printed_rgb.max() <= 0.91
+    # Today's palette prints pastels at full value, its palest within 15% of white in sRGB.
+    sat_u, value_u = _printed_linear_sv(uniform)
+    assert sat_u.min() < MIN_SATURATION + 0.01 and value_u.min() == 1.0
+    a, b = _edges(camera)
+    assert plane_distance(camera.reference_plane[a], camera.reference_plane[b]).min() >= 0.4
+    np.testing.assert_allclose(rgb_to_plane(camera.printed_rgb), camera.reference_plane)
+    # Spread: no two colours closer than half the hexagonal packing distance of M points on
+    # the annulus (farthest-point sampling); uniform draws put some nearly on top of others.
+    area = np.pi * (1 - CAMERA_MIN_SATURATION**2)
+    packing = np.sqrt(2 * area / (np.sqrt(3) * camera.n_markers))
+    assert _nearest_colour_distance(camera.reference_plane).min() > 0.5 * packing
+    assert _nearest_colour_distance(uniform.reference_plane).min() < 0.2 * packing
+    hue = np.arctan2(camera.reference_plane[:, 1], camera.reference_plane[:, 0])
+    counts, _ = np.histogram(hue, bins=12, range=(-np.pi, np.pi))
+    assert counts.min() > 0.8 * counts.mean()
+
+
+def test_camera_palette_is_seeded_and_reproducible():
+    one = new_pattern("sheet", seed=5, palette="camera", width_m=0.3, height_m=0.3)
+    again = new_pattern("sheet", seed=5, palette="camera", width_m=0.3, height_m=0.3)
+    other = new_pattern("sheet", seed=6, palette="camera", width_m=0.3, height_m=0.3)
+    np.testing.assert_array_equal(one.printed_rgb, again.printed_rgb)
+    assert not np.array_equal(one.printed_rgb, other.printed_rgb)
+    with pytest.raises(ClothcapError, match="unknown palette 'pastel'"):
+        new_pattern("sheet", palette="pastel")
+
+
+def test_pattern_new_and_synth_take_the_camera_palette(tmp_path):
+    out = tmp_path / "p.json"
+    result = _cli("pattern", "new", "sheet", "-o", out, "--seed", 2, "--palette", "camera")
+    assert result.exit_code == 0, result.output
+    expected = new_pattern("sheet", seed=2, palette="camera").printed_rgb
+    np.testing.assert_allclose(load_pattern(out).printed_rgb, expected, atol=1e-12)
+    result = _cli("synth", "pants", "-o", tmp_path / "pants", "--palette", "camera")
+    _one_line_error(result, "palette 'camera'")
+    assert not (tmp_path / "pants" / "capture.toml").exists()
