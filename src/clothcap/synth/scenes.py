@@ -22,6 +22,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import numpy as np
+
 from clothcap.errors import ClothcapError
 from clothcap.pattern.design import new_pattern
 from clothcap.progress import progress_bar
@@ -36,6 +38,7 @@ from clothcap.synth.defaults import (
 )
 from clothcap.synth.pants import PANTS_SPEC, make_pants_scene
 from clothcap.synth.render import RenderOptions
+from clothcap.synth.sensor import REAL_K1_RANGE, RealCamera, scene_exposure
 from clothcap.synth.studio import (
     SceneSpec,
     prepare_out_dir,
@@ -90,6 +93,10 @@ def make_scene(
     bvh: str | Path | None = None,
     unit: float | str = "auto",
     sim_cache: str | Path | None = None,
+    camera: str = "clean",
+    shutter_s: float | None = None,
+    video_bitrate: int | None = None,
+    distance_scale: float = 1.0,
     palette: str = "uniform",
 ) -> Path:
     """Simulate, film and write the synthetic scene ``name`` as a capture folder.
@@ -120,6 +127,18 @@ def make_scene(
     bvh, unit, sim_cache : optional
         Pants only: the motion clip and its length unit, and a folder keeping the
         simulation for reuse.
+    camera : str
+        ``clean`` (the kind studio) or ``real`` (``RealCamera``, ``REAL_LIGHT``: soft and
+        indirect light, a Bayer sensor with per-camera gain and white balance, lens
+        distortion k1 in [-0.15, -0.05], print on fabric; docs/studio.md).
+    shutter_s : float, optional
+        Exposure time, seconds (a real shutter: motion blur ``shutter_s * fps`` of the frame
+        interval); replaces ``motion_blur``.
+    video_bitrate : int, optional
+        Deliver one H.264 video per camera at this many bits per second.
+    distance_scale : float
+        Cameras this much further away than the framing that just fits the cloth (1.3 to
+        1.5: a rig framing the whole garment, markers of 15-25 pixels).
     palette : {"uniform", "camera"}
         The pattern's colours (``new_pattern``); drop and sleeve only.
 
@@ -143,6 +162,31 @@ def make_scene(
     """
     if name not in SCENES:
         raise ClothcapError(f"unknown scene {name!r}; choose from {sorted(SCENES)}")
+    if camera not in ("clean", "real"):
+        raise ClothcapError(f"unknown camera {camera!r}; choose clean or real")
+    if shutter_s is not None:
+        motion_blur = float(shutter_s) * SCENES[name].fps
+        if not 0 <= motion_blur <= 1:
+            raise ClothcapError(
+                f"a shutter of {shutter_s:g} s is longer than the frame interval "
+                f"(1/{SCENES[name].fps:g} s)"
+            )
+    if not distance_scale > 0:
+        raise ClothcapError(f"the rig's distance scale must be positive, got {distance_scale}")
+    real = camera == "real"
+    rig_options = {"distance_scale": float(distance_scale)}
+    if real:
+        rig_options["k1_range"] = REAL_K1_RANGE
+    options = RenderOptions(
+        supersample=supersample,
+        noise_sigma=noise,
+        defocus_sigma_px=defocus_sigma_px,
+        motion_blur=motion_blur,
+        jpeg_quality=jpeg_quality,
+        # The real sensor has its own noise; --defocus adds to its lens blur.
+        real=RealCamera(blur_sigma_px=float(np.hypot(0.5, defocus_sigma_px))) if real else None,
+        exposure=scene_exposure(seed) if real else 1.0,
+    )
     if name == "pants":
         if marker_edge_m is not None:
             raise ClothcapError("the pants scene's marker edge is fixed (2.7 cm, 3096 markers)")
@@ -167,6 +211,9 @@ def make_scene(
             progress=progress,
             force=force,
             workers=workers,
+            options=options if real or shutter_s is not None else None,
+            rig_options=rig_options,
+            video_bitrate=video_bitrate,
         )
     if bvh is not None or sim_cache is not None:
         raise ClothcapError(f"the {name} scene takes no motion clip or simulation cache")
@@ -182,13 +229,6 @@ def make_scene(
         raise ClothcapError("a scene needs at least 1 frame, 1 camera and 8x8 pixel images")
     if int(workers) < 1:
         raise ClothcapError(f"workers must be at least 1, got {workers}")
-    options = RenderOptions(
-        supersample=supersample,
-        noise_sigma=noise,
-        defocus_sigma_px=defocus_sigma_px,
-        motion_blur=motion_blur,
-        jpeg_quality=jpeg_quality,
-    )
     out = prepare_out_dir(Path(out_dir), force)
 
     pattern = new_pattern(
@@ -207,7 +247,7 @@ def make_scene(
         )
     finally:
         sim_bar.close()
-    cameras = scene_rig(spec, motion, seed)
+    cameras = scene_rig(spec, motion, seed, **rig_options)
     extra = {
         "scene": name,
         "seed": int(seed),
@@ -228,5 +268,6 @@ def make_scene(
         extra=extra,
         progress=progress,
         workers=workers,
+        video_bitrate=video_bitrate,
     )
     return out
