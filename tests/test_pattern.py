@@ -201,17 +201,18 @@ def _nearest_colour_distance(plane):
     return d.min(axis=1)
 
 
-def test_camera_palette_is_saturated_below_white_and_spread():
+def test_camera_palette_is_saturated_and_spread():
     camera = new_pattern("sheet", seed=3, palette="camera")
     uniform = new_pattern("sheet", seed=3)
     sat, value = _printed_linear_sv(camera)
     assert sat.min() >= CAMERA_MIN_SATURATION - 0.01
-    # Linear value ceiling, 8-bit rounding aside: no channel prints at (or near) white.
     np.testing.assert_allclose(value, CAMERA_VALUE, atol=0.01)
-    assert camera.printed_rgb.max() <= 0.91
-    # Today's palette prints pastels at full value, its palest within 15% of white in sRGB.
-    sat_u, value_u = _printed_linear_sv(uniform)
-    assert sat_u.min() < MIN_SATURATION + 0.01 and value_u.min() == 1.0
+    # No printed triangle near white: its palest sRGB channel at most 0.75 of its brightest
+    # (today's palette prints pastels whose every channel is within 15% of white).
+    rgb, rgb_u = camera.printed_rgb, uniform.printed_rgb
+    assert (rgb.min(axis=1) / rgb.max(axis=1)).max() < 0.75
+    assert (rgb_u.min(axis=1) / rgb_u.max(axis=1)).max() > 0.85
+    assert _printed_linear_sv(uniform)[0].min() < MIN_SATURATION + 0.01
     a, b = _edges(camera)
     assert plane_distance(camera.reference_plane[a], camera.reference_plane[b]).min() >= 0.4
     np.testing.assert_allclose(rgb_to_plane(camera.printed_rgb), camera.reference_plane)

@@ -48,8 +48,8 @@ def pattern() -> None:
     type=click.Choice(["uniform", "camera"]),
     default="uniform",
     show_default=True,
-    help="Colours: uniform (saturation 0.3-1 at full value) or camera (saturation 0.5-1 "
-    "below white, spread apart by farthest-point sampling, for real cameras).",
+    help="Colours: uniform (saturation 0.3-1) or camera (saturation 0.5-1, spread apart "
+    "by farthest-point sampling, for real cameras).",
 )
 @click.option(
     "--size",

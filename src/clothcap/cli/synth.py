@@ -153,8 +153,8 @@ def _scene_default(name: str) -> LibraryDefault:
     type=click.Choice(["uniform", "camera"]),
     default="uniform",
     show_default=True,
-    help="Pattern colours: uniform (saturation 0.3-1 at full value) or camera (saturation "
-    "0.5-1 below white, spread apart; drop and sleeve).",
+    help="Pattern colours: uniform (saturation 0.3-1) or camera (saturation 0.5-1, spread "
+    "apart by farthest-point sampling; drop and sleeve).",
 )
 @workers_option("Processes rendering frames in parallel.", default=_scene_default("RENDER_WORKERS"))
 @force_option("Write into a non-empty folder that is not a synthetic capture.")

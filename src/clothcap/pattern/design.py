@@ -7,8 +7,8 @@ starts as the printed colour and is replaced by ``clothcap pattern measure``.
 
 Two palettes: ``uniform`` (the default) draws colours uniformly over the saturation annulus
 at full value; ``camera`` is made for real cameras (``camera_marker_colours``): a higher
-saturation floor and a value ceiling, so no triangle is near the white gaps or clips under
-a camera's gain, and colours spread by farthest-point sampling in the colour plane.
+saturation floor, so no triangle is near the white gaps, and colours spread by
+farthest-point sampling in the colour plane (docs/reliability.md, "Real cameras").
 """
 
 from __future__ import annotations
@@ -36,10 +36,11 @@ PALETTES = ("uniform", "camera")
 #: uniform palette's 0.3 floor prints pastels whose channels are all within 15% of white.
 CAMERA_MIN_SATURATION = 0.5
 
-#: ``camera`` palette: the linear-light HSV value of the printed colours. Below 1 every
-#: channel is darker than the white gaps and has headroom for a camera's gain and white
-#: balance (up to +25%) before it clips, which would shift hue and saturation.
-CAMERA_VALUE = 0.8
+#: ``camera`` palette: the linear-light HSV value of the printed colours. Full value, as the
+#: uniform palette: a ceiling of 0.8 (every channel darker than the white gaps, headroom for
+#: a camera's gain) was measured and lost the drop's JPEG q80 footage (recovered 0.99 ->
+#: 0.01): the same codec error in sRGB is a larger error of a darker colour's saturation.
+CAMERA_VALUE = 1.0
 
 #: ``camera`` palette: candidate colours drawn per marker for farthest-point sampling.
 _CANDIDATES_PER_MARKER = 8
@@ -222,7 +223,7 @@ def camera_marker_colours(
     value: float = CAMERA_VALUE,
     max_rounds: int = 10_000,
 ) -> np.ndarray:
-    """Colour-plane points for real cameras: saturated, below white, spread, neighbours apart.
+    """Colour-plane points for real cameras: saturated, spread apart, neighbours apart.
 
     Draws ``8 M`` candidates uniformly over the annulus ``min_saturation <= s <= 1`` (through
     8-bit sRGB at linear value ``value``, as printed), keeps ``M`` of them by farthest-point
@@ -306,8 +307,8 @@ def new_pattern(
         Triangle edge (template default if None).
     palette : {"uniform", "camera"}
         ``uniform``: colours uniform over saturation 0.3-1 at full value
-        (``random_marker_colours``); ``camera``: saturation 0.5-1 at linear value 0.8,
-        spread by farthest-point sampling (``camera_marker_colours``).
+        (``random_marker_colours``); ``camera``: saturation 0.5-1 at full value, spread by
+        farthest-point sampling (``camera_marker_colours``).
     **size_m : float, metres
         The template's sizes; the others take the template's defaults.
 
