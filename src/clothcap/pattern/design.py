@@ -37,9 +37,10 @@ PALETTES = ("uniform", "camera")
 CAMERA_MIN_SATURATION = 0.5
 
 #: ``camera`` palette: the linear-light HSV value of the printed colours. Full value, as the
-#: uniform palette: a ceiling of 0.8 (every channel darker than the white gaps, headroom for
-#: a camera's gain) was measured and lost the drop's JPEG q80 footage (recovered 0.99 ->
-#: 0.01): the same codec error in sRGB is a larger error of a darker colour's saturation.
+#: uniform palette: with a ceiling of 0.8 (every channel darker than the white gaps, headroom
+#: for a camera's gain) ``pattern measure`` estimated sigma 0.089 on the drop's JPEG q80
+#: footage (0.061 at full value) and acquisition collapsed (recovered 0.99 -> 0.01); at a
+#: fixed sigma both recover 0.99 (docs/reliability.md, "Real cameras").
 CAMERA_VALUE = 1.0
 
 #: ``camera`` palette: candidate colours drawn per marker for farthest-point sampling.
