@@ -49,6 +49,9 @@ class IterationStats:
         True for the proximity pass (candidates from predicted 3D positions).
     guided : int
         Image markers added by guided detection (all cameras).
+    tracked : bool
+        True for the tracking pass (identities carried from the previous frames,
+        ``clothcap.correspond.tracking``), before the schedule.
     """
 
     n_neighbours: int
@@ -66,6 +69,7 @@ class IterationStats:
     information_bits: float
     proximity: bool = False
     guided: int = 0
+    tracked: bool = False
 
 
 @dataclass(frozen=True)

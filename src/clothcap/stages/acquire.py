@@ -6,6 +6,12 @@ writes its own files, in this process or on Dask workers: ``clothcap.stages.scal
 frame whose result records the inputs it would be made from now is skipped
 (``clothcap.store.fingerprints``), and detections whose images and parameters did not change
 are reused, so an interrupted run resumes.
+
+With tracking (``TrackParams``, ``clothcap.correspond.tracking``) frames depend on the ones
+before: the sequence is cut into chunks (``track_chunks``), each started by a full per-frame
+solve and tracked in order by one task (``_acquire_chunk``); a tracked frame's result
+records the results it was tracked from (``run.tracked_from``) and its fingerprint covers
+theirs (``clothcap.store.fingerprints.tracked_inputs``).
 """
 
 from __future__ import annotations
@@ -17,15 +23,22 @@ import json
 import sys
 import time
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from clothcap.correspond.framefile import load_frame_meta, save_frame_result
+from clothcap.correspond.framefile import load_frame_meta, load_frame_result, save_frame_result
 from clothcap.correspond.iterate import CorrespondParams, correspond_frame
 from clothcap.correspond.strain import rest_distances
+from clothcap.correspond.tracking import (
+    TrackParams,
+    predict_centres,
+    search_schedule,
+    track_labels,
+    tracking_failed,
+)
 from clothcap.detect import (
     COMPRESSED_DENOISE_PX,
     DetectParams,
@@ -39,7 +52,7 @@ from clothcap.errors import ClothcapError
 from clothcap.io.atomic import write_text_atomic
 from clothcap.io.footage import GREYSCALE
 from clothcap.progress import progress_bar
-from clothcap.stages.defaults import ACQUIRE_METHOD, ACQUIRE_WORKERS
+from clothcap.stages.defaults import ACQUIRE_METHOD, ACQUIRE_TRACKING, ACQUIRE_WORKERS
 from clothcap.stages.scaleout import run_frames, scheduler_address
 from clothcap.store.capture import Capture, open_capture
 from clothcap.store.fingerprints import (
@@ -48,6 +61,7 @@ from clothcap.store.fingerprints import (
     detection_inputs,
     footage_stamp,
     frame_inputs,
+    tracked_inputs,
 )
 from clothcap.store.layout import acquire_summary_path, frame_result_path
 from clothcap.store.lock import capture_lock, remove_stale_temporaries
@@ -80,7 +94,8 @@ class AcquireSummary:
 
 
 def parse_frames(spec: str | None, capture: Capture) -> list[int]:
-    """Frames named by ``A:B`` (absolute, B exclusive), ``A:``, ``:B`` or ``N``; all if None.
+    """Frames named by ``A:B`` (absolute, B exclusive), ``A:``, ``:B``, any of those with a
+    step ``:S`` (``0:48:2``: every second frame) or ``N``; all if None.
 
     Parameters
     ----------
@@ -103,15 +118,22 @@ def parse_frames(spec: str | None, capture: Capture) -> list[int]:
         return list(frames)
     try:
         if ":" in spec:
-            a, b = spec.split(":", 1)
+            parts = spec.split(":")
+            if len(parts) > 3:
+                raise ValueError(spec)
+            a, b = parts[0], parts[1]
+            step = int(parts[2]) if len(parts) == 3 and parts[2].strip() else 1
+            if step < 1:
+                raise ValueError(spec)
             lo = int(a) if a.strip() else frames.start
             hi = int(b) if b.strip() else frames.stop
-            chosen = list(range(lo, hi))
+            chosen = list(range(lo, hi, step))
         else:
             chosen = [int(spec)]
     except ValueError:
         raise ClothcapError(
-            f"--frames {spec!r}: expected A:B, A:, :B or N (frame numbers)"
+            f"--frames {spec!r}: expected A:B, A:, :B (optionally :S, a step of S >= 1 frames) "
+            "or N (frame numbers)"
         ) from None
     outside = [f for f in chosen if f not in frames]
     if not chosen or outside:
@@ -242,15 +264,89 @@ def plan_frame(capture: Capture, job: AcquireJob, frame: int) -> tuple[str, tupl
 
 
 def _acquire_frame(
-    job: AcquireJob, frame: int, inputs: str, detect_inputs: tuple
-) -> tuple[int, list[str], float, int, int]:
+    job: AcquireJob,
+    frame: int,
+    inputs: str,
+    detect_inputs: tuple,
+    tracking: TrackParams | None = None,
+    previous: tuple = (),
+) -> tuple[tuple[int, list[str], float, int, int], object]:
     """Detect, correspond and reconstruct one frame; write its files. Runs in a worker.
 
     Detections whose images and parameters are unchanged are reused.
-    returns : frame, problems, seconds, markers identified, most markers detected in a view
+    tracking, previous : with TrackParams, the frame is tracked from ``previous``, a tuple
+        of (frame, inputs, (ids, points)) of the results before it, the latest first
+    returns : (frame, problems, seconds, markers identified, most markers detected in a
+        view), and the FrameResult
     """
     t0 = time.perf_counter()
     capture, rest = _job_context(job)
+    markers, problems, views, images = _frame_markers(job, capture, frame, detect_inputs)
+    guided = job.correspond_params.guided is not None
+    tracked = None
+    params = job.correspond_params
+    if tracking is not None and previous:
+        pattern = capture.pattern
+        predicted = predict_centres(
+            pattern.n_markers, [p[2] for p in previous], tracking.prediction
+        )
+        tracked = track_labels(
+            capture.cameras,
+            markers,
+            predicted,
+            pattern.reference_plane,
+            pattern.neighbours,
+            sigma=job.sigma,
+            marker_edge_m=pattern.garment.marker_edge_m,
+            params=tracking,
+        )
+        schedule = search_schedule(tracked, len(previous[0][2][0]), params.schedule, tracking)
+        params = replace(params, schedule=schedule)
+    result = correspond_frame(
+        capture.pattern,
+        capture.cameras,
+        markers,
+        sigma=job.sigma,
+        params=params,
+        rest=rest,
+        frame=frame,
+        images=images if guided else None,
+        tracked=tracked,
+    )
+    failed = tracked is not None and tracking_failed(result, tracked, tracking)
+    if failed:  # the prediction missed: also the frame on its own; the one recovering more
+        alone = correspond_frame(
+            capture.pattern,
+            capture.cameras,
+            markers,
+            sigma=job.sigma,
+            params=job.correspond_params,
+            rest=rest,
+            frame=frame,
+            images=images if guided else None,
+        )
+        failed = len(alone.marker_ids) > len(result.marker_ids)
+        if failed:
+            result = alone
+    secs = time.perf_counter() - t0
+    run = {
+        "inputs": inputs,
+        "settings": acquire_settings(job, tracking),
+        "views": views,
+        "problems": problems,
+        "seconds": round(secs, 4),
+    }
+    if tracked is not None:
+        run["tracked_from"] = [[int(p[0]), p[1]] for p in previous]
+        run["tracking_failed"] = failed
+    save_frame_result(result, frame_result_path(capture.root, frame), run=run)
+    detected = max((len(m.centres) for m in markers if m is not None), default=0)
+    return (frame, problems, secs, len(result.marker_ids), detected), result
+
+
+def _frame_markers(job: AcquireJob, capture: Capture, frame: int, detect_inputs: tuple):
+    """Each camera's detections of a frame (reused or made and saved), the problems met, the
+    cameras seen and the images guided detection needs (None where not needed)."""
     markers, problems, views, images = [], [], [], []
     # Guided detection (CorrespondParams.guided) looks at the images again.
     guided = job.correspond_params.guided is not None
@@ -285,46 +381,111 @@ def _acquire_frame(
             image = prepare_image(image, job.detect_params)  # guided: colours as detected
         images.append(image if guided else None)
         views.append(cam.name)
-    result = correspond_frame(
-        capture.pattern,
-        capture.cameras,
-        markers,
-        sigma=job.sigma,
-        params=job.correspond_params,
-        rest=rest,
-        frame=frame,
-        images=images if guided else None,
-    )
-    secs = time.perf_counter() - t0
-    run = {
-        "inputs": inputs,
-        "settings": acquire_settings(job),
-        "views": views,
-        "problems": problems,
-        "seconds": round(secs, 4),
-    }
-    save_frame_result(result, frame_result_path(capture.root, frame), run=run)
-    detected = max((len(m.centres) for m in markers if m is not None), default=0)
-    return frame, problems, secs, len(result.marker_ids), detected
+    return markers, problems, views, images
 
 
-def acquire_settings(job: AcquireJob) -> dict:
+def _acquire_one(job: AcquireJob, frame: int, inputs: str, detect_inputs: tuple):
+    """The per-frame task: ``_acquire_frame`` without tracking, its counts."""
+    return [_acquire_frame(job, frame, inputs, detect_inputs)[0]]
+
+
+def _acquire_chunk(job: AcquireJob, tracking: TrackParams, steps: list) -> list:
+    """Acquire the frames of one chunk in order, each tracked from the results before it.
+
+    steps : (frame, inputs, detect_inputs, sources) per frame to compute, in order;
+        ``sources`` are (frame, inputs) of the results it is tracked from, the latest first
+        (none: a full per-frame solve). A source this task did not compute is read from
+        ``correspond/`` (complete: the run planned it so).
+    returns : each frame's counts, as ``_acquire_frame``'s
+    """
+    root = _job_context(job)[0].root
+    made: dict[int, tuple] = {}
+    out = []
+    for frame, inputs, detect_inputs, sources in steps:
+        previous = []
+        for f, f_inputs in sources:
+            if f not in made:
+                res = load_frame_result(frame_result_path(root, f))
+                made[f] = (res.marker_ids, res.points)
+            previous.append((f, f_inputs, made[f]))
+        counts, result = _acquire_frame(
+            job, frame, inputs, detect_inputs, tracking, tuple(previous)
+        )
+        made[frame] = (result.marker_ids, result.points)
+        out.append(counts)
+    return out
+
+
+def track_chunks(frames: list[int], chunk_frames: int) -> list[list[int]]:
+    """The chunks a tracked run cuts ``frames`` into.
+
+    A chunk is a run of frames at one step (``--frames`` in order; a new chunk where the step
+    changes) of at most ``chunk_frames`` frames; its first frame gets a full per-frame solve.
+
+    Parameters
+    ----------
+    frames : absolute frame numbers, in the order asked
+    chunk_frames : most frames per chunk
+
+    Returns
+    -------
+    list of list of int
+    """
+    chunks: list[list[int]] = []
+    for f in frames:
+        c = chunks[-1] if chunks else None
+        if (
+            c is None
+            or len(c) >= chunk_frames
+            or f <= c[-1]
+            or (len(c) > 1 and f - c[-1] != c[1] - c[0])
+        ):
+            chunks.append([f])
+        else:
+            c.append(f)
+    return chunks
+
+
+def _tracked_plans(capture: Capture, job: AcquireJob, tracking: TrackParams, frames: list[int]):
+    """Each frame's fingerprints in a tracked run and the chunks' steps (frame, inputs,
+    detect_inputs, sources), in order."""
+    plans, chunks = {}, []
+    history = 1 if tracking.prediction == "position" else 2
+    for chunk in track_chunks(frames, tracking.chunk_frames):
+        steps = []
+        for k, f in enumerate(chunk):
+            inputs, detect_inputs = plan_frame(capture, job, f)
+            sources = tuple((s, plans[s][0]) for s in reversed(chunk[max(0, k - history) : k]))
+            if sources:
+                inputs = tracked_inputs(inputs, repr(tracking), sources)
+            plans[f] = (inputs, detect_inputs)
+            steps.append((f, inputs, detect_inputs, sources))
+        chunks.append(steps)
+    return plans, chunks
+
+
+def acquire_settings(job: AcquireJob, tracking: TrackParams | None = None) -> dict:
     """What a frame result records of its run's settings, to recompute its fingerprint.
 
     Parameters
     ----------
     job : AcquireJob
+    tracking : TrackParams of a tracked run, None without tracking
 
     Returns
     -------
     dict
-        ``sigma``, ``detect`` and ``correspond`` (the parameters' reprs).
+        ``sigma``, ``detect`` and ``correspond`` (the parameters' reprs), and ``tracking``
+        (its repr) in a tracked run.
     """
-    return {
+    out = {
         "sigma": job.sigma,
         "detect": repr(job.detect_params),
         "correspond": repr(job.correspond_params),
     }
+    if tracking is not None:
+        out["tracking"] = repr(tracking)
+    return out
 
 
 #: Acquisition methods (``acquire_params``): ``extended``, the default, is the paper's with
@@ -355,6 +516,42 @@ def acquire_params(method: str = ACQUIRE_METHOD):
     raise ClothcapError(f"unknown acquisition method {method!r}; choose from {ACQUIRE_METHODS}")
 
 
+#: ``--tracking``: ``on`` carries identities from frame to frame (``TrackParams``), ``off``
+#: identifies every frame on its own as the paper does.
+TRACKING_CHOICES = ("on", "off")
+#: What ``--tracking`` is when not given (with ``--method extended``; ``paper`` is per frame):
+#: ``clothcap.stages.defaults.ACQUIRE_TRACKING``.
+DEFAULT_TRACKING = ACQUIRE_TRACKING
+
+
+def tracking_params(choice: str | None = None, method: str = "extended") -> TrackParams | None:
+    """The tracking of a ``--tracking`` choice.
+
+    Parameters
+    ----------
+    choice : str or None
+        One of ``TRACKING_CHOICES``; None: ``DEFAULT_TRACKING`` with the extended method,
+        ``off`` with the paper's (which identifies every frame on its own).
+    method : str
+        One of ``ACQUIRE_METHODS``.
+
+    Returns
+    -------
+    TrackParams or None
+        None for per-frame identification.
+
+    Raises
+    ------
+    ClothcapError
+        When ``choice`` is not one of ``TRACKING_CHOICES``.
+    """
+    if choice is None:
+        choice = "off" if method == "paper" else DEFAULT_TRACKING
+    if choice not in TRACKING_CHOICES:
+        raise ClothcapError(f"unknown --tracking {choice!r}; choose from {TRACKING_CHOICES}")
+    return TrackParams() if choice == "on" else None
+
+
 def acquire_capture(
     capture: Capture,
     frames: Iterable[int] | None = None,
@@ -366,6 +563,7 @@ def acquire_capture(
     correspond_params: CorrespondParams | None = None,
     force: bool = False,
     progress: bool = True,
+    tracking: TrackParams | None = None,
 ) -> AcquireSummary:
     """Run acquisition (detect, correspond, reconstruct) over frames of a capture.
 
@@ -384,6 +582,8 @@ def acquire_capture(
     detect_params, correspond_params : the defaults if None (``acquire_params``)
     force : recompute frames whose results are complete and current
     progress : show progress (``clothcap.progress.progress_bar``)
+    tracking : TrackParams to carry identities from frame to frame (chunks of frames in
+        order, ``track_chunks``); None identifies every frame on its own (the paper)
 
     Returns
     -------
@@ -408,8 +608,11 @@ def acquire_capture(
     job = acquire_job(capture, sigma, detect_params, correspond_params, reuse_detections=not force)
     with capture_lock(root):
         remove_stale_temporaries(root / "correspond", root / "detect")
-        plans = {f: plan_frame(capture, job, f) for f in frames}
-        settings = acquire_settings(job)
+        if tracking is None:
+            plans = {f: plan_frame(capture, job, f) for f in frames}
+        else:
+            plans, chunks = _tracked_plans(capture, job, tracking, frames)
+        settings = acquire_settings(job, tracking)
         default = default_acquire_settings(capture)
         todo = [
             f
@@ -421,22 +624,28 @@ def acquire_capture(
 
         counts = []
 
-        def done(out) -> None:
-            frame, problems, secs, identified, detected = out
-            counts.append((identified, detected))
-            for p in problems:
-                msg = f"clothcap: frame {frame}: {p} (processed with the other cameras)"
-                bar.write(msg, file=sys.stderr)
-            bar.update(1)
+        def done(outs) -> None:
+            for frame, problems, _secs, identified, detected in outs:
+                counts.append((identified, detected))
+                for p in problems:
+                    msg = f"clothcap: frame {frame}: {p} (processed with the other cameras)"
+                    bar.write(msg, file=sys.stderr)
+                bar.update(1)
 
-        calls = [(job, f, *plans[f]) for f in todo]
+        if tracking is None:
+            task, calls = _acquire_one, [(job, f, *plans[f]) for f in todo]
+        else:
+            wanted = set(todo)
+            task = _acquire_chunk
+            calls = [(job, tracking, [s for s in c if s[0] in wanted]) for c in chunks]
+            calls = [call for call in calls if call[2]]
         try:
             if scheduler is None and workers == 1:
                 with _one_thread():
-                    run_frames(_acquire_frame, calls, done)
+                    run_frames(task, calls, done)
             else:
                 run_frames(
-                    _acquire_frame,
+                    task,
                     calls,
                     done,
                     workers=workers,
@@ -527,6 +736,8 @@ def _write_summary(capture: Capture) -> None:
 
 __all__ = [
     "ACQUIRE_METHODS",
+    "DEFAULT_TRACKING",
+    "TRACKING_CHOICES",
     "AcquireJob",
     "AcquireSummary",
     "acquire_capture",
@@ -535,4 +746,6 @@ __all__ = [
     "acquire_settings",
     "parse_frames",
     "plan_frame",
+    "track_chunks",
+    "tracking_params",
 ]

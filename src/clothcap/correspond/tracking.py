@@ -1,0 +1,381 @@
+"""Identities carried through time (issue 17; not in the paper, which identifies every frame
+on its own).
+
+From the markers recovered in the previous frames, ``predict_centres`` puts every marker
+where constant velocity takes it (its last two recovered positions; its last one when only
+that is known). ``track_labels`` projects the predictions into every camera and gives an
+image marker the identity of the prediction its eye ray passes near, when its colour fits
+that identity under the colour model, the two are each other's best match with no close
+second on either side (mutual best with a margin: one image marker per identity, one
+identity per image marker), no marker near it on the cloth that has no prediction (hidden in
+the last frame) fits its colour clearly better, and its image links do not contradict it.
+
+The labels are seeds of ``correspond_frame`` (``tracked=``), which triangulates and prunes
+them with the reprojection, strain and visibility tests of every pass before the paper's
+N = 3..0 search labels the rest: a carried identity that fails any of those tests in a
+frame is dropped there and predicts nothing in the next, so a wrong one dies out instead of
+spreading.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from clothcap.camera.model import CameraGroup
+from clothcap.correspond.strain import ray_distance
+
+__all__ = [
+    "PREDICTIONS",
+    "TrackParams",
+    "predict_centres",
+    "search_schedule",
+    "track_labels",
+    "tracking_failed",
+]
+
+#: How ``predict_centres`` extrapolates: ``velocity`` (constant velocity from the last two
+#: recovered positions), ``position`` (the last recovered position), ``none`` (no
+#: prediction: tracking off in effect; a broken tracker for the tests to catch).
+PREDICTIONS = ("velocity", "position", "none")
+
+
+@dataclass(frozen=True)
+class TrackParams:
+    """Parameters of tracking.
+
+    Attributes
+    ----------
+    radius_edges : float
+        An image marker is a candidate for an identity when its eye ray passes within this
+        many marker edges of the identity's predicted centre (constant velocity misses by up
+        to 1.9 edges where the drop falls and lands, at 24 fps).
+    sigma_scale : float
+        The colour test uses the colour model's sigma times this (the prediction narrows the
+        identities to a few, as in the proximity pass).
+    colour_gate : float
+        Candidates whose colour affinity (at the scaled sigma) is below this are dropped.
+    ambiguity_margin : float
+        A pair is kept only when it is the cheapest of its image marker and of its identity
+        and every other candidate of either costs at least this much more (cost: squared ray
+        distance over the squared radius plus squared colour distance over twice the scaled
+        sigma squared).
+    prediction : str
+        One of ``PREDICTIONS``.
+    chunk_frames : int
+        The acquire stage starts a full per-frame solve every this many frames it is asked
+        for (each chunk is tracked in order by one worker).
+    schedule : tuple of int
+        The neighbour counts N of the search after the tracking pass when tracking carried
+        most identities (``search_schedule``): with nearly every point known, strain leaves
+        a new marker few identities and colour alone (N = 0) tells them apart.
+    full_search_below : float
+        The full schedule (``CorrespondParams.schedule``) runs instead when tracking labels
+        in two views fewer than this fraction of the markers the last frame recovered.
+    min_kept : float
+        Tracking is in doubt (``tracking_failed``) when the tracking pass keeps fewer than
+        this fraction of the identities it labelled in two views (fast motion the prediction
+        missed): the acquire stage then also solves the frame on its own, as without
+        tracking, and keeps the result that recovers more markers.
+    """
+
+    radius_edges: float = 1.0
+    sigma_scale: float = 3.0
+    colour_gate: float = 1e-5
+    ambiguity_margin: float = 1.0
+    prediction: str = "velocity"
+    chunk_frames: int = 24
+    schedule: tuple[int, ...] = (0,)
+    full_search_below: float = 0.9
+    min_kept: float = 0.9
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "schedule", tuple(int(n) for n in self.schedule))
+        if not self.schedule or any(not 0 <= n <= 3 for n in self.schedule):
+            raise ValueError(f"schedule must be neighbour counts in 0..3, got {self.schedule}")
+        if not 0 <= self.full_search_below <= 1:
+            raise ValueError("full_search_below must be in [0, 1]")
+        if not self.radius_edges > 0 or not self.sigma_scale >= 1:
+            raise ValueError("radius_edges must be positive and sigma_scale >= 1")
+        if not 0 < self.colour_gate < 1 or self.ambiguity_margin < 0:
+            raise ValueError("colour_gate must be in (0, 1) and ambiguity_margin >= 0")
+        if self.prediction not in PREDICTIONS:
+            raise ValueError(f"prediction must be one of {PREDICTIONS}, got {self.prediction!r}")
+        if self.chunk_frames < 1:
+            raise ValueError("chunk_frames must be at least 1")
+
+
+def predict_centres(
+    n_markers: int,
+    previous: list[tuple[np.ndarray, np.ndarray]],
+    prediction: str = "velocity",
+) -> np.ndarray:
+    """Where each marker is expected in the next frame.
+
+    Parameters
+    ----------
+    n_markers : int
+        M, the pattern's markers.
+    previous : list of (ids, points)
+        The recovered markers of the previous frames, the latest first: ``ids`` (r,) int,
+        ``points`` (r, 3) metres. Only the first two are used.
+    prediction : str
+        One of ``PREDICTIONS``.
+
+    Returns
+    -------
+    np.ndarray
+        (M, 3) metres, NaN for markers the last frame did not recover (and for all with
+        ``prediction="none"``).
+
+    Raises
+    ------
+    ValueError
+        When ``prediction`` is not one of ``PREDICTIONS``.
+    """
+    if prediction not in PREDICTIONS:
+        raise ValueError(f"prediction must be one of {PREDICTIONS}, got {prediction!r}")
+    out = np.full((n_markers, 3), np.nan)
+    if not previous or prediction == "none":
+        return out
+    ids, points = (np.asarray(a) for a in previous[0])
+    out[ids] = points
+    if prediction == "velocity" and len(previous) > 1:
+        before = np.full((n_markers, 3), np.nan)
+        ids2, points2 = (np.asarray(a) for a in previous[1])
+        before[ids2] = points2
+        both = np.isfinite(out[:, 0]) & np.isfinite(before[:, 0])
+        out[both] = 2.0 * out[both] - before[both]
+    return out
+
+
+def track_labels(
+    cameras: CameraGroup,
+    markers: list,
+    predicted: np.ndarray,
+    reference: np.ndarray,
+    neighbours: np.ndarray,
+    *,
+    sigma: float,
+    marker_edge_m: float,
+    params: TrackParams = TrackParams(),
+) -> list[np.ndarray]:
+    """The identities tracking gives each camera's image markers.
+
+    Parameters
+    ----------
+    cameras : CameraGroup
+        C calibrated cameras.
+    markers : list
+        C ImageMarkers (``centres``, ``colours``, ``links``) or None.
+    predicted : np.ndarray
+        (M, 3) metres, ``predict_centres`` (NaN: no prediction).
+    reference : np.ndarray
+        (M, 2) the pattern's reference colours (colour plane).
+    neighbours : np.ndarray
+        (M, 3) int, the pattern's parametric neighbours (-1 none).
+    sigma : float
+        The colour model's sigma.
+    marker_edge_m : float
+        The marker triangle's edge, metres.
+    params : TrackParams
+
+    Returns
+    -------
+    list of np.ndarray
+        Per camera, (n_c,) int identities (-1 none); empty arrays for missing views.
+    """
+    predicted = np.asarray(predicted, dtype=np.float64)
+    radius = params.radius_edges * marker_edge_m
+    s2 = 2.0 * (sigma * params.sigma_scale) ** 2
+    live = np.flatnonzero(np.isfinite(predicted[:, 0]))
+    unpredicted = ~np.isfinite(predicted[:, 0])
+    ring = _two_ring(neighbours)
+    out = []
+    for cam, mk in zip(cameras, markers, strict=True):
+        if mk is None or len(mk.centres) == 0:
+            out.append(np.zeros(0, dtype=np.int64))
+            continue
+        centres = np.asarray(mk.centres, dtype=np.float64)
+        colours = np.asarray(mk.colours, dtype=np.float64)
+        labels = np.full(len(centres), -1, dtype=np.int64)
+        rows, cols, cost = _candidates(cam, centres, colours, predicted, live, reference, radius)
+        d2 = ((colours[rows] - reference[cols]) ** 2).sum(axis=1) if len(rows) else np.zeros(0)
+        colour_ok = np.exp(-d2 / s2) > params.colour_gate
+        rows, cols = rows[colour_ok], cols[colour_ok]
+        cost = cost[colour_ok] + d2[colour_ok] / s2
+        if len(rows):
+            labels = _assign(rows, cols, cost, len(centres), params.ambiguity_margin)
+            labels = _unpredicted_rivals(labels, colours, reference, ring, unpredicted, s2)
+            labels = _link_check(labels, np.asarray(mk.links, np.int64).reshape(-1, 2), neighbours)
+        out.append(labels)
+    return out
+
+
+def _carried(labels: list[np.ndarray]) -> int:
+    """Identities labelled in two or more views."""
+    seen = np.concatenate([lab[lab >= 0] for lab in labels] or [np.zeros(0, np.int64)])
+    return int((np.bincount(seen) >= 2).sum()) if len(seen) else 0
+
+
+def tracking_failed(result, labels: list[np.ndarray], params: TrackParams = TrackParams()) -> bool:
+    """Whether a frame corresponded with tracked labels should be solved on its own instead.
+
+    Parameters
+    ----------
+    result : FrameResult
+        ``correspond_frame``'s with ``tracked=labels``.
+    labels : list of np.ndarray
+        ``track_labels``'s, per camera.
+    params : TrackParams
+
+    Returns
+    -------
+    bool
+        True when its tracking pass kept fewer than ``params.min_kept`` of the identities
+        ``labels`` gave two or more views.
+    """
+    first = result.iterations[0] if result.iterations else None
+    if first is None or not first.tracked:
+        return False
+    carried = _carried(labels)
+    return carried > 0 and first.reconstructed < params.min_kept * carried
+
+
+def search_schedule(
+    labels: list[np.ndarray],
+    n_previous: int,
+    full: tuple[int, ...],
+    params: TrackParams = TrackParams(),
+) -> tuple[int, ...]:
+    """The schedule of the search after the tracking pass.
+
+    Parameters
+    ----------
+    labels : list of np.ndarray
+        ``track_labels``'s, per camera.
+    n_previous : int
+        Markers the last frame recovered.
+    full : tuple of int
+        The full schedule (``CorrespondParams.schedule``).
+    params : TrackParams
+
+    Returns
+    -------
+    tuple of int
+        ``params.schedule`` when tracking labelled in two or more views at least
+        ``params.full_search_below`` of ``n_previous`` identities, else ``full``.
+    """
+    carried = _carried(labels)
+    if n_previous > 0 and carried >= params.full_search_below * n_previous:
+        return params.schedule
+    return tuple(full)
+
+
+def _candidates(camera, centres, colours, predicted, ids, reference, radius_m):
+    """Pairs (image marker, identity) whose eye ray passes within ``radius_m`` of the
+    identity's predicted centre, with the geometric cost (ray distance / radius)^2."""
+    none = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    if len(ids) == 0:
+        return none
+    depth = camera.depth(predicted[ids])
+    ids, depth = ids[depth > 0], depth[depth > 0]
+    if len(ids) == 0:
+        return none
+    # A pixel bound of every pair, then the exact ray distance in metres.
+    bound = 1.5 * radius_m * float(camera.matrix[0, 0]) / float(depth.min())
+    pairs = cKDTree(centres).sparse_distance_matrix(
+        cKDTree(camera.project(predicted[ids])), bound, output_type="ndarray"
+    )
+    rows, cols = pairs["i"].astype(np.int64), ids[pairs["j"]]
+    if len(rows) == 0:
+        return none
+    near_any = np.unique(rows)  # each image marker's eye ray once
+    origins, directions = np.zeros((len(centres), 3)), np.zeros((len(centres), 3))
+    origins[near_any], directions[near_any] = camera.rays(centres[near_any])
+    r = ray_distance(predicted[cols], origins[rows], directions[rows])
+    near = r < radius_m
+    return rows[near], cols[near], (r[near] / radius_m) ** 2
+
+
+def _assign(rows, cols, cost, n_image: int, margin: float) -> np.ndarray:
+    """Mutual best matches with a margin: pair (i, j) is kept when j is image marker i's
+    cheapest identity and i is j's cheapest image marker, and every other candidate of
+    either costs at least ``margin`` more (so the kept pairs are one to one)."""
+    best_r, second_r = _best_two(rows, cost, n_image)
+    best_c, second_c = _best_two(cols, cost, int(cols.max()) + 1)
+    mine = (cost == best_r[rows]) & (cost == best_c[cols])
+    clear = (second_r[rows] >= cost + margin) & (second_c[cols] >= cost + margin)
+    keep = mine & clear
+    labels = np.full(n_image, -1, dtype=np.int64)
+    labels[rows[keep]] = cols[keep]
+    return labels
+
+
+def _best_two(keys: np.ndarray, cost: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) the least and the second least cost of the pairs with each key (inf if none)."""
+    order = np.lexsort((cost, keys))
+    k, c = keys[order], cost[order]
+    first = np.ones(len(k), dtype=bool)
+    first[1:] = k[1:] != k[:-1]
+    best = np.full(n, np.inf)
+    second = np.full(n, np.inf)
+    best[k[first]] = c[first]
+    nxt = np.flatnonzero(~first)
+    is_second = np.zeros(len(k), dtype=bool)
+    is_second[nxt] = first[nxt - 1]
+    second[k[is_second]] = c[is_second]
+    return best, second
+
+
+def _two_ring(neighbours: np.ndarray) -> np.ndarray:
+    """(M, 12) int: each marker's neighbours and their neighbours (itself excluded; -1
+    pads)."""
+    m = len(neighbours)
+    nb = np.where(neighbours >= 0, neighbours, m)  # m: a padding row
+    padded = np.vstack([nb, np.full((1, nb.shape[1]), m)])
+    ring = np.concatenate([nb, padded[nb].reshape(m, -1)], axis=1)
+    ring = np.where(ring == np.arange(m)[:, None], m, ring)
+    ring = np.sort(ring, axis=1)
+    dup = np.zeros_like(ring, dtype=bool)
+    dup[:, 1:] = ring[:, 1:] == ring[:, :-1]
+    ring[dup] = m
+    return np.where(ring < m, ring, -1)
+
+
+def _unpredicted_rivals(labels, colours, reference, ring, unpredicted, s2) -> np.ndarray:
+    """Drop labels whose image marker's colour fits a marker near on the cloth (two rings of
+    neighbours) that has no prediction clearly better (by 1 in the colour cost) than the
+    label's: that marker, hidden in the last frame, may be the one seen now."""
+    i = np.flatnonzero(labels >= 0)
+    if len(i) == 0:
+        return labels
+    j = labels[i]
+    own = ((colours[i] - reference[j]) ** 2).sum(axis=1) / s2
+    rivals = ring[j]  # (n, 12)
+    live = (rivals >= 0) & unpredicted[np.maximum(rivals, 0)]
+    d = ((colours[i][:, None] - reference[np.maximum(rivals, 0)]) ** 2).sum(axis=2) / s2
+    beaten = (live & (d < own[:, None] - 1.0)).any(axis=1)
+    out = labels.copy()
+    out[i[beaten]] = -1
+    return out
+
+
+def _link_check(labels: np.ndarray, links: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+    """Drop labels whose image links contradict them: a labelled marker with two or more
+    labelled image neighbours none of which is its neighbour on the cloth."""
+    if len(links) == 0:
+        return labels
+    a = np.concatenate([links[:, 0], links[:, 1]])
+    b = np.concatenate([links[:, 1], links[:, 0]])
+    both = (labels[a] >= 0) & (labels[b] >= 0)
+    a, b = a[both], b[both]
+    agree = (neighbours[labels[a]] == labels[b][:, None]).any(axis=1)
+    n = len(labels)
+    tested = np.bincount(a, minlength=n)
+    agreed = np.bincount(a[agree], minlength=n)
+    out = labels.copy()
+    out[(tested >= 2) & (agreed == 0)] = -1
+    return out
