@@ -39,7 +39,7 @@ CAMERA_MIN_SATURATION = 0.5
 #: ``camera`` palette: the linear-light HSV value of the printed colours. Full value, as the
 #: uniform palette: with a ceiling of 0.8 (every channel darker than the white gaps, headroom
 #: for a camera's gain) ``pattern measure`` estimated sigma 0.089 on the drop's JPEG q80
-#: footage (0.061 at full value) and acquisition collapsed (recovered 0.99 -> 0.01); at a
+#: footage (0.036 at full value) and acquisition collapsed (recovered 0.99 -> 0.01); at a
 #: fixed sigma both recover 0.99 (docs/reliability.md, "Real cameras").
 CAMERA_VALUE = 1.0
 
