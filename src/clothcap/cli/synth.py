@@ -148,6 +148,14 @@ def _scene_default(name: str) -> LibraryDefault:
     help="Cameras this much further than the framing that just fits the cloth "
     "(1.3-1.5: markers of 15-25 pixels, the whole garment in view).",
 )
+@click.option(
+    "--palette",
+    type=click.Choice(["uniform", "camera"]),
+    default="uniform",
+    show_default=True,
+    help="Pattern colours: uniform (saturation 0.3-1) or camera (saturation 0.5-1, spread "
+    "apart by farthest-point sampling; drop and sleeve).",
+)
 @workers_option("Processes rendering frames in parallel.", default=_scene_default("RENDER_WORKERS"))
 @force_option("Write into a non-empty folder that is not a synthetic capture.")
 def synth(
@@ -173,6 +181,7 @@ def synth(
     mp4,
     bitrate,
     distance_scale,
+    palette,
     workers,
     force,
 ) -> None:
@@ -230,6 +239,7 @@ def synth(
         bvh=bvh,
         unit=unit,
         sim_cache=sim_cache,
+        palette=palette,
     )
     cap = open_capture(path)
     with np.load(path / "truth" / "visibility.npz") as vis:
