@@ -181,17 +181,26 @@ def random_marker_colours(
         return rgb_to_plane(quantise_rgb(plane_to_rgb(np.stack([s * np.cos(h), s * np.sin(h)], 1))))
 
     colours = draw(m)
-    a = np.repeat(np.arange(m), 3)
-    b = neighbours.reshape(-1)
-    keep = b > a
-    a, b = a[keep], b[keep]
+    a, b = _neighbour_pairs(neighbours)
     for _ in range(max_rounds):
         bad = plane_distance(colours[a], colours[b]) < min_neighbour_distance
         if not bad.any():
             return colours
         redo = np.unique(np.where(rng.random(bad.sum()) < 0.5, a[bad], b[bad]))
         colours[redo] = draw(len(redo))
-    raise ClothcapError(
+    raise _uncolourable(min_neighbour_distance)
+
+
+def _neighbour_pairs(neighbours: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each pair of neighbouring markers once: (a, b) with a < b."""
+    a = np.repeat(np.arange(len(neighbours)), neighbours.shape[1])
+    b = neighbours.reshape(-1)
+    keep = b > a
+    return a[keep], b[keep]
+
+
+def _uncolourable(min_neighbour_distance: float) -> ClothcapError:
+    return ClothcapError(
         f"could not colour the pattern with neighbour distance {min_neighbour_distance}: "
         "choose a smaller distance"
     )
@@ -267,10 +276,7 @@ def camera_marker_colours(
     candidates = rgb_to_plane(printed)
     colours = candidates[_farthest_points(candidates, m, int(rng.integers(c)))]
     colours = colours[rng.permutation(m)]
-    a = np.repeat(np.arange(m), 3)
-    b = neighbours.reshape(-1)
-    keep = b > a
-    a, b = a[keep], b[keep]
+    a, b = _neighbour_pairs(neighbours)
     for _ in range(max_rounds):
         bad = plane_distance(colours[a], colours[b]) < min_neighbour_distance
         if not bad.any():
@@ -279,10 +285,7 @@ def camera_marker_colours(
         redo = np.unique(np.where(rng.random(bad.sum()) < 0.5, a[bad], b[bad]))
         for i, j in zip(redo, rng.integers(0, m, len(redo)), strict=True):
             colours[[i, j]] = colours[[j, i]]
-    raise ClothcapError(
-        f"could not colour the pattern with neighbour distance {min_neighbour_distance}: "
-        "choose a smaller distance"
-    )
+    raise _uncolourable(min_neighbour_distance)
 
 
 def new_pattern(
