@@ -197,4 +197,10 @@ def pattern_measure(capture: Path) -> None:
         f"markers from {len(res.reference.identified)} flat image(s); colour sigma "
         f"{res.sigma:.4f} from {len(res.frame_sigmas)} capture frame(s) "
         f"(flat images alone: {res.sigma_flat:.4f})"
+        + (
+            "; checked on those frames, markers identified at sigma "
+            + ", ".join(f"{s:.4f}: {n}" for s, n in res.checked)
+            if res.checked
+            else ""
+        )
     )

@@ -29,14 +29,27 @@ class Measurement:
     sigma_flat : float, colour-plane units
         Sigma of the flat images alone (camera noise only).
     frame_sigmas : tuple of float
-        The sigmas of the matches of the bootstrap frames whose correspondence worked (the
-        written sigma is their median, at least ``sigma_flat``).
+        The sigmas of the matches of the bootstrap frames whose correspondence worked (their
+        median, at least ``sigma_flat``, is the frames' estimate).
+    checked : tuple of (float, int)
+        The candidate sigmas checked on the bootstrap frames (the frames' estimate and the
+        flat sigma times ``FLAT_MARGINS``) and the markers each identified there; the written
+        sigma is the one of them that identified the most (empty: no bootstrap frame).
     """
 
     reference: ReferenceMeasurement
     sigma: float
     sigma_flat: float
     frame_sigmas: tuple[float, ...]
+    checked: tuple[tuple[float, int], ...] = ()
+
+
+#: Multiples of the flat shots' sigma checked on the bootstrap frames beside the frames' own
+#: estimate (``_checked_sigma``).
+FLAT_MARGINS = (1.5, 2.0, 3.0)
+#: A smaller candidate sigma is kept when it identifies at least this share of the most any
+#: candidate identified (a narrower gate mislabels less).
+CHECK_SHARE = 0.98
 
 
 def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measurement:
@@ -89,7 +102,7 @@ def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
     else:
         picks = []
     generous = max(4.0 * ref.sigma, 0.03)
-    sigmas, shares = [], []
+    sigmas, shares, detected_frames = [], [], []
     for frame in picks:
         markers = []
         for cam in capture.cameras:
@@ -97,6 +110,7 @@ def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
                 markers.append(detect_frame(capture.read_frame(cam.name, frame), params))
             except ClothcapError:
                 markers.append(None)
+        detected_frames.append((frame, markers))
         res = correspond_frame(pattern, capture.cameras, markers, sigma=generous, frame=frame)
         # The colour errors of the reconstructed (strain- and reprojection-checked) matches.
         d = [
@@ -120,8 +134,34 @@ def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
             shares.append(len(d) / max(detected, 1))
     sigmas = _consistent(sigmas, shares) if sigmas else []
     sigma = max(float(np.median(sigmas)), ref.sigma) if sigmas else ref.sigma
+    checked: tuple[tuple[float, int], ...] = ()
+    if detected_frames:
+        sigma, checked = _checked_sigma(pattern, capture, detected_frames, sigma, ref.sigma)
     save_pattern(pattern.with_reference(ref.reference_plane, sigma), capture.root / "pattern.json")
-    return Measurement(ref, sigma, ref.sigma, tuple(sigmas))
+    return Measurement(ref, sigma, ref.sigma, tuple(sigmas), checked)
+
+
+def _checked_sigma(pattern, capture: Capture, detected_frames, estimate: float, flat: float):
+    """The sigma, of the frames' estimate and the flat sigma with margins, that identifies the
+    most markers on the bootstrap frames; and (sigma, identified) per candidate.
+
+    The frames' estimate fails where every bootstrap frame half fails: on the real-camera
+    drop at the wide framing (median marker 23 px) as H.264, the bootstrap matches gave sigma
+    0.1295, at which acquisition recovered nothing, while the flat shots' 0.0202 with a margin
+    (0.035) recovers 0.905 of visible markers. Every candidate is tried on the same
+    detections; the smallest that identifies at least ``CHECK_SHARE`` of the best count wins.
+    """
+    candidates = sorted({float(estimate), *(float(m * flat) for m in FLAT_MARGINS)})
+    counts = []
+    for s in candidates:
+        n = 0
+        for frame, markers in detected_frames:
+            res = correspond_frame(pattern, capture.cameras, markers, sigma=s, frame=frame)
+            n += int(sum(np.count_nonzero(lab >= 0) for lab in res.labels))
+        counts.append(n)
+    best = max(counts)
+    chosen = next(s for s, n in zip(candidates, counts, strict=True) if n >= CHECK_SHARE * best)
+    return chosen, tuple(zip(candidates, counts, strict=True))
 
 
 def _consistent(sigmas: list[float], shares: list[float]) -> list[float]:
@@ -140,4 +180,4 @@ def _consistent(sigmas: list[float], shares: list[float]) -> list[float]:
     return [s for s, f in zip(sigmas, shares, strict=True) if f >= 0.5 * best]
 
 
-__all__ = ["Measurement", "measure_capture"]
+__all__ = ["CHECK_SHARE", "FLAT_MARGINS", "Measurement", "measure_capture"]
