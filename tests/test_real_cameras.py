@@ -19,8 +19,8 @@ from clothcap.detect.white import balance_white, gap_white
 from clothcap.errors import ClothcapError
 from clothcap.io.footage import read_image
 from clothcap.pattern.colour import linear_to_srgb, srgb_to_linear
-from clothcap.stages.acquire import acquire_capture
-from clothcap.stages.measure import _consistent, measure_capture
+from clothcap.stages.acquire import acquire_capture, footage_detect_params
+from clothcap.stages.measure import FLAT_MARGINS, _checked_sigma, _consistent, measure_capture
 from clothcap.store.capture import open_capture
 from clothcap.store.results import load_results
 from tests._tiny_capture import copy_capture, tiny_capture
@@ -186,3 +186,26 @@ def test_sigma_ignores_bootstrap_frames_whose_correspondence_failed():
     assert _consistent([0.046, 0.090, 0.091], [0.94, 0.04, 0.11]) == [0.046]
     # Frames that all worked are all kept, whatever their share of spurious blobs.
     assert _consistent([0.006, 0.007, 0.0065], [0.55, 0.48, 0.6]) == [0.006, 0.007, 0.0065]
+
+
+def test_a_sigma_estimate_that_identifies_little_gives_way_to_the_flat_sigma_with_a_margin(
+    jpeg_capture,
+):
+    """The bootstrap frames' sigma is checked on them against the flat sigma with margins: a
+    working estimate stays, a failed one (0.25, as JPEG flat shots once gave: nothing was
+    recovered) is replaced by the margin that identifies the most."""
+    capture = open_capture(jpeg_capture)
+    measured = measure_capture(capture)
+    capture = open_capture(jpeg_capture)
+    params = footage_detect_params(capture, DetectParams())
+    frames = [
+        (f, [detect_frame(capture.read_frame(c.name, f), params) for c in capture.cameras])
+        for f in (0, 6)
+    ]
+    flat = measured.sigma_flat
+    kept, _ = _checked_sigma(capture.pattern, capture, frames, measured.sigma, flat)
+    assert kept == measured.sigma
+    chosen, checked = _checked_sigma(capture.pattern, capture, frames, 0.25, flat)
+    counts = dict(checked)
+    assert chosen in {m * flat for m in FLAT_MARGINS}
+    assert counts[chosen] > 3 * counts[0.25], checked

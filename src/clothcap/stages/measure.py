@@ -34,7 +34,8 @@ class Measurement:
     checked : tuple of (float, int)
         The candidate sigmas checked on the bootstrap frames (the frames' estimate and the
         flat sigma times ``FLAT_MARGINS``) and the markers each identified there; the written
-        sigma is the one of them that identified the most (empty: no bootstrap frame).
+        sigma is the estimate unless it identified clearly fewer (``_checked_sigma``; empty:
+        no bootstrap frame).
     """
 
     reference: ReferenceMeasurement
@@ -47,8 +48,9 @@ class Measurement:
 #: Multiples of the flat shots' sigma checked on the bootstrap frames beside the frames' own
 #: estimate (``_checked_sigma``).
 FLAT_MARGINS = (1.5, 2.0, 3.0)
-#: A smaller candidate sigma is kept when it identifies at least this share of the most any
-#: candidate identified (a narrower gate mislabels less).
+#: The frames' estimate is kept when it identifies at least this share of the most any
+#: candidate identified; else the smallest candidate that does (a narrower gate mislabels
+#: less).
 CHECK_SHARE = 0.98
 
 
@@ -142,14 +144,17 @@ def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
 
 
 def _checked_sigma(pattern, capture: Capture, detected_frames, estimate: float, flat: float):
-    """The sigma, of the frames' estimate and the flat sigma with margins, that identifies the
-    most markers on the bootstrap frames; and (sigma, identified) per candidate.
+    """The sigma the bootstrap frames confirm: the frames' estimate, or a flat sigma with a
+    margin where the estimate identifies clearly fewer markers; and (sigma, identified) per
+    candidate.
 
     The frames' estimate fails where every bootstrap frame half fails: on the real-camera
     drop at the wide framing (median marker 23 px) as H.264, the bootstrap matches gave sigma
     0.1295, at which acquisition recovered nothing, while the flat shots' 0.0202 with a margin
     (0.035) recovers 0.905 of visible markers. Every candidate is tried on the same
-    detections; the smallest that identifies at least ``CHECK_SHARE`` of the best count wins.
+    detections. The estimate stays when it identifies at least ``CHECK_SHARE`` of the most
+    any candidate identified (where it works, nothing changes: on the clean drop every
+    candidate identifies within 1.1% of the others); else the smallest candidate that does.
     """
     candidates = sorted({float(estimate), *(float(m * flat) for m in FLAT_MARGINS)})
     counts = []
@@ -160,6 +165,8 @@ def _checked_sigma(pattern, capture: Capture, detected_frames, estimate: float, 
             n += int(sum(np.count_nonzero(lab >= 0) for lab in res.labels))
         counts.append(n)
     best = max(counts)
+    if counts[candidates.index(float(estimate))] >= CHECK_SHARE * best:
+        return float(estimate), tuple(zip(candidates, counts, strict=True))
     chosen = next(s for s, n in zip(candidates, counts, strict=True) if n >= CHECK_SHARE * best)
     return chosen, tuple(zip(candidates, counts, strict=True))
 
