@@ -150,8 +150,9 @@ def _checked_sigma(pattern, capture: Capture, detected_frames, estimate: float, 
 
     The frames' estimate fails where every bootstrap frame half fails: on the real-camera
     drop at the wide framing (median marker 23 px) as H.264, the bootstrap matches gave sigma
-    0.1295, at which acquisition recovered nothing, while the flat shots' 0.0202 with a margin
-    (0.035) recovers 0.905 of visible markers. Every candidate is tried on the same
+    0.1007, at which the three bootstrap frames identify 38 marker observations and
+    acquisition recovers nothing; three times the flat shots' 0.0144 identifies 5424 there
+    and recovers 0.895 of visible markers. Every candidate is tried on the same
     detections. The estimate stays when it identifies at least ``CHECK_SHARE`` of the most
     any candidate identified (where it works, nothing changes: on the clean drop every
     candidate identifies within 1.1% of the others); else the smallest candidate that does.
