@@ -1,11 +1,12 @@
 """Detection against a synthetic capture's ground truth: what detection hands correspondence.
 
-    python benchmarks/detection_diagnosis.py CAP [--frames 0,12]
+    python benchmarks/detection_diagnosis.py CAP... [--frames 0,12] [--denoise-px N]
 
 Per capture (``clothcap synth`` output: ``truth/ids/CAM/NNNNNN.png`` holds the marker id of
 every pixel, plus one), over the given frames and every camera, with detections made as the
-stages make them for this footage (``footage_detect_params``: denoised for compressed
-footage) and the reference colours of the capture's ``pattern.json``:
+stages make them for this footage (``footage_detect_params``: denoised for JPEG footage;
+``--denoise-px`` overrides the filter's diameter, 0: none) and the reference colours of the
+capture's ``pattern.json``:
 
 - the share of markers covering 8 or more pixels whose area holds a detection's centre,
   overall and by marker size (8-15, 15-25, 25-40, 40+ px);
@@ -42,7 +43,7 @@ def _ids(root, cam: str, frame: int) -> np.ndarray:
     return cv2.imread(path, cv2.IMREAD_UNCHANGED).astype(np.int64) - 1
 
 
-def diagnose(root: str, frames: list[int]) -> dict:
+def diagnose(root: str, frames: list[int], denoise_px: int | None = None) -> dict:
     """The counts above for one capture.
 
     Parameters
@@ -51,6 +52,8 @@ def diagnose(root: str, frames: list[int]) -> dict:
         A synthetic capture with ``truth/ids`` and a measured ``pattern.json``.
     frames : list of int
         Frames to look at.
+    denoise_px : int or None
+        ``DetectParams.denoise_px`` (None: as the stages choose for the footage).
 
     Returns
     -------
@@ -64,7 +67,7 @@ def diagnose(root: str, frames: list[int]) -> dict:
     j = nb.reshape(-1)
     lo, hi = np.minimum(i, j)[j >= 0].tolist(), np.maximum(i, j)[j >= 0].tolist()
     adjacent = set(zip(lo, hi, strict=True))
-    params = footage_detect_params(cap, DetectParams())
+    params = footage_detect_params(cap, DetectParams(denoise_px=denoise_px))
     visible = found = n_det = on = links = right = views = 0
     by_size = np.zeros((len(SIZES), 2))
     errors, interior = [], []
@@ -122,10 +125,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("captures", nargs="+")
     ap.add_argument("--frames", default="0,12", help="comma-separated frame numbers")
+    ap.add_argument("--denoise-px", type=int, default=None, help="the filter's diameter")
     args = ap.parse_args()
     frames = [int(f) for f in args.frames.split(",")]
     for root in args.captures:
-        figures = diagnose(root, frames)
+        figures = diagnose(root, frames, args.denoise_px)
         figures["detected_by_size"] = {
             k: round(v, 3) for k, v in figures["detected_by_size"].items()
         }

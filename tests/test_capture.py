@@ -9,10 +9,12 @@ import pytest
 
 from clothcap import ClothcapError
 from clothcap.camera import CameraGroup, look_at, save_calibration
+from clothcap.detect import COMPRESSED_DENOISE_PX, DetectParams
 from clothcap.io.atomic import atomic_path, write_text_atomic
 from clothcap.io.captureinfo import CaptureInfo, load_capture_info, save_capture_info
 from clothcap.io.footage import VideoReader, read_video_frame
 from clothcap.pattern import new_pattern, save_pattern
+from clothcap.stages.acquire import footage_detect_params
 from clothcap.store.capture import open_capture
 
 
@@ -239,3 +241,24 @@ def test_atomic_write_leaves_nothing_when_interrupted(tmp_path):
         raise RuntimeError("killed")
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]
+
+
+def test_detection_denoises_jpeg_footage_only(tmp_path):
+    """The bilateral filter smooths JPEG blocks; H.264 frames are deblocked already and the
+    filter blends small markers (wide real-camera drop as H.264: 0.909 -> 0.960 recovered
+    without it), lossless frames only lose by it."""
+    jpeg_root = _make_capture(tmp_path / "j")
+    for path in sorted((jpeg_root / "footage").rglob("*.png")):
+        cv2.imwrite(str(path.with_suffix(".jpg")), cv2.imread(str(path)))
+        path.unlink()
+    chosen = {
+        name: footage_detect_params(open_capture(root), DetectParams()).denoise_px
+        for name, root in (
+            ("png", _make_capture(tmp_path / "p")),
+            ("video", _make_capture(tmp_path / "v", video=True)),
+            ("jpeg", jpeg_root),
+        )
+    }
+    assert chosen == {"png": 0, "video": 0, "jpeg": COMPRESSED_DENOISE_PX}
+    given = DetectParams(denoise_px=3)
+    assert footage_detect_params(open_capture(jpeg_root), given).denoise_px == 3

@@ -110,12 +110,13 @@ class DetectParams:
     denoise_px : int or None
         Diameter of the edge-preserving (bilateral) filter ``detect_frame`` applies before
         detection (not in the paper; 0 disables; None: the stages choose,
-        ``COMPRESSED_DENOISE_PX`` for JPEG or video footage and 0 for lossless, see
-        ``clothcap.stages.acquire.footage_detect_params``): JPEG and H.264 blocks and ringing
-        break a marker's pixels apart in the colour plane, and the filter smooths them within
-        a marker but not across its edges. On the tiny capture as JPEG q80 4:2:0: recovered
+        ``COMPRESSED_DENOISE_PX`` for JPEG footage and 0 for video and lossless, see
+        ``clothcap.stages.acquire.footage_detect_params``): JPEG blocks and ringing break a
+        marker's pixels apart in the colour plane, and the filter smooths them within a
+        marker but not across its edges. On the tiny capture as JPEG q80 4:2:0: recovered
         0.89 -> 0.96 of visible markers, mislabelled 1.8% -> 0.5%; on lossless footage it
-        costs (studio sleeve: measured sigma 0.012 -> 0.022).
+        costs (studio sleeve: measured sigma 0.012 -> 0.022), and on H.264's deblocked frames
+        (real-camera drop at the wide framing: 0.960 recovered unfiltered, 0.909 filtered).
     denoise_levels : float
         The filter's colour sigma, in 8-bit levels.
     """

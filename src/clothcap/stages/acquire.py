@@ -214,15 +214,19 @@ def footage_detect_params(capture: Capture, params: DetectParams) -> DetectParam
     Returns
     -------
     DetectParams
-        ``denoise_px`` ``COMPRESSED_DENOISE_PX`` when the footage is compressed (video, or
-        JPEG images), 0 when it is lossless; as given when not None. The measure stage and
+        ``denoise_px`` ``COMPRESSED_DENOISE_PX`` when the footage is JPEG images, 0 when it
+        is video or lossless; as given when not None. The measure stage and
         both acquisition methods prepare images alike, so the reference colours are
         measured as every method sees them.
     """
     if params.denoise_px is not None:
         return params
-    denoise = COMPRESSED_DENOISE_PX if capture.compressed else 0
-    return dataclasses.replace(params, denoise_px=denoise)
+    # JPEG images only: H.264's in-loop deblocking leaves no block edges or ringing for the
+    # filter to remove, and the filter blends small markers into their neighbours (the
+    # real-camera drop at the wide framing, 23 px markers, as H.264: 0.52 of markers of 8+ px
+    # detected at colour errors of 0.109 filtered, 0.67 at 0.074 unfiltered).
+    jpeg = capture.compressed and capture.info.footage != "video"
+    return dataclasses.replace(params, denoise_px=COMPRESSED_DENOISE_PX if jpeg else 0)
 
 
 @functools.lru_cache(maxsize=2)
