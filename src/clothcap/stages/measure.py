@@ -49,9 +49,11 @@ class Measurement:
 #: estimate (``_checked_sigma``).
 FLAT_MARGINS = (1.5, 2.0, 3.0)
 #: The frames' estimate is kept when it identifies at least this share of the most any
-#: candidate identified; else the smallest candidate that does (a narrower gate mislabels
-#: less).
-CHECK_SHARE = 0.98
+#: candidate identified; else the smallest candidate that does. A wider gate identifies a
+#: little more, wrongly too: on the wide real-camera drop as H.264 the flat sigma times 2
+#: and 3 identified 7081 and 7506 bootstrap observations, and recovered 0.966 and 0.955 of
+#: visible markers, 0.67% and 0.76% mislabelled (8 frames).
+CHECK_SHARE = 0.9
 
 
 def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measurement:
@@ -150,12 +152,12 @@ def _checked_sigma(pattern, capture: Capture, detected_frames, estimate: float, 
 
     The frames' estimate fails where every bootstrap frame half fails: on the real-camera
     drop at the wide framing (median marker 23 px) as H.264, the bootstrap matches gave sigma
-    0.1007, at which the three bootstrap frames identify 38 marker observations and
-    acquisition recovers nothing; three times the flat shots' 0.0144 identifies 5424 there
-    and recovers 0.895 of visible markers. Every candidate is tried on the same
-    detections. The estimate stays when it identifies at least ``CHECK_SHARE`` of the most
-    any candidate identified (where it works, nothing changes: on the clean drop every
-    candidate identifies within 1.1% of the others); else the smallest candidate that does.
+    0.0914, at which the three bootstrap frames identify 46 marker observations and
+    acquisition recovers nothing; twice the flat shots' 0.0180 identifies 7081 there. Every
+    candidate is tried on the same detections. The estimate stays when it identifies at
+    least ``CHECK_SHARE`` of the most any candidate identified (where it works, nothing
+    changes: on the clean drop every candidate identifies within 1.1% of the others); else
+    the smallest candidate that does.
     """
     candidates = sorted({float(estimate), *(float(m * flat) for m in FLAT_MARGINS)})
     counts = []
