@@ -618,3 +618,47 @@ def test_proximity_pass_labels_markers_whose_colour_alone_is_an_outlier():
     assert ours["mislabeled_fraction"] <= 0.002, ours
     assert ours["recovered_fraction_of_visible"] > paper["recovered_fraction_of_visible"] + 0.07
     assert ours["reprojection_px_mean"] <= 0.3 and ours["rmse_mm"] <= 2.0, ours
+
+
+def test_two_view_points_off_their_neighbours_prediction_are_dropped():
+    # Markers seen in two views, one view off along the other's eye ray (a wrong view two
+    # views cannot refute, as on small compressed markers): the point lands 0.4 edges from
+    # the cloth, in depth, where strain pruning still lets it through. Gentle folds (where the
+    # cloth curves within two edges the limit grows with the fit's residual); the markers'
+    # other views are taken out of the images.
+    pattern = new_pattern("sheet", seed=2)
+    corners = _folded_sheet_corners(pattern, amplitude_rad=0.6, wavelength_m=0.25)
+    cams = _ring(6, 1.2, 0.7, np.array([0.0, 0.0, 0.0]))
+    frame = synthetic_frame(pattern, corners, cams, 0.05, seed=2)
+    edge = pattern.garment.marker_edge_m
+    chosen = np.flatnonzero(frame.visible.sum(axis=1) >= 3)[::9]
+    assert len(chosen) > 40
+    views = [np.flatnonzero(frame.visible[j]) for j in chosen]
+    markers = []
+    for c, (mk, ids) in enumerate(zip(frame.markers, frame.truth_ids, strict=True)):
+        centres = mk.centres.copy()
+        for j, seen in zip(chosen, views, strict=True):
+            if c == seen[1]:
+                ray = frame.points[j] - frame.cameras[seen[0]].centre
+                moved = frame.points[j] + 0.4 * edge * ray / np.linalg.norm(ray)
+                centres[ids == j] = frame.cameras[c].project(moved[None])[0]
+            elif c in seen[2:]:
+                centres[ids == j] = -1000.0  # far outside the image: no view
+        markers.append(dataclasses.replace(mk, centres=centres))
+    frame = dataclasses.replace(frame, markers=markers)
+
+    def run(params):
+        res = correspond_frame(pattern, frame.cameras, frame.markers, sigma=0.05, params=params)
+        err = np.linalg.norm(res.points - frame.points[res.marker_ids], axis=1)
+        return res, err
+
+    old, old_err = run(CorrespondParams(two_view_shift_edges=None))
+    new, new_err = run(CorrespondParams())
+    # Strain keeps most of them (57 of 96); the test drops all but a few (7), at the cloth's
+    # border or in a fold.
+    n_old, n_new = (old_err > 0.3 * edge).sum(), (new_err > 0.3 * edge).sum()
+    assert n_old > 0.5 * len(chosen), n_old
+    assert n_new <= 0.15 * n_old, (n_old, n_new)
+    # The rest of the cloth keeps its points.
+    others = ~np.isin(old.marker_ids, chosen)
+    assert np.isin(old.marker_ids[others], new.marker_ids).mean() > 0.995

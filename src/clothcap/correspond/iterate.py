@@ -33,6 +33,7 @@ from clothcap.correspond.strain import (
     marker_normals,
     occluded,
     predicted_centres,
+    prediction_spread,
     ray_distance,
     rest_distances,
     strain_prune,
@@ -120,6 +121,18 @@ class CorrespondParams:
         (``blend_affinity``), and compete like the detected ones; a point made with them needs
         ``guided.min_detected_views`` detected views and must lie within
         ``guided.max_shift_edges`` of its prediction.
+    two_view_shift_edges : float or None
+        A point made from two views is kept only within this many marker edges (plus
+        ``two_view_spread_scale`` times the fit's residual) of where the other points of the
+        pass put it (``predicted_centres`` fitted to its ``strain_neighbours`` nearest within
+        ``proximity_fit_edges``; kept when they do not determine it). Two views test a wrong
+        view only along the epipolar line, so on small blurred markers a wrong view displaces
+        the point by a third to half an edge, which strain pruning (20% of up to
+        ``prune_radius_edges``) lets through. Not in the paper; None skips the test.
+    two_view_spread_scale : float
+        The limit grows by this many times the root-mean-square residual of that fit
+        (``prediction_spread``), so that curved or noisy cloth, where the prediction itself is
+        uncertain, keeps its two-view points.
     """
 
     schedule: tuple[int, ...] = (3, 2, 1, 0)
@@ -141,6 +154,8 @@ class CorrespondParams:
     proximity_fit_edges: float = 2.0
     proximity_sigma_scale: float = 3.0
     guided: GuidedParams | None = GuidedParams()
+    two_view_shift_edges: float | None = 0.3
+    two_view_spread_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.proximity_radius_edges is not None and not self.proximity_radius_edges > 0:
@@ -149,6 +164,10 @@ class CorrespondParams:
             raise ValueError("proximity_fit_edges must be in (0, strain_radius_edges]")
         if not self.proximity_sigma_scale >= 1:
             raise ValueError("proximity_sigma_scale must be >= 1")
+        if self.two_view_shift_edges is not None and not self.two_view_shift_edges > 0:
+            raise ValueError("two_view_shift_edges must be positive (or None)")
+        if not self.two_view_spread_scale >= 0:
+            raise ValueError("two_view_spread_scale must be non-negative")
         if self.guided is not None and not isinstance(self.guided, GuidedParams):
             raise ValueError("guided must be GuidedParams or None")
         object.__setattr__(self, "schedule", tuple(int(n) for n in self.schedule))
@@ -655,6 +674,14 @@ def _reconstruct_pass(f: _Frame, p: _Pass, n_guided: int) -> dict:
             params.max_strain,
             f.tol,
         )
+    if params.two_view_shift_edges is not None:
+        # Two-view points where the other points do not put them (strain's check is looser).
+        off = keep & (rec.used.sum(axis=1) == 2)
+        if off.any():
+            shift, spread = _prediction_shift(f, ids[keep], rec.points[keep], ids)
+            limit = params.two_view_shift_edges * f.edge + params.two_view_spread_scale * spread
+            off &= shift > limit
+            keep &= ~off
     pruned = valid & ~keep
     _unlabel(labels, obs, rec.used & pruned[:, None])
     n_back = 0
@@ -681,6 +708,24 @@ def _reconstruct_pass(f: _Frame, p: _Pass, n_guided: int) -> dict:
         pruned_visibility=n_back,
         reconstructed=int(keep.sum()),
     )
+
+
+def _prediction_shift(
+    f: _Frame, kept_ids: np.ndarray, kept_points: np.ndarray, ids: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The distances, metres, of the points of ``ids`` from their predictions by the other kept
+    points (``predicted_centres``; ``ids`` not kept: NaN) and the residuals of those fits
+    (``prediction_spread``): two (r,) arrays, NaN where the others determine no prediction."""
+    params, m = f.params, f.pattern.n_markers
+    known = np.zeros(m, dtype=bool)
+    known[kept_ids] = True
+    points = np.full((m, 3), np.nan)
+    points[kept_ids] = kept_points
+    fit = f.rest.restrict(known, params.proximity_fit_edges * f.edge).without_self()
+    fit = fit.nearest(params.strain_neighbours)
+    predicted = predicted_centres(f.pattern, fit, points)
+    spread = prediction_spread(f.pattern, fit, points)
+    return np.linalg.norm(points[ids] - predicted[ids], axis=1), spread[ids]
 
 
 def _drop_invisible_views(

@@ -117,6 +117,10 @@ class RestDistances:
             limit = min(limit, max_distance_m)
         return self._subset(mask, limit)
 
+    def without_self(self) -> RestDistances:
+        """The pairs of distinct markers (each marker's pair with itself removed)."""
+        return self._subset(self.rows != self.indices, self.limit_m)
+
     def nearest(self, k: int) -> RestDistances:
         """The ``k`` nearest pairs of every marker."""
         rank = np.arange(len(self.indices)) - np.repeat(self.indptr[:-1], np.diff(self.indptr))
@@ -393,7 +397,7 @@ def strain_prune(
     return keep
 
 
-def _local_affine(pattern: Pattern, known: RestDistances, points: np.ndarray):
+def _local_affine(pattern: Pattern, known: RestDistances, points: np.ndarray, residual=False):
     """Least-squares affine maps ``X_a = X_0 + J (u_a - u_j)`` from each marker's known
     same-panel neighbours: (X_0 (M, 3), J^T (M, 2, 3), ok (M,) bool)."""
     g = pattern.garment
@@ -429,6 +433,9 @@ def _local_affine(pattern: Pattern, known: RestDistances, points: np.ndarray):
     jt = inv @ sux / np.where(ok, det, 1.0)[:, None, None]  # rows: dX/du, dX/dv
     # mean X_a = X_0 + J mean(u_a - u_j)
     x0 = mx - np.einsum("mk,mkq->mq", mu, jt)
+    if residual:
+        r2 = ((x - x0[rows] - np.einsum("pk,pkq->pq", du, jt[rows])) ** 2).sum(axis=1)
+        return x0, jt, ok, np.sqrt(total(r2) / np.maximum(n - 3, 1))
     return x0, jt, ok
 
 
@@ -485,6 +492,29 @@ def predicted_centres(pattern: Pattern, known: RestDistances, points: np.ndarray
     """
     x0, _, ok = _local_affine(pattern, known, points)
     return np.where(ok[:, None], x0, np.nan)
+
+
+def prediction_spread(pattern: Pattern, known: RestDistances, points: np.ndarray) -> np.ndarray:
+    """How well the local affine map of ``predicted_centres`` fits the known markers it is
+    fitted to: the root-mean-square residual of their positions, metres.
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern.
+    known : RestDistances
+        Restricted to known markers (a few nearest per marker).
+    points : (M, 3) float, metres
+        Positions of the known markers.
+
+    Returns
+    -------
+    (M,) float, metres
+        The residual (divided by the fit's n - 3 degrees of freedom); NaN where
+        ``predicted_centres`` is.
+    """
+    _, _, ok, spread = _local_affine(pattern, known, points, residual=True)
+    return np.where(ok, spread, np.nan)
 
 
 def back_facing(normals: np.ndarray, directions: np.ndarray, min_cos: float = 0.2) -> np.ndarray:
