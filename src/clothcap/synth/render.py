@@ -820,6 +820,7 @@ def render_view(
     rays: ViewRays | None = None,
     shutter: Sequence[SceneGeometry] = (),
     colour: ColourResponse | None = None,
+    tracers: dict | None = None,
 ) -> Render:
     """Render what ``camera`` sees of ``geometry``.
 
@@ -838,20 +839,24 @@ def render_view(
     rays : ViewRays, optional
         Of this camera and ``options.supersample`` (computed if None).
     shutter : sequence of SceneGeometry
-        Geometry over the open shutter (motion blur); sub-pixel sample j is traced in
-        ``shutter[j % len(shutter)]``; empty = ``geometry`` for all samples.
+        Geometry at K evenly spaced instants over the open shutter (motion blur); empty =
+        ``geometry`` for all samples. With K <= supersample^2, sub-pixel sample j is traced
+        in ``shutter[j % K]``. With more instants (a long shutter on fast cloth), every pixel
+        is first traced at supersample^2 of them spread over the shutter (one sub-pixel
+        sample each); pixels where anything changes between those, and their neighbours as
+        far as the image moves between two of them, are then traced at every instant (one
+        sample each) and averaged over all K: a smear, not ghost copies.
     colour : ColourResponse, optional
         The camera's gain and white balance (with ``options.real``; None = neutral).
+    tracers : dict, optional
+        The shutter instants' ray tracers by index, filled and reused across calls, so the
+        cameras of one frame build each instant's scene (and gather its indirect light)
+        once; None = built for this call only.
 
     Returns
     -------
     Render
         The sRGB image, its marker-id image and the JPEG file when requested.
-
-    Raises
-    ------
-    ClothcapError
-        When ``shutter`` holds more than ``supersample^2`` instants.
     """
     s = options.supersample
     w, h = camera.size
@@ -859,11 +864,7 @@ def render_view(
         rays = view_rays(camera, s)
     if rays.samples.shape != (h, w, s * s, 3):
         raise ValueError(f"rays do not match camera {camera.name!r} and supersample {s}")
-    if len(shutter) > s * s:
-        raise ClothcapError(
-            f"motion blur needs at most supersample^2 = {s * s} shutter instants, "
-            f"got {len(shutter)}"
-        )
+    tracers = {} if tracers is None else tracers
     tracer = _Tracer(geometry, studio)
     origin = rays.origin
     rng = None
@@ -873,17 +874,28 @@ def render_view(
         tracer, geometry.cloth, studio, origin, rays.centres.reshape(-1, 3), rng
     )
     samples = rays.samples.reshape(h * w, s * s, 3)
+
+    def instant(k: int):
+        geo = shutter[k]
+        if geo is geometry:
+            return tracer, geo
+        if k not in tracers:
+            tracers[k] = _Tracer(geo, studio)
+        return tracers[k], geo
+
     if s == 1:
         linear = centre
-    elif shutter:
+    elif shutter and len(shutter) <= s * s:
         # Motion blur: every pixel needs its samples spread over the shutter.
         linear = np.zeros((h * w, 3), dtype=np.float32)
-        for k, geo in enumerate(shutter):
+        for k in range(len(shutter)):
             cols = np.arange(k, s * s, len(shutter))
-            tr = tracer if geo is geometry else _Tracer(geo, studio)
+            tr, geo = instant(k)
             rgb, _, _ = _shade(tr, geo.cloth, studio, origin, samples[:, cols].reshape(-1, 3), rng)
             linear += rgb.reshape(h * w, len(cols), 3).sum(axis=1)
         linear /= s * s
+    elif shutter:
+        linear = _long_shutter(camera, rays, shutter, instant, studio, s, rng)
     else:
         # Adaptive anti-aliasing: only pixels whose key differs from a neighbour's can hold
         # an edge (of a silhouette, a printed triangle or a shadow); only they are sampled.
@@ -905,6 +917,64 @@ def render_view(
         if options.jpeg_quality is not None:
             image, encoded = encode_jpeg(image, options.jpeg_quality)
     return Render(image, ids.reshape(h, w), encoded)
+
+
+def shutter_path_px(camera: Camera, vertices: Sequence[np.ndarray]) -> float:
+    """How far the image of the fastest point moves over a shutter, in pixels.
+
+    Parameters
+    ----------
+    camera : Camera
+    vertices : sequence of (V, 3) float, metres
+        The same points at successive instants across the shutter.
+
+    Returns
+    -------
+    float
+        The longest path, summed over the instants, of a point in front of the camera.
+    """
+    if len(vertices) < 2:
+        return 0.0
+    pts = np.stack([np.asarray(v, dtype=np.float64) for v in vertices])
+    front = (camera.depth(pts.reshape(-1, 3)).reshape(pts.shape[:2]) > 0).all(axis=0)
+    if not front.any():
+        return 0.0
+    px = camera.project(pts[:, front].reshape(-1, 3)).reshape(len(pts), -1, 2)
+    return float(np.linalg.norm(np.diff(px, axis=0), axis=2).sum(axis=0).max())
+
+
+def _long_shutter(camera, rays, shutter, instant, studio, s, rng) -> np.ndarray:
+    """(h*w, 3) linear radiance over more shutter instants than sub-pixel samples."""
+    w, h = camera.size
+    n_k, s2 = len(shutter), s * s
+    samples = rays.samples.reshape(h * w, s2, 3)
+    # s^2 base instants spread over the shutter, one sub-pixel sample each, at every pixel.
+    base = np.minimum(((np.arange(s2) + 0.5) * n_k / s2).astype(int), n_k - 1)
+    total = np.zeros((h * w, 3), dtype=np.float32)
+    keys = np.empty((s2, h * w), dtype=np.int64)
+    for j, k in enumerate(base):
+        tr, geo = instant(int(k))
+        rgb, _, keys[j] = _shade(tr, geo.cloth, studio, rays.origin, samples[:, j], rng)
+        total += rgb
+    still = (keys == keys[0]).all(axis=0).reshape(h, w)
+    # The image moves up to this far between two base instants: a pixel that far from a
+    # change may have been crossed by an edge that no base instant saw.
+    step = shutter_path_px(camera, [g.cloth.vertices for g in shutter]) / s2
+    radius = int(np.ceil(step)) + 1
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    still = cv2.erode((still & ~_edge_pixels(keys[0].reshape(h, w))).astype(np.uint8), kernel)
+    moving = np.flatnonzero(~still.astype(bool).ravel())
+    linear = total / s2
+    if len(moving):
+        acc = total[moving].copy()
+        rest = np.setdiff1d(np.arange(n_k), base)
+        for i, k in enumerate(rest):
+            tr, geo = instant(int(k))
+            d = samples[moving, (i + 1) % s2]
+            rgb, _, _ = _shade(tr, geo.cloth, studio, rays.origin, d, rng)
+            acc += rgb
+        linear[moving] = acc / n_k
+    return linear
 
 
 def _rng(seed: int) -> np.random.Generator:

@@ -41,6 +41,7 @@ from clothcap.synth.render import (
     marker_pixel_counts,
     printed_cloth,
     render_view,
+    shutter_path_px,
     unoccluded_marker_pixels,
     view_rays,
 )
@@ -56,12 +57,19 @@ __all__ = [
     "studio_lights",
     "write_capture",
     "REAL_LIGHT",
+    "SHUTTER_MAX_INSTANTS",
+    "SHUTTER_STEP_PX",
 ]
 
 #: The real camera's light (``Studio`` fields): the point lights become spheres of 15 cm
 #: radius sampled by 2 shadow rays per pixel sample, and 64 rays per mesh vertex gather one
 #: bounce of indirect light (``render._indirect_light``).
 REAL_LIGHT = {"light_radius_m": 0.15, "light_samples": 2, "indirect_samples": 64}
+#: A shutter is traced at enough instants that the fastest cloth point moves at most this
+#: many pixels between two in any camera (a smear, not ghost copies), at least
+#: supersample^2 and at most ``SHUTTER_MAX_INSTANTS``.
+SHUTTER_STEP_PX = 1.5
+SHUTTER_MAX_INSTANTS = 48
 
 
 @dataclass(frozen=True)
@@ -425,14 +433,37 @@ class _Job:
         return None if self.colours is None else self.colours[camera]
 
 
+def _shutter_instants(job: _Job, index: int) -> int:
+    """How many instants frame ``index``'s shutter is traced at: supersample^2, or enough
+    that the fastest cloth point moves at most ``SHUTTER_STEP_PX`` in any camera between two
+    (at most ``SHUTTER_MAX_INSTANTS``)."""
+    s2 = job.options.supersample**2
+    vertices = np.asarray(job.motion.vertices)
+    edges = index + job.options.motion_blur * (np.linspace(0, 1, s2 + 1) - 0.5)
+    at = [_interpolate(vertices, t) for t in edges]
+    path = max(shutter_path_px(cam, at) for cam in job.cameras)
+    return int(np.clip(np.ceil(path / SHUTTER_STEP_PX), s2, SHUTTER_MAX_INSTANTS))
+
+
+def _interpolate(track: np.ndarray, time: float) -> np.ndarray:
+    """``track`` (T, ...) linearly interpolated at ``time`` (clamped to the track)."""
+    n = track.shape[0]
+    t = float(np.clip(time, 0, n - 1))
+    i = min(int(np.floor(t)), n - 2) if n > 1 else 0
+    a = t - i if n > 1 else 0.0
+    return track[i] if a == 0 else (1 - a) * track[i] + a * track[min(i + 1, n - 1)]
+
+
 def _render_frame(job: _Job, rays: list, index: int):
     """Render every camera at frame ``index``: (Render, visible pixels, expected pixels)."""
     geometry = job.geometry_at(index)
     shutter = ()
     s2 = job.options.supersample**2
     if job.options.motion_blur > 0 and s2 > 1:
-        times = index + job.options.motion_blur * ((np.arange(s2) + 0.5) / s2 - 0.5)
+        n = _shutter_instants(job, index)
+        times = index + job.options.motion_blur * ((np.arange(n) + 0.5) / n - 0.5)
         shutter = tuple(job.geometry_at(t) for t in times)
+    tracers: dict = {}
     out = []
     for ci, cam in enumerate(job.cameras):
         seed = int(np.random.SeedSequence([job.seed, index, ci]).generate_state(1)[0])
@@ -445,6 +476,7 @@ def _render_frame(job: _Job, rays: list, index: int):
             rays=rays[ci],
             shutter=shutter,
             colour=job.colour(ci),
+            tracers=tracers,
         )
         expected = unoccluded_marker_pixels(cam, geometry.cloth, rays[ci])
         counts = marker_pixel_counts(r.marker_ids, job.pattern.n_markers)
