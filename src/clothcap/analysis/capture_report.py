@@ -21,12 +21,19 @@ from clothcap.analysis.evaluate import (
 )
 from clothcap.analysis.overlay import draw_overlay
 from clothcap.analysis.report import TEXTURE_DPI, build_report
+from clothcap.detect.blur import BLURRED_PX, blur_warnings
 from clothcap.errors import ClothcapError
 from clothcap.mesh import load_mesh_sequence
 from clothcap.pattern.texture import pattern_texture
 from clothcap.stages.export import export_flags, hold_previous
 from clothcap.store.capture import Capture
-from clothcap.store.layout import detections_path, mesh_path, report_path, timings_path
+from clothcap.store.layout import (
+    acquire_summary_path,
+    detections_path,
+    mesh_path,
+    report_path,
+    timings_path,
+)
 from clothcap.store.results import (
     check_mesh_current,
     check_results_current,
@@ -155,6 +162,7 @@ def report_capture(
             )
     reprojection = np.concatenate([results[f].reprojection_px for f in frames]) if results else None
     timings = load_json(timings_path(root))
+    blur = _motion_blur(capture, frames)
     return build_report(
         out,
         title=f"clothcap capture: {capture.info.name}",
@@ -167,7 +175,37 @@ def report_capture(
         overlays=overlays or None,
         mesh=mesh,
         cameras=capture.cameras,
+        motion_blur=blur,
     )
+
+
+def _motion_blur(capture: Capture, frames: list[int]) -> dict | None:
+    """The report's motion-blur section: per camera over the frames, and the warnings."""
+    summary = load_json(acquire_summary_path(capture.root)) or {}
+    table = summary.get("motion_blur") or {}
+    if not table or not frames:
+        return None
+    blur_px = {
+        cam: np.array([table[cam].get(str(f), {}).get("median_px", np.nan) for f in frames])
+        for cam in capture.camera_names
+        if cam in table
+    }
+    lengths = {
+        cam: {int(f): (c["median_px"], c["p90_px"]) for f, c in cells.items()}
+        for cam, cells in table.items()
+    }
+    speed = {
+        cam: {
+            int(f): c["speed_px_per_frame"] for f, c in cells.items() if c.get("speed_px_per_frame")
+        }
+        for cam, cells in table.items()
+    }
+    return {
+        "frames": frames,
+        "blur_px": blur_px,
+        "blurred_px": BLURRED_PX,
+        "warnings": blur_warnings(lengths, speed, capture.info.fps),
+    }
 
 
 def _recovered_of_visible(capture: Capture, results: dict, frames: list[int]) -> np.ndarray:

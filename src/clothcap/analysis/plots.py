@@ -71,6 +71,40 @@ def plot_per_frame(per_frame: Mapping[str, np.ndarray], fps: float | None = None
     return _svg(fig)
 
 
+def plot_motion_blur(
+    frames: Sequence[int], blur_px: Mapping[str, np.ndarray], blurred_px: float
+) -> str:
+    """Each camera's motion blur over the frames, the threshold of a blurred image dashed.
+
+    Parameters
+    ----------
+    frames : sequence of int
+        The frame numbers (x axis).
+    blur_px : mapping of str to (T,) float, pixels
+        Camera name -> median blur per frame (NaN: not measured); non-empty.
+    blurred_px : float, pixels
+        The blur from which an image counts as blurred.
+
+    Returns
+    -------
+    str
+        The figure as SVG text.
+    """
+    if not blur_px:
+        raise ValueError("blur_px is empty")
+    fig, (ax,) = _figure(7.5, 2.6)
+    x = np.asarray(frames)
+    for name, values in blur_px.items():
+        ax.plot(x, np.asarray(values, dtype=np.float64), lw=1.2, marker=".", label=name)
+    ax.axhline(blurred_px, color=_RED, lw=0.8, ls="--")
+    ax.set_xlabel("frame")
+    ax.set_ylabel("motion blur, px (median)")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(ncol=min(len(blur_px), 6), fontsize=7, loc="upper right")
+    return _svg(fig)
+
+
 def plot_detections_per_camera(per_camera: Mapping[str, float | np.ndarray]) -> str:
     """Bars of the mean detections per camera, whiskers from the fewest to the most.
 

@@ -79,6 +79,7 @@ def build_report(
     overlays: Sequence[tuple[str, bytes]] | None = None,
     mesh: Mapping | None = None,
     cameras: CameraGroup | None = None,
+    motion_blur: Mapping | None = None,
 ) -> Path:
     """Write the capture report as one self-contained HTML file, atomically.
 
@@ -119,6 +120,10 @@ def build_report(
         cloth (embedded as PNG of at most TEXTURE_PIXELS_LIMIT pixels).
     cameras : CameraGroup, optional
         The rig; drawn as frusta in the viewer and listed in a table.
+    motion_blur : mapping, optional
+        ``frames`` (T,) int, ``blur_px`` camera -> (T,) median blur in pixels (NaN: not
+        measured), ``blurred_px`` the threshold of a blurred image, ``warnings`` list of str
+        (``clothcap.detect.blur.blur_warnings``): a plot over the frames and the warnings.
 
     Returns
     -------
@@ -155,6 +160,20 @@ def build_report(
             "Detected markers per camera: bar the mean per frame, whiskers the fewest and most.",
         )
         sections.append(("per-camera", "Detections per camera", body))
+    if motion_blur and motion_blur.get("blur_px"):
+        warnings = motion_blur.get("warnings") or []
+        body = _figure(
+            plots.plot_motion_blur(
+                motion_blur["frames"], motion_blur["blur_px"], motion_blur["blurred_px"]
+            ),
+            "Motion blur per camera and frame, measured from the images (median over the "
+            f"cloth; dashed: {motion_blur['blurred_px']:g} px, from which a frame counts as "
+            "blurred).",
+        )
+        body += "".join(f"<p>{html.escape(w)}</p>" for w in warnings) or (
+            "<p>No camera is blurred.</p>"
+        )
+        sections.append(("motion-blur", "Motion blur", body))
     if reprojection_px is not None and np.size(reprojection_px):
         err = np.asarray(reprojection_px, np.float64).ravel()
         err = err[np.isfinite(err)]

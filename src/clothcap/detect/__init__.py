@@ -22,6 +22,7 @@ from clothcap.detect.blobs import (
     colour_plane,
     detect_markers,
 )
+from clothcap.detect.blur import MotionBlur, estimate_motion_blur
 from clothcap.detect.links import _links, image_neighbours
 from clothcap.detect.white import balance_white
 from clothcap.errors import ClothcapError
@@ -32,9 +33,11 @@ __all__ = [
     "COMPRESSED_DENOISE_PX",
     "DetectParams",
     "ImageMarkers",
+    "MotionBlur",
     "detect_frame",
     "detect_markers",
     "detections_path",
+    "estimate_motion_blur",
     "image_neighbours",
     "is_greyscale",
     "load_detections",
@@ -60,12 +63,13 @@ def detect_frame(image_rgb: np.ndarray, params: DetectParams = DEFAULT_PARAMS) -
     Returns
     -------
     ImageMarkers
-        The blobs, with ``links`` filled in.
+        The blobs, with ``links`` filled in and ``blur`` measured (on the image as given).
     """
+    blur = estimate_motion_blur(image_rgb)
     image_rgb = prepare_image(image_rgb, params)
     plane = colour_plane(image_rgb)
     markers = _detect(plane, params)
-    return replace(markers, links=_links(markers, params, plane))
+    return replace(markers, links=_links(markers, params, plane), blur=blur)
 
 
 def prepare_image(image_rgb: np.ndarray, params: DetectParams = DEFAULT_PARAMS) -> np.ndarray:
@@ -176,6 +180,11 @@ def save_detections(
     }
     if inputs is not None:
         arrays["inputs"] = np.array(str(inputs))
+    if det.blur is not None:
+        b = det.blur
+        arrays["blur_px"] = np.array([b.length_px, b.length_p90_px], dtype=np.float64)
+        arrays["blur_direction_deg"] = np.array(b.direction_deg, dtype=np.float64)
+        arrays["blur_tiles"] = np.array(b.n_tiles, dtype=np.int64)
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, **arrays)
     return path
@@ -215,6 +224,17 @@ def load_detections(path: str | os.PathLike) -> ImageMarkers:
     for key in ("centres_px", "colours_plane", "ellipses_px2"):
         if not np.all(np.isfinite(arrays[key])):
             raise ClothcapError(f"{path}: {key} holds NaN or infinite values")
+    blur = None
+    if "blur_px" in arrays:
+        lengths = np.asarray(arrays["blur_px"], dtype=np.float64).ravel()
+        if lengths.shape != (2,) or not np.all(np.isfinite(lengths)) or lengths.min() < 0:
+            raise ClothcapError(f"{path}: blur_px must hold two lengths >= 0")
+        blur = MotionBlur(
+            float(lengths[0]),
+            float(lengths[1]),
+            float(arrays.get("blur_direction_deg", np.nan)),
+            int(arrays.get("blur_tiles", 0)),
+        )
     try:
         return ImageMarkers(
             centres=arrays["centres_px"].astype(np.float64),
@@ -222,6 +242,7 @@ def load_detections(path: str | os.PathLike) -> ImageMarkers:
             ellipses=arrays["ellipses_px2"].astype(np.float64),
             areas=arrays["areas_px"].astype(np.int64),
             links=arrays["links"].astype(np.int64).reshape(-1, 2),
+            blur=blur,
         )
     except ValueError as exc:
         raise ClothcapError(f"{path}: {exc}") from None

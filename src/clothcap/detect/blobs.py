@@ -35,6 +35,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from clothcap.detect.blur import MotionBlur
 from clothcap.errors import ClothcapError
 from clothcap.pattern.colour import srgb_to_linear
 
@@ -221,6 +222,9 @@ class ImageMarkers:
         Each blob's size.
     links : (k, 2) int
         Image-neighbour links ``i < j`` kept after voting and colour check.
+    blur : MotionBlur or None
+        The image's motion blur (``clothcap.detect.blur``; ``detect_frame`` measures it),
+        None when not measured.
     """
 
     centres: np.ndarray
@@ -228,6 +232,7 @@ class ImageMarkers:
     ellipses: np.ndarray
     areas: np.ndarray
     links: np.ndarray
+    blur: MotionBlur | None = None
 
     def __post_init__(self) -> None:
         n = len(self.centres)

@@ -42,12 +42,15 @@ from clothcap.correspond.tracking import (
 from clothcap.detect import (
     COMPRESSED_DENOISE_PX,
     DetectParams,
+    MotionBlur,
     detect_frame,
     detections_path,
     is_greyscale,
+    load_detections,
     prepare_image,
     save_detections,
 )
+from clothcap.detect.blur import blur_warnings
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import write_text_atomic
 from clothcap.io.footage import GREYSCALE
@@ -353,6 +356,8 @@ def _frame_markers(job: AcquireJob, capture: Capture, frame: int, detect_inputs:
     for cam, dfp in zip(capture.cameras, detect_inputs, strict=True):
         path = detections_path(capture.root, cam.name, frame)
         det = matching_detections(path, dfp) if job.reuse_detections else None
+        if det is not None and det.blur is None:
+            det = None  # made before detection measured motion blur
         image = None
         if det is None or guided:
             try:
@@ -656,8 +661,11 @@ def acquire_capture(
             bar.close()
             _job_context.cache_clear()
         _collect_summary(capture, summary)
-        _write_summary(capture)
+        blur, speed = _write_summary(capture)
     summary.warnings.extend(_pattern_warnings(capture, counts))
+    summary.warnings.extend(
+        f"motion blur: {w}" for w in blur_warnings(blur, speed, capture.info.fps)
+    )
     return summary
 
 
@@ -705,10 +713,12 @@ def _collect_summary(capture: Capture, summary: AcquireSummary) -> None:
             summary.seconds_per_frame[f] = float(run["seconds"])
 
 
-def _write_summary(capture: Capture) -> None:
-    """``correspond/summary.json``: timings and problems of every frame with a result.
+def _write_summary(capture: Capture) -> tuple[dict, dict]:
+    """``correspond/summary.json``: timings, problems and motion blur of every frame with a
+    result; returns the blur and image speed tables (``blur_table``).
 
-    Rebuilt from the results' own records, so a killed run loses nothing of it.
+    Rebuilt from the results' own records and the detection files, so a killed run loses
+    nothing of it.
     """
     secs, probs = {}, {}
     for f in capture.info.frames:
@@ -723,15 +733,78 @@ def _write_summary(capture: Capture) -> None:
             secs[str(f)] = run["seconds"]
         if run.get("problems"):
             probs[str(f)] = run["problems"]
+    blurs, speed = blur_table(capture)
     doc = {
         "format": "clothcap.acquire-summary",
         "version": 1,
         "seconds_per_frame": secs,
         "problems": probs,
+        "motion_blur": {
+            cam: {
+                str(f): {
+                    "median_px": b.length_px,
+                    "p90_px": b.length_p90_px,
+                    "direction_deg": None if np.isnan(b.direction_deg) else b.direction_deg,
+                    "speed_px_per_frame": speed.get(cam, {}).get(f),
+                }
+                for f, b in sorted(frames.items())
+            }
+            for cam, frames in blurs.items()
+        },
     }
     path = acquire_summary_path(capture.root)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(path, json.dumps(doc, indent=1, sort_keys=True))
+    lengths = {
+        c: {f: (b.length_px, b.length_p90_px) for f, b in fr.items()} for c, fr in blurs.items()
+    }
+    return lengths, speed
+
+
+def blur_table(capture: Capture) -> tuple[dict, dict]:
+    """Each image's motion blur (from its detection file) and its markers' image speed.
+
+    Parameters
+    ----------
+    capture : Capture
+
+    Returns
+    -------
+    blur : dict camera -> frame -> MotionBlur
+        Every frame with a result and a detection file that measured blur.
+    speed : dict camera -> frame -> float, pixels per frame
+        The median image motion, to the next frame (or from the previous one), of the
+        markers recovered in both.
+    """
+    blur: dict[str, dict[int, MotionBlur]] = {}
+    results = {}
+    for f in capture.info.frames:
+        path = frame_result_path(capture.root, f)
+        if not path.exists():
+            continue
+        try:
+            results[f] = load_frame_result(path)
+        except ClothcapError:
+            continue
+        for cam in capture.camera_names:
+            try:
+                det = load_detections(detections_path(capture.root, cam, f))
+            except ClothcapError:
+                continue
+            if det.blur is not None and det.blur.n_tiles > 0:
+                blur.setdefault(cam, {})[f] = det.blur
+    speed: dict[str, dict[int, float]] = {}
+    for f, res in results.items():
+        other = results.get(f + 1, results.get(f - 1))
+        if other is None:
+            continue
+        common, ia, ib = np.intersect1d(res.marker_ids, other.marker_ids, return_indices=True)
+        if len(common) < 10:
+            continue
+        for cam in capture.cameras:
+            d = np.linalg.norm(cam.project(res.points[ia]) - cam.project(other.points[ib]), axis=1)
+            speed.setdefault(cam.name, {})[f] = round(float(np.median(d)), 3)
+    return blur, speed
 
 
 __all__ = [
@@ -744,6 +817,7 @@ __all__ = [
     "acquire_job",
     "acquire_params",
     "acquire_settings",
+    "blur_table",
     "parse_frames",
     "plan_frame",
     "track_chunks",
