@@ -26,6 +26,7 @@ from clothcap.synth.render import (
     printed_cloth,
     projected_marker_area,
     render_view,
+    shutter_path_px,
     unoccluded_marker_pixels,
     view_rays,
 )
@@ -250,3 +251,22 @@ def test_motion_blur_smears_a_moving_sheet(pattern, camera, waved, studio, rays)
     sharp = render_view(camera, waved.lerp(later, 0.5), studio, QUIET, rays=rays)
     lap = [cv2.Laplacian(x.image.astype(np.float32), cv2.CV_32F).var() for x in (blurred, sharp)]
     assert lap[0] < 0.8 * lap[1]
+
+
+def test_a_long_shutter_is_a_smear_not_ghost_copies(camera, waved, studio, rays):
+    moved = dataclasses.replace(waved.cloth, vertices=waved.cloth.vertices + [0.06, 0.0, 0.0])
+    later = dataclasses.replace(waved, cloth=moved)
+    path = shutter_path_px(camera, [waved.cloth.vertices, moved.vertices])
+    assert path > 15  # the sheet moves this many pixels over the shutter
+
+    def exposed(n: int) -> np.ndarray:
+        shutter = tuple(waved.lerp(later, (k + 0.5) / n) for k in range(n))
+        mid = waved.lerp(later, 0.5)
+        return render_view(camera, mid, studio, QUIET, rays=rays, shutter=shutter).image
+
+    reference = exposed(32).astype(float)
+    # supersample^2 = 4 instants (ghost copies several pixels apart) against enough for
+    # 1.5 px between two (what the studio traces, SHUTTER_STEP_PX).
+    ghosts = np.abs(exposed(4) - reference).mean()
+    smear = np.abs(exposed(int(np.ceil(path / 1.5))) - reference).mean()
+    assert smear < 0.5 * ghosts, (smear, ghosts)
