@@ -134,7 +134,8 @@ def tile_blur(image_rgb: np.ndarray, *, max_px: int = BLUR_MAX_PX) -> tuple[np.n
     window = np.outer(np.hanning(tile), np.hanning(tile)).astype(np.float32)
     gxs = np.stack([gx[y : y + tile, x : x + tile] for y, x in corners]) * window
     gys = np.stack([gy[y : y + tile, x : x + tile] for y, x in corners]) * window
-    size = 2 * tile
+    n_lags = 2 * int(max_px) + 1  # the fit's lags plus the longest triangle's half-width
+    size = tile + n_lags  # zero padding: the correlations are linear up to n_lags
     fx = np.fft.rfft2(gxs, s=(size, size))
     fy = np.fft.rfft2(gys, s=(size, size))
     cxx = np.fft.irfft2(fx * fx.conj(), s=(size, size))
@@ -142,7 +143,7 @@ def tile_blur(image_rgb: np.ndarray, *, max_px: int = BLUR_MAX_PX) -> tuple[np.n
     cxy = np.fft.irfft2(fx * fy.conj(), s=(size, size))
     cxy = (cxy + np.roll(cxy[:, ::-1, ::-1], 1, axis=(1, 2))) / 2  # symmetric part
     theta = np.arange(_N_DIRECTIONS) * np.pi / _N_DIRECTIONS
-    lags = np.arange(0, tile, dtype=np.float64)  # the correlations are linear up to here
+    lags = np.arange(0, n_lags, dtype=np.float64)
     ux, uy = np.cos(theta), np.sin(theta)
     # Lag vectors (direction, lag) -> bilinear reads of the (circular) autocorrelations.
     px = (ux[:, None] * lags[None, :]) % size
@@ -192,7 +193,7 @@ def _fit_length(along: np.ndarray, across: np.ndarray, max_px: int) -> np.ndarra
         ok = t < n_lags
         rows = np.broadcast_to(fit[:, None], t.shape)
         np.add.at(m[k], (rows[ok], t[ok]), np.broadcast_to(w, t.shape)[ok])
-    predicted = np.einsum("kft,nt->nkf", m, across)
+    predicted = (across @ m.reshape(-1, n_lags).T).reshape(len(across), len(candidates), -1)
     predicted /= np.maximum(predicted[:, :, :1], 1e-12)
     misfit = ((predicted - along[:, None, : len(fit)]) ** 2).sum(axis=2)
     best = np.argmin(misfit, axis=1)

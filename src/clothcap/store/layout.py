@@ -5,7 +5,7 @@
     CAPTURE/capture.toml, calibration.toml, pattern.json, footage/, flat/   (inputs)
     CAPTURE/detect/CAM/NNNNNN.npz         one camera's detections of a frame
     CAPTURE/correspond/NNNNNN.npz         one frame's acquisition result
-    CAPTURE/correspond/summary.json       timings and problems of every frame
+    CAPTURE/correspond/summary.json       timings, problems and motion blur of every frame
     CAPTURE/mesh/meshes.npz               the mesh sequence
     CAPTURE/mesh/parts/                   its window parts (``clothcap.mesh.windows``)
     CAPTURE/export/                       exports; CAPTURE/report.html, timings.json,
@@ -44,7 +44,7 @@ def frame_result_path(root: str | os.PathLike, frame: int) -> Path:
 
 
 def acquire_summary_path(root: str | os.PathLike) -> Path:
-    """``CAPTURE/correspond/summary.json``, the acquisition's timings and problems.
+    """``CAPTURE/correspond/summary.json``, the acquisition's timings, problems and blur.
 
     Parameters
     ----------
