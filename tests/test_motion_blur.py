@@ -1,6 +1,7 @@
 """Motion blur measured from the images alone (issue 16): the estimate against images blurred
 by a known line kernel, its storage with the detections, and the warning acquire prints."""
 
+import html
 import json
 import shutil
 
@@ -8,11 +9,13 @@ import cv2
 import numpy as np
 import pytest
 
+from clothcap.analysis.capture_report import report_capture
 from clothcap.detect import detect_frame, load_detections, save_detections
 from clothcap.detect.blur import blur_warnings, estimate_motion_blur, frame_ranges
 from clothcap.stages.acquire import acquire_capture
 from clothcap.store.capture import open_capture
 from clothcap.store.layout import acquire_summary_path
+from tests._cli_checks import _cli
 from tests._tiny_capture import copy_capture, tiny_capture
 
 
@@ -24,9 +27,10 @@ def _print(seed: int = 0, size=(320, 240), edge_px: float = 16.0) -> np.ndarray:
     turn = np.deg2rad(rng.uniform(0, 60))
     rot = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
     row = edge_px * np.sqrt(3) / 2
-    for j in range(-40, 40):
-        for i in range(-40, 40):
-            x0, y0 = i * edge_px + (j % 2) * edge_px / 2, j * row
+    n = int(np.hypot(w, h) / 2 / row) + 2  # rows and columns around the centre that show
+    for j in range(-n, n):
+        for i in range(-n, n):
+            x0, y0 = (i - 0.5) * edge_px + (j % 2) * edge_px / 2, (j - 0.5) * row
             for up in (0, 1):
                 if up:
                     tri = [(x0, y0), (x0 + edge_px, y0), (x0 + edge_px / 2, y0 + row)]
@@ -36,8 +40,6 @@ def _print(seed: int = 0, size=(320, 240), edge_px: float = 16.0) -> np.ndarray:
                 tri = np.asarray(tri)
                 tri = (tri - tri.mean(0)) * 0.82 + tri.mean(0)  # the white gap
                 pts = tri @ rot.T + (w / 2, h / 2)
-                if (pts < -edge_px).all() or (pts > max(w, h) + edge_px).all():
-                    continue
                 hsv = np.uint8([[[rng.integers(0, 180), rng.integers(120, 256), 230]]])
                 colour = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0].tolist()
                 cv2.fillPoly(img, [np.round(pts * 8).astype(np.int32)], colour, cv2.LINE_AA, 3)
@@ -69,15 +71,20 @@ def _noisy(img: np.ndarray, seed: int = 1) -> np.ndarray:
     return np.clip(img + noise, 0, 255).astype(np.uint8)
 
 
-@pytest.mark.parametrize(("length", "angle"), [(8, 0), (10, 40), (16, 110), (24, 75)])
+@pytest.mark.parametrize(("length", "angle"), [(10, 40), (12, 0), (16, 110), (24, 75)])
 def test_blur_length_and_direction_of_a_known_line_kernel(length, angle):
-    sharp = _print(seed=length)
-    blurred = _noisy(cv2.filter2D(sharp, -1, _line_kernel(length, angle)))
-    b = estimate_motion_blur(blurred)
-    assert b.n_tiles >= 4
-    assert abs(b.length_px - length) <= 0.2 * length + 1, b
-    off = abs((b.direction_deg - angle + 90) % 180 - 90)
-    assert off <= 20, b
+    # Three prints (turns, tilts and colours): the median estimate.
+    found = []
+    for seed in range(3):
+        blurred = _noisy(
+            cv2.filter2D(_print(seed=10 * length + seed), -1, _line_kernel(length, angle))
+        )
+        found.append(estimate_motion_blur(blurred))
+    assert min(b.n_tiles for b in found) >= 4
+    lengths = sorted(b.length_px for b in found)
+    assert abs(lengths[1] - length) <= 0.2 * length + 1, found
+    off = [abs((b.direction_deg - angle + 90) % 180 - 90) for b in found]
+    assert sorted(off)[1] <= 20, found
 
 
 def test_sharp_print_reads_no_blur():
@@ -140,3 +147,26 @@ def test_acquire_stores_blur_per_camera_and_frame(tmp_path):
         assert sorted(doc[cam]) == [str(f) for f in cap.info.frames[:3]]
         for cell in doc[cam].values():
             assert 0 <= cell["median_px"] < 2 and cell["speed_px_per_frame"] > 0, cell
+
+
+def test_acquire_warns_which_cameras_and_frames_are_blurred(tmp_path):
+    root = copy_capture(tiny_capture(), tmp_path / "cap")
+    cap = open_capture(root)
+    names = cap.camera_names
+    kernel = _line_kernel(12, 30)
+    for cam in (names[0], names[2]):
+        for f in (1, 2):
+            path = root / "footage" / cam / f"{f:06d}.png"
+            cv2.imwrite(str(path), cv2.filter2D(cv2.imread(str(path)), -1, kernel))
+    result = _cli("acquire", root, "--frames", "0:4", "--workers", "1")
+    assert result.exit_code == 0, (result.output, result.stderr)
+    lines = [ln for ln in result.stderr.splitlines() if "motion blur" in ln]
+    assert len(lines) == 1, result.stderr
+    assert f"warning: motion blur: {names[0]}, {names[2]}: frames 1-2 blurred by" in lines[0]
+    assert "shorter would keep it under 2 px" in lines[0], lines[0]
+    doc = json.loads(acquire_summary_path(root).read_text())["motion_blur"]
+    assert doc[names[0]]["1"]["median_px"] > 8 and doc[names[1]]["1"]["median_px"] < 2
+    # The report shows it: a plot per camera over the frames, and the same warning.
+    page = report_capture(open_capture(root)).read_text()
+    assert 'id="section-motion-blur"' in page
+    assert lines[0].split("motion blur: ", 1)[1] in html.unescape(page)

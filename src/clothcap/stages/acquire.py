@@ -773,8 +773,8 @@ def blur_table(capture: Capture) -> tuple[dict, dict]:
     blur : dict camera -> frame -> MotionBlur
         Every frame with a result and a detection file that measured blur.
     speed : dict camera -> frame -> float, pixels per frame
-        The median image motion, to the next frame (or from the previous one), of the
-        markers recovered in both.
+        The median image motion of the markers recovered both in the frame and in the next
+        or the previous one (whichever shares more, at least 10).
     """
     blur: dict[str, dict[int, MotionBlur]] = {}
     results = {}
@@ -795,11 +795,16 @@ def blur_table(capture: Capture) -> tuple[dict, dict]:
                 blur.setdefault(cam, {})[f] = det.blur
     speed: dict[str, dict[int, float]] = {}
     for f, res in results.items():
-        other = results.get(f + 1, results.get(f - 1))
-        if other is None:
+        pairs = [
+            np.intersect1d(res.marker_ids, results[g].marker_ids, return_indices=True)[1:]
+            + (results[g],)
+            for g in (f + 1, f - 1)
+            if g in results
+        ]
+        if not pairs:
             continue
-        common, ia, ib = np.intersect1d(res.marker_ids, other.marker_ids, return_indices=True)
-        if len(common) < 10:
+        ia, ib, other = max(pairs, key=lambda p: len(p[0]))
+        if len(ia) < 10:
             continue
         for cam in capture.cameras:
             d = np.linalg.norm(cam.project(res.points[ia]) - cam.project(other.points[ib]), axis=1)
