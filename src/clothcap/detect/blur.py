@@ -222,7 +222,7 @@ def _bilinear(c: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
 
 
 #: An image is reported as blurred when its median blur is at least this (pixels).
-BLURRED_PX = 3.0
+BLURRED_PX = 2.0
 #: The blur the suggested shutter keeps under (pixels).
 TARGET_BLUR_PX = 2.0
 #: Shutter times a camera offers, seconds (the suggestion is the longest one short enough).
