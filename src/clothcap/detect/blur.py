@@ -11,8 +11,9 @@ sharp image.
 ``estimate_motion_blur`` measures it on tiles of the image where the printed cloth is (the
 colour plane's saturation; the floor and props do not move with it): per tile, the
 autocorrelation ``C(v)`` of the luma gradient (Gx, Gy) by FFT, read along 12 directions u as
-``u^T C(t u) u`` for lags t of 1 to ``max_px``; the direction is the one whose derivative
-carries the least energy (the structure tensor's weak axis). Blur convolves the derivative's
+``u^T C(t u) u`` for lags t of 1 to ``max_px``; the tile's direction is the one reading the
+longest blur summed over the tile and its 8 neighbours (cloth moves differently across the
+image; one tile alone would now and then pick the print's lattice). Blur convolves the derivative's
 autocorrelation along the blur with the line's own autocorrelation (a triangle of half-width
 L) and leaves it across the blur as it was; the print's edges run every way, so the curve
 across stands for the sharp one, and L is the length whose triangle turns the curve across
@@ -56,8 +57,8 @@ class MotionBlur:
     length_p90_px : float, pixels
         The 90th percentile over the tiles (the fastest-moving part of the cloth).
     direction_deg : float, degrees in [0, 180)
-        Blur direction of the tiles at the median and above (image x axis = 0, y down), NaN
-        when sharp.
+        Mean blur direction of the tiles at the median and above (image x axis = 0, y
+        down), NaN when sharp.
     n_tiles : int
         Cloth tiles measured (0: nothing measured; the lengths are then 0).
     """
@@ -126,8 +127,8 @@ def tile_blur(image_rgb: np.ndarray, *, max_px: int = BLUR_MAX_PX) -> tuple[np.n
     printed = (hsv[..., 1] > 60) & (hsv[..., 2] > 40)
     tile = _TILE_OVER_MAX * int(max_px)
     h, w = luma.shape
-    ys = range(0, h - tile + 1, tile // 2)
-    xs = range(0, w - tile + 1, tile // 2)
+    ys = list(range(0, h - tile + 1, tile // 2))
+    xs = list(range(0, w - tile + 1, tile // 2))
     corners = [(y, x) for y in ys for x in xs if printed[y : y + tile, x : x + tile].mean() > 0.3]
     if not corners:
         return np.zeros(0), np.zeros(0)
@@ -168,8 +169,20 @@ def tile_blur(image_rgb: np.ndarray, *, max_px: int = BLUR_MAX_PX) -> tuple[np.n
     ).reshape(n, _N_DIRECTIONS)
     # One direction for the image, the one whose tiles read the longest blur (median): the
     # longest reading of each tile on its own would pick the print's lattice here and there.
-    best = int(np.argmax(np.median(fits, axis=0)))
-    return fits[:, best], np.full(n, np.rad2deg(theta[best]))
+    # Each tile's direction: the one reading the longest blur summed over it and its
+    # neighbours (3 x 3 tiles), so the direction may turn across the image.
+    grid = np.full((len(ys), len(xs), _N_DIRECTIONS), 0.0)
+    rows = np.array([ys.index(y) for y, _ in corners])
+    cols = np.array([xs.index(x) for _, x in corners])
+    grid[rows, cols] = fits
+    padded = np.pad(grid, ((1, 1), (1, 1), (0, 0)))
+    local = sum(
+        padded[1 + dy : 1 + dy + len(ys), 1 + dx : 1 + dx + len(xs)]
+        for dy in (-1, 0, 1)
+        for dx in (-1, 0, 1)
+    )[rows, cols]
+    best = np.argmax(local, axis=1)
+    return fits[np.arange(n), best], np.rad2deg(theta[best])
 
 
 def _fit_length(along: np.ndarray, across: np.ndarray, max_px: int) -> np.ndarray:
