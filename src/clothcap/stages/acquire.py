@@ -640,18 +640,10 @@ def acquire_capture(
             calls = [(job, tracking, [s for s in c if s[0] in wanted]) for c in chunks]
             calls = [call for call in calls if call[2]]
         try:
-            if scheduler is None and workers == 1:
-                with _one_thread():
-                    run_frames(task, calls, done)
-            else:
-                run_frames(
-                    task,
-                    calls,
-                    done,
-                    workers=workers,
-                    scheduler=scheduler,
-                    label="acquire",
-                )
+            # One thread here too: in this process's frames, or in the local cluster's
+            # workers forked from it (they start with these limits).
+            with _one_thread():
+                run_frames(task, calls, done, workers=workers, scheduler=scheduler, label="acquire")
         finally:
             bar.close()
             _job_context.cache_clear()
