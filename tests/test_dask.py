@@ -1,6 +1,6 @@
 """Scale-out on Dask (issue 8, part 1): acquisition on an existing cluster, a real scheduler
 and two single-threaded workers started as separate processes on loopback, gives exactly
-the single-process result; so does a local cluster of ``--workers 2``."""
+the single-process result; so do two local worker processes (``--workers 2``)."""
 
 import json
 import os
@@ -140,7 +140,27 @@ def test_scheduler_from_the_environment_is_used(tiny, single, cluster, tmp_path,
     _assert_same_acquisition(root, single, range(2))
 
 
-def test_local_cluster_of_two_workers_equals_the_single_process_run(tiny, single, tmp_path):
+def _worker_state() -> tuple:
+    import cv2
+    from threadpoolctl import threadpool_info
+
+    from clothcap.stages import scaleout
+
+    blas = [p["num_threads"] for p in threadpool_info()]
+    return scaleout.SETUP_RUNS, cv2.getNumThreads(), max(blas, default=1)
+
+
+def test_cluster_workers_were_set_up_once_each(cluster):
+    # after two acquisitions (two clients) on the cluster: one set-up per worker, in force
+    from distributed import Client
+
+    with Client(cluster, timeout="30s") as client:
+        states = client.run(_worker_state)
+    assert len(states) == 2
+    assert set(states.values()) == {(1, 1, 1)}  # set up once; one OpenCV and one BLAS thread
+
+
+def test_two_local_workers_equal_the_single_process_run(tiny, single, tmp_path):
     root = copy_capture(tiny, tmp_path / "cap")
     summary = acquire_capture(open_capture(root), range(FRAMES), workers=2, progress=False)
     assert sorted(summary.computed) == list(range(FRAMES))

@@ -121,6 +121,7 @@ def _plugin():
         """Runs ``worker_setup`` in each worker as it joins the cluster (once per worker)."""
 
         name = "clothcap-worker-setup"
+        idempotent = True  # a later client's registration does not run it again
 
         def setup(self, worker) -> None:
             worker_setup()
