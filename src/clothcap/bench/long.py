@@ -5,6 +5,8 @@ through a few rendered frames."""
 from __future__ import annotations
 
 import dataclasses
+import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -101,10 +103,13 @@ def _reuse_results(capture: Capture, computed: range) -> int:
 
 
 def _measured_run(args: list[str]) -> dict:
-    """Run ``python -m clothcap ARGS``: its wall time, the largest peak RSS of any process in
-    its tree (each process's own high-water mark, ``VmHWM``) and the largest total RSS of
-    the tree (sampled every 0.1 s)."""
+    """Run ``python -m clothcap ARGS``: its wall time, the CPU time of its process tree (the
+    processes it waited for), the load average as it started, the largest peak RSS of any
+    process in its tree (each process's own high-water mark, ``VmHWM``) and the largest
+    total RSS of the tree (sampled every 0.1 s)."""
     with tempfile.TemporaryFile("w+") as err:
+        load = os.getloadavg()[0]
+        cpu0 = _children_cpu()
         t0 = time.perf_counter()
         proc = subprocess.Popen(
             [sys.executable, "-m", "clothcap", *args], stdout=subprocess.DEVNULL, stderr=err
@@ -122,14 +127,23 @@ def _measured_run(args: list[str]) -> dict:
             peak_one = max([peak_one, *(_high_water(p.pid) for p in tree)])
             time.sleep(0.1)
         seconds = time.perf_counter() - t0
+        cpu = _children_cpu() - cpu0
         if proc.returncode != 0:
             err.seek(0)
             raise RuntimeError(f"clothcap {' '.join(args)} failed: {err.read()[-2000:]}")
     return {
         "seconds": seconds,
+        "cpu_seconds": cpu,
+        "load_average": load,
         "peak_process_rss_mb": peak_one / 2**20,
         "peak_total_rss_mb": peak_total / 2**20,
     }
+
+
+def _children_cpu() -> float:
+    """User and system CPU seconds of the child processes waited for so far (and theirs)."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def _high_water(pid: int) -> int:
@@ -160,6 +174,7 @@ def bench_long(
     workers: tuple[int, ...] = LONG_WORKERS,
     window: int = MESH_WINDOW_FRAMES,
     whole_frames: int | None = None,
+    scheduler: str | None = None,
 ) -> dict:
     """Throughput and peak memory on a long pants-scale capture.
 
@@ -180,12 +195,15 @@ def bench_long(
     workers : worker counts to time acquisition with
     window : mesh window (frames)
     whole_frames : frames of the windowed-versus-whole-sequence comparison (None: none)
+    scheduler : ``tcp://HOST:PORT`` of a running Dask scheduler: acquisition is also timed on
+        its workers (``acquire.scheduler``; their CPU is not in ``cpu_seconds``)
 
     Returns
     -------
     dict
-        Markers, cameras, frames; per worker count the acquisition's seconds, frames per
-        second and peak memory; the same for meshing; ``peak_total_rss_mb``.
+        Markers, cameras, frames; per worker count (and on the scheduler) the acquisition's
+        seconds, frames per second, CPU seconds of its process tree, the load average it
+        started at and peak memory; the same for meshing; ``peak_total_rss_mb``.
 
     Raises
     ------
@@ -208,14 +226,15 @@ def bench_long(
         "distinct_frames": rendered,
         "acquire": {},
     }
-    for w in workers:
-        run = _measured_run(
-            ["acquire", root, "--frames", f"{timed.start}:{timed.stop}", "--workers", str(w),
-             "--force"]
-        )  # fmt: skip
+    frames = ["--frames", f"{timed.start}:{timed.stop}", "--force"]
+    runs = [(f"workers_{w}", ["--workers", str(w)]) for w in workers]
+    if scheduler is not None:
+        runs.append(("scheduler", ["--scheduler", scheduler]))
+    for label, how in runs:
+        run = _measured_run(["acquire", root, *frames, *how])
         run["frames"] = len(timed)
         run["frames_per_second"] = len(timed) / run["seconds"]
-        out["acquire"][f"workers_{w}"] = run
+        out["acquire"][label] = run
     out["acquire"]["frames_reused"] = _reuse_results(capture, timed)
     run = _measured_run(["mesh", root, "--window", str(window), "--force"])
     run["frames_per_second"] = n_frames / run["seconds"]
@@ -229,7 +248,7 @@ def bench_long(
             run["frames"] = whole_frames
             out[f"mesh_{whole_frames}_{label}"] = run
     peak = [out["mesh"]["peak_total_rss_mb"]]
-    peak += [v["peak_total_rss_mb"] for k, v in out["acquire"].items() if k.startswith("workers")]
+    peak += [v["peak_total_rss_mb"] for v in out["acquire"].values() if isinstance(v, dict)]
     out["peak_total_rss_mb"] = max(peak)
     return out
 

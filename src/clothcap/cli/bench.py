@@ -92,11 +92,19 @@ def bench_mesh_cmd(n_frames: int, cache: Path) -> None:
     default=None,
     help="Also mesh this many frames both windowed and as one whole sequence (memory growth).",
 )
+@click.option(
+    "--scheduler",
+    default=None,
+    help="Also time acquisition on the workers of this running Dask scheduler (tcp://HOST:PORT).",
+)
 @cache_option("Folder for the benchmark captures (made once).")
-def bench_long_cmd(n_frames, rendered, timed_frames, workers, window, whole_frames, cache) -> None:
+def bench_long_cmd(
+    n_frames, rendered, timed_frames, workers, window, whole_frames, scheduler, cache
+) -> None:
     """Frames per second and peak memory of acquisition and mesh processing on a long
     pants-scale capture (each stage its own process; memory of its whole process tree)."""
     from clothcap.bench.long import bench_long
+    from clothcap.stages.scaleout import scheduler_address
 
     try:
         counts = tuple(int(w) for w in workers.split(","))
@@ -110,6 +118,7 @@ def bench_long_cmd(n_frames, rendered, timed_frames, workers, window, whole_fram
         workers=counts,
         window=window,
         whole_frames=whole_frames,
+        scheduler=scheduler_address(scheduler),
     )
     click.echo(json.dumps(out, indent=1))
 
