@@ -180,8 +180,8 @@ def bench_long(
 
     ``rendered`` frames of the pants-scale sheet (about 3000 markers, 8 cameras) are
     rendered once and cycled into an ``n_frames`` capture (``long_capture``). Acquisition
-    is timed over ``timed_frames`` frames with each number of ``workers`` (a local Dask
-    cluster; 1 is in-process), each as its own ``clothcap acquire`` process; the other
+    is timed over ``timed_frames`` frames with each number of ``workers`` (local worker
+    processes; 1 is in-process), each as its own ``clothcap acquire`` process; the other
     frames take the results of the frame with the same images. Then ``clothcap mesh``
     processes all ``n_frames`` in windows of ``window``; with ``whole_frames``, the
     whole-sequence pass is also measured on that many frames, for comparison.

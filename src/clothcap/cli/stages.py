@@ -76,7 +76,7 @@ def info(capture: Path) -> None:
 @capture_argument
 @frame_range_option
 @workers_option(
-    "Frames processed in parallel (worker processes of a local Dask cluster).",
+    "Frames processed in parallel (local worker processes, one thread each).",
     default=LibraryDefault("clothcap.stages.defaults", "ACQUIRE_WORKERS"),
 )
 @scheduler_option(
@@ -202,7 +202,7 @@ def export(capture: Path, fmt: str, out, name) -> None:
 @click.command("run")
 @capture_argument
 @workers_option(
-    "Frames acquired in parallel (worker processes of a local Dask cluster).",
+    "Frames acquired in parallel (local worker processes, one thread each).",
     default=LibraryDefault("clothcap.stages.defaults", "ACQUIRE_WORKERS"),
 )
 @scheduler_option("Acquire on this Dask scheduler's workers [env: DASK_SCHEDULER_ADDRESS].")

@@ -575,7 +575,7 @@ def acquire_capture(
     ----------
     capture : Capture
     frames : absolute frame numbers (all if None)
-    workers : worker processes of a local Dask cluster (1: in this process, without Dask)
+    workers : local worker processes (1: in this process; ``clothcap.stages.scaleout``)
     scheduler : ``tcp://HOST:PORT`` of a Dask scheduler to run the frames on (default
         ``$DASK_SCHEDULER_ADDRESS``); its workers must see the capture at the same path
     sigma : colour-model sigma; the measured ``pattern.colour_sigma`` if None
