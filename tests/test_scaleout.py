@@ -1,6 +1,7 @@
 """Parallelism that pays (issue 17): the local worker processes are set up once each (one
 OpenCV and one BLAS thread, malloc thresholds that suit image-sized arrays), not per task;
-a task's error reaches the caller; the workers die with a killed run."""
+a task's error reaches the caller; the workers die with a killed run, which resumes to the
+single-process result."""
 
 import os
 import signal
@@ -11,12 +12,18 @@ import time
 from pathlib import Path
 
 import cv2
+import numpy as np
 import pytest
 from threadpoolctl import threadpool_info
 
+from clothcap.correspond.framefile import load_frame_result
 from clothcap.errors import ClothcapError
 from clothcap.stages import scaleout
+from clothcap.stages.acquire import acquire_capture
 from clothcap.stages.scaleout import pool_map, run_frames
+from clothcap.store.capture import open_capture
+from clothcap.store.layout import frame_result_path
+from tests._tiny_capture import copy_capture, tiny_capture
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -148,3 +155,32 @@ def _alive(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
     except (OSError, IndexError):
         return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="prctl")
+def test_a_killed_two_worker_run_resumes_to_the_single_process_result(tmp_path):
+    single = copy_capture(tiny_capture(12), tmp_path / "single")
+    acquire_capture(open_capture(single), progress=False)
+    root = copy_capture(tiny_capture(12), tmp_path / "cap")
+    cmd = [sys.executable, "-m", "clothcap", "acquire", str(root), "--workers", "2"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    t_end = time.monotonic() + 120
+    while not any((root / "correspond").glob("[0-9]*.npz")):
+        assert proc.poll() is None, f"acquire ended before the kill: {proc.communicate()}"
+        assert time.monotonic() < t_end, "no frame was ever written"
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(30)
+    done = len(list((root / "correspond").glob("[0-9]*.npz")))
+    assert 1 <= done < 12
+    # the rerun gets the capture lock (no worker of the killed run holds it) and resumes
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+    assert out.returncode == 0, out.stderr
+    assert "Traceback" not in out.stderr
+    for f in range(12):
+        a = load_frame_result(frame_result_path(root, f))
+        b = load_frame_result(frame_result_path(single, f))
+        for name in ("marker_ids", "points", "reprojection_px", "observations"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), (f, name)
