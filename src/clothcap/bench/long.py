@@ -140,6 +140,15 @@ def _measured_run(args: list[str]) -> dict:
     }
 
 
+def _between_results(capture: Capture, frames: range) -> float | None:
+    """Frames per second between the first and the last frame result written (their files'
+    modification times): the throughput without the run's start and end."""
+    times = sorted(frame_result_path(capture.root, f).stat().st_mtime for f in frames)
+    if len(times) < 2 or times[-1] <= times[0]:
+        return None
+    return (len(times) - 1) / (times[-1] - times[0])
+
+
 def _children_cpu() -> float:
     """User and system CPU seconds of the child processes waited for so far (and theirs)."""
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -202,8 +211,9 @@ def bench_long(
     -------
     dict
         Markers, cameras, frames; per worker count (and on the scheduler) the acquisition's
-        seconds, frames per second, CPU seconds of its process tree, the load average it
-        started at and peak memory; the same for meshing; ``peak_total_rss_mb``.
+        seconds, frames per second (also between its first and last result written:
+        without the process's start and end), CPU seconds of its process tree, the load
+        average it started at and peak memory; the same for meshing; ``peak_total_rss_mb``.
 
     Raises
     ------
@@ -234,6 +244,7 @@ def bench_long(
         run = _measured_run(["acquire", root, *frames, *how])
         run["frames"] = len(timed)
         run["frames_per_second"] = len(timed) / run["seconds"]
+        run["frames_per_second_between_results"] = _between_results(capture, timed)
         out["acquire"][label] = run
     out["acquire"]["frames_reused"] = _reuse_results(capture, timed)
     run = _measured_run(["mesh", root, "--window", str(window), "--force"])
