@@ -141,12 +141,17 @@ def _measured_run(args: list[str]) -> dict:
 
 
 def _between_results(capture: Capture, frames: range) -> float | None:
-    """Frames per second between the first and the last frame result written (their files'
-    modification times): the throughput without the run's start and end."""
-    times = sorted(frame_result_path(capture.root, f).stat().st_mtime for f in frames)
-    if len(times) < 2 or times[-1] <= times[0]:
-        return None
-    return (len(times) - 1) / (times[-1] - times[0])
+    """Frames per second from the first frame's start to the last frame's result written
+    (each result's modification time, less its recorded ``run.seconds`` for its start): the
+    throughput without the process's start and end."""
+    starts, ends = [], []
+    for f in frames:
+        path = frame_result_path(capture.root, f)
+        end = path.stat().st_mtime
+        ends.append(end)
+        starts.append(end - float(load_frame_meta(path)["run"]["seconds"]))
+    span = max(ends) - min(starts)
+    return len(ends) / span if span > 0 else None
 
 
 def _children_cpu() -> float:
@@ -211,7 +216,7 @@ def bench_long(
     -------
     dict
         Markers, cameras, frames; per worker count (and on the scheduler) the acquisition's
-        seconds, frames per second (also between its first and last result written:
+        seconds, frames per second (also from its first frame's start to its last result:
         without the process's start and end), CPU seconds of its process tree, the load
         average it started at and peak memory; the same for meshing; ``peak_total_rss_mb``.
 
