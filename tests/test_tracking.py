@@ -1,25 +1,32 @@
 """Identities carried through time (issue 17): the tracking pass on the tiny rippling sheet,
-scored against its ground truth; planted wrong identities die out; a tracked run resumes to
-the uninterrupted result and goes stale with the results it was tracked from; ``--tracking
-off`` is the per-frame result."""
+scored against its ground truth; planted wrong identities die out; the backward pass helps a
+frame made hard from the frames after it; chunks tracked over overlapping windows equal the
+sequential run where they overlap; a tracked run resumes to the uninterrupted result and
+goes stale with the footage of its window; ``--tracking off`` is the per-frame result."""
+
+import os
+import shutil
 
 import numpy as np
 import pytest
 
+import clothcap.stages.acquire as acquire_stage
 from clothcap.analysis.capture_report import report_capture
 from clothcap.analysis.evaluate import load_truth, score_frame, visible_markers
-from clothcap.correspond.framefile import load_frame_meta, load_frame_result, save_frame_result
+from clothcap.correspond.framefile import load_frame_meta, load_frame_result
 from clothcap.correspond.iterate import correspond_frame
 from clothcap.correspond.results import FrameResult
 from clothcap.correspond.tracking import (
     TrackParams,
+    merge_labels,
     predict_centres,
     search_schedule,
     track_labels,
     tracking_failed,
 )
+from clothcap.detect import ImageMarkers, detections_path, save_detections
 from clothcap.errors import ClothcapError
-from clothcap.stages.acquire import acquire_capture, parse_frames, track_chunks
+from clothcap.stages.acquire import acquire_capture, parse_frames, track_chunks, track_windows
 from clothcap.store.capture import open_capture
 from clothcap.store.layout import frame_result_path
 from clothcap.store.results import check_results_current, load_stage_detections
@@ -95,9 +102,11 @@ def test_identities_are_carried_from_frame_to_frame(tracked):
         # Tracking alone reconstructs nearly every marker; the schedule adds few.
         assert first.reconstructed >= 0.95 * len(res.marker_ids), (f, first)
         run = load_frame_meta(frame_result_path(tracked, f))["run"]
-        assert [s[0] for s in run["tracked_from"]] == [f - 1, f - 2][: min(f, 2)]
+        assert [s[0] for s in run["tracked_window"]] == list(range(N_FRAMES))
     start = load_frame_result(frame_result_path(tracked, 0))
-    assert not any(it.tracked for it in start.iterations)
+    resolved = load_frame_meta(frame_result_path(tracked, 0))["run"]["backward_resolved"]
+    # The window's first frame is solved on its own, and again backward only if that gains.
+    assert start.iterations[0].tracked == resolved
     for rec, mis in _scores(tracked, range(N_FRAMES)):
         assert rec >= 0.98 and mis == 0
 
@@ -164,48 +173,111 @@ def _plant(result: FrameResult, rng, n_random: int, n_alike: int, reference) -> 
     )
 
 
-def test_planted_wrong_identities_die_out(tracked, tmp_path):
+def test_planted_wrong_identities_die_out(tracked, tmp_path, monkeypatch):
     root = copy_capture(tiny_capture(12), tmp_path / "cap")
     cap = open_capture(root)
-    acquire_capture(cap, [0], tracking=TrackParams(), progress=False)
-    path = frame_result_path(root, 0)
-    good = load_frame_result(path)
-    rng = np.random.default_rng(1)
-    planted = _plant(good, rng, 10, 10, cap.pattern.reference_plane)
-    save_frame_result(planted, path, run=load_frame_meta(path)["run"])
+    good = load_frame_result(frame_result_path(tracked, 0))
+    planted = _plant(good, np.random.default_rng(1), 10, 10, cap.pattern.reference_plane)
     ((_, planted_wrong),) = _scores_of(root, planted)
     assert planted_wrong >= 30  # 40 exchanged identities, a few exchanged with a close one
-    # Frame 0 is complete (its record is unchanged): frames 1.. are tracked from the planted
-    # one.
-    summary = acquire_capture(cap, range(N_FRAMES), tracking=TrackParams(), progress=False)
-    assert summary.computed == list(range(1, N_FRAMES))
+    solve = acquire_stage._solve
+
+    def planting(job, capture, rest, frame, *args, **kw):
+        """The forward pass's first frame: the planted result; the rest tracked from it."""
+        if frame == 0 and not args[3:] and not kw:
+            return planted, False
+        return solve(job, capture, rest, frame, *args, **kw)
+
+    monkeypatch.setattr(acquire_stage, "_solve", planting)
+    acquire_capture(cap, range(N_FRAMES), tracking=TrackParams(), progress=False)
     scores = _scores(root, range(1, N_FRAMES))
     wrong = [m for _, m in scores]
     assert wrong == [0] * (N_FRAMES - 1), wrong  # gone at once (0 measured), none carried on
     assert all(rec >= 0.98 for rec, _ in scores[1:]), scores
 
 
-def test_tracked_run_resumes_to_the_uninterrupted_result_and_goes_stale_with_its_sources(
+def _blur_colours(root, frame, sigmas):
+    """Every detection of a frame in every camera with Gaussian noise of ``sigmas`` colour
+    sigmas added to its colour (a frame whose colours say little, as under heavy
+    compression), in files that still match their images (so the stage reuses them)."""
+    cap = open_capture(root, check_footage=False)
+    rng = np.random.default_rng(0)
+    noise = sigmas * cap.pattern.colour_sigma
+    for c in cap.camera_names:
+        path = detections_path(root, c, frame)
+        det = load_stage_detections(path, root)
+        with np.load(path) as z:
+            inputs = str(z["inputs"])
+        colours = det.colours + rng.normal(0.0, noise, det.colours.shape)
+        blurred = ImageMarkers(det.centres, colours, det.ellipses, det.areas, det.links)
+        save_detections(path, blurred, inputs=inputs)
+
+
+def test_backward_pass_helps_a_hard_frame_from_the_frames_after_it(tracked, tmp_path):
+    """Frame 0, the window's first (solved on its own), made hard: its detections' colours
+    blurred by 5 sigma. Tracked back from frames 1 and 2 it recovers all its visible markers,
+    none wrongly; without the backward pass it misses some (0.93 measured)."""
+    scores = {}
+    for backward in (False, True):
+        root = shutil.copytree(tracked, tmp_path / f"b{backward}")  # detections too
+        _blur_colours(root, 0, 5.0)
+        params = TrackParams(backward=backward)
+        acquire_capture(open_capture(root), range(4), tracking=params, progress=False)
+        ((scores[backward]),) = _scores(root, [0])
+        run = load_frame_meta(frame_result_path(root, 0))["run"]
+        assert run["backward_resolved"] == backward
+    (alone, alone_wrong), (helped, helped_wrong) = scores[False], scores[True]
+    assert alone_wrong == 0 and helped_wrong == 0, scores
+    assert alone < 0.96 and helped >= 0.99, scores
+
+
+def test_merged_labels_drop_disagreements_and_identities_on_two_image_markers():
+    forward = [np.array([5, -1, 7, 8, -1]), np.array([], dtype=np.int64)]
+    backward = [np.array([5, 6, 9, -1, 6]), np.array([], dtype=np.int64)]
+    merged = merge_labels(forward, backward)
+    # 5 agreed; 6 backward alone but on two image markers; 7 != 9 dropped; 8 forward alone.
+    assert merged[0].tolist() == [5, -1, -1, 8, -1] and len(merged[1]) == 0
+
+
+def test_tracked_run_resumes_to_the_uninterrupted_result_and_goes_stale_with_its_window(
     tracked, tmp_path
 ):
-    root = copy_capture(tiny_capture(12), tmp_path / "cap")
+    root = shutil.copytree(tracked, tmp_path / "cap")  # results too
     cap = open_capture(root)
-    acquire_capture(cap, range(3), tracking=TrackParams(), progress=False)  # "killed" at 3
+    for f in (3, 4, 5):  # "killed" before these were written
+        frame_result_path(root, f).unlink()
     summary = acquire_capture(cap, range(N_FRAMES), tracking=TrackParams(), progress=False)
-    assert summary.computed == [3, 4, 5]  # tracked from frames 1, 2 read back
+    assert summary.computed == [3, 4, 5]
     for f in range(N_FRAMES):
         a = load_frame_result(frame_result_path(root, f))
         b = load_frame_result(frame_result_path(tracked, f))
         assert np.array_equal(a.marker_ids, b.marker_ids)
         assert np.array_equal(a.points, b.points)
     check_results_current(cap)
-    # A source result made from other inputs makes the frames tracked from it stale.
-    path = frame_result_path(root, 2)
-    meta = load_frame_meta(path)
-    run = dict(meta["run"], inputs="0" * 32)
-    save_frame_result(load_frame_result(path), path, run=run)
-    with pytest.raises(ClothcapError, match=r"\(2, 3, 4\)"):
-        check_results_current(cap)
+    # New footage of one frame makes every frame tracked over a window holding it stale.
+    image = cap.frame_path(cap.camera_names[0], 5)
+    os.utime(image, (os.stat(image).st_atime, os.stat(image).st_mtime + 10))
+    with pytest.raises(ClothcapError, match=r"\(0, 1, 2, 3, 4, 5\)"):
+        check_results_current(open_capture(root))
+
+
+def test_chunked_run_equals_the_sequential_one_where_the_chunks_overlap(tracked, tmp_path):
+    """Chunks of 3 frames tracked over windows reaching 2 frames into their neighbours:
+    where the windows overlap (frames 1-4) the results are the sequential run's."""
+    params = TrackParams(chunk_frames=3, overlap_frames=2)
+    assert track_windows(list(range(N_FRAMES)), 3, 2) == [
+        ([0, 1, 2, 3, 4], [0, 1, 2]),
+        ([1, 2, 3, 4, 5], [3, 4, 5]),
+    ]
+    root = copy_capture(tiny_capture(12), tmp_path / "cap")
+    acquire_capture(open_capture(root), range(N_FRAMES), tracking=params, progress=False)
+    for f in range(1, 5):
+        a = load_frame_result(frame_result_path(root, f))
+        b = load_frame_result(frame_result_path(tracked, f))
+        assert np.array_equal(a.marker_ids, b.marker_ids), f
+        assert np.array_equal(a.points, b.points), f
+        window = load_frame_meta(frame_result_path(root, f))["run"]["tracked_window"]
+        assert [w[0] for w in window] == ([0, 1, 2, 3, 4] if f < 3 else [1, 2, 3, 4, 5])
 
 
 def test_chunks_start_where_the_step_changes_or_the_chunk_is_full():
@@ -267,8 +339,8 @@ def test_report_shows_what_tracking_carried_per_frame(tracked, tmp_path):
 
 
 def test_chunks_on_two_workers_equal_the_chunks_in_one_process(tmp_path):
-    """Chunks of 3 frames, each started by a per-frame solve, on a local Dask cluster of two
-    workers: the same results as in this process."""
+    """Chunks of 3 frames, each tracked over a window started by a per-frame solve, on a
+    local Dask cluster of two workers: the same results as in this process."""
     params = TrackParams(chunk_frames=3)
     one = copy_capture(tiny_capture(12), tmp_path / "one")
     two = copy_capture(tiny_capture(12), tmp_path / "two")
@@ -278,7 +350,8 @@ def test_chunks_on_two_workers_equal_the_chunks_in_one_process(tmp_path):
         a = load_frame_result(frame_result_path(one, f))
         b = load_frame_result(frame_result_path(two, f))
         assert np.array_equal(a.marker_ids, b.marker_ids) and np.array_equal(a.points, b.points)
-        assert a.iterations[0].tracked == (f % 3 != 0)
+        if f > 0:  # the second chunk's first frame too: tracked from the window before it
+            assert a.iterations[0].tracked
 
 
 def test_search_after_tracking_is_short_only_when_tracking_carried_most_identities():

@@ -30,6 +30,9 @@ from clothcap.correspond.strain import ray_distance
 __all__ = [
     "PREDICTIONS",
     "TrackParams",
+    "backward_gain",
+    "forward_labels",
+    "merge_labels",
     "predict_centres",
     "search_schedule",
     "track_labels",
@@ -79,6 +82,21 @@ class TrackParams:
         this fraction of the identities it labelled in two views (fast motion the prediction
         missed): the acquire stage then also solves the frame on its own, as without
         tracking, and keeps the result that recovers more markers.
+    backward : bool
+        After the forward pass over a chunk, a backward pass from its last frame to its
+        first tracks each frame from the (final) results of the frames after it and solves
+        it again from the forward and backward labels (``merge_labels``) where that gains
+        identities (``backward_gain``), so a frame before a hard one is helped by the frame
+        after it.
+    backward_min_gain : int
+        The backward pass solves a frame again only when its backward labels give at least
+        this many identities (labelled in two or more views) the forward result lacks, or
+        contradict one of its labels.
+    overlap_frames : int
+        Each chunk is tracked over a window reaching this many frames into the chunks before
+        and after it (at the same step): the first lets its own first frame be tracked from
+        warm history, the second lets the backward pass reach its last frame. Only the
+        chunk's own frames are written.
     """
 
     radius_edges: float = 1.0
@@ -90,6 +108,9 @@ class TrackParams:
     schedule: tuple[int, ...] = (0,)
     full_search_below: float = 0.9
     min_kept: float = 0.9
+    backward: bool = True
+    backward_min_gain: int = 3
+    overlap_frames: int = 2
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "schedule", tuple(int(n) for n in self.schedule))
@@ -105,6 +126,8 @@ class TrackParams:
             raise ValueError(f"prediction must be one of {PREDICTIONS}, got {self.prediction!r}")
         if self.chunk_frames < 1:
             raise ValueError("chunk_frames must be at least 1")
+        if self.overlap_frames < 0 or self.backward_min_gain < 1:
+            raise ValueError("overlap_frames must be >= 0 and backward_min_gain >= 1")
 
 
 def predict_centres(
@@ -272,6 +295,84 @@ def search_schedule(
     if n_previous > 0 and carried >= params.full_search_below * n_previous:
         return params.schedule
     return tuple(full)
+
+
+def merge_labels(forward: list[np.ndarray], backward: list[np.ndarray]) -> list[np.ndarray]:
+    """The labels of a frame from its forward result and from tracking it backward.
+
+    Per camera and image marker: a label both give, or one alone gives, is kept; two
+    different labels are both dropped (the search decides). Then an identity on two image
+    markers of a camera is dropped from both.
+
+    Parameters
+    ----------
+    forward : list of np.ndarray
+        Per camera, (n_c,) int identities of the forward result's image markers (-1 none).
+    backward : list of np.ndarray
+        Per camera, (n_c,) int, ``track_labels``'s from the frames after (-1 none).
+
+    Returns
+    -------
+    list of np.ndarray
+        Per camera, (n_c,) int identities (-1 none), one image marker per identity.
+    """
+    out = []
+    for fw, bw in zip(forward, backward, strict=True):
+        fw, bw = np.asarray(fw, np.int64), np.asarray(bw, np.int64)
+        lab = np.where(fw >= 0, fw, bw)
+        lab[(fw >= 0) & (bw >= 0) & (fw != bw)] = -1
+        ids, counts = np.unique(lab[lab >= 0], return_counts=True)
+        lab[np.isin(lab, ids[counts > 1])] = -1
+        out.append(lab)
+    return out
+
+
+def backward_gain(result, labels: list[np.ndarray]) -> tuple[int, int]:
+    """What tracking a frame backward adds to its forward result.
+
+    Parameters
+    ----------
+    result : FrameResult
+        The frame's forward result.
+    labels : list of np.ndarray
+        ``track_labels``'s from the frames after it, per camera.
+
+    Returns
+    -------
+    new : int
+        Identities ``labels`` give two or more views that ``result`` did not recover.
+    conflicts : int
+        Image markers to which ``labels`` and ``result`` give different identities.
+    """
+    seen = np.concatenate([lab[lab >= 0] for lab in labels] or [np.zeros(0, np.int64)])
+    twice = np.flatnonzero(np.bincount(seen) >= 2) if len(seen) else np.zeros(0, np.int64)
+    new = int(np.setdiff1d(twice, result.marker_ids).size)
+    conflicts = 0
+    for fw, bw in zip(forward_labels(result, labels), labels, strict=True):
+        conflicts += int(((fw >= 0) & (bw >= 0) & (fw != bw)).sum())
+    return new, conflicts
+
+
+def forward_labels(result, labels: list[np.ndarray]) -> list[np.ndarray]:
+    """A result's identities of the detected image markers (its guided ones left out).
+
+    Parameters
+    ----------
+    result : FrameResult
+    labels : list of np.ndarray
+        Per camera, an array as long as that camera's detections.
+
+    Returns
+    -------
+    list of np.ndarray
+        Per camera, (n_c,) int identities (-1 none).
+    """
+    out = []
+    for lab, like in zip(result.labels, labels, strict=True):
+        n = len(like)
+        lab = np.asarray(lab, np.int64)[:n]
+        out.append(np.concatenate([lab, np.full(n - len(lab), -1, np.int64)]))
+    return out
 
 
 def _candidates(camera, centres, colours, predicted, ids, reference, radius_m):

@@ -29,11 +29,14 @@ import cv2
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from clothcap.correspond.framefile import load_frame_meta, load_frame_result, save_frame_result
+from clothcap.correspond.framefile import load_frame_meta, save_frame_result
 from clothcap.correspond.iterate import CorrespondParams, correspond_frame
 from clothcap.correspond.strain import rest_distances
 from clothcap.correspond.tracking import (
     TrackParams,
+    backward_gain,
+    forward_labels,
+    merge_labels,
     predict_centres,
     search_schedule,
     track_labels,
@@ -264,46 +267,65 @@ def plan_frame(capture: Capture, job: AcquireJob, frame: int) -> tuple[str, tupl
 
 
 def _acquire_frame(
-    job: AcquireJob,
-    frame: int,
-    inputs: str,
-    detect_inputs: tuple,
-    tracking: TrackParams | None = None,
-    previous: tuple = (),
-) -> tuple[tuple[int, list[str], float, int, int], object]:
-    """Detect, correspond and reconstruct one frame; write its files. Runs in a worker.
+    job: AcquireJob, frame: int, inputs: str, detect_inputs: tuple
+) -> tuple[int, list[str], float, int, int]:
+    """Detect, correspond and reconstruct one frame on its own; write its files. Runs in a
+    worker.
 
     Detections whose images and parameters are unchanged are reused.
-    tracking, previous : with TrackParams, the frame is tracked from ``previous``, a tuple
-        of (frame, inputs, (ids, points)) of the results before it, the latest first
-    returns : (frame, problems, seconds, markers identified, most markers detected in a
-        view), and the FrameResult
+    returns : (frame, problems, seconds, markers identified, most markers detected in a view)
     """
     t0 = time.perf_counter()
     capture, rest = _job_context(job)
     markers, problems, views, images = _frame_markers(job, capture, frame, detect_inputs)
+    result, _ = _solve(job, capture, rest, frame, markers, images)
+    secs = time.perf_counter() - t0
+    run = {
+        "inputs": inputs,
+        "settings": acquire_settings(job),
+        "views": views,
+        "problems": problems,
+        "seconds": round(secs, 4),
+    }
+    save_frame_result(result, frame_result_path(capture.root, frame), run=run)
+    return _counts(frame, problems, secs, result, markers)
+
+
+def _counts(frame, problems, secs, result, markers) -> tuple[int, list[str], float, int, int]:
+    """What a task returns of a frame: (frame, problems, seconds, markers identified, most
+    markers detected in a view)."""
+    detected = max((len(m.centres) for m in markers if m is not None), default=0)
+    return (frame, problems, secs, len(result.marker_ids), detected)
+
+
+def _solve(
+    job: AcquireJob,
+    capture: Capture,
+    rest,
+    frame: int,
+    markers: list,
+    images: list,
+    tracking: TrackParams | None = None,
+    previous: list | None = None,
+    *,
+    seeds: list | None = None,
+):
+    """Correspond and reconstruct one frame: on its own, tracked from ``previous`` (the
+    (ids, points) of the results before it, the latest first; with ``tracking``), or from
+    ``seeds`` (labels per camera: the backward pass's). Returns the FrameResult and whether
+    the tracking pass failed and the frame's own solve was kept instead."""
     guided = job.correspond_params.guided is not None
-    tracked = None
     params = job.correspond_params
-    if tracking is not None and previous:
-        pattern = capture.pattern
-        predicted = predict_centres(
-            pattern.n_markers, [p[2] for p in previous], tracking.prediction
-        )
-        tracked = track_labels(
-            capture.cameras,
-            markers,
-            predicted,
-            pattern.reference_plane,
-            pattern.neighbours,
-            sigma=job.sigma,
-            marker_edge_m=pattern.garment.marker_edge_m,
-            params=tracking,
-        )
-        schedule = search_schedule(tracked, len(previous[0][2][0]), params.schedule, tracking)
+    pattern = capture.pattern
+    if tracking is not None and previous and seeds is None:
+        predicted = predict_centres(pattern.n_markers, previous, tracking.prediction)
+        seeds = _track(capture, job, markers, predicted, tracking)
+    if seeds is not None:
+        n_previous = len(previous[0][0]) if previous else 0
+        schedule = search_schedule(seeds, n_previous, params.schedule, tracking)
         params = replace(params, schedule=schedule)
     result = correspond_frame(
-        capture.pattern,
+        pattern,
         capture.cameras,
         markers,
         sigma=job.sigma,
@@ -311,12 +333,12 @@ def _acquire_frame(
         rest=rest,
         frame=frame,
         images=images if guided else None,
-        tracked=tracked,
+        tracked=seeds,
     )
-    failed = tracked is not None and tracking_failed(result, tracked, tracking)
+    failed = seeds is not None and tracking_failed(result, seeds, tracking)
     if failed:  # the prediction missed: also the frame on its own; the one recovering more
         alone = correspond_frame(
-            capture.pattern,
+            pattern,
             capture.cameras,
             markers,
             sigma=job.sigma,
@@ -328,20 +350,22 @@ def _acquire_frame(
         failed = len(alone.marker_ids) > len(result.marker_ids)
         if failed:
             result = alone
-    secs = time.perf_counter() - t0
-    run = {
-        "inputs": inputs,
-        "settings": acquire_settings(job, tracking),
-        "views": views,
-        "problems": problems,
-        "seconds": round(secs, 4),
-    }
-    if tracked is not None:
-        run["tracked_from"] = [[int(p[0]), p[1]] for p in previous]
-        run["tracking_failed"] = failed
-    save_frame_result(result, frame_result_path(capture.root, frame), run=run)
-    detected = max((len(m.centres) for m in markers if m is not None), default=0)
-    return (frame, problems, secs, len(result.marker_ids), detected), result
+    return result, failed
+
+
+def _track(capture: Capture, job: AcquireJob, markers: list, predicted, tracking: TrackParams):
+    """``track_labels`` of a frame's detections for the predicted centres."""
+    pattern = capture.pattern
+    return track_labels(
+        capture.cameras,
+        markers,
+        predicted,
+        pattern.reference_plane,
+        pattern.neighbours,
+        sigma=job.sigma,
+        marker_edge_m=pattern.garment.marker_edge_m,
+        params=tracking,
+    )
 
 
 def _frame_markers(job: AcquireJob, capture: Capture, frame: int, detect_inputs: tuple):
@@ -385,34 +409,72 @@ def _frame_markers(job: AcquireJob, capture: Capture, frame: int, detect_inputs:
 
 
 def _acquire_one(job: AcquireJob, frame: int, inputs: str, detect_inputs: tuple):
-    """The per-frame task: ``_acquire_frame`` without tracking, its counts."""
-    return [_acquire_frame(job, frame, inputs, detect_inputs)[0]]
+    """The per-frame task: ``_acquire_frame``'s counts."""
+    return [_acquire_frame(job, frame, inputs, detect_inputs)]
 
 
-def _acquire_chunk(job: AcquireJob, tracking: TrackParams, steps: list) -> list:
-    """Acquire the frames of one chunk in order, each tracked from the results before it.
+def _acquire_chunk(job: AcquireJob, tracking: TrackParams, window: list) -> list:
+    """Acquire a chunk's window of frames: forward, each frame tracked from the two before it
+    (the first solved on its own), then backward from the last frame to the chunk's first,
+    each frame tracked from the two after it and solved again from the merged labels where
+    that gains identities (``TrackParams.backward``); write the frames asked for.
 
-    steps : (frame, inputs, detect_inputs, sources) per frame to compute, in order;
-        ``sources`` are (frame, inputs) of the results it is tracked from, the latest first
-        (none: a full per-frame solve). A source this task did not compute is read from
-        ``correspond/`` (complete: the run planned it so).
-    returns : each frame's counts, as ``_acquire_frame``'s
+    window : (frame, own inputs, inputs, detect_inputs, write) per frame, in order; ``own
+        inputs`` is the frame's per-frame fingerprint, ``inputs`` the one its result records,
+        ``write`` whether to write it (the chunk's own frames that are not complete)
+    returns : the written frames' counts, as ``_acquire_frame``'s
     """
-    root = _job_context(job)[0].root
-    made: dict[int, tuple] = {}
+    capture, rest = _job_context(job)
+    n_markers = capture.pattern.n_markers
+    first_own = next(k for k, step in enumerate(window) if step[4])
+    forward, frames_markers, frames_images, records, secs = [], [], [], [], []
+    for k, (frame, _own, _inputs, detect_inputs, _write) in enumerate(window):
+        t0 = time.perf_counter()
+        markers, problems, views, images = _frame_markers(job, capture, frame, detect_inputs)
+        previous = [(r.marker_ids, r.points) for r in forward[max(0, k - 2) : k][::-1]]
+        result, failed = _solve(job, capture, rest, frame, markers, images, tracking, previous)
+        forward.append(result)
+        frames_markers.append(markers)
+        # Kept for the backward pass's solves (guided detection looks at the images again).
+        frames_images.append(images)
+        records.append({"views": views, "problems": problems, "tracking_failed": failed})
+        secs.append(time.perf_counter() - t0)
+    final = list(forward)
+    resolved = [False] * len(window)
+    for k in range(len(window) - 2, first_own - 1, -1) if tracking.backward else ():
+        t0 = time.perf_counter()
+        after = [(r.marker_ids, r.points) for r in final[k + 1 : k + 3]]
+        markers = frames_markers[k]
+        predicted = predict_centres(n_markers, after, tracking.prediction)
+        labels = _track(capture, job, markers, predicted, tracking)
+        new, conflicts = backward_gain(forward[k], labels)
+        if new >= tracking.backward_min_gain or conflicts:
+            seeds = merge_labels(forward_labels(forward[k], labels), labels)
+            frame = window[k][0]
+            result, _ = _solve(
+                job, capture, rest, frame, markers, frames_images[k], tracking, after, seeds=seeds
+            )
+            if len(result.marker_ids) >= len(forward[k].marker_ids) - conflicts:
+                final[k], resolved[k] = result, True
+        secs[k] += time.perf_counter() - t0
+    sources = [[int(step[0]), step[1]] for step in window]
     out = []
-    for frame, inputs, detect_inputs, sources in steps:
-        previous = []
-        for f, f_inputs in sources:
-            if f not in made:
-                res = load_frame_result(frame_result_path(root, f))
-                made[f] = (res.marker_ids, res.points)
-            previous.append((f, f_inputs, made[f]))
-        counts, result = _acquire_frame(
-            job, frame, inputs, detect_inputs, tracking, tuple(previous)
-        )
-        made[frame] = (result.marker_ids, result.points)
-        out.append(counts)
+    for k, (frame, _own, inputs, _detect_inputs, write) in enumerate(window):
+        if not write:
+            continue
+        run = {
+            "inputs": inputs,
+            "settings": acquire_settings(job, tracking),
+            "views": records[k]["views"],
+            "problems": records[k]["problems"],
+            "seconds": round(secs[k], 4),
+        }
+        if len(window) > 1:
+            run["tracked_window"] = sources
+            run["tracking_failed"] = records[k]["tracking_failed"]
+            run["backward_resolved"] = resolved[k]
+        save_frame_result(final[k], frame_result_path(capture.root, frame), run=run)
+        out.append(_counts(frame, records[k]["problems"], secs[k], final[k], frames_markers[k]))
     return out
 
 
@@ -420,7 +482,7 @@ def track_chunks(frames: list[int], chunk_frames: int) -> list[list[int]]:
     """The chunks a tracked run cuts ``frames`` into.
 
     A chunk is a run of frames at one step (``--frames`` in order; a new chunk where the step
-    changes) of at most ``chunk_frames`` frames; its first frame gets a full per-frame solve.
+    changes) of at most ``chunk_frames`` frames.
 
     Parameters
     ----------
@@ -431,37 +493,64 @@ def track_chunks(frames: list[int], chunk_frames: int) -> list[list[int]]:
     -------
     list of list of int
     """
-    chunks: list[list[int]] = []
+    return [own for _window, own in track_windows(frames, chunk_frames, 0)]
+
+
+def track_windows(
+    frames: list[int], chunk_frames: int, overlap_frames: int
+) -> list[tuple[list[int], list[int]]]:
+    """The chunks of a tracked run and the windows they are tracked over.
+
+    ``frames`` is cut into runs at one step (a new run where the step changes or the frames
+    go back), each run into chunks of at most ``chunk_frames`` frames; a chunk's window
+    reaches ``overlap_frames`` frames into the chunks before and after it in its run.
+
+    Parameters
+    ----------
+    frames : absolute frame numbers, in the order asked
+    chunk_frames : most frames per chunk
+    overlap_frames : frames of the neighbouring chunks in a window, each side
+
+    Returns
+    -------
+    list of (window, chunk)
+        Lists of frame numbers: the window tracked (forward from its first frame, a
+        per-frame solve, and backward from its last) and the chunk's own frames in it.
+    """
+    runs: list[list[int]] = []
     for f in frames:
-        c = chunks[-1] if chunks else None
-        if (
-            c is None
-            or len(c) >= chunk_frames
-            or f <= c[-1]
-            or (len(c) > 1 and f - c[-1] != c[1] - c[0])
-        ):
-            chunks.append([f])
+        r = runs[-1] if runs else None
+        if r is None or f <= r[-1] or (len(r) > 1 and f - r[-1] != r[1] - r[0]):
+            runs.append([f])
         else:
-            c.append(f)
-    return chunks
+            r.append(f)
+    out = []
+    for r in runs:
+        for a in range(0, len(r), chunk_frames):
+            b = min(a + chunk_frames, len(r))
+            lo, hi = max(0, a - overlap_frames), min(len(r), b + overlap_frames)
+            out.append((r[lo:hi], r[a:b]))
+    return out
 
 
 def _tracked_plans(capture: Capture, job: AcquireJob, tracking: TrackParams, frames: list[int]):
-    """Each frame's fingerprints in a tracked run and the chunks' steps (frame, inputs,
-    detect_inputs, sources), in order."""
-    plans, chunks = {}, []
-    history = 1 if tracking.prediction == "position" else 2
-    for chunk in track_chunks(frames, tracking.chunk_frames):
+    """Each frame's fingerprints in a tracked run and the chunks' windows (frame, own
+    inputs, inputs, detect_inputs, own), in order."""
+    plans, windows, own_plans = {}, [], {}
+    for f in frames:
+        if f not in own_plans:
+            own_plans[f] = plan_frame(capture, job, f)
+    for window, chunk in track_windows(frames, tracking.chunk_frames, tracking.overlap_frames):
+        sources = [(g, own_plans[g][0]) for g in window]
         steps = []
-        for k, f in enumerate(chunk):
-            inputs, detect_inputs = plan_frame(capture, job, f)
-            sources = tuple((s, plans[s][0]) for s in reversed(chunk[max(0, k - history) : k]))
-            if sources:
-                inputs = tracked_inputs(inputs, repr(tracking), sources)
-            plans[f] = (inputs, detect_inputs)
-            steps.append((f, inputs, detect_inputs, sources))
-        chunks.append(steps)
-    return plans, chunks
+        for g in window:
+            own, detect_inputs = own_plans[g]
+            inputs = own if len(window) == 1 else tracked_inputs(own, repr(tracking), sources)
+            if g in chunk:
+                plans[g] = (inputs, detect_inputs)
+            steps.append((g, own, inputs, detect_inputs, g in chunk))
+        windows.append(steps)
+    return plans, windows
 
 
 def acquire_settings(job: AcquireJob, tracking: TrackParams | None = None) -> dict:
@@ -611,7 +700,7 @@ def acquire_capture(
         if tracking is None:
             plans = {f: plan_frame(capture, job, f) for f in frames}
         else:
-            plans, chunks = _tracked_plans(capture, job, tracking, frames)
+            plans, windows = _tracked_plans(capture, job, tracking, frames)
         settings = acquire_settings(job, tracking)
         default = default_acquire_settings(capture)
         todo = [
@@ -637,8 +726,10 @@ def acquire_capture(
         else:
             wanted = set(todo)
             task = _acquire_chunk
-            calls = [(job, tracking, [s for s in c if s[0] in wanted]) for c in chunks]
-            calls = [call for call in calls if call[2]]
+            calls = [
+                (job, tracking, [(*s[:4], s[4] and s[0] in wanted) for s in w]) for w in windows
+            ]
+            calls = [call for call in calls if any(s[4] for s in call[2])]
         try:
             if scheduler is None and workers == 1:
                 with _one_thread():
@@ -747,5 +838,6 @@ __all__ = [
     "parse_frames",
     "plan_frame",
     "track_chunks",
+    "track_windows",
     "tracking_params",
 ]

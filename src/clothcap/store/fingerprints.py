@@ -2,9 +2,11 @@
 
 - a frame result (``correspond/NNNNNN.npz``, its ``run.inputs``): ``frame_inputs`` of
   ``acquire_inputs`` (calibration, pattern, sigma, parameters, version) and the frame's
-  footage stamps (``footage_stamp``); a tracked frame's (``run.tracked_from``) covers the
-  tracking parameters and the fingerprints of the results it was tracked from
-  (``tracked_inputs``), so it goes stale with them;
+  footage stamps (``footage_stamp``); a tracked frame's (``run.tracked_window``) covers the
+  tracking parameters and the per-frame fingerprints of every frame of the window it was
+  tracked over, forward and backward (``tracked_inputs``), so it goes stale with any of
+  them (``run.tracked_from``, of results tracked forward only, covers the results it was
+  tracked from);
 - a detection file (``detect/CAM/NNNNNN.npz``): ``detection_inputs``;
 - the mesh file (``mesh/meshes.npz``): ``mesh_inputs``, ``FRAMES.PATTERN.SETTINGS``.
 
@@ -159,7 +161,9 @@ def tracked_inputs(inputs: str, tracking: str, sources) -> str:
     ----------
     inputs : the frame's ``frame_inputs``
     tracking : ``repr`` of the TrackParams
-    sources : (frame, inputs) of each result it was tracked from, the latest first
+    sources : (frame, inputs) of each frame of the window it was tracked over, in order
+        (each frame's ``frame_inputs``), or of each result it was tracked from, the latest
+        first
 
     Returns
     -------
@@ -210,6 +214,22 @@ def result_inputs(capture: Capture, frame: int, run: dict, cache: dict) -> str |
         cache[key] = acquire_inputs_of(capture, *key)
     stamps = [footage_stamp(capture, c, frame) for c in capture.camera_names]
     inputs = frame_inputs(cache[key], frame, stamps)
+    window = run.get("tracked_window")
+    if window:
+        # Tracked over a window of frames (forward and backward): each frame's own inputs
+        # must still be the ones recorded.
+        try:
+            window = [(int(f), str(i)) for f, i in window]
+            tracking = str(settings["tracking"])
+        except (KeyError, TypeError, ValueError):
+            return None
+        for f, recorded in window:
+            if f not in capture.info.frames:
+                return None
+            own = [footage_stamp(capture, c, f) for c in capture.camera_names]
+            if frame_inputs(cache[key], f, own) != recorded:
+                return None
+        return tracked_inputs(inputs, tracking, window)
     sources = run.get("tracked_from")
     if not sources:
         return inputs
