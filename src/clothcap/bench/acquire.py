@@ -5,7 +5,6 @@ and tracked (identities carried from the frames before, ``clothcap.correspond.tr
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -15,13 +14,9 @@ from clothcap.bench.defaults import ACQUIRE_FRAMES
 from clothcap.bench.scenes import ACQUIRE_SCENES, peak_rss_mb, prepare_scene
 from clothcap.correspond.iterate import CorrespondParams, correspond_frame
 from clothcap.correspond.strain import rest_distances
-from clothcap.correspond.tracking import (
-    TrackParams,
-    predict_centres,
-    search_schedule,
-    track_labels,
-)
+from clothcap.correspond.tracking import TrackParams
 from clothcap.detect import detect_frame
+from clothcap.stages.acquire import backward_step, solve_frame
 
 
 def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1) -> dict:
@@ -38,9 +33,11 @@ def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1)
     dict
         Per scene: markers, cameras, frames timed and the median wall and CPU seconds per
         frame (detection, correspondence, total); ``tracked_*``: the CPU seconds of
-        correspondence with tracking (every frame but the first tracked from the results
-        before it, as ``clothcap acquire --tracking on``) and of the whole frame with it
-        (the same detection); and ``peak_rss_mb``.
+        correspondence with tracking (as ``clothcap acquire --tracking on`` on one chunk:
+        every frame but the first tracked from the results before it, with the fallback to
+        a frame's own solve, then the backward pass from the last frame, each frame's CPU
+        the sum of both) and of the whole frame with it (the same detection); and
+        ``peak_rss_mb``.
     """
     cv2.setNumThreads(1)
     out = {}
@@ -53,7 +50,7 @@ def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1)
         detect_s, correspond_s, total_s, cpu_s, detect_cpu_s = [], [], [], [], []
         tracked_cpu_s = []
         for _ in range(repeats):
-            previous = []
+            forward, frame_cpu, inputs = [], [], []
             for frame in capture.info.frames:
                 images = [capture.read_frame(c, frame) for c in capture.camera_names]
                 c0 = time.process_time()
@@ -73,17 +70,19 @@ def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1)
                 )
                 t2 = time.perf_counter()
                 c2 = time.process_time()
-                if previous:  # the tracked run's chain: each frame from the tracked ones
+                if forward:  # the tracked run's chain: each frame from the tracked ones
                     res, secs = _tracked_correspond(
-                        capture, markers, images, previous, params, rest
+                        capture, markers, images, forward, params, rest, frame
                     )
-                    tracked_cpu_s.append(secs)
-                previous = [(res.marker_ids, res.points)] + previous[:1]
+                forward.append(res)
+                frame_cpu.append(secs if len(forward) > 1 else 0.0)
+                inputs.append((markers, images))
                 cpu_s.append(c2 - c0)
                 detect_cpu_s.append(c1 - c0)
                 detect_s.append(t1 - t0)
                 correspond_s.append(t2 - t1)
                 total_s.append(t2 - t0)
+            tracked_cpu_s += _backward(capture, forward, frame_cpu, inputs, params, rest)[1:]
         out[name] = {
             "markers": capture.pattern.n_markers,
             "cameras": len(capture.camera_names),
@@ -112,34 +111,44 @@ def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1)
     return out
 
 
-def _tracked_correspond(capture, markers, images, previous, params, rest):
-    """The tracked result of one frame from ``previous`` [(ids, points), the latest first]
-    and the CPU seconds of tracking and correspondence."""
-    pattern = capture.pattern
-    track = TrackParams()
+def _tracked_correspond(capture, markers, images, forward, params, rest, frame):
+    """The forward tracked result of one frame from the results before it and the CPU
+    seconds of tracking and correspondence."""
     c0 = time.process_time()
-    tracked = track_labels(
+    res, _ = solve_frame(
+        capture.pattern,
         capture.cameras,
         markers,
-        predict_centres(pattern.n_markers, previous, track.prediction),
-        pattern.reference_plane,
-        pattern.neighbours,
-        sigma=pattern.colour_sigma,
-        marker_edge_m=pattern.garment.marker_edge_m,
-        params=track,
-    )
-    schedule = search_schedule(tracked, len(previous[0][0]), params.schedule, track)
-    res = correspond_frame(
-        pattern,
-        capture.cameras,
-        markers,
-        sigma=pattern.colour_sigma,
-        params=replace(params, schedule=schedule),
+        images,
+        sigma=capture.pattern.colour_sigma,
+        params=params,
         rest=rest,
-        images=images,
-        tracked=tracked,
+        frame=frame,
+        tracking=TrackParams(),
+        previous=[(r.marker_ids, r.points) for r in forward[-2:][::-1]],
     )
     return res, time.process_time() - c0
+
+
+def _backward(capture, forward, frame_cpu, inputs, params, rest) -> list[float]:
+    """The backward pass over the forward results; each frame's forward CPU seconds plus its
+    backward pass's."""
+    final, out = list(forward), list(frame_cpu)
+    for k in range(len(final) - 2, -1, -1):
+        c0 = time.process_time()
+        final[k], _ = backward_step(
+            capture.pattern,
+            capture.cameras,
+            *inputs[k],
+            forward[k],
+            [(r.marker_ids, r.points) for r in final[k + 1 : k + 3]],
+            sigma=capture.pattern.colour_sigma,
+            params=params,
+            rest=rest,
+            tracking=TrackParams(),
+        )
+        out[k] += time.process_time() - c0
+    return out
 
 
 __all__ = ["bench_acquire"]

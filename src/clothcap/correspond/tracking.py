@@ -32,6 +32,7 @@ __all__ = [
     "TrackParams",
     "backward_gain",
     "forward_labels",
+    "marker_speeds",
     "merge_labels",
     "predict_centres",
     "search_schedule",
@@ -55,6 +56,12 @@ class TrackParams:
         An image marker is a candidate for an identity when its eye ray passes within this
         many marker edges of the identity's predicted centre (constant velocity misses by up
         to 1.9 edges where the drop falls and lands, at 24 fps).
+    radius_per_speed : float
+        The radius grows with the identity's speed: at least ``radius_edges``, and this
+        times its motion between the last two frames plus ``radius_edges / 2`` (constant
+        velocity misses more the faster a marker moves: on the pants at 24 fps the 90th
+        percentile miss is about 0.4 + 0.5 x the motion per frame, in edges); 0 keeps the
+        radius fixed.
     sigma_scale : float
         The colour test uses the colour model's sigma times this (the prediction narrows the
         identities to a few, as in the proximity pass).
@@ -100,6 +107,7 @@ class TrackParams:
     """
 
     radius_edges: float = 1.0
+    radius_per_speed: float = 0.0
     sigma_scale: float = 3.0
     colour_gate: float = 1e-5
     ambiguity_margin: float = 1.0
@@ -118,8 +126,10 @@ class TrackParams:
             raise ValueError(f"schedule must be neighbour counts in 0..3, got {self.schedule}")
         if not 0 <= self.full_search_below <= 1:
             raise ValueError("full_search_below must be in [0, 1]")
-        if not self.radius_edges > 0 or not self.sigma_scale >= 1:
-            raise ValueError("radius_edges must be positive and sigma_scale >= 1")
+        if not self.radius_edges > 0 or not self.sigma_scale >= 1 or self.radius_per_speed < 0:
+            raise ValueError(
+                "radius_edges must be positive, radius_per_speed >= 0 and sigma_scale >= 1"
+            )
         if not 0 < self.colour_gate < 1 or self.ambiguity_margin < 0:
             raise ValueError("colour_gate must be in (0, 1) and ambiguity_margin >= 0")
         if self.prediction not in PREDICTIONS:
@@ -174,6 +184,30 @@ def predict_centres(
     return out
 
 
+def marker_speeds(n_markers: int, previous: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Each marker's motion between the last two frames.
+
+    Parameters
+    ----------
+    n_markers : int
+        M.
+    previous : list of (ids, points)
+        As ``predict_centres``'s, the latest first.
+
+    Returns
+    -------
+    np.ndarray
+        (M,) metres per frame, NaN where either frame did not recover the marker.
+    """
+    out = np.full(n_markers, np.nan)
+    if len(previous) < 2:
+        return out
+    a, b = np.full((n_markers, 3), np.nan), np.full((n_markers, 3), np.nan)
+    a[np.asarray(previous[0][0])] = previous[0][1]
+    b[np.asarray(previous[1][0])] = previous[1][1]
+    return np.linalg.norm(a - b, axis=1)
+
+
 def track_labels(
     cameras: CameraGroup,
     markers: list,
@@ -184,6 +218,7 @@ def track_labels(
     sigma: float,
     marker_edge_m: float,
     params: TrackParams = TrackParams(),
+    speeds: np.ndarray | None = None,
 ) -> list[np.ndarray]:
     """The identities tracking gives each camera's image markers.
 
@@ -204,6 +239,9 @@ def track_labels(
     marker_edge_m : float
         The marker triangle's edge, metres.
     params : TrackParams
+    speeds : np.ndarray or None
+        (M,) metres per frame, each marker's motion between the last two frames
+        (``marker_speeds``; NaN unknown), for ``params.radius_per_speed``; None: unknown.
 
     Returns
     -------
@@ -211,7 +249,11 @@ def track_labels(
         Per camera, (n_c,) int identities (-1 none); empty arrays for missing views.
     """
     predicted = np.asarray(predicted, dtype=np.float64)
-    radius = params.radius_edges * marker_edge_m
+    radius = np.full(len(predicted), params.radius_edges * marker_edge_m)
+    if params.radius_per_speed > 0 and speeds is not None:
+        grown = params.radius_per_speed * np.asarray(speeds, np.float64)
+        grown += 0.5 * params.radius_edges * marker_edge_m
+        radius = np.fmax(radius, grown)  # NaN speed: the fixed radius
     s2 = 2.0 * (sigma * params.sigma_scale) ** 2
     live = np.flatnonzero(np.isfinite(predicted[:, 0]))
     unpredicted = ~np.isfinite(predicted[:, 0])
@@ -376,7 +418,7 @@ def forward_labels(result, labels: list[np.ndarray]) -> list[np.ndarray]:
 
 
 def _candidates(camera, centres, colours, predicted, ids, reference, radius_m):
-    """Pairs (image marker, identity) whose eye ray passes within ``radius_m`` of the
+    """Pairs (image marker, identity) whose eye ray passes within ``radius_m`` (M,) of the
     identity's predicted centre, with the geometric cost (ray distance / radius)^2."""
     none = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
     if len(ids) == 0:
@@ -386,7 +428,7 @@ def _candidates(camera, centres, colours, predicted, ids, reference, radius_m):
     if len(ids) == 0:
         return none
     # A pixel bound of every pair, then the exact ray distance in metres.
-    bound = 1.5 * radius_m * float(camera.matrix[0, 0]) / float(depth.min())
+    bound = 1.5 * float(radius_m[ids].max()) * float(camera.matrix[0, 0]) / float(depth.min())
     pairs = cKDTree(centres).sparse_distance_matrix(
         cKDTree(camera.project(predicted[ids])), bound, output_type="ndarray"
     )
@@ -397,8 +439,8 @@ def _candidates(camera, centres, colours, predicted, ids, reference, radius_m):
     origins, directions = np.zeros((len(centres), 3)), np.zeros((len(centres), 3))
     origins[near_any], directions[near_any] = camera.rays(centres[near_any])
     r = ray_distance(predicted[cols], origins[rows], directions[rows])
-    near = r < radius_m
-    return rows[near], cols[near], (r[near] / radius_m) ** 2
+    near = r < radius_m[cols]
+    return rows[near], cols[near], (r[near] / radius_m[cols[near]]) ** 2
 
 
 def _assign(rows, cols, cost, n_image: int, margin: float) -> np.ndarray:

@@ -36,6 +36,7 @@ from clothcap.correspond.tracking import (
     TrackParams,
     backward_gain,
     forward_labels,
+    marker_speeds,
     merge_labels,
     predict_centres,
     search_schedule,
@@ -310,62 +311,180 @@ def _solve(
     *,
     seeds: list | None = None,
 ):
-    """Correspond and reconstruct one frame: on its own, tracked from ``previous`` (the
-    (ids, points) of the results before it, the latest first; with ``tracking``), or from
-    ``seeds`` (labels per camera: the backward pass's). Returns the FrameResult and whether
-    the tracking pass failed and the frame's own solve was kept instead."""
+    """``solve_frame`` with the job's settings."""
     guided = job.correspond_params.guided is not None
-    params = job.correspond_params
-    pattern = capture.pattern
+    return solve_frame(
+        capture.pattern,
+        capture.cameras,
+        markers,
+        images if guided else None,
+        sigma=job.sigma,
+        params=job.correspond_params,
+        rest=rest,
+        frame=frame,
+        tracking=tracking,
+        previous=previous,
+        seeds=seeds,
+    )
+
+
+def solve_frame(
+    pattern,
+    cameras,
+    markers: list,
+    images: list | None,
+    *,
+    sigma: float,
+    params: CorrespondParams,
+    rest,
+    frame: int,
+    tracking: TrackParams | None = None,
+    previous: list | None = None,
+    seeds: list | None = None,
+):
+    """Correspond and reconstruct one frame as the acquire stage does: on its own, tracked
+    from the results before it, or from given labels (the backward pass's).
+
+    Parameters
+    ----------
+    pattern : Pattern
+    cameras : CameraGroup
+    markers : list
+        Each camera's ImageMarkers (None: no view).
+    images : list or None
+        The images guided detection looks at (None: no guided detection).
+    sigma : float
+        Colour-model sigma.
+    params : CorrespondParams
+    rest : RestDistances
+    frame : int
+        Its number.
+    tracking : TrackParams or None
+        None: the frame on its own (the paper).
+    previous : list of (ids, points) or None
+        The results it is tracked from, the latest first (the backward pass: the ones after
+        it, the nearest first).
+    seeds : list of np.ndarray or None
+        Labels per camera to start from instead of tracking ``previous``.
+
+    Returns
+    -------
+    result : FrameResult
+    failed : bool
+        The tracking pass kept too few identities (``tracking_failed``) and the frame's own
+        solve, which recovered more, was kept instead.
+    """
+    full = params
     if tracking is not None and previous and seeds is None:
         predicted = predict_centres(pattern.n_markers, previous, tracking.prediction)
-        seeds = _track(capture, job, markers, predicted, tracking)
+        speeds = marker_speeds(pattern.n_markers, previous)
+        seeds = track_frame(pattern, cameras, markers, predicted, sigma, tracking, speeds)
     if seeds is not None:
         n_previous = len(previous[0][0]) if previous else 0
         schedule = search_schedule(seeds, n_previous, params.schedule, tracking)
         params = replace(params, schedule=schedule)
-    result = correspond_frame(
-        pattern,
-        capture.cameras,
-        markers,
-        sigma=job.sigma,
-        params=params,
-        rest=rest,
-        frame=frame,
-        images=images if guided else None,
-        tracked=seeds,
-    )
+    kw = {"sigma": sigma, "rest": rest, "frame": frame, "images": images}
+    result = correspond_frame(pattern, cameras, markers, params=params, tracked=seeds, **kw)
     failed = seeds is not None and tracking_failed(result, seeds, tracking)
     if failed:  # the prediction missed: also the frame on its own; the one recovering more
-        alone = correspond_frame(
-            pattern,
-            capture.cameras,
-            markers,
-            sigma=job.sigma,
-            params=job.correspond_params,
-            rest=rest,
-            frame=frame,
-            images=images if guided else None,
-        )
+        alone = correspond_frame(pattern, cameras, markers, params=full, **kw)
         failed = len(alone.marker_ids) > len(result.marker_ids)
         if failed:
             result = alone
     return result, failed
 
 
-def _track(capture: Capture, job: AcquireJob, markers: list, predicted, tracking: TrackParams):
-    """``track_labels`` of a frame's detections for the predicted centres."""
-    pattern = capture.pattern
+def track_frame(pattern, cameras, markers: list, predicted, sigma: float, tracking, speeds):
+    """``track_labels`` of a frame's detections for the predicted centres.
+
+    Parameters
+    ----------
+    pattern : Pattern
+    cameras : CameraGroup
+    markers : list
+        Each camera's ImageMarkers (None: no view).
+    predicted : np.ndarray
+        (M, 3) metres, ``predict_centres``'s.
+    sigma : float
+        Colour-model sigma.
+    tracking : TrackParams
+    speeds : np.ndarray
+        (M,) metres per frame, ``marker_speeds``'s.
+
+    Returns
+    -------
+    list of np.ndarray
+        Per camera, the identities of its image markers (-1 none).
+    """
     return track_labels(
-        capture.cameras,
+        cameras,
         markers,
         predicted,
         pattern.reference_plane,
         pattern.neighbours,
-        sigma=job.sigma,
+        sigma=sigma,
         marker_edge_m=pattern.garment.marker_edge_m,
         params=tracking,
+        speeds=speeds,
     )
+
+
+def backward_step(
+    pattern,
+    cameras,
+    markers: list,
+    images: list | None,
+    forward,
+    after: list,
+    *,
+    sigma: float,
+    params: CorrespondParams,
+    rest,
+    tracking: TrackParams,
+):
+    """The backward pass on one frame: tracked from the final results after it and solved
+    again from the merged labels when that gains (``TrackParams.backward_min_gain``).
+
+    Parameters
+    ----------
+    pattern, cameras, markers, images, sigma, params, rest : as ``solve_frame``'s
+    forward : FrameResult
+        The frame's forward result.
+    after : list of (ids, points)
+        The final results of the frames after it, the nearest first.
+    tracking : TrackParams
+
+    Returns
+    -------
+    result : FrameResult
+        The frame's final result (``forward`` when not solved again, or when solving again
+        recovered fewer markers than ``forward`` less the labels they disagree on).
+    resolved : bool
+        Whether it is the new solve.
+    """
+    predicted = predict_centres(pattern.n_markers, after, tracking.prediction)
+    speeds = marker_speeds(pattern.n_markers, after)
+    labels = track_frame(pattern, cameras, markers, predicted, sigma, tracking, speeds)
+    new, conflicts = backward_gain(forward, labels)
+    if new < tracking.backward_min_gain and not conflicts:
+        return forward, False
+    seeds = merge_labels(forward_labels(forward, labels), labels)
+    result, _ = solve_frame(
+        pattern,
+        cameras,
+        markers,
+        images,
+        sigma=sigma,
+        params=params,
+        rest=rest,
+        frame=forward.frame,
+        tracking=tracking,
+        previous=after,
+        seeds=seeds,
+    )
+    if len(result.marker_ids) >= len(forward.marker_ids) - conflicts:
+        return result, True
+    return forward, False
 
 
 def _frame_markers(job: AcquireJob, capture: Capture, frame: int, detect_inputs: tuple):
@@ -425,7 +544,6 @@ def _acquire_chunk(job: AcquireJob, tracking: TrackParams, window: list) -> list
     returns : the written frames' counts, as ``_acquire_frame``'s
     """
     capture, rest = _job_context(job)
-    n_markers = capture.pattern.n_markers
     first_own = next(k for k, step in enumerate(window) if step[4])
     forward, frames_markers, frames_images, records, secs = [], [], [], [], []
     for k, (frame, _own, _inputs, detect_inputs, _write) in enumerate(window):
@@ -441,21 +559,21 @@ def _acquire_chunk(job: AcquireJob, tracking: TrackParams, window: list) -> list
         secs.append(time.perf_counter() - t0)
     final = list(forward)
     resolved = [False] * len(window)
+    guided = job.correspond_params.guided is not None
     for k in range(len(window) - 2, first_own - 1, -1) if tracking.backward else ():
         t0 = time.perf_counter()
-        after = [(r.marker_ids, r.points) for r in final[k + 1 : k + 3]]
-        markers = frames_markers[k]
-        predicted = predict_centres(n_markers, after, tracking.prediction)
-        labels = _track(capture, job, markers, predicted, tracking)
-        new, conflicts = backward_gain(forward[k], labels)
-        if new >= tracking.backward_min_gain or conflicts:
-            seeds = merge_labels(forward_labels(forward[k], labels), labels)
-            frame = window[k][0]
-            result, _ = _solve(
-                job, capture, rest, frame, markers, frames_images[k], tracking, after, seeds=seeds
-            )
-            if len(result.marker_ids) >= len(forward[k].marker_ids) - conflicts:
-                final[k], resolved[k] = result, True
+        final[k], resolved[k] = backward_step(
+            capture.pattern,
+            capture.cameras,
+            frames_markers[k],
+            frames_images[k] if guided else None,
+            forward[k],
+            [(r.marker_ids, r.points) for r in final[k + 1 : k + 3]],
+            sigma=job.sigma,
+            params=job.correspond_params,
+            rest=rest,
+            tracking=tracking,
+        )
         secs[k] += time.perf_counter() - t0
     sources = [[int(step[0]), step[1]] for step in window]
     out = []
@@ -835,9 +953,12 @@ __all__ = [
     "acquire_job",
     "acquire_params",
     "acquire_settings",
+    "backward_step",
     "parse_frames",
     "plan_frame",
+    "solve_frame",
     "track_chunks",
+    "track_frame",
     "track_windows",
     "tracking_params",
 ]
