@@ -231,12 +231,14 @@ def test_backward_pass_helps_a_hard_frame_from_the_frames_after_it(tracked, tmp_
     assert alone < 0.96 and helped >= 0.99, scores
 
 
-def test_merged_labels_drop_disagreements_and_identities_on_two_image_markers():
-    forward = [np.array([5, -1, 7, 8, -1]), np.array([], dtype=np.int64)]
-    backward = [np.array([5, 6, 9, -1, 6]), np.array([], dtype=np.int64)]
+def test_merged_labels_keep_the_forward_ones_and_add_only_new_identities():
+    forward = [np.array([5, -1, 7, 8, -1, -1]), np.array([3, -1]), np.array([], dtype=np.int64)]
+    backward = [np.array([5, 6, 9, -1, 6, 3]), np.array([-1, 4]), np.array([], dtype=np.int64)]
     merged = merge_labels(forward, backward)
-    # 5 agreed; 6 backward alone but on two image markers; 7 != 9 dropped; 8 forward alone.
-    assert merged[0].tolist() == [5, -1, -1, 8, -1] and len(merged[1]) == 0
+    # 5 agreed; 6 backward alone but on two image markers; 7 over 9 (forward wins); 8 forward
+    # alone; 3 the forward result has (camera 1); 4 new.
+    assert merged[0].tolist() == [5, -1, 7, 8, -1, -1]
+    assert merged[1].tolist() == [3, 4] and len(merged[2]) == 0
 
 
 def test_tracked_run_resumes_to_the_uninterrupted_result_and_goes_stale_with_its_window(

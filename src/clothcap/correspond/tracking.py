@@ -97,8 +97,7 @@ class TrackParams:
         after it.
     backward_min_gain : int
         The backward pass solves a frame again only when its backward labels give at least
-        this many identities (labelled in two or more views) the forward result lacks, or
-        contradict one of its labels.
+        this many identities (labelled in two or more views) the forward result lacks.
     overlap_frames : int
         Each chunk is tracked over a window reaching this many frames into the chunks before
         and after it (at the same step): the first lets its own first frame be tracked from
@@ -342,9 +341,10 @@ def search_schedule(
 def merge_labels(forward: list[np.ndarray], backward: list[np.ndarray]) -> list[np.ndarray]:
     """The labels of a frame from its forward result and from tracking it backward.
 
-    Per camera and image marker: a label both give, or one alone gives, is kept; two
-    different labels are both dropped (the search decides). Then an identity on two image
-    markers of a camera is dropped from both.
+    The rule for disagreement: the forward labels, which the frame's reprojection, strain
+    and visibility tests have accepted, are kept; a backward label is added only on an image
+    marker the forward result left unlabelled and only for an identity the forward result
+    does not have, and not when it lands on two image markers of a camera.
 
     Parameters
     ----------
@@ -358,14 +358,15 @@ def merge_labels(forward: list[np.ndarray], backward: list[np.ndarray]) -> list[
     list of np.ndarray
         Per camera, (n_c,) int identities (-1 none), one image marker per identity.
     """
+    forward = [np.asarray(fw, np.int64) for fw in forward]
+    known = np.unique(np.concatenate([fw[fw >= 0] for fw in forward] or [np.zeros(0, np.int64)]))
     out = []
     for fw, bw in zip(forward, backward, strict=True):
-        fw, bw = np.asarray(fw, np.int64), np.asarray(bw, np.int64)
-        lab = np.where(fw >= 0, fw, bw)
-        lab[(fw >= 0) & (bw >= 0) & (fw != bw)] = -1
-        ids, counts = np.unique(lab[lab >= 0], return_counts=True)
-        lab[np.isin(lab, ids[counts > 1])] = -1
-        out.append(lab)
+        bw = np.asarray(bw, np.int64).copy()
+        bw[(fw >= 0) | np.isin(bw, known)] = -1
+        ids, counts = np.unique(bw[bw >= 0], return_counts=True)
+        bw[np.isin(bw, ids[counts > 1])] = -1
+        out.append(np.where(fw >= 0, fw, bw))
     return out
 
 

@@ -457,16 +457,17 @@ def backward_step(
     Returns
     -------
     result : FrameResult
-        The frame's final result (``forward`` when not solved again, or when solving again
-        recovered fewer markers than ``forward`` less the labels they disagree on).
+        The frame's final result: ``forward`` when not solved again or when solving again
+        (from the forward labels and the backward ones they leave room for,
+        ``merge_labels``) recovered no more markers.
     resolved : bool
         Whether it is the new solve.
     """
     predicted = predict_centres(pattern.n_markers, after, tracking.prediction)
     speeds = marker_speeds(pattern.n_markers, after)
     labels = track_frame(pattern, cameras, markers, predicted, sigma, tracking, speeds)
-    new, conflicts = backward_gain(forward, labels)
-    if new < tracking.backward_min_gain and not conflicts:
+    new, _conflicts = backward_gain(forward, labels)
+    if new < tracking.backward_min_gain:
         return forward, False
     seeds = merge_labels(forward_labels(forward, labels), labels)
     result, _ = solve_frame(
@@ -482,7 +483,7 @@ def backward_step(
         previous=after,
         seeds=seeds,
     )
-    if len(result.marker_ids) >= len(forward.marker_ids) - conflicts:
+    if len(result.marker_ids) > len(forward.marker_ids):
         return result, True
     return forward, False
 
