@@ -20,6 +20,7 @@ spreading.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -60,8 +61,10 @@ class TrackParams:
         The radius grows with the identity's speed: at least ``radius_edges``, and this
         times its motion between the last two frames plus ``radius_edges / 2`` (constant
         velocity misses more the faster a marker moves: on the pants at 24 fps the 90th
-        percentile miss is about 0.4 + 0.5 x the motion per frame, in edges); 0 keeps the
-        radius fixed.
+        percentile miss is about 0.4 + 0.5 x the motion per frame, in edges, and at 12 fps
+        60% of the predictions miss by over an edge); 0 keeps the radius fixed. On 4 pants
+        frames at 12 fps, 1.0 gives the tracking pass 1463 points instead of 1049 and a
+        tenth fewer labels on the wrong image marker.
     sigma_scale : float
         The colour test uses the colour model's sigma times this (the prediction narrows the
         identities to a few, as in the proximity pass).
@@ -106,7 +109,7 @@ class TrackParams:
     """
 
     radius_edges: float = 1.0
-    radius_per_speed: float = 0.0
+    radius_per_speed: float = 1.0
     sigma_scale: float = 3.0
     colour_gate: float = 1e-5
     ambiguity_margin: float = 1.0
@@ -428,14 +431,15 @@ def _candidates(camera, centres, colours, predicted, ids, reference, radius_m):
     ids, depth = ids[depth > 0], depth[depth > 0]
     if len(ids) == 0:
         return none
-    # A pixel bound of every pair, then the exact ray distance in metres.
-    bound = 1.5 * float(radius_m[ids].max()) * float(camera.matrix[0, 0]) / float(depth.min())
-    pairs = cKDTree(centres).sparse_distance_matrix(
-        cKDTree(camera.project(predicted[ids])), bound, output_type="ndarray"
-    )
-    rows, cols = pairs["i"].astype(np.int64), ids[pairs["j"]]
-    if len(rows) == 0:
+    # A pixel bound of each identity's pairs (its radius at its depth), then the exact ray
+    # distance in metres.
+    bound = 1.5 * radius_m[ids] * float(camera.matrix[0, 0]) / depth
+    near_lists = cKDTree(centres).query_ball_point(camera.project(predicted[ids]), bound)
+    counts = np.fromiter(map(len, near_lists), dtype=np.int64, count=len(near_lists))
+    if counts.sum() == 0:
         return none
+    rows = np.fromiter(chain.from_iterable(near_lists), dtype=np.int64, count=int(counts.sum()))
+    cols = np.repeat(ids, counts)
     near_any = np.unique(rows)  # each image marker's eye ray once
     origins, directions = np.zeros((len(centres), 3)), np.zeros((len(centres), 3))
     origins[near_any], directions[near_any] = camera.rays(centres[near_any])
