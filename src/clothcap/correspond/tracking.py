@@ -64,7 +64,7 @@ class TrackParams:
         percentile miss is about 0.4 + 0.5 x the motion per frame, in edges, and at 12 fps
         60% of the predictions miss by over an edge); 0 keeps the radius fixed. On 4 pants
         frames at 12 fps, 1.0 gives the tracking pass 1463 points instead of 1049 and a
-        tenth fewer labels on the wrong image marker.
+        third as many labels on the wrong image marker.
     sigma_scale : float
         The colour test uses the colour model's sigma times this (the prediction narrows the
         identities to a few, as in the proximity pass).
