@@ -20,7 +20,6 @@ spreading.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import chain
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -268,7 +267,11 @@ def track_labels(
         centres = np.asarray(mk.centres, dtype=np.float64)
         colours = np.asarray(mk.colours, dtype=np.float64)
         labels = np.full(len(centres), -1, dtype=np.int64)
-        rows, cols, cost = _candidates(cam, centres, colours, predicted, live, reference, radius)
+        # The colour gate first on the pixel pairs (slightly loose: the exact test follows).
+        max_d2 = -s2 * np.log(params.colour_gate) * (1 + 1e-6)
+        rows, cols, cost = _candidates(
+            cam, centres, colours, predicted, live, reference, radius, max_d2
+        )
         d2 = ((colours[rows] - reference[cols]) ** 2).sum(axis=1) if len(rows) else np.zeros(0)
         colour_ok = np.exp(-d2 / s2) > params.colour_gate
         rows, cols = rows[colour_ok], cols[colour_ok]
@@ -421,9 +424,27 @@ def forward_labels(result, labels: list[np.ndarray]) -> list[np.ndarray]:
     return out
 
 
-def _candidates(camera, centres, colours, predicted, ids, reference, radius_m):
+def _pixel_pairs(tree: cKDTree, points: np.ndarray, bound: np.ndarray):
+    """(image marker, point) pairs within each point's own pixel ``bound``: the points
+    grouped by bound (a factor 1.5 apart), each group's pairs within its largest bound, then
+    each pair against its point's."""
+    levels = np.ceil(np.log(bound / bound.min()) / np.log(1.5)).astype(np.int64)
+    rows, cols = [], []
+    for level in np.unique(levels):
+        sel = np.flatnonzero(levels == level)
+        pairs = tree.sparse_distance_matrix(
+            cKDTree(points[sel]), float(bound[sel].max()), output_type="ndarray"
+        )
+        keep = pairs["v"] < bound[sel][pairs["j"]]
+        rows.append(pairs["i"][keep].astype(np.int64))
+        cols.append(sel[pairs["j"][keep]])
+    return np.concatenate(rows), np.concatenate(cols)
+
+
+def _candidates(camera, centres, colours, predicted, ids, reference, radius_m, max_d2):
     """Pairs (image marker, identity) whose eye ray passes within ``radius_m`` (M,) of the
-    identity's predicted centre, with the geometric cost (ray distance / radius)^2."""
+    identity's predicted centre and whose squared colour distance is under ``max_d2``, with
+    the geometric cost (ray distance / radius)^2."""
     none = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
     if len(ids) == 0:
         return none
@@ -434,12 +455,12 @@ def _candidates(camera, centres, colours, predicted, ids, reference, radius_m):
     # A pixel bound of each identity's pairs (its radius at its depth), then the exact ray
     # distance in metres.
     bound = 1.5 * radius_m[ids] * float(camera.matrix[0, 0]) / depth
-    near_lists = cKDTree(centres).query_ball_point(camera.project(predicted[ids]), bound)
-    counts = np.fromiter(map(len, near_lists), dtype=np.int64, count=len(near_lists))
-    if counts.sum() == 0:
+    rows, cols = _pixel_pairs(cKDTree(centres), camera.project(predicted[ids]), bound)
+    cols = ids[cols]
+    fits = ((colours[rows] - reference[cols]) ** 2).sum(axis=1) < max_d2
+    rows, cols = rows[fits], cols[fits]
+    if len(rows) == 0:
         return none
-    rows = np.fromiter(chain.from_iterable(near_lists), dtype=np.int64, count=int(counts.sum()))
-    cols = np.repeat(ids, counts)
     near_any = np.unique(rows)  # each image marker's eye ray once
     origins, directions = np.zeros((len(centres), 3)), np.zeros((len(centres), 3))
     origins[near_any], directions[near_any] = camera.rays(centres[near_any])
