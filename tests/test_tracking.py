@@ -9,6 +9,7 @@ import shutil
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 import clothcap.stages.acquire as acquire_stage
 from clothcap.analysis.capture_report import report_capture
@@ -18,6 +19,8 @@ from clothcap.correspond.iterate import correspond_frame
 from clothcap.correspond.results import FrameResult
 from clothcap.correspond.tracking import (
     TrackParams,
+    _pixel_pairs,
+    marker_speeds,
     merge_labels,
     predict_centres,
     search_schedule,
@@ -393,3 +396,23 @@ def test_a_frame_whose_tracking_pass_fails_is_solved_on_its_own_too(tracked):
             p, cap.cameras, markers, sigma=p.colour_sigma, frame=4, tracked=labels
         )
         assert tracking_failed(res, labels) == failed
+
+
+def test_candidate_pairs_are_those_within_each_identitys_own_pixel_bound():
+    rng = np.random.default_rng(0)
+    centres = rng.uniform(0, 100, (300, 2))
+    points = rng.uniform(0, 100, (200, 2))
+    bound = rng.uniform(0.5, 12.0, 200)
+    rows, cols = _pixel_pairs(cKDTree(centres), points, bound)
+    d = np.linalg.norm(centres[:, None] - points[None], axis=2)
+    want = set(zip(*np.nonzero(d < bound[None]), strict=True))
+    assert set(zip(rows.tolist(), cols.tolist(), strict=True)) == want
+    assert len(rows) == len(want)
+
+
+def test_marker_speeds_are_the_motion_between_the_last_two_frames():
+    ids = np.array([0, 2])
+    x1 = np.array([[0.0, 0, 0], [1, 1, 1]])
+    speeds = marker_speeds(4, [(ids, x1), (ids[:1], x1[:1] - [0.3, 0.4, 0])])
+    assert np.isclose(speeds[0], 0.5) and np.isnan(speeds[[1, 2, 3]]).all()
+    assert np.isnan(marker_speeds(4, [(ids, x1)])).all()
