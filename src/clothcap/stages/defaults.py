@@ -27,7 +27,9 @@ MESH_MARGIN_FRAMES = 24
 ACQUIRE_METHOD = "extended"
 #: ``--tracking`` when not given (``acquire.tracking_params``; with ``--method extended``,
 #: the paper's is per frame): ``on`` carries identities from frame to frame, ``off``
-#: identifies every frame on its own.
+#: identifies every frame on its own. Off: tracking does not win on every studio scene (a tie
+#: on the drop; more mislabels and CPU on the pants; docs/reliability.md "Tracking through
+#: time").
 ACQUIRE_TRACKING = "off"
 #: Worker processes of ``acquire_capture`` and ``run_capture`` (1: in this process).
 ACQUIRE_WORKERS = 1
