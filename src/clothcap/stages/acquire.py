@@ -854,8 +854,8 @@ def acquire_capture(
             ]
             calls = [call for call in calls if any(s[4] for s in call[2])]
         try:
-            # One thread here too: in this process's frames, or in the local cluster's
-            # workers forked from it (they start with these limits).
+            # One thread here too: in this process's frames, or in the local worker
+            # processes forked from it (they start with these limits).
             with _one_thread():
                 run_frames(task, calls, done, workers=workers, scheduler=scheduler, label="acquire")
         finally:
