@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.fft import next_fast_len
 
 __all__ = [
     "BLURRED_PX",
@@ -136,7 +137,8 @@ def tile_blur(image_rgb: np.ndarray, *, max_px: int = BLUR_MAX_PX) -> tuple[np.n
     gxs = np.stack([gx[y : y + tile, x : x + tile] for y, x in corners]) * window
     gys = np.stack([gy[y : y + tile, x : x + tile] for y, x in corners]) * window
     n_lags = 2 * int(max_px) + 1  # the fit's lags plus the longest triangle's half-width
-    size = tile + n_lags  # zero padding: the correlations are linear up to n_lags
+    # Zero padding: the correlations are linear up to n_lags (a size the FFT is fast at).
+    size = next_fast_len(tile + n_lags, real=True)
     fx = np.fft.rfft2(gxs, s=(size, size))
     fy = np.fft.rfft2(gys, s=(size, size))
     cxx = np.fft.irfft2(fx * fx.conj(), s=(size, size))
