@@ -504,8 +504,6 @@ def _frame_markers(job: AcquireJob, capture: Capture, frame: int, detect_inputs:
     for cam, dfp in zip(capture.cameras, detect_inputs, strict=True):
         path = detections_path(capture.root, cam.name, frame)
         det = matching_detections(path, dfp) if job.reuse_detections else None
-        if det is not None and det.blur is None:
-            det = None  # made before detection measured motion blur
         image = None
         if det is None or guided:
             try:
