@@ -122,6 +122,14 @@ def _scene_default(name: str) -> LibraryDefault:
     "per-camera gain and white balance, k1 -0.15..-0.05, print on fabric (docs/studio.md).",
 )
 @click.option(
+    "--imperfections",
+    default=None,
+    metavar="LIST",
+    help="--camera real with only these imperfections, comma-separated: light, sensor, "
+    "colour_response (exposure, gain, white balance), fabric, lens; or all, none [all]. "
+    "Each one off is the clean studio's (docs/studio.md, 'What each imperfection costs').",
+)
+@click.option(
     "--shutter",
     default=None,
     metavar="SECONDS",
@@ -177,6 +185,7 @@ def synth(
     defocus,
     motion_blur,
     camera,
+    imperfections,
     shutter,
     mp4,
     bitrate,
@@ -212,6 +221,11 @@ def synth(
     if mp4 and jpeg is not None:
         raise ClothcapError("give --jpeg or --mp4, not both")
     shutter_s = None if shutter is None else _parse_seconds(shutter)
+    parts = None
+    if imperfections is not None:
+        if camera != "real":
+            raise ClothcapError("--imperfections is for --camera real")
+        parts = _parse_imperfections(imperfections)
     check_writable(out, "--out")
     if sim_cache is not None:
         check_writable(sim_cache, "--sim-cache")
@@ -240,6 +254,7 @@ def synth(
         unit=unit,
         sim_cache=sim_cache,
         palette=palette,
+        imperfections=parts,
     )
     cap = open_capture(path)
     with np.load(path / "truth" / "visibility.npz") as vis:
@@ -265,6 +280,23 @@ def _parse_seconds(text: str) -> float:
     if not value > 0:
         raise ClothcapError(f"--shutter {text!r}: the exposure time must be positive")
     return value
+
+
+def _parse_imperfections(text: str):
+    """``light,sensor``, ``all`` or ``none`` -> RealImperfections."""
+    from clothcap.synth.sensor import RealImperfections  # CLI start-up: imported when used
+
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if names == ["all"]:
+        return RealImperfections()
+    if names == ["none"]:
+        return RealImperfections.only(())
+    if not names:
+        raise ClothcapError(f"--imperfections {text!r}: give a comma-separated list, all or none")
+    try:
+        return RealImperfections.only(names)
+    except ClothcapError as exc:
+        raise ClothcapError(f"--imperfections {text!r}: {exc}") from None
 
 
 def _parse_size(text: str) -> tuple[int, int]:

@@ -35,7 +35,13 @@ from clothcap.pattern.colour import linear_to_srgb, srgb_to_linear
 from clothcap.pattern.design import Pattern
 from clothcap.synth.defaults import NOISE_SIGMA, SUPERSAMPLE
 from clothcap.synth.fabric import Fabric, printed_colours, weave
-from clothcap.synth.sensor import ColourResponse, RealCamera, real_sensor
+from clothcap.synth.sensor import (
+    ColourResponse,
+    RealCamera,
+    RealImperfections,
+    apply_colour_response,
+    real_sensor,
+)
 
 #: Shadow-ray origins are pushed this far off the surface (metres) to miss their own triangle.
 SHADOW_EPSILON_M = 2e-4
@@ -308,6 +314,10 @@ class RenderOptions:
         The real camera's sensor (Bayer mosaic, demosaicing, Poisson-Gaussian noise, optical
         blur; ``clothcap.synth.sensor``) in place of the clean one (``noise_sigma``,
         ``full_well`` and ``defocus_sigma_px`` then unused); its JPEG is 4:2:0.
+    imperfections : RealImperfections
+        With ``real``: which of the real camera's imperfections are on (the scene writer
+        applies the light, fabric and colour response; ``sensor`` off keeps the clean
+        sensor above).
     """
 
     supersample: int = SUPERSAMPLE
@@ -318,6 +328,7 @@ class RenderOptions:
     exposure: float = 1.0
     jpeg_quality: int | None = None
     real: RealCamera | None = None
+    imperfections: RealImperfections = RealImperfections()
 
     def __post_init__(self) -> None:
         if int(self.supersample) != self.supersample or self.supersample < 1:
@@ -841,7 +852,7 @@ def render_view(
         Geometry over the open shutter (motion blur); sub-pixel sample j is traced in
         ``shutter[j % len(shutter)]``; empty = ``geometry`` for all samples.
     colour : ColourResponse, optional
-        The camera's gain and white balance (with ``options.real``; None = neutral).
+        The camera's gain and white balance (None = neutral).
 
     Returns
     -------
@@ -896,7 +907,9 @@ def render_view(
             )
             linear[sel] = rgb.reshape(len(sel), s * s, 3).mean(axis=1)
     linear = linear.reshape(h, w, 3).astype(np.float64)
-    if options.real is None:
+    if options.real is None or not options.imperfections.sensor:
+        if colour is not None:
+            linear = apply_colour_response(linear, colour)
         image, encoded = _sensor(linear, options, seed)
     else:
         response = colour if colour is not None else ColourResponse(1.0, np.ones(3))

@@ -38,7 +38,7 @@ from clothcap.synth.defaults import (
 )
 from clothcap.synth.pants import PANTS_SPEC, make_pants_scene
 from clothcap.synth.render import RenderOptions
-from clothcap.synth.sensor import REAL_K1_RANGE, RealCamera, scene_exposure
+from clothcap.synth.sensor import REAL_K1_RANGE, RealCamera, RealImperfections, scene_exposure
 from clothcap.synth.studio import (
     SceneSpec,
     prepare_out_dir,
@@ -98,6 +98,8 @@ def make_scene(
     video_bitrate: int | None = None,
     distance_scale: float = 1.0,
     palette: str = "uniform",
+    imperfections: RealImperfections | None = None,
+    render_frames: range | None = None,
 ) -> Path:
     """Simulate, film and write the synthetic scene ``name`` as a capture folder.
 
@@ -141,6 +143,12 @@ def make_scene(
         1.5: a rig framing the whole garment, markers of 15-25 pixels).
     palette : {"uniform", "camera"}
         The pattern's colours (``new_pattern``); drop and sleeve only.
+    imperfections : RealImperfections, optional
+        With ``camera="real"``: which of its imperfections are on (default all; the lens
+        switches the rig's k1 range, the colour response the scene's exposure too).
+    render_frames : range, optional
+        Drop and sleeve: render only these frames (indices into the simulated clip, which
+        keeps its full length and its rig), numbered as in the full clip.
 
     Returns
     -------
@@ -153,7 +161,8 @@ def make_scene(
         For an unknown scene, a motion clip or simulation cache given to a scene other than
         pants, a scene of no frames, cameras or pixels, ``workers < 1``, more markers than 16-bit
         id images hold, a marker edge or a palette other than uniform given to pants, or a
-        folder that may not be written.
+        folder that may not be written; imperfections without the real camera, render frames
+        given to pants or outside the clip.
 
     Examples
     --------
@@ -174,8 +183,11 @@ def make_scene(
     if not distance_scale > 0:
         raise ClothcapError(f"the rig's distance scale must be positive, got {distance_scale}")
     real = camera == "real"
+    if imperfections is not None and not real:
+        raise ClothcapError("imperfections are the real camera's: give camera='real' too")
+    parts = (imperfections or RealImperfections()) if real else RealImperfections.only(())
     rig_options = {"distance_scale": float(distance_scale)}
-    if real:
+    if parts.lens:
         rig_options["k1_range"] = REAL_K1_RANGE
     options = RenderOptions(
         supersample=supersample,
@@ -185,7 +197,8 @@ def make_scene(
         jpeg_quality=jpeg_quality,
         # The real sensor has its own noise; --defocus adds to its lens blur.
         real=RealCamera(blur_sigma_px=float(np.hypot(0.5, defocus_sigma_px))) if real else None,
-        exposure=scene_exposure(seed) if real else 1.0,
+        exposure=scene_exposure(seed) if parts.colour_response else 1.0,
+        imperfections=parts,
     )
     if name == "pants":
         if marker_edge_m is not None:
@@ -194,6 +207,8 @@ def make_scene(
             raise ClothcapError(
                 f"palette {palette!r} is for the drop and sleeve scenes; pants are uniform"
             )
+        if render_frames is not None:
+            raise ClothcapError("render frames are for the drop and sleeve scenes, not pants")
         return make_pants_scene(
             out_dir,
             bvh=bvh,
@@ -248,6 +263,23 @@ def make_scene(
     finally:
         sim_bar.close()
     cameras = scene_rig(spec, motion, seed, **rig_options)
+    first_frame = 0
+    if render_frames is not None:
+        if len(render_frames) == 0 or render_frames.step != 1:
+            raise ClothcapError(f"render frames {render_frames}: need a non-empty range of step 1")
+        if render_frames.start < 0 or render_frames.stop > spec.n_frames:
+            raise ClothcapError(
+                f"render frames {render_frames} are outside the clip's {spec.n_frames} frames"
+            )
+        first_frame = render_frames.start
+        sl = slice(render_frames.start, render_frames.stop)
+        motion = dataclasses.replace(
+            motion,
+            vertices=motion.vertices[sl],
+            obstacles=tuple(
+                dataclasses.replace(o, vertices=o.vertices[sl]) for o in motion.obstacles
+            ),
+        )
     extra = {
         "scene": name,
         "seed": int(seed),
@@ -266,6 +298,7 @@ def make_scene(
         name=name,
         seed=seed,
         extra=extra,
+        first_frame=first_frame,
         progress=progress,
         workers=workers,
         video_bitrate=video_bitrate,

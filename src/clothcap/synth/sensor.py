@@ -16,10 +16,14 @@ calibrated lens model (``Camera.rays`` undistorts), so the footage carries exact
 distortion ``calibration.toml`` states (the real camera draws k1 in [-0.15, -0.05],
 ``REAL_K1_RANGE``). Motion blur is rendered from sub-frame geometry across the shutter
 (``clothcap.synth.studio``). See docs/studio.md.
+
+``RealImperfections`` switches the real camera's imperfections one at a time (the ablation of
+docs/studio.md, "What each imperfection costs").
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -39,6 +43,83 @@ _DEMOSAIC = {
 }
 #: Raw bit depth of the simulated sensor.
 RAW_BITS = 12
+
+
+@dataclass(frozen=True)
+class RealImperfections:
+    """Which of the real camera's imperfections are on (all by default: ``--camera real``).
+
+    Each one off leaves the clean studio's counterpart, so with none on the real camera
+    renders exactly the clean studio's images.
+
+    Attributes
+    ----------
+    light : bool
+        Soft area lights and one bounce of indirect light (``studio.REAL_LIGHT``); off: the
+        clean studio's point lights and uniform ambient.
+    sensor : bool
+        The real sensor (``real_sensor``: optical blur, Bayer mosaic and demosaicing,
+        Poisson-Gaussian noise, 12-bit raw); off: the clean studio's sensor (Gaussian read
+        and shot noise, ``RenderOptions.noise_sigma``, ``full_well``, ``defocus_sigma_px``).
+    colour_response : bool
+        The scene's exposure (``scene_exposure``) and each camera's gain and white balance
+        (``camera_colour_response``); off: exposure 1, neutral cameras.
+    fabric : bool
+        The print on fabric (``clothcap.synth.fabric``: printer profile, ink bleed, weave);
+        off: the exact requested colours on a smooth surface.
+    lens : bool
+        Lens distortion k1 in ``REAL_K1_RANGE``; off: the clean rig's lenses.
+    """
+
+    light: bool = True
+    sensor: bool = True
+    colour_response: bool = True
+    fabric: bool = True
+    lens: bool = True
+
+    @classmethod
+    def only(cls, names) -> RealImperfections:
+        """The imperfections ``names`` on and the others off.
+
+        Parameters
+        ----------
+        names : iterable of str
+            Field names (``"colour-response"`` is read as ``colour_response``).
+
+        Returns
+        -------
+        RealImperfections
+
+        Raises
+        ------
+        ClothcapError
+            For a name that is not an imperfection.
+        """
+        fields = cls.names()
+        chosen = set()
+        for name in names:
+            key = str(name).strip().replace("-", "_")
+            if key not in fields:
+                raise ClothcapError(
+                    f"unknown imperfection {name!r}; choose from {', '.join(fields)}"
+                )
+            chosen.add(key)
+        return cls(**{f: f in chosen for f in fields})
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The imperfections' names, in field order.
+
+        Returns
+        -------
+        tuple of str
+        """
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @property
+    def enabled(self) -> tuple[str, ...]:
+        """The names of the imperfections that are on, in field order."""
+        return tuple(n for n in self.names() if getattr(self, n))
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,7 @@ from clothcap.synth.render import (
     view_rays,
 )
 from clothcap.synth.rig import ring_rig
-from clothcap.synth.sensor import ColourResponse, camera_colour_response
+from clothcap.synth.sensor import ColourResponse, RealImperfections, camera_colour_response
 
 __all__ = [
     "SceneSpec",
@@ -475,7 +475,9 @@ def write_capture(
     indirect light (``REAL_LIGHT``, unless ``studio`` already does), the print sits on
     fabric (``Fabric()``, the garment's printer profile seeded by ``seed``), every camera
     has its own gain and white balance (``camera_colour_response``), and the flat shots are
-    taken by the same cameras (JPEG when the footage is compressed).
+    taken by the same cameras (JPEG when the footage is compressed); each of the light,
+    fabric and colour response only while ``options.imperfections`` has it on (the lens is
+    the rig's, the exposure ``options.exposure``).
 
     Parameters
     ----------
@@ -524,7 +526,8 @@ def write_capture(
     if video_bitrate is not None and options.jpeg_quality is not None:
         raise ClothcapError("deliver the footage as JPEG images or as video, not both")
     real = options.real is not None
-    if real and not studio.global_illumination:
+    parts = options.imperfections if real else RealImperfections.only(())
+    if parts.light and not studio.global_illumination:
         studio = dataclasses.replace(studio, **REAL_LIGHT)
     ext = ".png" if options.jpeg_quality is None else ".jpg"
     synthetic = dict(extra or {})
@@ -546,19 +549,23 @@ def write_capture(
         }
     )
     colours = None
-    if real:
+    if parts.colour_response:
         colours = tuple(camera_colour_response(seed, ci) for ci in range(len(cameras)))
-        synthetic.update(
-            {
-                "camera": "real",
-                "exposure": float(options.exposure),
-                **{f"sensor_{k}": v for k, v in dataclasses.asdict(options.real).items()},
-                **{k: getattr(studio, k) for k in REAL_LIGHT},
-                **{f"fabric_{k}": v for k, v in dataclasses.asdict(Fabric()).items()},
-                "camera_gain": [round(c.gain, 6) for c in colours],
-                "camera_white_balance": [c.white_balance.round(6).tolist() for c in colours],
-            }
-        )
+    if real:
+        # What is off is not recorded, so every key describes what the images went through.
+        synthetic.update({"camera": "real", "imperfections": list(parts.enabled)})
+        synthetic["exposure"] = float(options.exposure)
+        if parts.sensor:
+            synthetic.update(
+                {f"sensor_{k}": v for k, v in dataclasses.asdict(options.real).items()}
+            )
+        if studio.global_illumination:
+            synthetic.update({k: getattr(studio, k) for k in REAL_LIGHT})
+        if parts.fabric:
+            synthetic.update({f"fabric_{k}": v for k, v in dataclasses.asdict(Fabric()).items()})
+        if colours is not None:
+            synthetic["camera_gain"] = [round(c.gain, 6) for c in colours]
+            synthetic["camera_white_balance"] = [c.white_balance.round(6).tolist() for c in colours]
     if video_bitrate is not None:
         synthetic["video_bitrate"] = int(video_bitrate)
     info = CaptureInfo(
@@ -574,8 +581,9 @@ def write_capture(
     save_calibration(cameras, out / "calibration.toml")
     save_pattern(pattern, out / "pattern.json")
     job = _Job(pattern, motion, cameras, studio, options, int(seed), float(gap_fraction))
-    if real:
-        job = dataclasses.replace(job, fabric=Fabric(), print_seed=int(seed), colours=colours)
+    if parts.fabric:
+        job = dataclasses.replace(job, fabric=Fabric(), print_seed=int(seed))
+    job = dataclasses.replace(job, colours=colours)
     rays = [view_rays(c, options.supersample) for c in cameras]
     flat_jpeg = options.jpeg_quality or (85 if video_bitrate is not None else None)
     _write_flat(out, job, rays, flat_jpeg if real else None)
