@@ -1,17 +1,19 @@
 """What each imperfection of a real rig costs: the ablation table of docs/studio.md.
 
 Renders a short drop clip (frames 2-7 of the 48-frame drop, the sheet falling onto the cup
-and folding over it; 6 cameras at 640x480, seed 0) once per row and palette, cached under
-``CACHE/renders/``, then scores every row: ``clothcap pattern measure``, ``clothcap
-acquire`` (ours, the default method) and ``clothcap acquire --method paper``, each scored
-as ``clothcap evaluate`` scores it (``real_camera_figures.figures``). The rows:
+and folding over it; 6 cameras at 640x480, seed 0; the rig frames the whole clip) once per
+row and palette, cached under ``CACHE/renders/``, then scores every row: ``clothcap
+pattern measure``, ``clothcap acquire`` (ours, the default method) and ``clothcap acquire
+--method paper``, each scored as ``clothcap evaluate`` scores it
+(``real_camera_figures.figures``). The rows:
 
 - ``clean``: the clean studio (``--camera clean``);
 - each imperfection alone: the real camera with only ``light``, ``sensor``,
-  ``colour_response`` or ``fabric`` or ``lens`` on (``--camera real --imperfections X``;
+  ``colour_response``, ``fabric`` or ``lens`` on (``--camera real --imperfections X``;
   with none on it renders the clean studio's images exactly), the clean camera with a 1/60 s
   shutter (motion blur), the clean render delivered as JPEG q80 and H.264 3 Mbit/s
-  (``redeliver``), the clean camera at ``--distance-scale 1.7`` (small markers);
+  (``redeliver``), the clean camera at ``--distance-scale 1.7`` (small markers), also as
+  JPEG q80 and H.264;
 - all together (1/250 s shutter) as PNG, JPEG q80 and H.264, and at the wide framing
   (``--distance-scale 1.7``) as PNG, JPEG q80 and H.264.
 
@@ -78,6 +80,8 @@ ROWS = (
     ("jpeg", "JPEG q80", "clean", "jpeg"),
     ("mp4", "H.264 3 Mbit/s", "clean", "mp4"),
     ("small", "small markers (distance x1.7)", "small", "png"),
+    ("small_jpeg", "small markers, JPEG q80", "small", "jpeg"),
+    ("small_mp4", "small markers, H.264 3 Mbit/s", "small", "mp4"),
     ("all", "all, 1/250 s, PNG", "all", "png"),
     ("all_jpeg", "all, 1/250 s, JPEG q80", "all", "jpeg"),
     ("all_mp4", "all, 1/250 s, H.264 3 Mbit/s", "all", "mp4"),
@@ -237,11 +241,12 @@ def _cells(rec: dict | None) -> list[str]:
         return ["-"] * 4
     if "error" in rec:
         return [f"failed: {rec['error']}", "", "", ""]
+    recovered = rec["recovered_of_visible"]
     return [
-        f"{rec['recovered_of_visible']:.4f}",
+        f"{recovered:.4f}",
         f"{100 * rec['mislabelled']:.2f}%",
-        f"{rec['rmse_mm']:.2f}",
-        f"{rec['worst_frame_over_median']:.2f}",
+        f"{rec['rmse_mm']:.2f}" if recovered > 0 else "-",
+        f"{rec['worst_frame_over_median']:.2f}" if recovered > 0 else "-",
     ]
 
 
