@@ -22,7 +22,7 @@ from clothcap.pattern import new_pattern
 from clothcap.pattern.colour import srgb_to_linear
 from clothcap.synth.render import RenderOptions
 from clothcap.synth.rig import ring_rig
-from clothcap.synth.scenes import SCENES
+from clothcap.synth.scenes import SCENES, make_scene
 from clothcap.synth.sensor import REAL_K1_RANGE, RealCamera, RealImperfections, scene_exposure
 from clothcap.synth.studio import REAL_LIGHT, scene_rig, studio_lights, write_capture
 from tests._cli_checks import _cli, _one_line_error
@@ -215,3 +215,23 @@ def test_the_cli_switches_the_lens_alone_and_rejects_bad_names(tmp_path):
     assert not (tmp_path / "bad").exists()
     clean = _cli("synth", *common, "-o", tmp_path / "bad", "--imperfections", "light")
     _one_line_error(clean, "--imperfections", "--camera real")
+
+
+def test_render_frames_renders_part_of_the_clip_numbered_as_in_it(tmp_path):
+    small = {"n_cameras": 1, "size": (64, 48), "supersample": 1, "progress": False}
+    for bad in (range(40, 50), range(3, 3), range(0, 4, 2)):
+        with pytest.raises(ClothcapError, match="render frames"):
+            make_scene("drop", tmp_path / "c", render_frames=bad, **small)
+    assert not (tmp_path / "c").exists()
+    a = make_scene("drop", tmp_path / "a", render_frames=range(2, 4), **small)
+    info = tomllib.loads((a / "capture.toml").read_text())["capture"]
+    assert (info["first_frame"], info["n_frames"]) == (2, 2)
+    truth = np.load(a / "truth" / "markers.npz")
+    assert truth["frames"].tolist() == [2, 3]
+    assert sorted(p.name for p in (a / "footage" / "cam0").iterdir()) == [
+        "000002.png",
+        "000003.png",
+    ]
+    # Frames 2 and 3 of the falling sheet (it falls ~26 mm between them), not its start.
+    drop = truth["vertices"][0, :, 2] - truth["vertices"][1, :, 2]
+    assert 0.01 < float(np.mean(drop)) < 0.05

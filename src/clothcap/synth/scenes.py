@@ -244,6 +244,16 @@ def make_scene(
         raise ClothcapError("a scene needs at least 1 frame, 1 camera and 8x8 pixel images")
     if int(workers) < 1:
         raise ClothcapError(f"workers must be at least 1, got {workers}")
+    if render_frames is not None and (
+        len(render_frames) == 0
+        or render_frames.step != 1
+        or render_frames.start < 0
+        or render_frames.stop > spec.n_frames
+    ):
+        raise ClothcapError(
+            f"render frames {render_frames}: need a non-empty range of step 1 within the "
+            f"clip's {spec.n_frames} frames"
+        )
     out = prepare_out_dir(Path(out_dir), force)
 
     pattern = new_pattern(
@@ -265,12 +275,6 @@ def make_scene(
     cameras = scene_rig(spec, motion, seed, **rig_options)
     first_frame = 0
     if render_frames is not None:
-        if len(render_frames) == 0 or render_frames.step != 1:
-            raise ClothcapError(f"render frames {render_frames}: need a non-empty range of step 1")
-        if render_frames.start < 0 or render_frames.stop > spec.n_frames:
-            raise ClothcapError(
-                f"render frames {render_frames} are outside the clip's {spec.n_frames} frames"
-            )
         first_frame = render_frames.start
         sl = slice(render_frames.start, render_frames.stop)
         motion = dataclasses.replace(
