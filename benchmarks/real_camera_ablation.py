@@ -24,6 +24,7 @@ linked, not copied), so the table can be regenerated after acquisition changes:
 
     nice -n 10 python benchmarks/real_camera_ablation.py CACHE [--rows a,b] [--palettes p]
     python benchmarks/real_camera_ablation.py CACHE --table   # the table of the saved scores
+        [--older-than 2026-12-22T07:53:10]   # mark rows scored before a code change
 
 Scores are appended to ``CACHE/scores.jsonl`` (the latest line per row, palette and method
 counts); the markdown table is printed at the end.
@@ -250,13 +251,15 @@ def _cells(rec: dict | None) -> list[str]:
     ]
 
 
-def table(cache: Path, palettes=PALETTES) -> str:
+def table(cache: Path, palettes=PALETTES, older_than: str | None = None) -> str:
     """The markdown table of the saved scores, one block of rows per palette.
 
     Parameters
     ----------
     cache : Path
     palettes : sequence of str
+    older_than : str, optional
+        ISO time: rows scored before it are marked with a dagger.
 
     Returns
     -------
@@ -280,6 +283,9 @@ def table(cache: Path, palettes=PALETTES) -> str:
             if any_rec is not None and "error" not in any_rec:
                 px = f"{any_rec['median_visible_marker_px']:.0f}"
                 sigma = f"{any_rec['colour_sigma']:.4f}" if any_rec["colour_sigma"] else "-"
+            times = [r["time"] for r in (ours, paper) if r is not None]
+            if older_than is not None and min(times) < older_than:
+                label += " †"
             cells = [palette, label, px, sigma, *_cells(ours), *_cells(paper)]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -292,10 +298,11 @@ def main() -> None:
     parser.add_argument("--palettes", default=",".join(PALETTES))
     parser.add_argument("--render-only", action="store_true", help="render, do not score")
     parser.add_argument("--table", action="store_true", help="print the saved scores' table")
+    parser.add_argument("--older-than", default=None, help="--table: mark rows scored before")
     args = parser.parse_args()
     palettes = [p for p in args.palettes.split(",") if p]
     if args.table:
-        print(table(args.cache, palettes))
+        print(table(args.cache, palettes, args.older_than))
         return
     by_key = {r[0]: r for r in ROWS}
     wanted = list(by_key) if args.rows is None else args.rows.split(",")
