@@ -1,10 +1,12 @@
 """The acquisition benchmark (``clothcap bench acquire``): seconds per frame of detection,
-correspondence and reconstruction on one core, medians over the benchmark scenes; per frame
+correspondence and reconstruction on one core, medians over the benchmark scenes
+(``ACQUIRE_SCENES``, the ``real`` row the pants under the studio's real camera); per frame
 and tracked (identities carried from the frames before, ``clothcap.correspond.tracking``)."""
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -21,10 +23,17 @@ from clothcap.correspond.tracking import (
     search_schedule,
     track_labels,
 )
-from clothcap.detect import detect_frame
+from clothcap.detect import DetectParams, detect_frame
+from clothcap.errors import ClothcapError
+from clothcap.stages.acquire import footage_detect_params
 
 
-def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1) -> dict:
+def bench_acquire(
+    cache: Path,
+    n_frames: int = ACQUIRE_FRAMES,
+    repeats: int = 1,
+    scenes: Sequence[str] | None = None,
+) -> dict:
     """Seconds per frame (median) of detection + correspondence + reconstruction, one core.
 
     Parameters
@@ -32,6 +41,7 @@ def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1)
     cache : folder of the benchmark captures (``prepare_scene``)
     n_frames : frames per scene
     repeats : passes over the frames
+    scenes : keys of ``ACQUIRE_SCENES`` to time (None: all of them, in its order)
 
     Returns
     -------
@@ -42,10 +52,18 @@ def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1)
         before it, as ``clothcap acquire --tracking on``) and of the whole frame with it
         (the same detection); and ``peak_rss_mb``.
     """
+    names = list(ACQUIRE_SCENES) if scenes is None else list(scenes)
+    unknown = sorted(set(names) - set(ACQUIRE_SCENES))
+    if unknown:
+        raise ClothcapError(
+            f"unknown benchmark scene(s) {', '.join(unknown)}; choose from "
+            f"{', '.join(ACQUIRE_SCENES)}"
+        )
     cv2.setNumThreads(1)
     out = {}
-    for name in ACQUIRE_SCENES:
+    for name in names:
         capture = prepare_scene(name, cache, n_frames)
+        detect_params = footage_detect_params(capture, DetectParams())  # as the acquire stage
         params = CorrespondParams()
         rest = rest_distances(
             capture.pattern, params.strain_radius_edges * capture.pattern.garment.marker_edge_m
@@ -58,7 +76,7 @@ def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1)
                 images = [capture.read_frame(c, frame) for c in capture.camera_names]
                 c0 = time.process_time()
                 t0 = time.perf_counter()
-                markers = [detect_frame(img) for img in images]
+                markers = [detect_frame(img, detect_params) for img in images]
                 t1 = time.perf_counter()
                 c1 = time.process_time()
                 res = correspond_frame(

@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 from clothcap.bench.defaults import MESH_FRAMES
-from clothcap.bench.scenes import ACQUIRE_SCENES, peak_rss_mb, prepare_scene
+from clothcap.bench.scenes import MESH_SCENES, peak_rss_mb, prepare_scene
 from clothcap.mesh import MeshParams, process_sequence
 from clothcap.progress import RecordedProgress
 from clothcap.stages.acquire import acquire_capture
@@ -29,7 +29,7 @@ def bench_mesh(cache: Path, n_frames: int = MESH_FRAMES) -> dict:
         mean hole fraction; and ``peak_rss_mb``.
     """
     out = {}
-    for name in ACQUIRE_SCENES:
+    for name in MESH_SCENES:
         capture = prepare_scene(name, cache, n_frames)
         acquire_capture(capture, workers=2, progress=False)
         results = load_results(capture)

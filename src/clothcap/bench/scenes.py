@@ -9,14 +9,25 @@ from clothcap.stages.measure import measure_capture
 from clothcap.store.capture import Capture, open_capture
 from clothcap.synth.scenes import make_scene
 
-#: The acquisition benchmark's scenes: the paper's drop, a sheet at the pants' scale (about
-#: 3000 markers, 8 cameras at 640x480; paper section 6.1) and the pants scene itself. The
-#: sheet's 1.6 cm markers are under 10 px across when the whole sheet is in view, so few are
-#: recovered there: the pants scene is the one that times a working 3000-marker capture.
-ACQUIRE_SCENES = {
+#: The mesh benchmark's scenes: the paper's drop, a sheet at the pants' scale (about 3000
+#: markers, 8 cameras at 640x480; paper section 6.1) and the pants scene itself. The sheet's
+#: 1.6 cm markers are under 10 px across when the whole sheet is in view, so few are recovered
+#: there: the pants scene is the one that times a working 3000-marker capture.
+MESH_SCENES = {
     "drop": dict(scene="drop", marker_edge_m=None, n_cameras=None),
     "pants_scale_sheet": dict(scene="drop", marker_edge_m=0.016, n_cameras=8),
     "pants": dict(scene="pants", marker_edge_m=None, n_cameras=None),
+}
+#: The acquisition benchmark's scenes: the mesh benchmark's and ``real``, the pants filmed by
+#: the studio's real camera (``make_scene(..., camera="real")``: soft and indirect light, a
+#: Bayer sensor, gain and white balance, lens distortion, print on fabric; docs/studio.md)
+#: with a 1/250 s shutter, 8 cameras at 640x480 as PNG: issue 16's speed target, under 1 s
+#: per frame on one core.
+ACQUIRE_SCENES = {
+    **MESH_SCENES,
+    "real": dict(
+        scene="pants", marker_edge_m=None, n_cameras=None, camera="real", shutter_s=1 / 250
+    ),
 }
 
 
@@ -36,8 +47,9 @@ def prepare_scene(name: str, cache: Path, n_frames: int, workers: int = 2) -> Ca
 
     Parameters
     ----------
-    name : a key of ``ACQUIRE_SCENES``
-    cache : folder of the cached captures (``CACHE/NAME-N_FRAMES``)
+    name : a key of ``ACQUIRE_SCENES`` (``MESH_SCENES``'s are among them)
+    cache : folder of the cached captures (``CACHE/NAME-N_FRAMES``; the pants simulation in
+        ``CACHE/pants-sim``)
     n_frames : frames of the capture
     workers : rendering processes
 
@@ -56,6 +68,10 @@ def prepare_scene(name: str, cache: Path, n_frames: int, workers: int = 2) -> Ca
             n_frames=n_frames,
             n_cameras=spec["n_cameras"],
             marker_edge_m=spec["marker_edge_m"],
+            camera=spec.get("camera", "clean"),
+            shutter_s=spec.get("shutter_s"),
+            # the pants rows share one simulation (the clean and the real camera film it)
+            sim_cache=cache / "pants-sim" if spec["scene"] == "pants" else None,
             workers=workers,
             force=True,
             progress=False,
@@ -67,4 +83,4 @@ def prepare_scene(name: str, cache: Path, n_frames: int, workers: int = 2) -> Ca
     return capture
 
 
-__all__ = ["ACQUIRE_SCENES", "peak_rss_mb", "prepare_scene"]
+__all__ = ["ACQUIRE_SCENES", "MESH_SCENES", "peak_rss_mb", "prepare_scene"]

@@ -47,11 +47,20 @@ def _scene_options(bench_module: str) -> Callable:
 
 @bench.command("acquire")
 @_scene_options("acquire")
-def bench_acquire_cmd(n_frames: int, cache: Path) -> None:
-    """Acquisition seconds per frame on drop and on a pants-scale sheet (one core)."""
+@click.option(
+    "--scene",
+    "scenes",
+    multiple=True,
+    help="Time only this scene (repeatable): drop, pants_scale_sheet, pants or real (the "
+    "pants under the real camera) [all of them].",
+)
+def bench_acquire_cmd(n_frames: int, cache: Path, scenes: tuple[str, ...]) -> None:
+    """Acquisition seconds per frame on one core: the drop, a pants-scale sheet, the pants,
+    and the pants under the real camera (row ``real``)."""
     from clothcap.bench.acquire import bench_acquire
 
-    click.echo(json.dumps(bench_acquire(cache, n_frames=n_frames), indent=1))
+    result = bench_acquire(cache, n_frames=n_frames, scenes=scenes or None)
+    click.echo(json.dumps(result, indent=1))
 
 
 @bench.command("mesh")
