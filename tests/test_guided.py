@@ -228,3 +228,32 @@ def test_guided_detection_recovers_markers_the_detector_missed_in_one_view(tmp_p
         assert np.array_equal(a, b)
     assert back.iterations == ours.iterations
     assert load_frame_result(save_frame_result(off, tmp_path / "000001.npz")).guided == ()
+
+
+def test_guided_detection_widens_its_colour_ray_with_the_colour_models_sigma(monkeypatch):
+    # A pixel 0.12 across the red ray: outside the default ray, inside one of 0.15.
+    img = _canvas()
+    plane = rgb_to_plane(RED)
+    across = np.array([-plane[1], plane[0]]) / np.hypot(*plane)
+    shifted = plane_to_rgb((0.8 * plane + 0.12 * across)[None])[0]
+    centre = _sliver(img, 30, 40, 6, shifted, alpha=1.0)
+    args = (img, centre[None], [4.0], plane[None], *_no_blobs())
+    assert len(guided_markers(*args).centres) == 0
+    assert len(guided_markers(*args, GuidedParams(max_offset=0.15)).centres) == 1
+    with pytest.raises(ValueError):
+        GuidedParams(max_offset_sigmas=-1.0)
+    # In the loop: max_offset_sigmas x sigma where that is wider than max_offset (a real
+    # camera's sigma), max_offset itself at a clean studio's sigma.
+    seen = []
+
+    def spy(*a):
+        seen.append(a[-1].max_offset)
+        return guided_markers(*a)
+
+    monkeypatch.setattr("clothcap.correspond.iterate.guided_markers", spy)
+    frame = sheet_frame(seed=2, colour_sigma=0.01)
+    images = _render(frame, _folded_sheet_corners(frame.pattern, 1.4, 0.2))
+    for sigma, offset in ((0.01, 0.1), (0.03, 4.5 * 0.03)):
+        seen.clear()
+        correspond_frame(frame.pattern, frame.cameras, frame.markers, sigma=sigma, images=images)
+        assert seen and np.allclose(seen, offset)

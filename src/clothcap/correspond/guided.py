@@ -36,7 +36,14 @@ class GuidedParams:
         between these fractions of the reference (blends with the gap or background lie below 1;
         noise reaches above).
     max_offset : float, colour-plane units
-        Largest colour-plane distance of a pixel from that ray.
+        Largest colour-plane distance of a pixel from that ray (and of a detected blob's pixel
+        from its colour's ray, ``owned_sigma``).
+    max_offset_sigmas : float
+        ``correspond_frame`` widens ``max_offset`` to this many colour-model sigmas where that
+        is larger: a real camera's noise and demosaicing scatter a small marker's pixels
+        across the ray (``clothcap synth sleeve --camera real``, sigma 0.033: recovered of
+        visible 0.9248 -> 0.9298 on frames 0, 3, 12 at 0.15); the clean studio's sigmas
+        (0.006-0.012) leave 0.1 as it was.
     value_floor : float in [0, 1]
         Darker pixels (HSV value) are not marker pixels.
     owned_sigma : float
@@ -69,6 +76,7 @@ class GuidedParams:
     min_coverage: float = 0.35
     max_coverage: float = 1.5
     max_offset: float = 0.1
+    max_offset_sigmas: float = 4.5
     value_floor: float = 0.25
     owned_sigma: float = 3.0
     min_pixels: int = 3
@@ -85,6 +93,8 @@ class GuidedParams:
             raise ValueError("need 0 < min_coverage < max_coverage")
         if not self.max_offset > 0 or not self.owned_sigma > 0 or not self.max_radius_px >= 1:
             raise ValueError("max_offset and owned_sigma must be positive, max_radius_px >= 1")
+        if self.max_offset_sigmas < 0:
+            raise ValueError("max_offset_sigmas must be non-negative")
         if not 0 <= self.value_floor <= 1 or self.slack_px < 0:
             raise ValueError("value_floor must be in [0, 1], slack_px >= 0")
         if self.min_saturation < 0:

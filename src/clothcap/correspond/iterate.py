@@ -10,7 +10,7 @@ from the points reconstructed so far, supplies the missing bits.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -476,6 +476,10 @@ def _guide_view(f: _Frame, p: _Pass, c: int, taken: np.ndarray) -> int:
     ids, depth, px = targets
     radius_m = params.proximity_radius_edges * f.edge
     detections = f.markers[c]
+    guided = params.guided
+    wide = guided.max_offset_sigmas * f.sigma  # noisy colours: a wider ray (GuidedParams)
+    if wide > guided.max_offset:
+        guided = replace(guided, max_offset=wide)
     found = guided_markers(
         f.images[c],
         px,
@@ -484,7 +488,7 @@ def _guide_view(f: _Frame, p: _Pass, c: int, taken: np.ndarray) -> int:
         detections.centres,
         detections.colours,
         detections.ellipses,
-        params.guided,
+        guided,
     )
     if len(found.centres) == 0:
         return 0
