@@ -5,6 +5,7 @@ and tracked (identities carried from the frames before, ``clothcap.correspond.tr
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
@@ -19,7 +20,12 @@ from clothcap.detect import detect_frame
 from clothcap.stages.acquire import backward_step, solve_frame
 
 
-def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1) -> dict:
+def bench_acquire(
+    cache: Path,
+    n_frames: int = ACQUIRE_FRAMES,
+    repeats: int = 1,
+    scenes: Sequence[str] | None = None,
+) -> dict:
     """Seconds per frame (median) of detection + correspondence + reconstruction, one core.
 
     Parameters
@@ -27,6 +33,7 @@ def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1)
     cache : folder of the benchmark captures (``prepare_scene``)
     n_frames : frames per scene
     repeats : passes over the frames
+    scenes : keys of ``ACQUIRE_SCENES`` to time, in that order (None: all)
 
     Returns
     -------
@@ -39,9 +46,12 @@ def bench_acquire(cache: Path, n_frames: int = ACQUIRE_FRAMES, repeats: int = 1)
         the sum of both) and of the whole frame with it (the same detection); and
         ``peak_rss_mb``.
     """
+    unknown = sorted(set(scenes or ()) - set(ACQUIRE_SCENES))
+    if unknown:
+        raise ValueError(f"unknown benchmark scene {unknown[0]!r}: not in {list(ACQUIRE_SCENES)}")
     cv2.setNumThreads(1)
     out = {}
-    for name in ACQUIRE_SCENES:
+    for name in ACQUIRE_SCENES if scenes is None else scenes:
         capture = prepare_scene(name, cache, n_frames)
         params = CorrespondParams()
         rest = rest_distances(

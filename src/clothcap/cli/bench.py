@@ -45,13 +45,26 @@ def _scene_options(bench_module: str) -> Callable:
     return decorate
 
 
+#: ``clothcap.bench.scenes.ACQUIRE_SCENES``' names (here so that --help imports no library).
+ACQUIRE_SCENE_NAMES = ("drop", "pants_scale_sheet", "pants")
+
+
 @bench.command("acquire")
 @_scene_options("acquire")
-def bench_acquire_cmd(n_frames: int, cache: Path) -> None:
-    """Acquisition seconds per frame on drop and on a pants-scale sheet (one core)."""
+@click.option(
+    "--scene",
+    "scenes",
+    type=click.Choice(ACQUIRE_SCENE_NAMES),
+    multiple=True,
+    help="Time only this scene (repeatable) [all three].",
+)
+def bench_acquire_cmd(n_frames: int, cache: Path, scenes: tuple[str, ...]) -> None:
+    """Acquisition seconds per frame on drop, a pants-scale sheet and the pants (one core),
+    per frame and tracked."""
     from clothcap.bench.acquire import bench_acquire
 
-    click.echo(json.dumps(bench_acquire(cache, n_frames=n_frames), indent=1))
+    chosen = scenes or None
+    click.echo(json.dumps(bench_acquire(cache, n_frames=n_frames, scenes=chosen), indent=1))
 
 
 @bench.command("mesh")
