@@ -787,7 +787,7 @@ def acquire_capture(
     ----------
     capture : Capture
     frames : absolute frame numbers (all if None)
-    workers : worker processes of a local Dask cluster (1: in this process, without Dask)
+    workers : local worker processes (1: in this process; ``clothcap.stages.scaleout``)
     scheduler : ``tcp://HOST:PORT`` of a Dask scheduler to run the frames on (default
         ``$DASK_SCHEDULER_ADDRESS``); its workers must see the capture at the same path
     sigma : colour-model sigma; the measured ``pattern.colour_sigma`` if None
@@ -854,18 +854,10 @@ def acquire_capture(
             ]
             calls = [call for call in calls if any(s[4] for s in call[2])]
         try:
-            if scheduler is None and workers == 1:
-                with _one_thread():
-                    run_frames(task, calls, done)
-            else:
-                run_frames(
-                    task,
-                    calls,
-                    done,
-                    workers=workers,
-                    scheduler=scheduler,
-                    label="acquire",
-                )
+            # One thread here too: in this process's frames, or in the local worker
+            # processes forked from it (they start with these limits).
+            with _one_thread():
+                run_frames(task, calls, done, workers=workers, scheduler=scheduler, label="acquire")
         finally:
             bar.close()
             _job_context.cache_clear()
