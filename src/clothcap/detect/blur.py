@@ -24,10 +24,12 @@ agree). The tiles' median and 90th percentile are the image's blur.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import scipy.fft
 from scipy.fft import next_fast_len
 
 __all__ = [
@@ -133,17 +135,19 @@ def tile_blur(image_rgb: np.ndarray, *, max_px: int = BLUR_MAX_PX) -> tuple[np.n
     corners = [(y, x) for y in ys for x in xs if printed[y : y + tile, x : x + tile].mean() > 0.3]
     if not corners:
         return np.zeros(0), np.zeros(0)
-    window = np.outer(np.hanning(tile), np.hanning(tile)).astype(np.float32)
+    window = _window(tile)
     gxs = np.stack([gx[y : y + tile, x : x + tile] for y, x in corners]) * window
     gys = np.stack([gy[y : y + tile, x : x + tile] for y, x in corners]) * window
     n_lags = 2 * int(max_px) + 1  # the fit's lags plus the longest triangle's half-width
     # Zero padding: the correlations are linear up to n_lags (a size the FFT is fast at).
+    # Single precision: the curves are read to a few parts in a thousand, and it halves the
+    # FFTs' cost (most of this function's).
     size = next_fast_len(tile + n_lags, real=True)
-    fx = np.fft.rfft2(gxs, s=(size, size))
-    fy = np.fft.rfft2(gys, s=(size, size))
-    cxx = np.fft.irfft2(fx * fx.conj(), s=(size, size))
-    cyy = np.fft.irfft2(fy * fy.conj(), s=(size, size))
-    cxy = np.fft.irfft2(fx * fy.conj(), s=(size, size))
+    f = scipy.fft.rfft2(np.stack([gxs, gys]).astype(np.float32), s=(size, size))
+    fx, fy = f[0], f[1]
+    cxx, cyy, cxy = scipy.fft.irfft2(
+        np.stack([fx * fx.conj(), fy * fy.conj(), fx * fy.conj()]), s=(size, size)
+    ).astype(np.float64)
     cxy = (cxy + np.roll(cxy[:, ::-1, ::-1], 1, axis=(1, 2))) / 2  # symmetric part
     theta = np.arange(_N_DIRECTIONS) * np.pi / _N_DIRECTIONS
     lags = np.arange(0, n_lags, dtype=np.float64)
@@ -157,8 +161,7 @@ def tile_blur(image_rgb: np.ndarray, *, max_px: int = BLUR_MAX_PX) -> tuple[np.n
         + 2 * (ux * uy)[:, None] * _bilinear(cxy, px, py)
     )  # (tiles, directions, lags)
     # The window's own autocorrelation damps every curve with the lag: divided out.
-    fw = np.fft.rfft2(window, s=(size, size))
-    cw = np.fft.irfft2(fw * fw.conj(), s=(size, size))[None]
+    cw = _window_autocorrelation(tile, size)[None]
     curves /= np.maximum(_bilinear(cw, px, py), 1e-3 * cw.max())
     energy = curves[:, :, 0]
     curves = curves / np.maximum(energy[:, :, None], 1e-12)
@@ -198,16 +201,7 @@ def _fit_length(along: np.ndarray, across: np.ndarray, max_px: int) -> np.ndarra
     n_lags = along.shape[1]
     candidates = np.arange(0, 2 * max_px + 1) / 2
     fit = np.arange(max_px + 1)
-    # M[k, tau, t]: weight of across(t) in the prediction of along(tau) for candidate k.
-    m = np.zeros((len(candidates), len(fit), n_lags))
-    for k, length in enumerate(candidates):
-        s = np.arange(-int(np.ceil(length)), int(np.ceil(length)) + 1)
-        w = np.maximum(length - np.abs(s), 0.0) if length >= 1 else (s == 0).astype(float)
-        w /= w.sum()
-        t = np.abs(fit[:, None] - s[None, :])
-        ok = t < n_lags
-        rows = np.broadcast_to(fit[:, None], t.shape)
-        np.add.at(m[k], (rows[ok], t[ok]), np.broadcast_to(w, t.shape)[ok])
+    m = _triangle_operator(max_px, n_lags)
     predicted = (across @ m.reshape(-1, n_lags).T).reshape(len(across), len(candidates), -1)
     predicted /= np.maximum(predicted[:, :, :1], 1e-12)
     misfit = ((predicted - along[:, None, : len(fit)]) ** 2).sum(axis=2)
@@ -220,6 +214,38 @@ def _fit_length(along: np.ndarray, across: np.ndarray, max_px: int) -> np.ndarra
     denom = lo - 2 * mid + hi
     shift = np.where(inner & (denom > 1e-12), 0.5 * (lo - hi) / np.where(denom > 0, denom, 1), 0)
     return (candidates[best] + 0.5 * np.clip(shift, -1, 1)).clip(0, None)
+
+
+@functools.lru_cache(maxsize=4)
+def _window(tile: int) -> np.ndarray:
+    """(tile, tile) float32: the tiles' 2D Hanning window."""
+    return np.outer(np.hanning(tile), np.hanning(tile)).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=4)
+def _window_autocorrelation(tile: int, size: int) -> np.ndarray:
+    """(size, size) float64: the window's circular autocorrelation, zero-padded to ``size``."""
+    fw = scipy.fft.rfft2(_window(tile).astype(np.float64), s=(size, size))
+    return scipy.fft.irfft2(fw * fw.conj(), s=(size, size))
+
+
+@functools.lru_cache(maxsize=4)
+def _triangle_operator(max_px: int, n_lags: int) -> np.ndarray:
+    """(candidates, max_px + 1, n_lags): ``M[k, tau, t]``, the weight of across(t) in the
+    prediction of along(tau) for candidate length k / 2 (read-only; the same every image)."""
+    candidates = np.arange(0, 2 * max_px + 1) / 2
+    fit = np.arange(max_px + 1)
+    m = np.zeros((len(candidates), len(fit), n_lags))
+    for k, length in enumerate(candidates):
+        s = np.arange(-int(np.ceil(length)), int(np.ceil(length)) + 1)
+        w = np.maximum(length - np.abs(s), 0.0) if length >= 1 else (s == 0).astype(float)
+        w /= w.sum()
+        t = np.abs(fit[:, None] - s[None, :])
+        ok = t < n_lags
+        rows = np.broadcast_to(fit[:, None], t.shape)
+        np.add.at(m[k], (rows[ok], t[ok]), np.broadcast_to(w, t.shape)[ok])
+    m.setflags(write=False)
+    return m
 
 
 def _bilinear(c: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
