@@ -47,11 +47,20 @@ def _scene_options(bench_module: str) -> Callable:
 
 @bench.command("acquire")
 @_scene_options("acquire")
-def bench_acquire_cmd(n_frames: int, cache: Path) -> None:
-    """Acquisition seconds per frame on drop and on a pants-scale sheet (one core)."""
+@click.option(
+    "--scene",
+    "scenes",
+    multiple=True,
+    help="Time only this scene (repeatable): drop, pants_scale_sheet, pants or real (the "
+    "pants under the real camera) [all of them].",
+)
+def bench_acquire_cmd(n_frames: int, cache: Path, scenes: tuple[str, ...]) -> None:
+    """Acquisition seconds per frame on one core: the drop, a pants-scale sheet, the pants,
+    and the pants under the real camera (row ``real``)."""
     from clothcap.bench.acquire import bench_acquire
 
-    click.echo(json.dumps(bench_acquire(cache, n_frames=n_frames), indent=1))
+    result = bench_acquire(cache, n_frames=n_frames, scenes=scenes or None)
+    click.echo(json.dumps(result, indent=1))
 
 
 @bench.command("mesh")
@@ -92,11 +101,19 @@ def bench_mesh_cmd(n_frames: int, cache: Path) -> None:
     default=None,
     help="Also mesh this many frames both windowed and as one whole sequence (memory growth).",
 )
+@click.option(
+    "--scheduler",
+    default=None,
+    help="Also time acquisition on the workers of this running Dask scheduler (tcp://HOST:PORT).",
+)
 @cache_option("Folder for the benchmark captures (made once).")
-def bench_long_cmd(n_frames, rendered, timed_frames, workers, window, whole_frames, cache) -> None:
+def bench_long_cmd(
+    n_frames, rendered, timed_frames, workers, window, whole_frames, scheduler, cache
+) -> None:
     """Frames per second and peak memory of acquisition and mesh processing on a long
     pants-scale capture (each stage its own process; memory of its whole process tree)."""
     from clothcap.bench.long import bench_long
+    from clothcap.stages.scaleout import scheduler_address
 
     try:
         counts = tuple(int(w) for w in workers.split(","))
@@ -110,6 +127,7 @@ def bench_long_cmd(n_frames, rendered, timed_frames, workers, window, whole_fram
         workers=counts,
         window=window,
         whole_frames=whole_frames,
+        scheduler=scheduler_address(scheduler),
     )
     click.echo(json.dumps(out, indent=1))
 

@@ -30,6 +30,10 @@ from clothcap.correspond.strain import ray_distance
 __all__ = [
     "PREDICTIONS",
     "TrackParams",
+    "backward_gain",
+    "forward_labels",
+    "marker_speeds",
+    "merge_labels",
     "predict_centres",
     "search_schedule",
     "track_labels",
@@ -52,6 +56,14 @@ class TrackParams:
         An image marker is a candidate for an identity when its eye ray passes within this
         many marker edges of the identity's predicted centre (constant velocity misses by up
         to 1.9 edges where the drop falls and lands, at 24 fps).
+    radius_per_speed : float
+        The radius grows with the identity's speed: at least ``radius_edges``, and this
+        times its motion between the last two frames plus ``radius_edges / 2`` (constant
+        velocity misses more the faster a marker moves: on the pants at 24 fps the 90th
+        percentile miss is about 0.4 + 0.5 x the motion per frame, in edges, and at 12 fps
+        60% of the predictions miss by over an edge); 0 keeps the radius fixed. On 4 pants
+        frames at 12 fps, 1.0 gives the tracking pass 1463 points instead of 1049 and a
+        third as many labels on the wrong image marker.
     sigma_scale : float
         The colour test uses the colour model's sigma times this (the prediction narrows the
         identities to a few, as in the proximity pass).
@@ -79,9 +91,24 @@ class TrackParams:
         this fraction of the identities it labelled in two views (fast motion the prediction
         missed): the acquire stage then also solves the frame on its own, as without
         tracking, and keeps the result that recovers more markers.
+    backward : bool
+        After the forward pass over a chunk, a backward pass from its last frame to its
+        first tracks each frame from the (final) results of the frames after it and solves
+        it again from the forward and backward labels (``merge_labels``) where that gains
+        identities (``backward_gain``), so a frame before a hard one is helped by the frame
+        after it.
+    backward_min_gain : int
+        The backward pass solves a frame again only when its backward labels give at least
+        this many identities (labelled in two or more views) the forward result lacks.
+    overlap_frames : int
+        Each chunk is tracked over a window reaching this many frames into the chunks before
+        and after it (at the same step): the first lets its own first frame be tracked from
+        warm history, the second lets the backward pass reach its last frame. Only the
+        chunk's own frames are written.
     """
 
     radius_edges: float = 1.0
+    radius_per_speed: float = 1.0
     sigma_scale: float = 3.0
     colour_gate: float = 1e-5
     ambiguity_margin: float = 1.0
@@ -90,6 +117,9 @@ class TrackParams:
     schedule: tuple[int, ...] = (0,)
     full_search_below: float = 0.9
     min_kept: float = 0.9
+    backward: bool = True
+    backward_min_gain: int = 3
+    overlap_frames: int = 2
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "schedule", tuple(int(n) for n in self.schedule))
@@ -97,14 +127,18 @@ class TrackParams:
             raise ValueError(f"schedule must be neighbour counts in 0..3, got {self.schedule}")
         if not 0 <= self.full_search_below <= 1:
             raise ValueError("full_search_below must be in [0, 1]")
-        if not self.radius_edges > 0 or not self.sigma_scale >= 1:
-            raise ValueError("radius_edges must be positive and sigma_scale >= 1")
+        if not self.radius_edges > 0 or not self.sigma_scale >= 1 or self.radius_per_speed < 0:
+            raise ValueError(
+                "radius_edges must be positive, radius_per_speed >= 0 and sigma_scale >= 1"
+            )
         if not 0 < self.colour_gate < 1 or self.ambiguity_margin < 0:
             raise ValueError("colour_gate must be in (0, 1) and ambiguity_margin >= 0")
         if self.prediction not in PREDICTIONS:
             raise ValueError(f"prediction must be one of {PREDICTIONS}, got {self.prediction!r}")
         if self.chunk_frames < 1:
             raise ValueError("chunk_frames must be at least 1")
+        if self.overlap_frames < 0 or self.backward_min_gain < 1:
+            raise ValueError("overlap_frames must be >= 0 and backward_min_gain >= 1")
 
 
 def predict_centres(
@@ -151,6 +185,30 @@ def predict_centres(
     return out
 
 
+def marker_speeds(n_markers: int, previous: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Each marker's motion between the last two frames.
+
+    Parameters
+    ----------
+    n_markers : int
+        M.
+    previous : list of (ids, points)
+        As ``predict_centres``'s, the latest first.
+
+    Returns
+    -------
+    np.ndarray
+        (M,) metres per frame, NaN where either frame did not recover the marker.
+    """
+    out = np.full(n_markers, np.nan)
+    if len(previous) < 2:
+        return out
+    a, b = np.full((n_markers, 3), np.nan), np.full((n_markers, 3), np.nan)
+    a[np.asarray(previous[0][0])] = previous[0][1]
+    b[np.asarray(previous[1][0])] = previous[1][1]
+    return np.linalg.norm(a - b, axis=1)
+
+
 def track_labels(
     cameras: CameraGroup,
     markers: list,
@@ -161,6 +219,7 @@ def track_labels(
     sigma: float,
     marker_edge_m: float,
     params: TrackParams = TrackParams(),
+    speeds: np.ndarray | None = None,
 ) -> list[np.ndarray]:
     """The identities tracking gives each camera's image markers.
 
@@ -181,6 +240,9 @@ def track_labels(
     marker_edge_m : float
         The marker triangle's edge, metres.
     params : TrackParams
+    speeds : np.ndarray or None
+        (M,) metres per frame, each marker's motion between the last two frames
+        (``marker_speeds``; NaN unknown), for ``params.radius_per_speed``; None: unknown.
 
     Returns
     -------
@@ -188,7 +250,11 @@ def track_labels(
         Per camera, (n_c,) int identities (-1 none); empty arrays for missing views.
     """
     predicted = np.asarray(predicted, dtype=np.float64)
-    radius = params.radius_edges * marker_edge_m
+    radius = np.full(len(predicted), params.radius_edges * marker_edge_m)
+    if params.radius_per_speed > 0 and speeds is not None:
+        grown = params.radius_per_speed * np.asarray(speeds, np.float64)
+        grown += 0.5 * params.radius_edges * marker_edge_m
+        radius = np.fmax(radius, grown)  # NaN speed: the fixed radius
     s2 = 2.0 * (sigma * params.sigma_scale) ** 2
     live = np.flatnonzero(np.isfinite(predicted[:, 0]))
     unpredicted = ~np.isfinite(predicted[:, 0])
@@ -201,7 +267,11 @@ def track_labels(
         centres = np.asarray(mk.centres, dtype=np.float64)
         colours = np.asarray(mk.colours, dtype=np.float64)
         labels = np.full(len(centres), -1, dtype=np.int64)
-        rows, cols, cost = _candidates(cam, centres, colours, predicted, live, reference, radius)
+        # The colour gate first on the pixel pairs (slightly loose: the exact test follows).
+        max_d2 = -s2 * np.log(params.colour_gate) * (1 + 1e-6)
+        rows, cols, cost = _candidates(
+            cam, centres, colours, predicted, live, reference, radius, max_d2
+        )
         d2 = ((colours[rows] - reference[cols]) ** 2).sum(axis=1) if len(rows) else np.zeros(0)
         colour_ok = np.exp(-d2 / s2) > params.colour_gate
         rows, cols = rows[colour_ok], cols[colour_ok]
@@ -274,9 +344,107 @@ def search_schedule(
     return tuple(full)
 
 
-def _candidates(camera, centres, colours, predicted, ids, reference, radius_m):
-    """Pairs (image marker, identity) whose eye ray passes within ``radius_m`` of the
-    identity's predicted centre, with the geometric cost (ray distance / radius)^2."""
+def merge_labels(forward: list[np.ndarray], backward: list[np.ndarray]) -> list[np.ndarray]:
+    """The labels of a frame from its forward result and from tracking it backward.
+
+    The rule for disagreement: the forward labels, which the frame's reprojection, strain
+    and visibility tests have accepted, are kept; a backward label is added only on an image
+    marker the forward result left unlabelled and only for an identity the forward result
+    does not have, and not when it lands on two image markers of a camera.
+
+    Parameters
+    ----------
+    forward : list of np.ndarray
+        Per camera, (n_c,) int identities of the forward result's image markers (-1 none).
+    backward : list of np.ndarray
+        Per camera, (n_c,) int, ``track_labels``'s from the frames after (-1 none).
+
+    Returns
+    -------
+    list of np.ndarray
+        Per camera, (n_c,) int identities (-1 none), one image marker per identity.
+    """
+    forward = [np.asarray(fw, np.int64) for fw in forward]
+    known = np.unique(np.concatenate([fw[fw >= 0] for fw in forward] or [np.zeros(0, np.int64)]))
+    out = []
+    for fw, bw in zip(forward, backward, strict=True):
+        bw = np.asarray(bw, np.int64).copy()
+        bw[(fw >= 0) | np.isin(bw, known)] = -1
+        ids, counts = np.unique(bw[bw >= 0], return_counts=True)
+        bw[np.isin(bw, ids[counts > 1])] = -1
+        out.append(np.where(fw >= 0, fw, bw))
+    return out
+
+
+def backward_gain(result, labels: list[np.ndarray]) -> tuple[int, int]:
+    """What tracking a frame backward adds to its forward result.
+
+    Parameters
+    ----------
+    result : FrameResult
+        The frame's forward result.
+    labels : list of np.ndarray
+        ``track_labels``'s from the frames after it, per camera.
+
+    Returns
+    -------
+    new : int
+        Identities ``labels`` give two or more views that ``result`` did not recover.
+    conflicts : int
+        Image markers to which ``labels`` and ``result`` give different identities.
+    """
+    seen = np.concatenate([lab[lab >= 0] for lab in labels] or [np.zeros(0, np.int64)])
+    twice = np.flatnonzero(np.bincount(seen) >= 2) if len(seen) else np.zeros(0, np.int64)
+    new = int(np.setdiff1d(twice, result.marker_ids).size)
+    conflicts = 0
+    for fw, bw in zip(forward_labels(result, labels), labels, strict=True):
+        conflicts += int(((fw >= 0) & (bw >= 0) & (fw != bw)).sum())
+    return new, conflicts
+
+
+def forward_labels(result, labels: list[np.ndarray]) -> list[np.ndarray]:
+    """A result's identities of the detected image markers (its guided ones left out).
+
+    Parameters
+    ----------
+    result : FrameResult
+    labels : list of np.ndarray
+        Per camera, an array as long as that camera's detections.
+
+    Returns
+    -------
+    list of np.ndarray
+        Per camera, (n_c,) int identities (-1 none).
+    """
+    out = []
+    for lab, like in zip(result.labels, labels, strict=True):
+        n = len(like)
+        lab = np.asarray(lab, np.int64)[:n]
+        out.append(np.concatenate([lab, np.full(n - len(lab), -1, np.int64)]))
+    return out
+
+
+def _pixel_pairs(tree: cKDTree, points: np.ndarray, bound: np.ndarray):
+    """(image marker, point) pairs within each point's own pixel ``bound``: the points
+    grouped by bound (a factor 1.5 apart), each group's pairs within its largest bound, then
+    each pair against its point's."""
+    levels = np.ceil(np.log(bound / bound.min()) / np.log(1.5)).astype(np.int64)
+    rows, cols = [], []
+    for level in np.unique(levels):
+        sel = np.flatnonzero(levels == level)
+        pairs = tree.sparse_distance_matrix(
+            cKDTree(points[sel]), float(bound[sel].max()), output_type="ndarray"
+        )
+        keep = pairs["v"] < bound[sel][pairs["j"]]
+        rows.append(pairs["i"][keep].astype(np.int64))
+        cols.append(sel[pairs["j"][keep]])
+    return np.concatenate(rows), np.concatenate(cols)
+
+
+def _candidates(camera, centres, colours, predicted, ids, reference, radius_m, max_d2):
+    """Pairs (image marker, identity) whose eye ray passes within ``radius_m`` (M,) of the
+    identity's predicted centre and whose squared colour distance is under ``max_d2``, with
+    the geometric cost (ray distance / radius)^2."""
     none = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
     if len(ids) == 0:
         return none
@@ -284,20 +452,21 @@ def _candidates(camera, centres, colours, predicted, ids, reference, radius_m):
     ids, depth = ids[depth > 0], depth[depth > 0]
     if len(ids) == 0:
         return none
-    # A pixel bound of every pair, then the exact ray distance in metres.
-    bound = 1.5 * radius_m * float(camera.matrix[0, 0]) / float(depth.min())
-    pairs = cKDTree(centres).sparse_distance_matrix(
-        cKDTree(camera.project(predicted[ids])), bound, output_type="ndarray"
-    )
-    rows, cols = pairs["i"].astype(np.int64), ids[pairs["j"]]
+    # A pixel bound of each identity's pairs (its radius at its depth), then the exact ray
+    # distance in metres.
+    bound = 1.5 * radius_m[ids] * float(camera.matrix[0, 0]) / depth
+    rows, cols = _pixel_pairs(cKDTree(centres), camera.project(predicted[ids]), bound)
+    cols = ids[cols]
+    fits = ((colours[rows] - reference[cols]) ** 2).sum(axis=1) < max_d2
+    rows, cols = rows[fits], cols[fits]
     if len(rows) == 0:
         return none
     near_any = np.unique(rows)  # each image marker's eye ray once
     origins, directions = np.zeros((len(centres), 3)), np.zeros((len(centres), 3))
     origins[near_any], directions[near_any] = camera.rays(centres[near_any])
     r = ray_distance(predicted[cols], origins[rows], directions[rows])
-    near = r < radius_m
-    return rows[near], cols[near], (r[near] / radius_m) ** 2
+    near = r < radius_m[cols]
+    return rows[near], cols[near], (r[near] / radius_m[cols[near]]) ** 2
 
 
 def _assign(rows, cols, cost, n_image: int, margin: float) -> np.ndarray:
