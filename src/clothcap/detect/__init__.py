@@ -15,6 +15,7 @@ import numpy as np
 
 from clothcap.detect.blobs import (
     COMPRESSED_DENOISE_PX,
+    COMPRESSED_UNMIX_PX,
     DEFAULT_PARAMS,
     DetectParams,
     ImageMarkers,
@@ -24,6 +25,7 @@ from clothcap.detect.blobs import (
 )
 from clothcap.detect.blur import MotionBlur, estimate_motion_blur
 from clothcap.detect.links import _links, image_neighbours
+from clothcap.detect.luma import detect_with_cells, unmix_colours
 from clothcap.detect.white import balance_white
 from clothcap.errors import ClothcapError
 from clothcap.io.atomic import atomic_path
@@ -31,6 +33,7 @@ from clothcap.io.npzfile import read_npz
 
 __all__ = [
     "COMPRESSED_DENOISE_PX",
+    "COMPRESSED_UNMIX_PX",
     "DetectParams",
     "ImageMarkers",
     "MotionBlur",
@@ -58,7 +61,9 @@ def detect_frame(image_rgb: np.ndarray, params: DetectParams = DEFAULT_PARAMS) -
         The image, sRGB.
     params : DetectParams
         The detector's settings (with ``white_balance``, the image is white-balanced first,
-        and with ``denoise_px``, smoothed by an edge-preserving filter: ``prepare_image``).
+        and with ``denoise_px``, smoothed by an edge-preserving filter: ``prepare_image``;
+        with ``luma_cells`` the markers are first found from luma, and with
+        ``unmix_sigma_px`` their colours are unmixed: ``clothcap.detect.luma``).
 
     Returns
     -------
@@ -66,9 +71,21 @@ def detect_frame(image_rgb: np.ndarray, params: DetectParams = DEFAULT_PARAMS) -
         The blobs, with ``links`` filled in and ``blur`` measured (on the image as given).
     """
     blur = estimate_motion_blur(image_rgb)
-    image_rgb = prepare_image(image_rgb, params)
-    plane = colour_plane(image_rgb)
-    markers = _detect(plane, params)
+    image = prepare_image(image_rgb, params)
+    plane = colour_plane(image)
+    markers = (
+        detect_with_cells(image_rgb, plane, params) if params.luma_cells else _detect(plane, params)
+    )
+    if params.unmix_sigma_px:
+        colours = unmix_colours(
+            image_rgb,
+            markers.centres,
+            markers.ellipses,
+            markers.areas,
+            params.unmix_sigma_px,
+            white_balance=params.white_balance,
+        )
+        markers = replace(markers, colours=colours)
     return replace(markers, links=_links(markers, params, plane), blur=blur)
 
 

@@ -120,6 +120,27 @@ class DetectParams:
         (real-camera drop at the wide framing: 0.960 recovered unfiltered, 0.909 filtered).
     denoise_levels : float
         The filter's colour sigma, in 8-bit levels.
+    luma_cells : bool or None
+        ``detect_frame`` first finds the markers as the cells that the printed gaps' luma
+        ridges enclose (``clothcap.detect.luma``; not in the paper), then the colour-plane
+        passes above find the rest. None: the stages choose (on for JPEG footage, whose
+        half-resolution chroma smears small markers; ``footage_detect_params``); off when
+        called directly.
+    luma_ridge : float
+        Smaller eigenvalue of the luma Hessian (luma in [0, 1], per pixel squared) below whose
+        negative a pixel is a gap pixel.
+    luma_sigma_px : float
+        Luma smoothing before the Hessian, pixels.
+    luma_min_area : int
+        Smallest cell, pixels.
+    luma_saturation_floor : float
+        A cell's mean colour is at least this saturated (grey floor, white cloth: no marker).
+    unmix_sigma_px : float or None
+        When positive, every marker's colour is solved for jointly from the image's chroma
+        modelled as its markers' masks blurred by a Gaussian of this many pixels
+        (``clothcap.detect.luma.unmix_colours``; not in the paper) instead of averaged over
+        the blob's core. None: the stages choose (JPEG footage: ``COMPRESSED_UNMIX_PX``);
+        0 when called directly.
     """
 
     pixel_distances: tuple[float, ...] = (0.05, 0.12, 0.3)
@@ -147,6 +168,12 @@ class DetectParams:
     white_balance: bool = True
     denoise_px: int | None = None
     denoise_levels: float = 50.0
+    luma_cells: bool | None = None
+    luma_ridge: float = 0.004
+    luma_sigma_px: float = 0.8
+    luma_min_area: int = 6
+    luma_saturation_floor: float = 0.2
+    unmix_sigma_px: float | None = None
 
     def __post_init__(self) -> None:
         d = tuple(float(x) for x in np.atleast_1d(self.pixel_distances))
@@ -190,6 +217,10 @@ class DetectParams:
                 raise ClothcapError(f"detect parameter {name} must be in [0, 2]")
         if (self.denoise_px is not None and self.denoise_px < 0) or not self.denoise_levels > 0:
             raise ClothcapError("denoise_px must be >= 0 and denoise_levels positive")
+        if not (self.luma_ridge > 0 and self.luma_sigma_px > 0 and self.luma_min_area >= 1):
+            raise ClothcapError("luma_ridge and luma_sigma_px must be positive, luma_min_area >= 1")
+        if self.unmix_sigma_px is not None and not self.unmix_sigma_px >= 0:
+            raise ClothcapError(f"unmix_sigma_px must be >= 0, got {self.unmix_sigma_px}")
         if self.link_samples < 0 or self.link_colour_tolerance < 0:
             raise ClothcapError("link_samples and link_colour_tolerance must be non-negative")
 
@@ -200,6 +231,12 @@ class DetectParams:
 
 #: The denoising filter's diameter, pixels, for compressed footage (``denoise_px`` None).
 COMPRESSED_DENOISE_PX = 5
+#: The chroma mixing blur unmixed on JPEG footage (``unmix_sigma_px`` None), pixels. On the
+#: wide real-camera drop as JPEG q80 (6 frames x 3 cameras), colour error median of the
+#: detections against the reference colours: core mean 0.146, unmixed at 0.5 px 0.109, 0.65
+#: 0.106, 0.8 0.113, 1.2 0.143, 1.6 0.178 (wider blurs over-correct with ellipse masks; with
+#: the true masks 1.4 px is best, 0.075).
+COMPRESSED_UNMIX_PX = 0.65
 
 #: The default settings (a module-level instance, so defaults are not rebuilt per call).
 DEFAULT_PARAMS = DetectParams()

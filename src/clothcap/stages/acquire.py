@@ -45,6 +45,7 @@ from clothcap.correspond.tracking import (
 )
 from clothcap.detect import (
     COMPRESSED_DENOISE_PX,
+    COMPRESSED_UNMIX_PX,
     DetectParams,
     MotionBlur,
     detect_frame,
@@ -211,7 +212,8 @@ def acquire_job(
 
 
 def footage_detect_params(capture: Capture, params: DetectParams) -> DetectParams:
-    """``params`` with its ``denoise_px`` chosen for the capture's footage, if None.
+    """``params`` with ``denoise_px``, ``luma_cells`` and ``unmix_sigma_px`` chosen for the
+    capture's footage where None.
 
     Parameters
     ----------
@@ -222,17 +224,23 @@ def footage_detect_params(capture: Capture, params: DetectParams) -> DetectParam
     -------
     DetectParams
         ``denoise_px`` ``COMPRESSED_DENOISE_PX`` when the footage is JPEG images, 0 when it
-        is video or lossless; as given when not None. The measure stage and
+        is video or lossless; as given when not None. ``luma_cells`` on and
+        ``unmix_sigma_px`` ``COMPRESSED_UNMIX_PX`` for JPEG images (4:2:0 chroma smears
+        small markers), off for video and lossless footage. The measure stage and
         both acquisition methods prepare images alike, so the reference colours are
         measured as every method sees them.
     """
+    jpeg = capture.compressed and capture.info.footage != "video"
+    if params.luma_cells is None:
+        params = dataclasses.replace(params, luma_cells=jpeg)
+    if params.unmix_sigma_px is None:
+        params = dataclasses.replace(params, unmix_sigma_px=COMPRESSED_UNMIX_PX if jpeg else 0.0)
     if params.denoise_px is not None:
         return params
     # JPEG images only: H.264's in-loop deblocking leaves no block edges or ringing for the
     # filter to remove, and the filter blends small markers into their neighbours (the
     # real-camera drop at the wide framing, 23 px markers, as H.264: 0.52 of markers of 8+ px
     # detected at colour errors of 0.109 filtered, 0.67 at 0.074 unfiltered).
-    jpeg = capture.compressed and capture.info.footage != "video"
     return dataclasses.replace(params, denoise_px=COMPRESSED_DENOISE_PX if jpeg else 0)
 
 
@@ -725,7 +733,9 @@ def acquire_params(method: str = ACQUIRE_METHOD):
         return DetectParams(), CorrespondParams()
     if method == "paper":
         return (
-            DetectParams(small_min_area=None, seed_saturation_floor=0.0),
+            DetectParams(
+                small_min_area=None, seed_saturation_floor=0.0, luma_cells=False, unmix_sigma_px=0
+            ),
             CorrespondParams(proximity_radius_edges=None, guided=None),
         )
     raise ClothcapError(f"unknown acquisition method {method!r}; choose from {ACQUIRE_METHODS}")
