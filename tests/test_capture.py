@@ -9,7 +9,7 @@ import pytest
 
 from clothcap import ClothcapError
 from clothcap.camera import CameraGroup, look_at, save_calibration
-from clothcap.detect import COMPRESSED_DENOISE_PX, DetectParams
+from clothcap.detect import COMPRESSED_DENOISE_PX, COMPRESSED_UNMIX_PX, DetectParams
 from clothcap.io.atomic import atomic_path, write_text_atomic
 from clothcap.io.captureinfo import CaptureInfo, load_capture_info, save_capture_info
 from clothcap.io.footage import VideoReader, read_video_frame
@@ -262,3 +262,13 @@ def test_detection_denoises_jpeg_footage_only(tmp_path):
     assert chosen == {"png": 0, "video": 0, "jpeg": COMPRESSED_DENOISE_PX}
     given = DetectParams(denoise_px=3)
     assert footage_detect_params(open_capture(jpeg_root), given).denoise_px == 3
+
+    # Luma cells and chroma unmixing (issue 16): JPEG's 4:2:0 chroma only.
+    def steps(root, given=None):
+        p = footage_detect_params(open_capture(root), given or DetectParams())
+        return p.luma_cells, p.unmix_sigma_px
+
+    roots = {"png": tmp_path / "p", "video": tmp_path / "v", "jpeg": jpeg_root}
+    chosen = {name: steps(root) for name, root in roots.items()}
+    assert chosen == {"png": (False, 0), "video": (False, 0), "jpeg": (True, COMPRESSED_UNMIX_PX)}
+    assert steps(jpeg_root, DetectParams(luma_cells=False, unmix_sigma_px=0)) == (False, 0)
