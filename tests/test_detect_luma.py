@@ -14,7 +14,7 @@ import pytest
 
 from clothcap.detect import DetectParams, detect_frame
 from clothcap.detect.blobs import colour_plane
-from clothcap.detect.luma import luma_ridges, marker_masks, unmix, unmix_colours
+from clothcap.detect.luma import luma_cells, luma_ridges, marker_masks, unmix, unmix_colours
 from clothcap.errors import ClothcapError
 from clothcap.pattern import rgb_to_plane
 from clothcap.pattern.colour import linear_to_srgb, srgb_to_linear
@@ -174,3 +174,30 @@ def test_luma_and_unmix_settings_are_checked():
     with pytest.raises(ClothcapError):
         DetectParams(unmix_sigma_px=-0.5)
     assert DetectParams().luma_cells is None and DetectParams().unmix_sigma_px is None
+
+
+def test_a_large_marker_split_by_a_faint_luma_ridge_is_one_cell():
+    """A bright streak across a large marker (shading, a JPEG block edge) is a luma ridge, but
+    the two cells it leaves are of one colour: merged, they are the one marker, at its
+    centre; two printed neighbours of different colours stay two."""
+    size = (64, 48)
+    image = np.full((size[1], size[0], 3), 240, np.uint8)
+    cv2.fillPoly(image, [np.array([[8, 40], [32, 4], [56, 40]], np.int32)], (200, 60, 60))
+    streak = image.copy()
+    streak[:, 31:33] = np.clip(streak[:, 31:33].astype(int) + 20, 0, 255).astype(np.uint8)
+    image = cv2.GaussianBlur(np.where(image == 240, image, streak), (0, 0), 0.5)
+    plane = colour_plane(image)
+    kwargs = dict(ridge=0.004, sigma_px=0.8, min_area=6, max_area=1500)
+    kwargs.update(saturation_floor=0.2, value_floor=0.25)
+    split, _ = luma_cells(image, plane, **kwargs)
+    merged, _ = luma_cells(image, plane, merge_distance=0.12, **kwargs)
+    assert len(split[0]) == 2
+    assert len(merged[0]) == 1
+    np.testing.assert_allclose(merged[0][0], [32, 28], atol=1.0)
+    # Printed neighbours: a blue triangle beside the red one stays its own marker.
+    pair = np.full((size[1], size[0], 3), 240, np.uint8)
+    cv2.fillPoly(pair, [np.array([[2, 40], [18, 8], [34, 40]], np.int32)], (200, 60, 60))
+    cv2.fillPoly(pair, [np.array([[36, 8], [52, 40], [62, 8]], np.int32)], (60, 60, 200))
+    pair = cv2.GaussianBlur(pair, (0, 0), 0.5)
+    both, _ = luma_cells(pair, colour_plane(pair), merge_distance=0.12, **kwargs)
+    assert len(both[0]) == 2

@@ -135,6 +135,9 @@ class DetectParams:
         Smallest cell, pixels.
     luma_saturation_floor : float
         A cell's mean colour is at least this saturated (grey floor, white cloth: no marker).
+    luma_merge_distance : float
+        Cells meeting across a ridge whose mean colours are closer in the colour plane are one
+        marker (0: no merging); printed neighbours differ by more (``regrow_distance``).
     unmix_sigma_px : float or None
         When positive, every marker's colour is solved for jointly from the image's chroma
         modelled as its markers' masks blurred by a Gaussian of this many pixels
@@ -173,6 +176,7 @@ class DetectParams:
     luma_sigma_px: float = 0.8
     luma_min_area: int = 6
     luma_saturation_floor: float = 0.2
+    luma_merge_distance: float = 0.12
     unmix_sigma_px: float | None = None
 
     def __post_init__(self) -> None:

@@ -27,6 +27,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 from scipy import sparse
+from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import spsolve
 
 from clothcap.detect.blobs import (
@@ -86,6 +87,7 @@ def luma_cells(
     max_area: int,
     saturation_floor: float,
     value_floor: float,
+    merge_distance: float = 0.0,
 ):
     """The markers enclosed by luma ridges (the white gaps), and the pixels they cover.
 
@@ -106,6 +108,10 @@ def luma_cells(
         regions are cells too).
     value_floor : float
         Darker pixels are in no cell.
+    merge_distance : float
+        Cells that touch across a ridge pixel and whose mean colours are closer than this in
+        the colour plane are one marker (0: none merged): a large marker's luma has weak
+        ridges inside it (shading, JPEG blocks), printed neighbours differ in colour.
 
     Returns
     -------
@@ -118,8 +124,10 @@ def luma_cells(
     inside = (luma_ridges(image_rgb, sigma_px) > -ridge) & (value >= value_floor)
     n, lab = cv2.connectedComponents(inside.view(np.uint8), connectivity=4, ltype=cv2.CV_32S)
     h, w = lab.shape
-    flat = lab.reshape(-1)
     xf, yf = x.reshape(-1), y.reshape(-1)
+    if merge_distance > 0:
+        n, lab = _merge_alike(lab, n, xf, yf, merge_distance)
+    flat = lab.reshape(-1)
     area = np.bincount(flat, minlength=n)
     mx = np.bincount(flat, xf, n) / np.maximum(area, 1)
     my = np.bincount(flat, yf, n) / np.maximum(area, 1)
@@ -132,6 +140,31 @@ def luma_cells(
     pixels = np.flatnonzero(keep[flat])
     stats = _blob_stats(pixels, index[flat[pixels]], int(keep.sum()), xf, yf, w)
     return stats, keep[lab]
+
+
+def _merge_alike(lab: np.ndarray, n: int, xf: np.ndarray, yf: np.ndarray, distance: float):
+    """(n, labels) with the cells of ``lab`` (0: ridge) that meet across a ridge pixel and are
+    of alike mean colour relabelled as one (graph components)."""
+    flat = lab.reshape(-1)
+    area = np.maximum(np.bincount(flat, minlength=n), 1)
+    mx, my = np.bincount(flat, xf, n) / area, np.bincount(flat, yf, n) / area
+    # The smallest and largest cell label around each ridge pixel: two cells meeting there.
+    as_float = lab.astype(np.float32)
+    big = np.float32(n + 1)
+    high = cv2.dilate(as_float, _SQUARE)
+    low = cv2.erode(np.where(lab > 0, as_float, big), _SQUARE)
+    meet = (lab == 0) & (low < high) & (low < big)
+    a, b = low[meet].astype(np.intp), high[meet].astype(np.intp)
+    alike = np.hypot(mx[a] - mx[b], my[a] - my[b]) < distance
+    a, b = a[alike], b[alike]
+    if len(a) == 0:
+        return n, lab
+    graph = sparse.coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n))
+    _, group = connected_components(graph, directed=False)
+    # Ridge pixels stay 0; every cell takes its group's number (groups renumbered from 1).
+    group = np.where(np.arange(n) == 0, -1, group)
+    _, renumbered = np.unique(group, return_inverse=True)
+    return int(renumbered.max()) + 1, renumbered[lab]
 
 
 def detect_with_cells(
@@ -164,6 +197,7 @@ def detect_with_cells(
         max_area=params.max_area,
         saturation_floor=params.luma_saturation_floor,
         value_floor=params.value_floor,
+        merge_distance=params.luma_merge_distance,
     )
     # The cells and a pixel around them (their blurred rims) are explained: no marker pixels
     # for the colour-plane passes.
