@@ -1,12 +1,14 @@
 """Detection against a synthetic capture's ground truth: what detection hands correspondence.
 
     python benchmarks/detection_diagnosis.py CAP... [--frames 0,12] [--denoise-px N]
+        [--luma-cells on|off] [--unmix-px S]
 
 Per capture (``clothcap synth`` output: ``truth/ids/CAM/NNNNNN.png`` holds the marker id of
 every pixel, plus one), over the given frames and every camera, with detections made as the
 stages make them for this footage (``footage_detect_params``: denoised for JPEG footage;
-``--denoise-px`` overrides the filter's diameter, 0: none) and the reference colours of the
-capture's ``pattern.json``:
+``--denoise-px`` overrides the filter's diameter, 0: none; ``--luma-cells`` and ``--unmix-px``
+the luma cells and the chroma unmixing, ``clothcap.detect.luma``) and the reference colours of
+the capture's ``pattern.json``:
 
 - the share of markers covering 8 or more pixels whose area holds a detection's centre,
   overall and by marker size (8-15, 15-25, 25-40, 40+ px);
@@ -43,7 +45,13 @@ def _ids(root, cam: str, frame: int) -> np.ndarray:
     return cv2.imread(path, cv2.IMREAD_UNCHANGED).astype(np.int64) - 1
 
 
-def diagnose(root: str, frames: list[int], denoise_px: int | None = None) -> dict:
+def diagnose(
+    root: str,
+    frames: list[int],
+    denoise_px: int | None = None,
+    luma_cells: bool | None = None,
+    unmix_px: float | None = None,
+) -> dict:
     """The counts above for one capture.
 
     Parameters
@@ -54,6 +62,10 @@ def diagnose(root: str, frames: list[int], denoise_px: int | None = None) -> dic
         Frames to look at.
     denoise_px : int or None
         ``DetectParams.denoise_px`` (None: as the stages choose for the footage).
+    luma_cells : bool or None
+        ``DetectParams.luma_cells`` (None: as the stages choose).
+    unmix_px : float or None
+        ``DetectParams.unmix_sigma_px`` (None: as the stages choose).
 
     Returns
     -------
@@ -67,7 +79,8 @@ def diagnose(root: str, frames: list[int], denoise_px: int | None = None) -> dic
     j = nb.reshape(-1)
     lo, hi = np.minimum(i, j)[j >= 0].tolist(), np.maximum(i, j)[j >= 0].tolist()
     adjacent = set(zip(lo, hi, strict=True))
-    params = footage_detect_params(cap, DetectParams(denoise_px=denoise_px))
+    chosen = DetectParams(denoise_px=denoise_px, luma_cells=luma_cells, unmix_sigma_px=unmix_px)
+    params = footage_detect_params(cap, chosen)
     visible = found = n_det = on = links = right = views = 0
     by_size = np.zeros((len(SIZES), 2))
     errors, interior = [], []
@@ -126,10 +139,13 @@ def main() -> None:
     ap.add_argument("captures", nargs="+")
     ap.add_argument("--frames", default="0,12", help="comma-separated frame numbers")
     ap.add_argument("--denoise-px", type=int, default=None, help="the filter's diameter")
+    ap.add_argument("--luma-cells", choices=("on", "off"), default=None, help="luma cells")
+    ap.add_argument("--unmix-px", type=float, default=None, help="chroma unmixing blur, 0: off")
     args = ap.parse_args()
     frames = [int(f) for f in args.frames.split(",")]
     for root in args.captures:
-        figures = diagnose(root, frames, args.denoise_px)
+        cells = None if args.luma_cells is None else args.luma_cells == "on"
+        figures = diagnose(root, frames, args.denoise_px, cells, args.unmix_px)
         figures["detected_by_size"] = {
             k: round(v, 3) for k, v in figures["detected_by_size"].items()
         }
