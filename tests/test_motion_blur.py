@@ -118,7 +118,9 @@ def test_blur_warning_names_cameras_frames_and_a_shutter():
     table = {
         "cam0": {**sharp, **blurred},
         "cam1": dict(sharp),
-        "cam2": {**sharp, **blurred, 9: (4.0, 5.0)},
+        "cam2": {**sharp, **blurred, 9: (6.0, 7.0)},
+        # What sharp footage of small markers can read (the print, not blur): no warning.
+        "cam3": {**sharp, 4: (4.2, 6.0)},
     }
     speed = {c: {f: 16.0 for f in range(10)} for c in table}
     (line,) = blur_warnings({c: table[c] for c in ("cam0", "cam1")}, speed, 24.0)
@@ -128,7 +130,7 @@ def test_blur_warning_names_cameras_frames_and_a_shutter():
     lines = blur_warnings(table, speed, 24.0)
     assert len(lines) == 2 and lines[0].startswith("cam0: frames 3-6 "), lines
     assert lines[1].startswith("cam2: frames 3-6, 9 "), lines
-    assert not any("cam1" in ln for ln in lines)
+    assert not any("cam1" in ln or "cam3" in ln for ln in lines)
     # Without the markers' speed: how many times shorter.
     (line,) = blur_warnings({"cam0": table["cam0"]})
     assert line.endswith("a shutter 5 times shorter would keep it under 2 px"), line

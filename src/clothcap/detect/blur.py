@@ -262,8 +262,12 @@ def _bilinear(c: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
     )
 
 
-#: An image is reported as blurred when its median blur is at least this (pixels).
-BLURRED_PX = 2.0
+#: An image is reported as blurred when its median blur is at least this (pixels). Sharp
+#: footage of small markers reads up to about 4 px (the print's lattice and foreshortening at
+#: 20-40 px markers: the wide real-camera drop at 1/250 s, truth under 0.8 px, read up to
+#: 4.2 px; the real-camera sleeve up to 3.6 px), and readings under about 8 px run short, so
+#: below 5 px a reading does not tell blur from the print.
+BLURRED_PX = 5.0
 #: The blur the suggested shutter keeps under (pixels).
 TARGET_BLUR_PX = 2.0
 #: Shutter times a camera offers, seconds (the suggestion is the longest one short enough).
