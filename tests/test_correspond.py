@@ -662,3 +662,7 @@ def test_two_view_points_off_their_neighbours_prediction_are_dropped():
     # The rest of the cloth keeps its points.
     others = ~np.isin(old.marker_ids, chosen)
     assert np.isin(old.marker_ids[others], new.marker_ids).mean() > 0.995
+    # Where colour is sharper than two_view_min_sigma the test does not run.
+    sharp, _ = run(CorrespondParams(two_view_min_sigma=0.06))
+    assert np.array_equal(sharp.marker_ids, old.marker_ids)
+    assert np.array_equal(sharp.points, old.points)

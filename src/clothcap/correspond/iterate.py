@@ -133,6 +133,13 @@ class CorrespondParams:
         The limit grows by this many times the root-mean-square residual of that fit
         (``prediction_spread``), so that curved or noisy cloth, where the prediction itself is
         uncertain, keeps its two-view points.
+    two_view_min_sigma : float
+        The test runs only when the colour model's sigma is at least this (colour-plane
+        units): where colour is sharp (the clean studio, 0.006-0.012) it rejects wrong views
+        itself and the test only drops right ones (the clean 100-frame pants: 0.9505 ->
+        0.9474 recovered of visible for 7 fewer mislabels of 282); where compression, a real
+        sensor or small markers widen it (0.023-0.05 measured) the test halves the mislabels
+        (docs/reliability.md, "Two-view points checked against their neighbours").
     """
 
     schedule: tuple[int, ...] = (3, 2, 1, 0)
@@ -156,6 +163,7 @@ class CorrespondParams:
     guided: GuidedParams | None = GuidedParams()
     two_view_shift_edges: float | None = 0.3
     two_view_spread_scale: float = 1.0
+    two_view_min_sigma: float = 0.02
 
     def __post_init__(self) -> None:
         if self.proximity_radius_edges is not None and not self.proximity_radius_edges > 0:
@@ -168,6 +176,8 @@ class CorrespondParams:
             raise ValueError("two_view_shift_edges must be positive (or None)")
         if not self.two_view_spread_scale >= 0:
             raise ValueError("two_view_spread_scale must be non-negative")
+        if not self.two_view_min_sigma >= 0:
+            raise ValueError("two_view_min_sigma must be non-negative")
         if self.guided is not None and not isinstance(self.guided, GuidedParams):
             raise ValueError("guided must be GuidedParams or None")
         object.__setattr__(self, "schedule", tuple(int(n) for n in self.schedule))
@@ -678,7 +688,7 @@ def _reconstruct_pass(f: _Frame, p: _Pass, n_guided: int) -> dict:
             params.max_strain,
             f.tol,
         )
-    if params.two_view_shift_edges is not None:
+    if params.two_view_shift_edges is not None and f.sigma >= params.two_view_min_sigma:
         # Two-view points where the other points do not put them (strain's check is looser).
         off = keep & (rec.used.sum(axis=1) == 2)
         if off.any():
