@@ -34,7 +34,8 @@ def tracking_option(fn):
         show_default=True,
         help="'on': carry identities from frame to frame (chunks of frames in order, each "
         "started by a per-frame solve); 'off': identify every frame on its own, as the paper "
-        "does (the default with --method paper).",
+        "does (the default with --method paper). 'on' pays most on JPEG or video footage, "
+        "where frames the search alone finds hard are carried by their neighbours.",
     )(fn)
 
 
