@@ -11,6 +11,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from clothcap.bench.defaults import ACQUIRE_FRAMES
 from clothcap.bench.scenes import ACQUIRE_SCENES, peak_rss_mb, prepare_scene
@@ -56,75 +57,77 @@ def bench_acquire(
             f"{', '.join(ACQUIRE_SCENES)}"
         )
     cv2.setNumThreads(1)
-    out = {}
-    for name in names:
-        capture = prepare_scene(name, cache, n_frames)
-        detect_params = footage_detect_params(capture, DetectParams())  # as the acquire stage
-        params = CorrespondParams()
-        rest = rest_distances(
-            capture.pattern, params.strain_radius_edges * capture.pattern.garment.marker_edge_m
-        )
-        detect_s, correspond_s, total_s, cpu_s, detect_cpu_s = [], [], [], [], []
-        tracked_cpu_s = []
-        for _ in range(repeats):
-            forward, frame_cpu, inputs = [], [], []
-            for frame in capture.info.frames:
-                images = [capture.read_frame(c, frame) for c in capture.camera_names]
-                c0 = time.process_time()
-                t0 = time.perf_counter()
-                markers = [detect_frame(img, detect_params) for img in images]
-                t1 = time.perf_counter()
-                c1 = time.process_time()
-                res = correspond_frame(
-                    capture.pattern,
-                    capture.cameras,
-                    markers,
-                    sigma=capture.pattern.colour_sigma,
-                    params=params,
-                    rest=rest,
-                    frame=frame,
-                    images=images,
-                )
-                t2 = time.perf_counter()
-                c2 = time.process_time()
-                if forward:  # the tracked run's chain: each frame from the tracked ones
-                    res, secs = _tracked_correspond(
-                        capture, markers, images, forward, params, rest, frame
-                    )
-                forward.append(res)
-                frame_cpu.append(secs if len(forward) > 1 else 0.0)
-                inputs.append((markers, images))
-                cpu_s.append(c2 - c0)
-                detect_cpu_s.append(c1 - c0)
-                detect_s.append(t1 - t0)
-                correspond_s.append(t2 - t1)
-                total_s.append(t2 - t0)
-            tracked_cpu_s += _backward(capture, forward, frame_cpu, inputs, params, rest)[1:]
-        out[name] = {
-            "markers": capture.pattern.n_markers,
-            "cameras": len(capture.camera_names),
-            "frames_timed": len(total_s),
-            "seconds_per_frame_median": float(np.median(total_s)),
-            # CPU seconds of this (single-threaded) process: the figure to quote on a busy machine
-            "cpu_seconds_per_frame_median": float(np.median(cpu_s)),
-            "detect_cpu_seconds_median": float(np.median(detect_cpu_s)),
-            "correspond_cpu_seconds_median": float(np.median(np.subtract(cpu_s, detect_cpu_s))),
-            "detect_seconds_median": float(np.median(detect_s)),
-            "correspond_seconds_median": float(np.median(correspond_s)),
-            "detect_ms_per_image_median": 1000
-            * float(np.median(detect_s))
-            / len(capture.camera_names),
-            "tracked_frames_timed": len(tracked_cpu_s),
-            "tracked_correspond_cpu_seconds_median": float(np.median(tracked_cpu_s))
-            if tracked_cpu_s
-            else None,
-            "tracked_cpu_seconds_per_frame_median": float(
-                np.median(detect_cpu_s) + np.median(tracked_cpu_s)
+    # One core: BLAS too (the blur fit and the reconstruction use it), as in the workers.
+    with threadpool_limits(1):
+        out = {}
+        for name in names:
+            capture = prepare_scene(name, cache, n_frames)
+            detect_params = footage_detect_params(capture, DetectParams())  # as the acquire stage
+            params = CorrespondParams()
+            rest = rest_distances(
+                capture.pattern, params.strain_radius_edges * capture.pattern.garment.marker_edge_m
             )
-            if tracked_cpu_s
-            else None,
-        }
-    out["peak_rss_mb"] = peak_rss_mb()
+            detect_s, correspond_s, total_s, cpu_s, detect_cpu_s = [], [], [], [], []
+            tracked_cpu_s = []
+            for _ in range(repeats):
+                forward, frame_cpu, inputs = [], [], []
+                for frame in capture.info.frames:
+                    images = [capture.read_frame(c, frame) for c in capture.camera_names]
+                    c0 = time.process_time()
+                    t0 = time.perf_counter()
+                    markers = [detect_frame(img, detect_params) for img in images]
+                    t1 = time.perf_counter()
+                    c1 = time.process_time()
+                    res = correspond_frame(
+                        capture.pattern,
+                        capture.cameras,
+                        markers,
+                        sigma=capture.pattern.colour_sigma,
+                        params=params,
+                        rest=rest,
+                        frame=frame,
+                        images=images,
+                    )
+                    t2 = time.perf_counter()
+                    c2 = time.process_time()
+                    if forward:  # the tracked run's chain: each frame from the tracked ones
+                        res, secs = _tracked_correspond(
+                            capture, markers, images, forward, params, rest, frame
+                        )
+                    forward.append(res)
+                    frame_cpu.append(secs if len(forward) > 1 else 0.0)
+                    inputs.append((markers, images))
+                    cpu_s.append(c2 - c0)
+                    detect_cpu_s.append(c1 - c0)
+                    detect_s.append(t1 - t0)
+                    correspond_s.append(t2 - t1)
+                    total_s.append(t2 - t0)
+                tracked_cpu_s += _backward(capture, forward, frame_cpu, inputs, params, rest)[1:]
+            out[name] = {
+                "markers": capture.pattern.n_markers,
+                "cameras": len(capture.camera_names),
+                "frames_timed": len(total_s),
+                "seconds_per_frame_median": float(np.median(total_s)),
+                # CPU seconds of this single-threaded process: the figure on a busy machine
+                "cpu_seconds_per_frame_median": float(np.median(cpu_s)),
+                "detect_cpu_seconds_median": float(np.median(detect_cpu_s)),
+                "correspond_cpu_seconds_median": float(np.median(np.subtract(cpu_s, detect_cpu_s))),
+                "detect_seconds_median": float(np.median(detect_s)),
+                "correspond_seconds_median": float(np.median(correspond_s)),
+                "detect_ms_per_image_median": 1000
+                * float(np.median(detect_s))
+                / len(capture.camera_names),
+                "tracked_frames_timed": len(tracked_cpu_s),
+                "tracked_correspond_cpu_seconds_median": float(np.median(tracked_cpu_s))
+                if tracked_cpu_s
+                else None,
+                "tracked_cpu_seconds_per_frame_median": float(
+                    np.median(detect_cpu_s) + np.median(tracked_cpu_s)
+                )
+                if tracked_cpu_s
+                else None,
+            }
+        out["peak_rss_mb"] = peak_rss_mb()
     return out
 
 
