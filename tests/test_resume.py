@@ -259,6 +259,12 @@ def test_acquire_method_paper_runs_without_our_passes_and_extended_recomputes(ti
     )
     with pytest.raises(ClothcapError, match="unknown acquisition method"):
         acquire_params("scholz")
+    # The paper's method has none of our detection or correspondence extensions.
+    detect, correspond = acquire_params("paper")
+    assert detect.small_min_area is None and detect.luma_cells is False
+    assert detect.unmix_sigma_px == 0
+    assert correspond.proximity_radius_edges is None and correspond.guided is None
+    assert correspond.two_view_shift_edges is None
     root = copy_capture(tiny, tmp_path / "cap")
     runner = CliRunner()
     paper = runner.invoke(acquire, [str(root), "--frames", "0:2", "--method", "paper"])

@@ -736,7 +736,7 @@ def acquire_params(method: str = ACQUIRE_METHOD):
             DetectParams(
                 small_min_area=None, seed_saturation_floor=0.0, luma_cells=False, unmix_sigma_px=0
             ),
-            CorrespondParams(proximity_radius_edges=None, guided=None),
+            CorrespondParams(proximity_radius_edges=None, guided=None, two_view_shift_edges=None),
         )
     raise ClothcapError(f"unknown acquisition method {method!r}; choose from {ACQUIRE_METHODS}")
 
