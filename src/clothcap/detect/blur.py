@@ -200,11 +200,11 @@ def _fit_length(along: np.ndarray, across: np.ndarray, max_px: int) -> np.ndarra
     """
     n_lags = along.shape[1]
     candidates = np.arange(0, 2 * max_px + 1) / 2
-    fit = np.arange(max_px + 1)
+    n_fit = max_px + 1
     m = _triangle_operator(max_px, n_lags)
     predicted = (across @ m.reshape(-1, n_lags).T).reshape(len(across), len(candidates), -1)
     predicted /= np.maximum(predicted[:, :, :1], 1e-12)
-    misfit = ((predicted - along[:, None, : len(fit)]) ** 2).sum(axis=2)
+    misfit = ((predicted - along[:, None, :n_fit]) ** 2).sum(axis=2)
     best = np.argmin(misfit, axis=1)
     rows = np.arange(len(along))
     inner = (best > 0) & (best < len(candidates) - 1)
