@@ -47,6 +47,8 @@ __all__ = [
 BLUR_MAX_PX = 32
 _N_DIRECTIONS = 12
 _TILE_OVER_MAX = 3
+#: Cloth tiles the checkerboard must keep to be used instead of every tile.
+_MIN_BOARD_TILES = 24
 
 
 @dataclass(frozen=True)
@@ -132,7 +134,19 @@ def tile_blur(image_rgb: np.ndarray, *, max_px: int = BLUR_MAX_PX) -> tuple[np.n
     h, w = luma.shape
     ys = list(range(0, h - tile + 1, tile // 2))
     xs = list(range(0, w - tile + 1, tile // 2))
-    corners = [(y, x) for y in ys for x in xs if printed[y : y + tile, x : x + tile].mean() > 0.3]
+    cloth = [
+        (i, j)
+        for i, y in enumerate(ys)
+        for j, x in enumerate(xs)
+        if printed[y : y + tile, x : x + tile].mean() > 0.3
+    ]
+    # Tiles overlap by half; every other one in a checkerboard still covers the cloth, and
+    # each keeps its 4 diagonal neighbours for its direction, at half the cost; only where
+    # that leaves enough tiles for a steady median (a small cloth in view keeps them all).
+    board = [(i, j) for i, j in cloth if (i + j) % 2 == 0]
+    if len(board) >= _MIN_BOARD_TILES:
+        cloth = board
+    corners = [(ys[i], xs[j]) for i, j in cloth]
     if not corners:
         return np.zeros(0), np.zeros(0)
     window = _window(tile)
@@ -142,24 +156,25 @@ def tile_blur(image_rgb: np.ndarray, *, max_px: int = BLUR_MAX_PX) -> tuple[np.n
     # Zero padding: the correlations are linear up to n_lags (a size the FFT is fast at).
     # Single precision: the curves are read to a few parts in a thousand, and it halves the
     # FFTs' cost (most of this function's).
-    size = next_fast_len(tile + n_lags, real=True)
+    size = _fft_size(tile, int(max_px))
     f = scipy.fft.rfft2(np.stack([gxs, gys]).astype(np.float32), s=(size, size))
     fx, fy = f[0], f[1]
     cxx, cyy, cxy = scipy.fft.irfft2(
         np.stack([fx * fx.conj(), fy * fy.conj(), fx * fy.conj()]), s=(size, size)
-    ).astype(np.float64)
-    cxy = (cxy + np.roll(cxy[:, ::-1, ::-1], 1, axis=(1, 2))) / 2  # symmetric part
+    )
     theta = np.arange(_N_DIRECTIONS) * np.pi / _N_DIRECTIONS
     lags = np.arange(0, n_lags, dtype=np.float64)
     ux, uy = np.cos(theta), np.sin(theta)
     # Lag vectors (direction, lag) -> bilinear reads of the (circular) autocorrelations.
     px = (ux[:, None] * lags[None, :]) % size
     py = (uy[:, None] * lags[None, :]) % size
+    # The cross-correlation's symmetric part: its reads at v and -v averaged.
+    sym = (_bilinear(cxy, px, py) + _bilinear(cxy, -px % size, -py % size)) / 2
     curves = (
         ux[:, None] ** 2 * _bilinear(cxx, px, py)
         + uy[:, None] ** 2 * _bilinear(cyy, px, py)
-        + 2 * (ux * uy)[:, None] * _bilinear(cxy, px, py)
-    )  # (tiles, directions, lags)
+        + 2 * (ux * uy)[:, None] * sym
+    ).astype(np.float64)  # (tiles, directions, lags)
     # The window's own autocorrelation damps every curve with the lag: divided out.
     cw = _window_autocorrelation(tile, size)[None]
     curves /= np.maximum(_bilinear(cw, px, py), 1e-3 * cw.max())
@@ -201,10 +216,13 @@ def _fit_length(along: np.ndarray, across: np.ndarray, max_px: int) -> np.ndarra
     n_lags = along.shape[1]
     candidates = np.arange(0, 2 * max_px + 1) / 2
     n_fit = max_px + 1
+    # Single precision: the misfits are compared to a few parts in a thousand (the matrix
+    # product is most of this function's cost).
     m = _triangle_operator(max_px, n_lags)
-    predicted = (across @ m.reshape(-1, n_lags).T).reshape(len(across), len(candidates), -1)
+    predicted = (across.astype(np.float32) @ m).reshape(len(across), len(candidates), -1)
     predicted /= np.maximum(predicted[:, :, :1], 1e-12)
-    misfit = ((predicted - along[:, None, :n_fit]) ** 2).sum(axis=2)
+    predicted -= along[:, None, :n_fit].astype(np.float32)
+    misfit = np.einsum("ijk,ijk->ij", predicted, predicted).astype(np.float64)
     best = np.argmin(misfit, axis=1)
     rows = np.arange(len(along))
     inner = (best > 0) & (best < len(candidates) - 1)
@@ -214,6 +232,13 @@ def _fit_length(along: np.ndarray, across: np.ndarray, max_px: int) -> np.ndarra
     denom = lo - 2 * mid + hi
     shift = np.where(inner & (denom > 1e-12), 0.5 * (lo - hi) / np.where(denom > 0, denom, 1), 0)
     return (candidates[best] + 0.5 * np.clip(shift, -1, 1)).clip(0, None)
+
+
+def _fft_size(tile: int, max_px: int) -> int:
+    """The FFT size of the tiles' autocorrelations: circular, but exact (no wrap-around) up
+    to the fit's lags (``max_px``); the longer lags the triangles reach take in a little of
+    the lags past the tile's ``tile - max_px`` (the window has all but faded there)."""
+    return next_fast_len(tile + max_px + 1, real=True)
 
 
 @functools.lru_cache(maxsize=4)
@@ -231,8 +256,9 @@ def _window_autocorrelation(tile: int, size: int) -> np.ndarray:
 
 @functools.lru_cache(maxsize=4)
 def _triangle_operator(max_px: int, n_lags: int) -> np.ndarray:
-    """(candidates, max_px + 1, n_lags): ``M[k, tau, t]``, the weight of across(t) in the
-    prediction of along(tau) for candidate length k / 2 (read-only; the same every image)."""
+    """(n_lags, candidates * (max_px + 1)) float32: ``M[t, (k, tau)]``, the weight of
+    across(t) in the prediction of along(tau) for candidate length k / 2 (read-only; the same
+    every image)."""
     candidates = np.arange(0, 2 * max_px + 1) / 2
     fit = np.arange(max_px + 1)
     m = np.zeros((len(candidates), len(fit), n_lags))
@@ -244,6 +270,7 @@ def _triangle_operator(max_px: int, n_lags: int) -> np.ndarray:
         ok = t < n_lags
         rows = np.broadcast_to(fit[:, None], t.shape)
         np.add.at(m[k], (rows[ok], t[ok]), np.broadcast_to(w, t.shape)[ok])
+    m = np.ascontiguousarray(m.reshape(-1, n_lags).T, dtype=np.float32)
     m.setflags(write=False)
     return m
 
@@ -253,6 +280,7 @@ def _bilinear(c: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
     size = c.shape[-1]
     x0, y0 = np.floor(px).astype(int), np.floor(py).astype(int)
     ax, ay = px - x0, py - y0
+    x0, y0 = x0 % size, y0 % size
     x1, y1 = (x0 + 1) % size, (y0 + 1) % size
     return (
         c[:, y0, x0] * (1 - ax) * (1 - ay)
