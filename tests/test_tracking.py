@@ -4,7 +4,9 @@ frame made hard from the frames after it; chunks tracked over overlapping window
 sequential run where they overlap; a tracked run resumes to the uninterrupted result and
 goes stale with the footage of its window; ``--tracking off`` is the per-frame result."""
 
+import base64
 import os
+import re
 import shutil
 
 import numpy as np
@@ -33,7 +35,7 @@ from clothcap.stages.acquire import acquire_capture, parse_frames, track_chunks,
 from clothcap.store.capture import open_capture
 from clothcap.store.layout import frame_result_path
 from clothcap.store.results import check_results_current, load_stage_detections
-from tests._cli_checks import _cli
+from tests._cli_checks import _cli, _one_line_error
 from tests._tiny_capture import copy_capture, tiny_capture
 
 N_FRAMES = 6
@@ -341,6 +343,42 @@ def test_report_shows_what_tracking_carried_per_frame(tracked, tmp_path):
     out = report_capture(open_capture(tracked), tmp_path / "report.html")
     text = out.read_text()
     assert "tracked percentage (mean" in text and "recovered of visible percentage (mean" in text
+
+
+def test_report_compares_tracked_and_per_frame_runs_frame_by_frame(tracked, tmp_path):
+    # The same footage acquired per frame beside the tracked run: one curve per run.
+    alone = copy_capture(tiny_capture(12), tmp_path / "alone")
+    r = _cli("acquire", alone, "--frames", f"0:{N_FRAMES}", "--tracking", "off")
+    assert r.exit_code == 0, r.output
+    out = tmp_path / "compare.html"
+    r = _cli("report", tracked, "--compare", alone, "-o", out)
+    assert r.exit_code == 0, (r.output, r.stderr)
+    page = out.read_text()
+    assert 'id="section-runs"' in page
+    section = page.split('id="section-runs"', 1)[1].split("</section>", 1)[0]
+    cell = r'<td class="num">(.*?)</td>'
+    rows = re.findall(r"<tr><th>(.*?)</th>" + cell + cell, section)
+    mine = {(label, series): float(mean) for label, series, mean in rows}
+    for root, label in ((tracked, "cap (tracked)"), (alone, "alone (per frame)")):
+        scores = _scores(root, range(N_FRAMES))
+        expect = 100 * np.mean([v for v, _ in scores])
+        got = mine[(label, "recovered of visible percentage")]
+        assert abs(got - expect) < 0.01, (label, got, expect)
+    # The plot draws both runs' lines and names them.
+    uri = re.search(r'src="data:image/svg\+xml;base64,([^"]+)"', section).group(1)
+    svg = base64.b64decode(uri).decode()
+    assert "cap (tracked)" in svg and "alone (per frame)" in svg
+
+
+def test_report_compare_refuses_a_run_without_results_or_shared_frames(tracked, tmp_path):
+    empty = copy_capture(tiny_capture(12), tmp_path / "empty")
+    r = _cli("report", tracked, "--compare", empty, "-o", tmp_path / "a.html")
+    _one_line_error(r, empty, "no acquisition results")
+    assert not (tmp_path / "a.html").exists()
+    r = _cli("acquire", empty, "--frames", f"{N_FRAMES}:{N_FRAMES + 2}", "--tracking", "off")
+    assert r.exit_code == 0, r.output
+    r = _cli("report", tracked, "--compare", empty, "-o", tmp_path / "b.html")
+    _one_line_error(r, empty, "share no frame")
 
 
 def test_chunks_on_two_workers_equal_the_chunks_in_one_process(tmp_path):

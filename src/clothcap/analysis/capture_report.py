@@ -8,6 +8,7 @@ It reads the store (``clothcap.store``) and the stages' outputs; it sits above t
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
@@ -44,7 +45,10 @@ from clothcap.store.results import (
 
 
 def report_capture(
-    capture: Capture, out: str | os.PathLike | None = None, n_overlays: int = 2
+    capture: Capture,
+    out: str | os.PathLike | None = None,
+    n_overlays: int = 2,
+    compare: Sequence[Capture] = (),
 ) -> Path:
     """Write the capture's self-contained HTML report (``report.html`` by default).
 
@@ -56,6 +60,9 @@ def report_capture(
     capture : Capture
     out : the HTML file to write (``CAPTURE/report.html`` by default)
     n_overlays : frames whose detections are drawn over the first two cameras' images
+    compare : other captures of the same footage and pattern with their own results (e.g. the
+        capture copied and acquired with ``--tracking off``): their per-frame recovery is
+        plotted beside this capture's ("Runs compared")
 
     Returns
     -------
@@ -163,6 +170,7 @@ def report_capture(
     reprojection = np.concatenate([results[f].reprojection_px for f in frames]) if results else None
     timings = load_json(timings_path(root))
     blur = _motion_blur(capture, frames)
+    runs = _runs(capture, results, list(compare)) if compare else None
     return build_report(
         out,
         title=f"clothcap capture: {capture.info.name}",
@@ -176,6 +184,7 @@ def report_capture(
         mesh=mesh,
         cameras=capture.cameras,
         motion_blur=blur,
+        runs=runs,
     )
 
 
@@ -206,6 +215,53 @@ def _motion_blur(capture: Capture, frames: list[int]) -> dict | None:
         "blurred_px": BLURRED_PX,
         "warnings": blur_warnings(lengths, speed, capture.info.fps),
     }
+
+
+def _run_label(capture: Capture, results: dict) -> str:
+    """A run's name in the plot: its folder and whether identities were tracked."""
+    tracked = any(r.iterations and r.iterations[0].tracked for r in results.values())
+    return f"{capture.root.name} ({'tracked' if tracked else 'per frame'})"
+
+
+def _runs(capture: Capture, results: dict, others: list[Capture]) -> dict:
+    """The "Runs compared" data: this capture's and each other's per-frame recovery (the
+    recovered of visible too where every run has the ground truth), over the frames of any."""
+    m = capture.pattern.n_markers
+    if not results:
+        raise ClothcapError(f"{capture.root}: no acquisition results to compare (run acquire)")
+    runs = [(capture, results)]
+    for other in others:
+        if other.pattern.n_markers != m or not np.array_equal(
+            other.pattern.neighbours, capture.pattern.neighbours
+        ):
+            raise ClothcapError(
+                f"{other.root}: its pattern ({other.pattern.n_markers} markers) is not "
+                f"{capture.root}'s ({m}): --compare takes runs of the same footage"
+            )
+        check_results_current(other)
+        other_results = load_results(other)
+        if not other_results:
+            raise ClothcapError(f"{other.root}: no acquisition results to compare (run acquire)")
+        if not set(other_results) & set(results):
+            raise ClothcapError(f"{other.root}: its results share no frame with {capture.root}'s")
+        runs.append((other, other_results))
+    frames = sorted(set().union(*(res.keys() for _, res in runs)))
+    truth = all((c.root / "truth").is_dir() for c, _ in runs)
+    series: dict[str, dict[str, np.ndarray]] = {}
+    for cap, res in runs:
+        label = _run_label(cap, res)
+        if label in series:  # two folders of the same name
+            label = f"{cap.root} ({label.rsplit('(', 1)[1]}"
+        recovered = np.array([len(res[f].marker_ids) if f in res else np.nan for f in frames])
+        one = {"recovered_percentage": 100 * recovered / m}
+        if truth:
+            have = [f for f in frames if f in res]
+            scores = dict(zip(have, _recovered_of_visible(cap, res, have), strict=True))
+            one["recovered_of_visible_percentage"] = np.array(
+                [scores.get(f, np.nan) for f in frames]
+            )
+        series[label] = one
+    return {"frames": frames, "series": series}
 
 
 def _recovered_of_visible(capture: Capture, results: dict, frames: list[int]) -> np.ndarray:

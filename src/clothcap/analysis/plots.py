@@ -71,6 +71,51 @@ def plot_per_frame(per_frame: Mapping[str, np.ndarray], fps: float | None = None
     return _svg(fig)
 
 
+def plot_runs(
+    frames: Sequence[int], runs: Mapping[str, Mapping[str, np.ndarray]], fps: float | None = None
+) -> str:
+    """Several runs' per-frame series on shared panels, one line per run (e.g. tracked and
+    per-frame identification of the same footage).
+
+    Parameters
+    ----------
+    frames : sequence of int
+        The frame numbers (x axis), T of them.
+    runs : mapping of str to mapping of str to (T,) float
+        Run label -> series name -> one value per frame (NaN: the run has no such frame);
+        every run has the same series names (at least one run and one series).
+    fps : float, frames per second, optional
+        When given a second axis shows seconds.
+
+    Returns
+    -------
+    str
+        The figure as SVG text.
+    """
+    if not runs:
+        raise ValueError("runs is empty")
+    names = list(next(iter(runs.values())))
+    if not names or any(list(r) != names for r in runs.values()):
+        raise ValueError("every run must have the same, non-empty, series")
+    x = np.asarray(frames, dtype=np.float64)
+    colours = (_BLUE, _RED, _GREEN, _GREY)
+    fig, axes = _figure(7.5, 1.2 + 1.6 * len(names), nrows=len(names))
+    for ax, name in zip(axes, names, strict=True):
+        for k, (label, series) in enumerate(runs.items()):
+            values = np.asarray(series[name], dtype=np.float64).ravel()
+            if values.shape != x.shape:
+                raise ValueError(f"run {label!r}: {name} has {values.size} values, not {x.size}")
+            ax.plot(x, values, color=colours[k % len(colours)], lw=1.2, label=label)
+        ax.set_ylabel(_label(name))
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="lower left", fontsize=8, frameon=False)
+    axes[-1].set_xlabel("frame")
+    if fps:
+        top = axes[0].secondary_xaxis("top", functions=(lambda f: f / fps, lambda s: s * fps))
+        top.set_xlabel("seconds")
+    return _svg(fig)
+
+
 def plot_motion_blur(
     frames: Sequence[int], blur_px: Mapping[str, np.ndarray], blurred_px: float
 ) -> str:

@@ -80,6 +80,7 @@ def build_report(
     mesh: Mapping | None = None,
     cameras: CameraGroup | None = None,
     motion_blur: Mapping | None = None,
+    runs: Mapping | None = None,
 ) -> Path:
     """Write the capture report as one self-contained HTML file, atomically.
 
@@ -124,6 +125,11 @@ def build_report(
         ``frames`` (T,) int, ``blur_px`` camera -> (T,) median blur in pixels (NaN: not
         measured), ``blurred_px`` the threshold of a blurred image, ``warnings`` list of str
         (``clothcap.detect.blur.blur_warnings``): a plot over the frames and the warnings.
+    runs : mapping, optional
+        Runs of the same footage compared frame by frame (``clothcap report --compare``):
+        ``frames`` (T,) int and ``series`` run label -> series name -> (T,) float (NaN: no
+        result there), the first run this report's; a plot with one line per run and a table
+        of each run's mean, worst frame and worst over median.
 
     Returns
     -------
@@ -160,6 +166,8 @@ def build_report(
             "Detected markers per camera: bar the mean per frame, whiskers the fewest and most.",
         )
         sections.append(("per-camera", "Detections per camera", body))
+    if runs and runs.get("series"):
+        sections.append(("runs", "Runs compared", _runs_html(runs, fps)))
     if motion_blur and motion_blur.get("blur_px"):
         warnings = motion_blur.get("warnings") or []
         body = _figure(
@@ -281,6 +289,42 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[str]], id_: str = "") 
     )
     ident = f' id="{id_}"' if id_ else ""
     return f"<table{ident}><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _runs_html(runs: Mapping, fps: float | None) -> str:
+    """The "Runs compared" section: each run's curves over the frames and their figures."""
+    series = runs["series"]
+    rows = []
+    for label, by_name in series.items():
+        for name, values in by_name.items():
+            v = np.asarray(values, dtype=np.float64)
+            ok = v[np.isfinite(v)]
+            if len(ok) == 0:
+                rows.append([label, html.escape(_label(name)), "-", "-", "-", "0"])
+                continue
+            median = float(np.median(ok))
+            ratio = f"{ok.min() / median:.3f}" if median > 0 else "-"
+            rows.append(
+                [
+                    label,
+                    html.escape(_label(name)),
+                    f"{ok.mean():.2f}",
+                    f"{ok.min():.2f}",
+                    ratio,
+                    str(len(ok)),
+                ]
+            )
+    table = _table(["run", "series", "mean", "worst frame", "worst / median", "frames"], rows)
+    figure = _figure(
+        plots.plot_runs(runs["frames"], series, fps=fps),
+        "Per frame, each run of this footage (the first this capture's): where a sequence was "
+        "hard, and for whom.",
+    )
+    return table + figure
+
+
+def _label(key: str) -> str:
+    return key.replace("_", " ")
 
 
 def _cameras_html(cameras: CameraGroup) -> str:

@@ -253,14 +253,29 @@ def run_cmd(
     default=None,
     help="HTML file to write [default: CAPTURE/report.html].",
 )
-def report(capture: Path, out) -> None:
-    """Write a self-contained HTML report of CAPTURE: tables, plots, overlays, 3D viewer."""
+@click.option(
+    "--compare",
+    "others",
+    multiple=True,
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    help="Another capture of the same footage with its own results (e.g. a copy acquired "
+    "with --tracking off): its per-frame recovery is plotted beside CAPTURE's. Repeatable.",
+)
+def report(capture: Path, out, others) -> None:
+    """Write a self-contained HTML report of CAPTURE: tables, plots, overlays, 3D viewer.
+
+    With --compare, a "Runs compared" section plots each run's recovery per frame (of the
+    visible markers too, on synthetic captures), e.g. tracked against per-frame
+    identification.
+    """
     from clothcap.analysis.capture_report import report_capture
     from clothcap.store.capture import open_capture
 
     if out is not None:
         check_writable(out, "--out")
-    click.echo(f"{report_capture(open_capture(capture, check_footage=False), out)}: report")
+    compare = [open_capture(o, check_footage=False) for o in others]
+    path = report_capture(open_capture(capture, check_footage=False), out, compare=compare)
+    click.echo(f"{path}: report")
 
 
 @click.command("evaluate")
