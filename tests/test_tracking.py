@@ -9,6 +9,7 @@ import os
 import re
 import shutil
 
+import cv2
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -31,7 +32,13 @@ from clothcap.correspond.tracking import (
 )
 from clothcap.detect import ImageMarkers, detections_path, save_detections
 from clothcap.errors import ClothcapError
-from clothcap.stages.acquire import acquire_capture, parse_frames, track_chunks, track_windows
+from clothcap.stages.acquire import (
+    acquire_capture,
+    parse_frames,
+    track_chunks,
+    track_windows,
+    tracking_params,
+)
 from clothcap.store.capture import open_capture
 from clothcap.store.layout import frame_result_path
 from clothcap.store.results import check_results_current, load_stage_detections
@@ -327,6 +334,31 @@ def test_tracking_off_is_the_per_frame_result(tmp_path):
         meta = load_frame_meta(frame_result_path(root, f))
         assert "tracked_from" not in meta["run"] and "tracking" not in meta["run"]["settings"]
         assert all("tracked" not in it for it in meta["iterations"])
+
+
+def test_tracking_auto_tracks_lossy_footage_only(tmp_path):
+    assert tracking_params("auto", compressed=True) == TrackParams()
+    assert tracking_params("auto", compressed=False) is None
+    assert tracking_params(None, "paper", compressed=True) is None
+    assert (
+        tracking_params("on") == TrackParams() and tracking_params("off", compressed=True) is None
+    )
+    with pytest.raises(ClothcapError, match="--tracking"):
+        tracking_params("sometimes")
+    # The command's default: JPEG footage is tracked, the same footage as PNG per frame.
+    roots = {}
+    for name in ("png", "jpeg"):
+        roots[name] = copy_capture(tiny_capture(12), tmp_path / name)
+    for path in sorted((roots["jpeg"] / "footage").rglob("*.png")):
+        cv2.imwrite(
+            str(path.with_suffix(".jpg")), cv2.imread(str(path)), [cv2.IMWRITE_JPEG_QUALITY, 90]
+        )
+        path.unlink()
+    for name, root in roots.items():
+        r = _cli("acquire", root, "--frames", "0:3")
+        assert r.exit_code == 0, (name, r.output, r.stderr)
+        meta = load_frame_meta(frame_result_path(root, 2))
+        assert ("tracking" in meta["run"]["settings"]) == (name == "jpeg"), name
 
 
 def test_frames_take_a_step(tmp_path):

@@ -25,17 +25,18 @@ from clothcap.cli.options import (
 
 
 def tracking_option(fn):
-    """``--tracking on|off`` (default: ``clothcap.stages.defaults.ACQUIRE_TRACKING``; off with
+    """``--tracking auto|on|off`` (default: ``clothcap.stages.defaults.ACQUIRE_TRACKING``; off with
     ``--method paper``)."""
     return click.option(
         "--tracking",
-        type=click.Choice(["on", "off"]),
+        type=click.Choice(["auto", "on", "off"]),
         default=LibraryDefault("clothcap.stages.defaults", "ACQUIRE_TRACKING"),
         show_default=True,
         help="'on': carry identities from frame to frame (chunks of frames in order, each "
         "started by a per-frame solve); 'off': identify every frame on its own, as the paper "
-        "does (the default with --method paper). 'on' pays most on JPEG or video footage, "
-        "where frames the search alone finds hard are carried by their neighbours.",
+        "does (always with --method paper); 'auto': 'on' for JPEG or video footage, where "
+        "frames the search alone finds hard are carried by their neighbours, 'off' for "
+        "lossless footage, where tracking gains little for twice the CPU.",
     )(fn)
 
 
@@ -130,7 +131,7 @@ def acquire(
         detect_params=detect_params,
         correspond_params=correspond_params,
         force=force,
-        tracking=tracking_params(_tracking_choice(tracking), method),
+        tracking=tracking_params(_tracking_choice(tracking), method, cap.compressed),
     )
     skipped = len(summary.frames) - len(summary.computed)
     click.echo(
@@ -238,7 +239,7 @@ def run_cmd(
         mesh_window=mesh_window or None,
         force=force,
         export_name=name,
-        tracking=tracking_params(_tracking_choice(tracking)),
+        tracking=tracking_params(_tracking_choice(tracking), compressed=cap.compressed),
     )
     for line in lines:
         click.echo(line)

@@ -742,14 +742,17 @@ def acquire_params(method: str = ACQUIRE_METHOD):
 
 
 #: ``--tracking``: ``on`` carries identities from frame to frame (``TrackParams``), ``off``
-#: identifies every frame on its own as the paper does.
-TRACKING_CHOICES = ("on", "off")
+#: identifies every frame on its own as the paper does, ``auto`` is ``on`` for lossy footage
+#: (JPEG images or video) and ``off`` for lossless.
+TRACKING_CHOICES = ("auto", "on", "off")
 #: What ``--tracking`` is when not given (with ``--method extended``; ``paper`` is per frame):
 #: ``clothcap.stages.defaults.ACQUIRE_TRACKING``.
 DEFAULT_TRACKING = ACQUIRE_TRACKING
 
 
-def tracking_params(choice: str | None = None, method: str = "extended") -> TrackParams | None:
+def tracking_params(
+    choice: str | None = None, method: str = "extended", compressed: bool = False
+) -> TrackParams | None:
     """The tracking of a ``--tracking`` choice.
 
     Parameters
@@ -759,6 +762,8 @@ def tracking_params(choice: str | None = None, method: str = "extended") -> Trac
         ``off`` with the paper's (which identifies every frame on its own).
     method : str
         One of ``ACQUIRE_METHODS``.
+    compressed : bool
+        Whether the capture's footage is lossy (``Capture.compressed``), for ``auto``.
 
     Returns
     -------
@@ -774,6 +779,8 @@ def tracking_params(choice: str | None = None, method: str = "extended") -> Trac
         choice = "off" if method == "paper" else DEFAULT_TRACKING
     if choice not in TRACKING_CHOICES:
         raise ClothcapError(f"unknown --tracking {choice!r}; choose from {TRACKING_CHOICES}")
+    if choice == "auto":
+        choice = "on" if compressed else "off"
     return TrackParams() if choice == "on" else None
 
 

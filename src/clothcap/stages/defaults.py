@@ -25,12 +25,14 @@ MESH_MARGIN_FRAMES = 24
 
 #: Acquisition method of ``acquire_params`` (one of ``acquire.ACQUIRE_METHODS``).
 ACQUIRE_METHOD = "extended"
-#: ``--tracking`` when not given (``acquire.tracking_params``; with ``--method extended``,
-#: the paper's is per frame): ``on`` carries identities from frame to frame, ``off``
-#: identifies every frame on its own. Off: tracking does not win on every studio scene (a tie
-#: on the drop; more mislabels and CPU on the pants; docs/reliability.md "Tracking through
-#: time").
-ACQUIRE_TRACKING = "off"
+#: ``--tracking`` when not given (``acquire.tracking_params``; with ``--method paper``
+#: always per frame): ``auto`` carries identities from frame to frame on lossy footage (JPEG
+#: images or video), where it pays most (the real-camera sleeve as JPEG q80: 0.770 -> 0.886
+#: of the visible markers; the wide drop as JPEG 0.886 -> 0.964), and identifies every frame
+#: on its own on lossless footage, where it pays little for its cost (the clean pants: +0.3
+#: points for 2x the correspondence CPU and a quarter more mislabels; docs/reliability.md
+#: "Tracking through time").
+ACQUIRE_TRACKING = "auto"
 #: Worker processes of ``acquire_capture`` and ``run_capture`` (1: in this process).
 ACQUIRE_WORKERS = 1
 
