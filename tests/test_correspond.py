@@ -46,6 +46,7 @@ from clothcap.correspond import (
     strain_prune,
     unique_matches,
 )
+from clothcap.correspond.affinity import affinities_by_n
 from clothcap.correspond.colour_model import colour_candidates
 from clothcap.correspond.strain import RestDistances
 from clothcap.errors import ClothcapError
@@ -252,6 +253,10 @@ def test_neighbourhood_product_takes_best_image_neighbour_per_parametric_neighbo
     assert affinities(cand.affinity, f, 0)[k] == pytest.approx(0.9)
     # Strain zeroes an affinity.
     assert affinities(cand.affinity, f, 0, allowed=cand.rows != 0)[k] == 0.0
+    # All four N at once are the same products.
+    by_n = affinities_by_n(cand.affinity, f)
+    for n in range(4):
+        assert np.array_equal(by_n[:, n], affinities(cand.affinity, f, n))
 
 
 def test_strain_excludes_candidates_beyond_ray_distance():

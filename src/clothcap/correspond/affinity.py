@@ -159,6 +159,32 @@ def affinities(
     return a
 
 
+def affinities_by_n(colour: np.ndarray, factors: np.ndarray) -> np.ndarray:
+    """Affinities a_ij of candidate pairs for N = 0, 1, 2 and 3 neighbours at once.
+
+    Parameters
+    ----------
+    colour : (p,) float
+        Colour affinities c_ij.
+    factors : (p, 3) float
+        Sorted neighbourhood factors (``neighbour_factors``).
+
+    Returns
+    -------
+    (p, 4) float
+        Column N is ``affinities(colour, factors, N)`` (the same products, in the same order).
+    """
+    colour = np.asarray(colour, dtype=np.float64)
+    factors = np.asarray(factors, dtype=np.float64)
+    if factors.shape != (len(colour), 3):
+        raise ValueError("factors must be (p, 3) with one row per colour affinity")
+    out = np.empty((len(colour), 4))
+    out[:, 0] = 1.0
+    np.cumprod(factors, axis=1, out=out[:, 1:])
+    out *= colour[:, None]
+    return out
+
+
 def unique_matches(
     rows: np.ndarray, cols: np.ndarray, affinity: np.ndarray, threshold: float, n_image: int
 ) -> np.ndarray:

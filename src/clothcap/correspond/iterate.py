@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 
 from clothcap.camera.model import CameraGroup
 from clothcap.correspond.affinity import (
-    affinities,
+    affinities_by_n,
     match_threshold,
     neighbour_factors,
     unique_matches,
@@ -422,7 +422,7 @@ def _start_frame(pattern, cameras, markers, images, sigma, params, rest) -> _Fra
         origins, directions = cam.rays(centres)
         cand = colour_candidates(colours, tree, sigma, params.colour_gate)
         factors = neighbour_factors(cand, links, pattern.neighbours)
-        a_n = np.stack([affinities(cand.affinity, factors, n) for n in range(4)], axis=1)
+        a_n = affinities_by_n(cand.affinity, factors)
         views.append(_View(centres, colours, origins, directions, cand.rows, cand.cols, a_n))
     labels = [np.full(0 if v is None else len(v.centres), -1, dtype=np.int64) for v in views]
     return _Frame(
