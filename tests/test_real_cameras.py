@@ -20,7 +20,14 @@ from clothcap.errors import ClothcapError
 from clothcap.io.footage import read_image
 from clothcap.pattern.colour import linear_to_srgb, srgb_to_linear
 from clothcap.stages.acquire import acquire_capture, footage_detect_params
-from clothcap.stages.measure import FLAT_MARGINS, _checked_sigma, _consistent, measure_capture
+from clothcap.stages.measure import (
+    FLAT_MARGINS,
+    NARROW_RATIO,
+    NARROW_SHARE,
+    _checked_sigma,
+    _consistent,
+    measure_capture,
+)
 from clothcap.store.capture import open_capture
 from clothcap.store.results import load_results
 from tests._tiny_capture import copy_capture, tiny_capture
@@ -209,3 +216,23 @@ def test_a_sigma_estimate_that_identifies_little_gives_way_to_the_flat_sigma_wit
     counts = dict(checked)
     assert chosen in {m * flat for m in FLAT_MARGINS}
     assert counts[chosen] > 3 * counts[0.25], checked
+
+
+def test_a_sigma_twice_what_identifies_as_many_gives_way_to_the_narrower_one(jpeg_capture):
+    """Frames whose colour errors spread wide (heavy tails) give an estimate that identifies
+    as many bootstrap markers as one of half its width or less: the narrower is used."""
+    capture = open_capture(jpeg_capture)
+    measured = measure_capture(capture)
+    capture = open_capture(jpeg_capture)
+    params = footage_detect_params(capture, DetectParams())
+    frames = [
+        (f, [detect_frame(capture.read_frame(c.name, f), params) for c in capture.cameras])
+        for f in (0, 6)
+    ]
+    flat = measured.sigma_flat
+    wide = 6 * max(measured.sigma, flat)
+    chosen, checked = _checked_sigma(capture.pattern, capture, frames, wide, flat)
+    counts = dict(checked)
+    best = max(counts.values())
+    assert chosen <= NARROW_RATIO * wide and counts[chosen] >= NARROW_SHARE * best, checked
+    assert chosen == min(s for s, n in checked if n >= NARROW_SHARE * best), checked

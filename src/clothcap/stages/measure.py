@@ -54,6 +54,17 @@ FLAT_MARGINS = (1.5, 2.0, 3.0)
 #: and 3 identified 7081 and 7506 bootstrap observations, and recovered 0.966 and 0.955 of
 #: visible markers, 0.67% and 0.76% mislabelled (8 frames).
 CHECK_SHARE = 0.9
+#: A candidate at most ``NARROW_RATIO`` times the chosen sigma that identifies at least
+#: ``NARROW_SHARE`` of the most any candidate identified is used instead: frames whose colour
+#: errors spread that much wider than what identifies as many have heavy tails (shading,
+#: inter-reflection), and the wide gate costs speed (candidates grow with sigma squared) and
+#: identities. On the real-camera pants (24 frames, PNG) the frames gave 0.038; 1.5 x the
+#: flat sigma, 0.0176, identified 16386 bootstrap observations against 16514 at most and
+#: recovered 0.875 of visible markers instead of 0.845 (worst frame 0.84 instead of 0.76),
+#: mislabelled 0.23% both, at 0.79 of the acquisition's CPU. The clean studio's estimates
+#: are at most 1.2 x the narrowest candidate (1.5 x the flat sigma): unchanged.
+NARROW_RATIO = 0.5
+NARROW_SHARE = 0.99
 
 
 def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measurement:
@@ -157,7 +168,8 @@ def _checked_sigma(pattern, capture: Capture, detected_frames, estimate: float, 
     candidate is tried on the same detections. The estimate stays when it identifies at
     least ``CHECK_SHARE`` of the most any candidate identified (where it works, nothing
     changes: on the clean drop every candidate identifies within 1.1% of the others); else
-    the smallest candidate that does.
+    the smallest candidate that does. Then a candidate of at most half that sigma which
+    identifies nearly as many (``NARROW_RATIO``, ``NARROW_SHARE``) replaces it.
     """
     candidates = sorted({float(estimate), *(float(m * flat) for m in FLAT_MARGINS)})
     counts = []
@@ -168,10 +180,13 @@ def _checked_sigma(pattern, capture: Capture, detected_frames, estimate: float, 
             n += int(sum(np.count_nonzero(lab >= 0) for lab in res.labels))
         counts.append(n)
     best = max(counts)
+    checked = tuple(zip(candidates, counts, strict=True))
     if counts[candidates.index(float(estimate))] >= CHECK_SHARE * best:
-        return float(estimate), tuple(zip(candidates, counts, strict=True))
-    chosen = next(s for s, n in zip(candidates, counts, strict=True) if n >= CHECK_SHARE * best)
-    return chosen, tuple(zip(candidates, counts, strict=True))
+        chosen = float(estimate)
+    else:
+        chosen = next(s for s, n in checked if n >= CHECK_SHARE * best)
+    narrow = [s for s, n in checked if s <= NARROW_RATIO * chosen and n >= NARROW_SHARE * best]
+    return (narrow[0] if narrow else chosen), checked
 
 
 def _consistent(sigmas: list[float], shares: list[float]) -> list[float]:
@@ -190,4 +205,11 @@ def _consistent(sigmas: list[float], shares: list[float]) -> list[float]:
     return [s for s, f in zip(sigmas, shares, strict=True) if f >= 0.5 * best]
 
 
-__all__ = ["CHECK_SHARE", "FLAT_MARGINS", "Measurement", "measure_capture"]
+__all__ = [
+    "CHECK_SHARE",
+    "FLAT_MARGINS",
+    "NARROW_RATIO",
+    "NARROW_SHARE",
+    "Measurement",
+    "measure_capture",
+]
