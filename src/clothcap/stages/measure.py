@@ -56,13 +56,15 @@ FLAT_MARGINS = (1.5, 2.0, 3.0)
 CHECK_SHARE = 0.9
 #: A candidate at most ``NARROW_RATIO`` times the chosen sigma that identifies at least
 #: ``NARROW_SHARE`` of the most any candidate identified is used instead: frames whose colour
-#: errors spread that much wider than what identifies as many have heavy tails (shading,
-#: inter-reflection), and the wide gate costs speed (candidates grow with sigma squared) and
-#: identities. On the real-camera pants (24 frames, PNG) the frames gave 0.038; 1.5 x the
-#: flat sigma, 0.0176, identified 16386 bootstrap observations against 16514 at most and
-#: recovered 0.875 of visible markers instead of 0.845 (worst frame 0.84 instead of 0.76),
-#: mislabelled 0.23% both, at 0.79 of the acquisition's CPU. The clean studio's estimates
-#: are at most 1.2 x the narrowest candidate (1.5 x the flat sigma): unchanged.
+#: errors spread that much wider than what identifies nearly as many have heavy tails
+#: (shading, inter-reflection), and the wide gate costs speed (candidates grow with sigma
+#: squared) and identities. Real camera, PNG, 24 frames (docs/studio.md): the pants' frames
+#: gave 0.038 and 1.5 x the flat sigma, 0.0176, identified 0.992 of the most bootstrap
+#: observations: it recovered 0.875 of visible markers instead of 0.845 (worst frame 0.84
+#: instead of 0.76), mislabelled 0.23% both, at 0.79 of the acquisition's CPU; the sleeve's
+#: gave 0.0342, and 0.0172 (0.504 of it: the rule does not reach it) identified 0.971 and
+#: recovered 0.9359 instead of 0.9323. The clean studio's estimates are at most 1.2 x the
+#: narrowest candidate (1.5 x the flat sigma): unchanged.
 NARROW_RATIO = 0.5
 NARROW_SHARE = 0.99
 
