@@ -62,11 +62,11 @@ CHECK_SHARE = 0.9
 #: gave 0.038 and 1.5 x the flat sigma, 0.0176, identified 0.992 of the most bootstrap
 #: observations: it recovered 0.875 of visible markers instead of 0.845 (worst frame 0.84
 #: instead of 0.76), mislabelled 0.23% both, at 0.79 of the acquisition's CPU; the sleeve's
-#: gave 0.0342, and 0.0172 (0.504 of it: the rule does not reach it) identified 0.971 and
-#: recovered 0.9359 instead of 0.9323. The clean studio's estimates are at most 1.2 x the
-#: narrowest candidate (1.5 x the flat sigma): unchanged.
-NARROW_RATIO = 0.5
-NARROW_SHARE = 0.99
+#: gave 0.0342 and 0.0172 identified 0.971: 0.9359 instead of 0.9323. The estimates of the
+#: real camera are 1.9-2.2 x that candidate, the clean studio's at most 1.31 x (drop, sleeve,
+#: pants, the tests' sheet: unchanged), hence 1 / 1.5.
+NARROW_RATIO = 2 / 3
+NARROW_SHARE = 0.97
 
 
 def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measurement:
