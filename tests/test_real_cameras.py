@@ -195,20 +195,25 @@ def test_sigma_ignores_bootstrap_frames_whose_correspondence_failed():
     assert _consistent([0.006, 0.007, 0.0065], [0.55, 0.48, 0.6]) == [0.006, 0.007, 0.0065]
 
 
+def _measured_with_bootstrap_frames(root):
+    """The capture measured, its measurement and the detections of frames 0 and 6."""
+    measured = measure_capture(open_capture(root))
+    capture = open_capture(root)
+    params = footage_detect_params(capture, DetectParams())
+    frames = [
+        (f, [detect_frame(capture.read_frame(c.name, f), params) for c in capture.cameras])
+        for f in (0, 6)
+    ]
+    return capture, measured, frames
+
+
 def test_a_sigma_estimate_that_identifies_little_gives_way_to_the_flat_sigma_with_a_margin(
     jpeg_capture,
 ):
     """The bootstrap frames' sigma is checked on them against the flat sigma with margins: a
     working estimate stays, a failed one (0.25, as JPEG flat shots once gave: nothing was
     recovered) is replaced by the margin that identifies the most."""
-    capture = open_capture(jpeg_capture)
-    measured = measure_capture(capture)
-    capture = open_capture(jpeg_capture)
-    params = footage_detect_params(capture, DetectParams())
-    frames = [
-        (f, [detect_frame(capture.read_frame(c.name, f), params) for c in capture.cameras])
-        for f in (0, 6)
-    ]
+    capture, measured, frames = _measured_with_bootstrap_frames(jpeg_capture)
     flat = measured.sigma_flat
     kept, _ = _checked_sigma(capture.pattern, capture, frames, measured.sigma, flat)
     assert kept == measured.sigma
@@ -221,14 +226,7 @@ def test_a_sigma_estimate_that_identifies_little_gives_way_to_the_flat_sigma_wit
 def test_a_sigma_twice_what_identifies_as_many_gives_way_to_the_narrower_one(jpeg_capture):
     """Frames whose colour errors spread wide (heavy tails) give an estimate that identifies
     as many bootstrap markers as one of half its width or less: the narrower is used."""
-    capture = open_capture(jpeg_capture)
-    measured = measure_capture(capture)
-    capture = open_capture(jpeg_capture)
-    params = footage_detect_params(capture, DetectParams())
-    frames = [
-        (f, [detect_frame(capture.read_frame(c.name, f), params) for c in capture.cameras])
-        for f in (0, 6)
-    ]
+    capture, measured, frames = _measured_with_bootstrap_frames(jpeg_capture)
     flat = measured.sigma_flat
     wide = 6 * max(measured.sigma, flat)
     chosen, checked = _checked_sigma(capture.pattern, capture, frames, wide, flat)

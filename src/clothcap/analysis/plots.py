@@ -39,6 +39,14 @@ def _label(key: str) -> str:
     return key.replace("_", " ")
 
 
+def _frame_axes(axes: list, fps: float | None) -> None:
+    """Frame numbers along the bottom panel; seconds along the top one when ``fps`` is known."""
+    axes[-1].set_xlabel("frame")
+    if fps:
+        top = axes[0].secondary_xaxis("top", functions=(lambda f: f / fps, lambda s: s * fps))
+        top.set_xlabel("seconds")
+
+
 def plot_per_frame(per_frame: Mapping[str, np.ndarray], fps: float | None = None) -> str:
     """One panel per series against frame number (e.g. recovered percentage, hole fraction).
 
@@ -64,10 +72,7 @@ def plot_per_frame(per_frame: Mapping[str, np.ndarray], fps: float | None = None
         ax.grid(alpha=0.3)
         if np.isfinite(values).any():
             ax.axhline(np.nanmean(values), color=_GREY, lw=0.8, ls="--")
-    axes[-1].set_xlabel("frame")
-    if fps:
-        top = axes[0].secondary_xaxis("top", functions=(lambda f: f / fps, lambda s: s * fps))
-        top.set_xlabel("seconds")
+    _frame_axes(axes, fps)
     return _svg(fig)
 
 
@@ -109,10 +114,7 @@ def plot_runs(
         ax.set_ylabel(_label(name))
         ax.grid(alpha=0.3)
     axes[0].legend(loc="lower left", fontsize=8, frameon=False)
-    axes[-1].set_xlabel("frame")
-    if fps:
-        top = axes[0].secondary_xaxis("top", functions=(lambda f: f / fps, lambda s: s * fps))
-        top.set_xlabel("seconds")
+    _frame_axes(axes, fps)
     return _svg(fig)
 
 

@@ -147,10 +147,7 @@ def affinities(
     (p,) float
         a_ij, 0 where not allowed.
     """
-    colour = np.asarray(colour, dtype=np.float64)
-    factors = np.asarray(factors, dtype=np.float64)
-    if factors.shape != (len(colour), 3):
-        raise ValueError("factors must be (p, 3) with one row per colour affinity")
+    colour, factors = _colour_and_factors(colour, factors)
     if not 0 <= n_neighbours <= 3:
         raise ValueError(f"n_neighbours must be in 0..3 for triangle markers, got {n_neighbours}")
     a = colour * np.prod(factors[:, :n_neighbours], axis=1)
@@ -174,15 +171,21 @@ def affinities_by_n(colour: np.ndarray, factors: np.ndarray) -> np.ndarray:
     (p, 4) float
         Column N is ``affinities(colour, factors, N)`` (the same products, in the same order).
     """
-    colour = np.asarray(colour, dtype=np.float64)
-    factors = np.asarray(factors, dtype=np.float64)
-    if factors.shape != (len(colour), 3):
-        raise ValueError("factors must be (p, 3) with one row per colour affinity")
+    colour, factors = _colour_and_factors(colour, factors)
     out = np.empty((len(colour), 4))
     out[:, 0] = 1.0
     np.cumprod(factors, axis=1, out=out[:, 1:])
     out *= colour[:, None]
     return out
+
+
+def _colour_and_factors(colour, factors) -> tuple[np.ndarray, np.ndarray]:
+    """``colour`` (p,) and ``factors`` (p, 3) as float64, checked to match."""
+    colour = np.asarray(colour, dtype=np.float64)
+    factors = np.asarray(factors, dtype=np.float64)
+    if factors.shape != (len(colour), 3):
+        raise ValueError("factors must be (p, 3) with one row per colour affinity")
+    return colour, factors
 
 
 def unique_matches(
