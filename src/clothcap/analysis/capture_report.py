@@ -170,7 +170,9 @@ def report_capture(
     reprojection = np.concatenate([results[f].reprojection_px for f in frames]) if results else None
     timings = load_json(timings_path(root))
     blur = _motion_blur(capture, frames)
-    runs = _runs(capture, results, list(compare)) if compare else None
+    own_visible = per_frame.get("recovered_of_visible_percentage")
+    own_visible = dict(zip(frames, own_visible, strict=True)) if own_visible is not None else None
+    runs = _runs(capture, results, list(compare), own_visible) if compare else None
     return build_report(
         out,
         title=f"clothcap capture: {capture.info.name}",
@@ -217,15 +219,16 @@ def _motion_blur(capture: Capture, frames: list[int]) -> dict | None:
     }
 
 
-def _run_label(capture: Capture, results: dict) -> str:
-    """A run's name in the plot: its folder and whether identities were tracked."""
+def _run_mode(results: dict) -> str:
+    """Whether a run's identities were tracked: ``tracked`` or ``per frame``."""
     tracked = any(r.iterations and r.iterations[0].tracked for r in results.values())
-    return f"{capture.root.name} ({'tracked' if tracked else 'per frame'})"
+    return "tracked" if tracked else "per frame"
 
 
-def _runs(capture: Capture, results: dict, others: list[Capture]) -> dict:
+def _runs(capture: Capture, results: dict, others: list[Capture], own_visible: dict | None) -> dict:
     """The "Runs compared" data: this capture's and each other's per-frame recovery (the
-    recovered of visible too where every run has the ground truth), over the frames of any."""
+    recovered of visible too where every run has the ground truth), over the frames of any;
+    ``own_visible`` is this capture's recovered of visible per frame, when already scored."""
     m = capture.pattern.n_markers
     if not results:
         raise ClothcapError(f"{capture.root}: no acquisition results to compare (run acquire)")
@@ -249,14 +252,17 @@ def _runs(capture: Capture, results: dict, others: list[Capture]) -> dict:
     truth = all((c.root / "truth").is_dir() for c, _ in runs)
     series: dict[str, dict[str, np.ndarray]] = {}
     for cap, res in runs:
-        label = _run_label(cap, res)
+        label = f"{cap.root.name} ({_run_mode(res)})"
         if label in series:  # two folders of the same name
-            label = f"{cap.root} ({label.rsplit('(', 1)[1]}"
+            label = f"{cap.root} ({_run_mode(res)})"
         recovered = np.array([len(res[f].marker_ids) if f in res else np.nan for f in frames])
         one = {"recovered_percentage": 100 * recovered / m}
         if truth:
             have = [f for f in frames if f in res]
-            scores = dict(zip(have, _recovered_of_visible(cap, res, have), strict=True))
+            if cap is capture and own_visible is not None:
+                scores = own_visible
+            else:
+                scores = dict(zip(have, _recovered_of_visible(cap, res, have), strict=True))
             one["recovered_of_visible_percentage"] = np.array(
                 [scores.get(f, np.nan) for f in frames]
             )
