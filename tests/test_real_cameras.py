@@ -21,9 +21,11 @@ from clothcap.io.footage import read_image
 from clothcap.pattern.colour import linear_to_srgb, srgb_to_linear
 from clothcap.stages.acquire import acquire_capture, footage_detect_params
 from clothcap.stages.measure import (
+    CHECK_SHARE,
     FLAT_MARGINS,
     NARROW_RATIO,
     NARROW_SHARE,
+    UNCONFIRMED_MARGINS,
     _checked_sigma,
     _consistent,
     measure_capture,
@@ -234,3 +236,21 @@ def test_a_sigma_twice_what_identifies_as_many_gives_way_to_the_narrower_one(jpe
     best = max(counts.values())
     assert chosen <= NARROW_RATIO * wide and counts[chosen] >= NARROW_SHARE * best, checked
     assert chosen == min(s for s, n in checked if n >= NARROW_SHARE * best), checked
+
+
+def test_an_unconfirmed_flat_sigma_gives_way_to_a_narrower_one(jpeg_capture):
+    """When no bootstrap frame's correspondence worked, the flat sigma is all there is, and
+    compressed flat shots inflate it: narrower multiples are checked on the bootstrap frames
+    then (``UNCONFIRMED_MARGINS``), and one identifying as many is used. A sigma some frame
+    confirmed is only ever widened."""
+    capture, measured, frames = _measured_with_bootstrap_frames(jpeg_capture)
+    inflated = 3 * max(measured.sigma, measured.sigma_flat)
+    kept, _ = _checked_sigma(capture.pattern, capture, frames, inflated, inflated)
+    assert kept >= inflated
+    chosen, checked = _checked_sigma(
+        capture.pattern, capture, frames, inflated, inflated, confirmed=False
+    )
+    counts = dict(checked)
+    assert {m * inflated for m in UNCONFIRMED_MARGINS} <= set(counts), checked
+    assert chosen < inflated, checked
+    assert counts[chosen] >= CHECK_SHARE * max(counts.values()), checked

@@ -67,6 +67,13 @@ CHECK_SHARE = 0.9
 #: pants, the tests' sheet: unchanged), hence 1 / 1.5.
 NARROW_RATIO = 2 / 3
 NARROW_SHARE = 0.97
+#: Multiples of the flat shots' sigma also checked when no bootstrap frame's correspondence
+#: worked: the flat sigma is then unconfirmed, and compressed flat shots of small markers
+#: inflate it (JPEG's half-resolution chroma smears their colours), so that it gates badly.
+#: Real-camera pants as JPEG q80 (flat shots q85, 40 px markers): flat sigma 0.0426 and no
+#: bootstrap frame worked; acquired per frame at 0.06 / 0.0426 / 0.03 the 24 frames
+#: recovered 0.002 / 0.145 / 0.513 of visible markers, 77% / 4.6% / 1.4% mislabelled.
+UNCONFIRMED_MARGINS = (1 / 3, 1 / 2, 2 / 3)
 
 
 def measure_capture(capture: Capture, *, bootstrap_frames: int = 3) -> Measurement:
@@ -153,12 +160,22 @@ def _measure(capture: Capture, bootstrap_frames: int) -> Measurement:
     sigma = max(float(np.median(sigmas)), ref.sigma) if sigmas else ref.sigma
     checked: tuple[tuple[float, int], ...] = ()
     if detected_frames:
-        sigma, checked = _checked_sigma(pattern, capture, detected_frames, sigma, ref.sigma)
+        sigma, checked = _checked_sigma(
+            pattern, capture, detected_frames, sigma, ref.sigma, confirmed=bool(sigmas)
+        )
     save_pattern(pattern.with_reference(ref.reference_plane, sigma), capture.root / "pattern.json")
     return Measurement(ref, sigma, ref.sigma, tuple(sigmas), checked)
 
 
-def _checked_sigma(pattern, capture: Capture, detected_frames, estimate: float, flat: float):
+def _checked_sigma(
+    pattern,
+    capture: Capture,
+    detected_frames,
+    estimate: float,
+    flat: float,
+    *,
+    confirmed: bool = True,
+):
     """The sigma the bootstrap frames confirm: the frames' estimate, or a flat sigma with a
     margin where the estimate identifies clearly fewer markers; and (sigma, identified) per
     candidate.
@@ -170,10 +187,13 @@ def _checked_sigma(pattern, capture: Capture, detected_frames, estimate: float, 
     candidate is tried on the same detections. The estimate stays when it identifies at
     least ``CHECK_SHARE`` of the most any candidate identified (where it works, nothing
     changes: on the clean drop every candidate identifies within 1.1% of the others); else
-    the smallest candidate that does. Then a candidate of at most half that sigma which
-    identifies nearly as many (``NARROW_RATIO``, ``NARROW_SHARE``) replaces it.
+    the smallest candidate that does. Then a candidate of at most 2/3 that sigma which
+    identifies nearly as many (``NARROW_RATIO``, ``NARROW_SHARE``) replaces it. Unless
+    ``confirmed`` (some bootstrap frame's correspondence worked), narrower multiples of the
+    flat sigma are candidates too (``UNCONFIRMED_MARGINS``).
     """
-    candidates = sorted({float(estimate), *(float(m * flat) for m in FLAT_MARGINS)})
+    margins = FLAT_MARGINS if confirmed else (*UNCONFIRMED_MARGINS, *FLAT_MARGINS)
+    candidates = sorted({float(estimate), *(float(m * flat) for m in margins)})
     counts = []
     for s in candidates:
         n = 0
@@ -212,6 +232,7 @@ __all__ = [
     "FLAT_MARGINS",
     "NARROW_RATIO",
     "NARROW_SHARE",
+    "UNCONFIRMED_MARGINS",
     "Measurement",
     "measure_capture",
 ]
