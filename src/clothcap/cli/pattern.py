@@ -192,13 +192,22 @@ def pattern_measure(capture: Path) -> None:
     cap = open_capture(capture, check_footage=False)
     res = measure_capture(cap)
     seen = int((res.reference.observations > 0).sum())
+    if res.frame_sigmas:
+        source = (
+            f"from {len(res.frame_sigmas)} capture frame(s) (flat images alone: "
+            f"{res.sigma_flat:.4f})"
+        )
+    else:
+        source = (
+            "(no bootstrap frame's correspondence worked to estimate it; flat images alone: "
+            f"{res.sigma_flat:.4f})"
+        )
     click.echo(
         f"{cap.root / 'pattern.json'}: reference colours of {seen}/{cap.pattern.n_markers} "
         f"markers from {len(res.reference.identified)} flat image(s); colour sigma "
-        f"{res.sigma:.4f} from {len(res.frame_sigmas)} capture frame(s) "
-        f"(flat images alone: {res.sigma_flat:.4f})"
+        f"{res.sigma:.4f} {source}"
         + (
-            "; checked on those frames, markers identified at sigma "
+            "; markers identified on the bootstrap frames at sigma "
             + ", ".join(f"{s:.4f}: {n}" for s, n in res.checked)
             if res.checked
             else ""
