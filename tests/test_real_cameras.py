@@ -241,8 +241,8 @@ def test_a_sigma_twice_what_identifies_as_many_gives_way_to_the_narrower_one(jpe
 def test_an_unconfirmed_flat_sigma_gives_way_to_a_narrower_one(jpeg_capture):
     """When no bootstrap frame's correspondence worked, the flat sigma is all there is, and
     compressed flat shots inflate it: narrower multiples are checked on the bootstrap frames
-    then (``UNCONFIRMED_MARGINS``), and one identifying as many is used. A sigma some frame
-    confirmed is only ever widened."""
+    then (``UNCONFIRMED_MARGINS``), and one identifying as many is used. Where some frame
+    confirmed a sigma, the flat sigma stays the floor."""
     capture, measured, frames = _measured_with_bootstrap_frames(jpeg_capture)
     inflated = 3 * max(measured.sigma, measured.sigma_flat)
     kept, _ = _checked_sigma(capture.pattern, capture, frames, inflated, inflated)
