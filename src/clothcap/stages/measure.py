@@ -33,7 +33,8 @@ class Measurement:
         median, at least ``sigma_flat``, is the frames' estimate).
     checked : tuple of (float, int)
         The candidate sigmas checked on the bootstrap frames (the frames' estimate and the
-        flat sigma times ``FLAT_MARGINS``) and the markers each identified there; the written
+        flat sigma times ``FLAT_MARGINS``, and times ``UNCONFIRMED_MARGINS`` when no frame's
+        correspondence worked) and the markers each identified there; the written
         sigma is the estimate unless it identified clearly fewer (``_checked_sigma``; empty:
         no bootstrap frame).
     """
